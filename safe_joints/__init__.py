@@ -1,0 +1,41 @@
+"""safe_joints: robust joint position, velocity and acceleration bounds for acceleration control.
+
+Implements Zanolli & Del Prete, "Robust Satisfaction of Joint Position and Velocity Bounds in
+Discrete-Time Acceleration Control of Robot Manipulators" (2022), and a Gymnasium wrapper that
+applies it to joint-space MuJoCo environments.
+"""
+
+from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
+from .errors import (
+    ActionError,
+    DisturbanceTooLargeError,
+    LimitsError,
+    ParameterError,
+    SafeJointsError,
+    StateError,
+    UnsupportedEnvError,
+)
+from .limits import JointLimits
+from .viability import check_dt, is_viable, max_wbar
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "METHODS",
+    "AccBounds",
+    "ActiveConstraints",
+    "ActionError",
+    "Constraint",
+    "DisturbanceTooLargeError",
+    "JointLimits",
+    "LimitsError",
+    "ParameterError",
+    "SafeJointsError",
+    "StateError",
+    "UnsupportedEnvError",
+    "acc_bounds",
+    "acc_bounds_with_active",
+    "check_dt",
+    "is_viable",
+    "max_wbar",
+]

@@ -1,0 +1,56 @@
+"""Input validation shared by the numeric functions (private)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .errors import LimitsError, ParameterError, StateError
+from .limits import JointLimits
+
+
+def as_limits(limits: Any) -> JointLimits:
+    if not isinstance(limits, JointLimits):
+        raise LimitsError(f"limits must be a safe_joints.JointLimits. Got: {type(limits).__name__}")
+    return limits
+
+
+def as_state(name: str, x: Any, n: int) -> np.ndarray:
+    """``x`` as a float64 array of shape ``(..., n)`` with finite entries."""
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"{name} must be an array of numbers of shape (..., {n}). Got: {x!r}") from exc
+    if arr.ndim == 0 or arr.shape[-1] != n:
+        raise StateError(f"{name} must have shape (..., {n}). Got: shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise StateError(f"{name} must be finite. Got: {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
+    return arr
+
+
+def as_dt(dt: Any) -> float:
+    try:
+        value = float(dt)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}") from exc
+    if not (value > 0 and np.isfinite(value)):
+        raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}")
+    return value
+
+
+def as_wbar(wbar: Any, n: int) -> np.ndarray:
+    """``wbar`` as a float64 array of shape ``(n,)``, finite and non-negative."""
+    try:
+        arr = np.asarray(wbar, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"wbar must be a non-negative number or an array of shape ({n},). Got: {wbar!r}") from exc
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise ParameterError(f"wbar must be a scalar or have shape ({n},). Got: shape {arr.shape}")
+    arr = np.broadcast_to(arr, (n,))
+    bad = np.flatnonzero(~(np.isfinite(arr) & (arr >= 0)))
+    if bad.size:
+        j = int(bad[0])
+        raise ParameterError(f"wbar must be finite and non-negative. Got: {arr[j]} at joint {j}")
+    return arr

@@ -1,0 +1,46 @@
+"""Typed exceptions of :mod:`safe_joints`.
+
+Every error the library raises on bad input derives from :class:`SafeJointsError`, itself a
+:class:`ValueError`, so ``except ValueError`` keeps working for callers that do not care which.
+Messages follow one pattern: ``"<name> must <expectation>. Got: <value>"``.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "SafeJointsError",
+    "LimitsError",
+    "StateError",
+    "ParameterError",
+    "DisturbanceTooLargeError",
+    "UnsupportedEnvError",
+    "ActionError",
+]
+
+
+class SafeJointsError(ValueError):
+    """Base class of every error raised by :mod:`safe_joints`."""
+
+
+class LimitsError(SafeJointsError):
+    """Joint limits are invalid (ordering, sign, finiteness, length), or too tight for ``dt``."""
+
+
+class StateError(SafeJointsError):
+    """A joint state ``(q, dq)`` has the wrong shape or holds NaN/inf."""
+
+
+class ParameterError(SafeJointsError):
+    """A scalar parameter (``dt``, ``wbar``, ``method``, wrapper option) is out of its domain."""
+
+
+class DisturbanceTooLargeError(SafeJointsError):
+    """``wbar`` exceeds the largest disturbance for which robust viability can be guaranteed."""
+
+
+class UnsupportedEnvError(SafeJointsError):
+    """The environment cannot be wrapped (not MuJoCo, unsupported joints or actuators)."""
+
+
+class ActionError(SafeJointsError):
+    """An action passed to the wrapper has the wrong shape or holds NaN/inf."""
