@@ -15,8 +15,11 @@ from .errors import (
     StateError,
     UnsupportedEnvError,
 )
+from .dynamics import estimate_ddq_max, select_joints
 from .limits import JointLimits
+from .substeps import SubstepHook, SubstepLoop
 from .viability import check_dt, is_viable, max_wbar
+from .wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
 
@@ -31,11 +34,16 @@ __all__ = [
     "LimitsError",
     "ParameterError",
     "SafeJointsError",
+    "SafeJointsWrapper",
     "StateError",
+    "SubstepHook",
+    "SubstepLoop",
     "UnsupportedEnvError",
     "acc_bounds",
     "acc_bounds_with_active",
     "check_dt",
+    "estimate_ddq_max",
     "is_viable",
     "max_wbar",
+    "select_joints",
 ]

@@ -1,0 +1,252 @@
+"""``SafeJointsWrapper``: robust joint limits for any joint-space Gymnasium MuJoCo environment."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from . import _kernel
+from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
+from .dynamics import AccelerationController, estimate_ddq_max, select_joints
+from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
+from .limits import JointLimits
+from .substeps import SubstepLoop
+from .viability import is_viable, max_wbar
+
+__all__ = ["SafeJointsWrapper"]
+
+_ACTIONS = ("acceleration", "native")
+_PROJECTIONS = ("clip", "scale")
+_RESETS = ("recover", "raise")
+_TOL = 1e-9  # slack when counting violations (rad, rad/s)
+
+
+def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
+    return np.broadcast_to(arr, (n,)).copy()
+
+
+class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Projects joint accelerations into robustly viable bounds so joints never leave their limits.
+
+    At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
+    computes acceleration bounds with :func:`~safe_joints.acc_bounds` for the control period
+    ``dt = frame_skip * timestep``, projects the action into them, and realises the projected
+    acceleration by inverse dynamics at every physics substep. Under Euler/implicitfast (position
+    update ``q' = q + h dq'``) the bounds are computed for ``p = q - h dq / 2``, which that
+    integrator moves exactly like the paper's continuous-time model, with the position limits
+    narrowed by ``h dq_max / 2``; hence ``q`` stays within the nominal limits at every substep.
+
+    ============================  ===============================================================
+    Action space                  ``action="acceleration"``: ``Box(-1, 1, (n,), float32)``, joint
+                                  accelerations as fractions of ``ddq_max``.
+                                  ``action="native"``: the env's own action space (controls);
+                                  they are turned into the accelerations they would produce,
+                                  projected, and turned back into controls.
+    Observation space             unchanged.
+    ``info`` added by ``step``    ``cost`` (1.0 if any joint left its nominal position or velocity
+                                  limits at any substep, else 0.0), ``violations`` (joint ×
+                                  substep count), ``intervention`` (``‖a - a_cmd‖₂ / ‖ddq_max‖₂``),
+                                  ``acc_bounds`` (``(lower, upper)``, rad/s²), ``acceleration``
+                                  (the projected command, rad/s²), ``saturated`` (a control hit its
+                                  range), ``recovering`` (some joint was outside the kernel).
+    ``info`` added by ``reset``   ``reset_viable`` (the initial state is in the robust kernel).
+    ============================  ===============================================================
+
+    Args:
+        env: a Gymnasium MuJoCo environment (possibly wrapped).
+        wbar: bound on the unknown joint-acceleration disturbance, rad/s², scalar or ``(n,)``;
+            at most :func:`~safe_joints.max_wbar` of the (narrowed) limits.
+        method: ``"robust"``, ``"viability"`` or ``"naive"`` (see :func:`~safe_joints.acc_bounds`).
+        dq_max: velocity limits, rad/s, scalar or ``(n,)``; default ``env.unwrapped.joint_limits``.
+        ddq_max: acceleration limits, rad/s²; default ``env.unwrapped.joint_limits``, else
+            :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max >= dt (ddq_max + wbar)``.
+        joints: names of the actuated joints to control (default: all actuated hinge/slide joints).
+        action: ``"acceleration"`` or ``"native"``.
+        projection: ``"clip"`` (clip into ``[lower, upper]``) or ``"scale"`` (map ``[-1, 1]``
+            affinely onto ``[lower, upper]``).
+        unviable_reset: what ``reset`` does when the initial state is outside the robust kernel:
+            ``"recover"`` (brake at full acceleration, Algorithm 4, until inside; an env that starts
+            at rest on a limit, like Pusher-v5, never violates) or ``"raise"`` (a ``LimitsError``).
+
+    Unlimited joints are bounded in velocity and acceleration only.
+    """
+
+    def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
+                 ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",
+                 projection: str = "clip", unviable_reset: str = "recover") -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, wbar=wbar, method=method, dq_max=dq_max, ddq_max=ddq_max, joints=joints, action=action,
+            projection=projection, unviable_reset=unviable_reset)
+        gym.Wrapper.__init__(self, env)
+        for name, value, allowed in (("method", method, METHODS), ("action", action, _ACTIONS),
+                                     ("projection", projection, _PROJECTIONS),
+                                     ("unviable_reset", unviable_reset, _RESETS)):
+            if value not in allowed:
+                raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
+        self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
+        self.loop = SubstepLoop.attach(env)
+        model = self.loop.model
+        self.selection = sel = select_joints(model, joints)
+        n = sel.n
+        self.wbar = _per_joint("wbar", wbar, n)
+        self.joint_limits = self._nominal_limits(env, dq_max, ddq_max)
+        self.dt = self.loop.dt
+        self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
+        self.bound_limits = self._limits_for_bounds()
+        if method == "robust" and self.wbar.any():
+            cap = max_wbar(self.bound_limits, self.dt)
+            bad = np.flatnonzero(self.wbar > cap * (1 + 1e-12))
+            if bad.size:
+                j = int(bad[0])
+                raise DisturbanceTooLargeError(
+                    f"wbar must be at most {cap[j]:.6g} for joint {sel.names[j]!r} (max_wbar of the limits "
+                    f"narrowed by h*dq_max/2, dt = {self.dt}). Got: {self.wbar[j]:.6g}")
+        self._packed = _packed_limits(self.bound_limits, self.dt, method)
+        self._method_code = _METHOD_CODES[method]
+        self._scale = projection == "scale"
+        self.controller = AccelerationController(self.loop, sel)
+        self.loop.add(self.controller)
+        if action == "acceleration":
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
+        self._ctrl = np.zeros(model.nu)
+        self._mass = np.zeros((model.nv, model.nv))
+
+    # ------------------------------------------------------------------ setup
+    def _nominal_limits(self, env: gym.Env, dq_max: Any, ddq_max: Any) -> JointLimits:
+        sel, n = self.selection, self.selection.n
+        provided = getattr(env.unwrapped, "joint_limits", None)
+        if provided is not None and not (isinstance(provided, JointLimits) and provided.n == n):
+            raise LimitsError(f"env.unwrapped.joint_limits must be a JointLimits for {n} joints. Got: {provided!r}")
+        if dq_max is None:
+            if provided is None:
+                raise LimitsError(
+                    "dq_max must be given (rad/s, scalar or per joint) when the env provides no joint_limits. Got: None")
+            dq_max = provided.dq_max
+        dq_max = _per_joint("dq_max", dq_max, n)
+        if ddq_max is None:
+            if provided is not None:
+                ddq_max = provided.ddq_max
+            else:
+                estimate = estimate_ddq_max(self.loop.model, sel, dq_max=dq_max)
+                ddq_max = np.minimum(estimate, dq_max / self.loop.dt - self.wbar)
+        ddq_max = _per_joint("ddq_max", ddq_max, n)
+        span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))
+        q_min = np.where(sel.limited, sel.q_low, -span)  # placeholders for unlimited joints
+        q_max = np.where(sel.limited, sel.q_high, span)
+        return JointLimits(q_min, q_max, dq_max, ddq_max)
+
+    def _limits_for_bounds(self) -> JointLimits:
+        lim, sel = self.joint_limits, self.selection
+        margin = self._half_h * lim.dq_max
+        # Unlimited joints: a virtual range so wide that position never binds (q is passed as 0).
+        far = 100.0 * (lim.dq_max**2 / lim.ddq_max + lim.dq_max * self.loop.dt + lim.ddq_max * self.loop.dt**2 + 1.0)
+        q_min = np.where(sel.limited, lim.q_min + margin, -far)
+        q_max = np.where(sel.limited, lim.q_max - margin, far)
+        bad = np.flatnonzero(q_min >= q_max)
+        if bad.size:
+            j = int(bad[0])
+            raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed h*dq_max = "
+                              f"{2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
+        return JointLimits(q_min, q_max, lim.dq_max, lim.ddq_max)
+
+    # ------------------------------------------------------------------ state and bounds
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the controlled joints, ``(n,)`` each."""
+        d = self.loop.data
+        return d.qpos[self.selection.qpos_adr].copy(), d.qvel[self.selection.dof_adr].copy()
+
+    def _bounds_state(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        p = q - self._half_h * dq
+        return np.where(self.selection.limited, p, 0.0)
+
+    def current_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` acceleration bounds, rad/s², for the current state."""
+        q, dq = self.joint_state()
+        out = np.empty((2, 1, self.selection.n))
+        status = _kernel.bounds_batch(self._bounds_state(q, dq)[None], dq[None], self._packed, self.wbar,
+                                      self.dt, _METHOD_CODES[self.method], out, _kernel.NO_CODES)
+        if status:  # non-finite simulator state: let the public function raise its typed error
+            acc_bounds(self._bounds_state(q, dq), dq, self.bound_limits, self.dt, self.wbar, self.method)
+        return out[0, 0], out[1, 0]
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.controller.active = False
+        obs, info = self.env.reset(seed=seed, options=options)
+        q, dq = self.joint_state()
+        viable = bool(is_viable(self._bounds_state(q, dq), dq, self.bound_limits,
+                                self.wbar if self.method == "robust" else 0.0, tol=_TOL))
+        if not viable and self.unviable_reset == "raise":
+            raise LimitsError(f"the initial state must be robustly viable. Got: q = {q}, dq = {dq}")
+        info["reset_viable"] = viable
+        return obs, info
+
+    def _commanded(self, action: Any) -> np.ndarray:
+        """The action as a float64 array of the action space's shape (finiteness is checked later)."""
+        try:
+            act = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
+        if act.shape != self.action_space.shape:
+            raise ActionError(f"action must have shape {self.action_space.shape}. Got: shape {act.shape}")
+        if self.action_mode == "native" and not np.isfinite(act).all():
+            raise ActionError(f"action must be finite. Got: {act}")
+        return act
+
+    def _native_to_accel(self, ctrl: np.ndarray) -> np.ndarray:
+        import mujoco
+
+        m, d, sel = self.loop.model, self.loop.data, self.selection
+        mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
+        mujoco.mj_fullM(m, d, self._mass)
+        dofs = sel.dof_adr
+        M = self._mass[np.ix_(dofs, dofs)] + np.diag(self.loop.implicit_damping[dofs])
+        c = np.clip(ctrl[sel.actuator_ids], sel.ctrl_low, sel.ctrl_high)
+        tau = sel.gain * c - d.qfrc_bias[dofs] + d.qfrc_passive[dofs]
+        return np.linalg.solve(M, tau)
+
+    def step(self, action: Any):
+        act = self._commanded(action)
+        lim, sel, ctl = self.joint_limits, self.selection, self.controller
+        if self.action_mode == "acceleration":
+            self._ctrl[:] = 0.0
+            unit = act
+        else:
+            self._ctrl[:] = act
+            unit = self._native_to_accel(act) / lim.ddq_max
+        d = self.loop.data
+        lower, upper, accel = np.empty(sel.n), np.empty(sel.n), np.empty(sel.n)
+        intervention, recovering, status = _kernel.project_action(
+            unit, d.qpos, d.qvel, sel.qpos_adr, sel.dof_adr, sel.limited, self._half_h, self._packed, self.wbar,
+            self.dt, self._method_code, self._scale, lower, upper, accel, *ctl.buffers)
+        if status:
+            self._raise_for(status, act)
+        ctl.command(None, self._ctrl)
+        obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
+        ctl.active = False
+        violations = _kernel.count_violations(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited,
+                                              _TOL)
+        info["cost"] = 1.0 if violations else 0.0
+        info["violations"] = violations
+        info["intervention"] = intervention
+        info["acc_bounds"] = (lower, upper)
+        info["acceleration"] = accel
+        info["saturated"] = ctl.saturated
+        info["recovering"] = recovering
+        return obs, reward, terminated, truncated, info
+
+    def _raise_for(self, status: int, act: np.ndarray) -> None:
+        if status > 0:
+            raise ActionError(f"action must be finite. Got: {act}")
+        q, dq = self.joint_state()
+        raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
+
+    def close(self):
+        self.loop.remove(self.controller)
+        return super().close()
+
