@@ -6,6 +6,7 @@ applies it to joint-space MuJoCo environments.
 """
 
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
+from .dynamics import estimate_ddq_max, select_joints
 from .errors import (
     ActionError,
     DisturbanceTooLargeError,
@@ -15,7 +16,6 @@ from .errors import (
     StateError,
     UnsupportedEnvError,
 )
-from .dynamics import estimate_ddq_max, select_joints
 from .limits import JointLimits
 from .substeps import SubstepHook, SubstepLoop
 from .viability import check_dt, is_viable, max_wbar

@@ -22,8 +22,8 @@ from numba.extending import intrinsic
 
 def _library() -> ctypes.CDLL:
     folder = os.path.dirname(mujoco.__file__)
-    candidates = sorted(glob.glob(os.path.join(folder, "libmujoco.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
-                        + glob.glob(os.path.join(folder, "mujoco.dll")))
+    patterns = ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+    candidates = sorted(path for pattern in patterns for path in glob.glob(os.path.join(folder, pattern)))
     if not candidates:  # pragma: no cover - depends on the platform's wheel layout
         raise ImportError(f"the MuJoCo shared library must be next to the mujoco package. Got: none in {folder}")
     return ctypes.CDLL(candidates[0])

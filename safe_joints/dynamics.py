@@ -11,8 +11,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -113,7 +114,10 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = No
     else:
         chosen = []
         for item in joints:
-            j = item if isinstance(item, (int, np.integer)) else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, item)
+            if isinstance(item, (int, np.integer)):
+                j = int(item)
+            else:
+                j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, item)
             if j not in by_joint:
                 known = [_name(model, mujoco.mjtObj.mjOBJ_JOINT, k) for k in by_joint]
                 raise ParameterError(f"joints must name actuated hinge/slide joints {known}. Got: {item!r}")
@@ -192,8 +196,8 @@ class AccelerationController(SubstepHook):
         self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
         sel = selection
         self._others = np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp)
-        self._args = (self._accel, self._damped, sel.dof_adr, self._others, sel.actuator_ids, self._inv_gain, sel.ctrl_low,
-                      sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force, data.qacc,
+        self._args = (self._accel, self._damped, sel.dof_adr, self._others, sel.actuator_ids, self._inv_gain,
+                      sel.ctrl_low, sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force, data.qacc,
                       data.qfrc_constraint, self._work, data.ctrl, self._ctrl_sum)
 
     def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None) -> None:
@@ -221,7 +225,8 @@ class AccelerationController(SubstepHook):
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
         if self._islands_off:
-            return np.zeros(self.loop.model.nv, dtype=np.int32) if data.nefc else np.full(self.loop.model.nv, -1, np.int32)
+            nv = self.loop.model.nv
+            return np.zeros(nv, dtype=np.int32) if data.nefc else np.full(nv, -1, np.int32)
         return data.dof_island if data.nisland else np.full(self.loop.model.nv, -1, np.int32)
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -268,7 +273,8 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     the other dofs at ``qpos0``) and velocities ``|dq| <= dq_max``, and returns ``s * r`` with
     ``r_j = tau_max_j / M_jj(qpos0)`` (the shape of the estimate) and the largest ``s`` such that
     every row satisfies ``sum_j |M_ij| s r_j + |bias_i - passive_i| <= tau_max_i`` at every sample,
-    times ``safety`` (the default 0.5 keeps half the torque for contact forces and model error). ``tau_max`` is the smaller magnitude of the control range times the gain.
+    times ``safety`` (the default 0.5 keeps half the torque for contact forces and model error).
+    ``tau_max`` is the smaller magnitude of the control range times the gain.
 
     Raises :class:`~safe_joints.UnsupportedEnvError` if the actuators are unlimited or cannot even
     hold the joints at some sampled state.
@@ -276,7 +282,8 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     sel = select_joints(model) if selection is None else selection
     tau_max = np.minimum(-sel.ctrl_low, sel.ctrl_high) * np.abs(sel.gain)
     if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
-        raise UnsupportedEnvError(f"actuators must have a finite, two-sided control range to estimate ddq_max. Got: tau_max {tau_max}")
+        raise UnsupportedEnvError(
+            f"actuators must have a finite, two-sided control range to estimate ddq_max. Got: tau_max {tau_max}")
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
     dofs = sel.dof_adr

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -124,8 +125,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise LimitsError(f"env.unwrapped.joint_limits must be a JointLimits for {n} joints. Got: {provided!r}")
         if dq_max is None:
             if provided is None:
-                raise LimitsError(
-                    "dq_max must be given (rad/s, scalar or per joint) when the env provides no joint_limits. Got: None")
+                raise LimitsError("dq_max must be given (rad/s, scalar or per joint) when the env provides no "
+                                  "joint_limits. Got: None")
             dq_max = provided.dq_max
         dq_max = _per_joint("dq_max", dq_max, n)
         if ddq_max is None:
