@@ -88,8 +88,8 @@ def joint_bounds(q, dq, q_min, q_max, dq_max, ddq_max, dt, wbar, method):
         down = q >= q_max or (dq > 0.0 and q >= q_min) or (dq == 0.0 and q + q >= q_min + q_max)
         a = -ddq_max if down else ddq_max
         return a, a, RECOVERY, RECOVERY
-    if crossed:  # rounding on the kernel boundary: collapse to the midpoint
-        mid = 0.5 * (lb + ub)
+    if crossed:  # rounding on the kernel boundary: collapse to the midpoint (inside the box)
+        mid = min(max(0.5 * (lb + ub), -ddq_max), ddq_max)
         return mid, mid, cl, cu
     return lb, ub, cl, cu
 

@@ -129,9 +129,10 @@ def _run(q: Any, dq: Any, limits: Any, dt: Any, wbar: Any, method: Any, want_act
     w = _wbar_array(wbar, n)
     if q.shape != dq.shape:
         try:
-            q, dq = np.broadcast_arrays(q, dq)
+            shape = np.broadcast_shapes(q.shape, dq.shape)
         except ValueError as exc:
             raise StateError(f"q and dq must broadcast together. Got: shapes {q.shape} and {dq.shape}") from exc
+        q, dq = np.broadcast_to(q, shape).copy(), np.broadcast_to(dq, shape).copy()
     shape = q.shape
     Q = np.ascontiguousarray(q).reshape(-1, n)
     DQ = np.ascontiguousarray(dq).reshape(-1, n)

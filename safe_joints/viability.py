@@ -6,8 +6,7 @@ With braking capability ``A = ddq_max - wbar`` the robust viability kernel of on
     q_min <= q <= q_max,   |dq| <= dq_max,   -sqrt(2 A (q - q_min)) <= dq <= sqrt(2 A (q_max - q))
 
 It equals the discrete-time kernel (control held for ``dt``) when ``wbar`` is admissible, i.e. when
-``wbar <= max_wbar(limits, dt)`` (paper eqs. 20-24, with eq. 23's numerator corrected to
-``dq_max``).
+``wbar <= max_wbar(limits, dt)`` (paper eqs. 20-24, corrected: see :func:`max_wbar`).
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ import numpy as np
 
 from ._checks import as_dt, as_limits, as_state, as_wbar
 from ._kernel import viable_batch
-from .errors import DisturbanceTooLargeError, LimitsError
+from .errors import DisturbanceTooLargeError, LimitsError, StateError
 from .limits import JointLimits
 
 __all__ = ["is_viable", "max_wbar", "check_dt"]
@@ -51,10 +50,15 @@ def max_wbar(limits: JointLimits, dt: float) -> np.ndarray:
 
     ``wbar = alpha * ddq_max`` with ``alpha = min(alpha_1, 1/3, alpha_3)`` (paper eq. 24):
 
-    * ``alpha_1``: smaller root of ``k² a² - (k² + ddq_max q_r) a + (ddq_max q_r - k²) = 0`` with
-      ``k = ddq_max dt``, ``q_r = q_max - q_min`` (eqs. 20-22), evaluated in a cancellation-free form;
+    * ``alpha_1 = (q_r - dt² ddq_max) / (q_r + dt² ddq_max)``, ``q_r = q_max - q_min``: the
+      position range must hold the worst discrete-time excursion. A joint that reaches a limit at
+      rest just after a step starts is pushed away by ``ddq_max + wbar`` for the whole step, then
+      brakes with ``A = ddq_max - wbar``; it travels ``dt² ddq_max (ddq_max + wbar) / A``
+      ``= dt² (ddq_max + 2 wbar + 2 wbar² / A)``. The paper's eqs. (19)-(21) print the last term
+      as ``wbar² / A``: that bound is too loose (a rollout at it overshoots the far limit).
     * ``1/3``: the velocity must change sign within three steps (eq. 16);
-    * ``alpha_3 = (dq_max - dt ddq_max) / (dt ddq_max)`` (eq. 23, numerator corrected).
+    * ``alpha_3 = (dq_max - dt ddq_max) / (dt ddq_max)``: the velocity after that step stays
+      within ``dq_max`` (eq. 23, numerator corrected to ``dq_max``).
 
     Raises :class:`LimitsError` when no disturbance at all is admissible (see :func:`check_dt`).
     """
@@ -66,10 +70,8 @@ def max_wbar(limits: JointLimits, dt: float) -> np.ndarray:
         return cached.copy()
     check_dt(limits, dt)
     acc = limits.ddq_max
-    k2 = (acc * dt) ** 2
-    c = acc * limits.q_range - k2  # >= 0 after check_dt
-    b = k2 + acc * limits.q_range
-    alpha_1 = 2.0 * c / (b + np.sqrt(c * c + 4.0 * k2 * k2))
+    step = dt * dt * acc  # <= q_range after check_dt
+    alpha_1 = (limits.q_range - step) / (limits.q_range + step)
     alpha_3 = (limits.dq_max - dt * acc) / (dt * acc)
     alpha = np.minimum(np.minimum(alpha_1, 1.0 / 3.0), alpha_3)
     result = np.maximum(alpha, 0.0) * acc
@@ -114,7 +116,12 @@ def is_viable(q: Any, dq: Any, limits: JointLimits, wbar: Any = 0.0, *, tol: flo
             f"wbar must be below ddq_max = {limits.ddq_max[j]}. Got: {wbar[j]} at joint {j}"
         )
     brake = limits.ddq_max - wbar
-    q, dq = np.broadcast_arrays(q, dq)
+    if q.shape != dq.shape:
+        try:
+            full = np.broadcast_shapes(q.shape, dq.shape)
+        except ValueError as exc:
+            raise StateError(f"q and dq must broadcast together. Got: shapes {q.shape} and {dq.shape}") from exc
+        q, dq = np.broadcast_to(q, full).copy(), np.broadcast_to(dq, full).copy()
     shape = q.shape[:-1]
     out = np.empty(int(np.prod(shape, dtype=np.int64)), dtype=bool)
     viable_batch(np.ascontiguousarray(q).reshape(-1, limits.n), np.ascontiguousarray(dq).reshape(-1, limits.n),
