@@ -1,0 +1,71 @@
+"""Environments, disturbances and monitors for testing joint-limit safety layers.
+
+Importing this package registers two Gymnasium environments:
+
+* ``SafeJoints/SingleJoint-v0``: one hinge with the paper's single-joint limits, RK4, dt = 0.1 s
+  (:class:`SingleJointEnv`);
+* ``SafeJoints/ArmReach-v0``: a 7-DoF arm with Baxter's left-arm limits, Euler, dt = 0.05 s
+  (:class:`ArmReachEnv`).
+
+Both expose ``env.unwrapped.joint_limits`` (a ``safe_joints.JointLimits``). The wrappers work on
+any Gymnasium MuJoCo env: :class:`DisturbanceWrapper` adds bounded joint-acceleration
+disturbances (:mod:`envs.disturbances`) at every physics substep, :class:`SubstepViolationMonitor`
+counts limit violations at every physics substep, and :mod:`envs.stress_wrappers` holds unbounded
+model errors.
+"""
+
+import gymnasium
+
+from .arm_reach import ArmReachEnv
+from .disturbance_wrapper import DisturbanceWrapper
+from .disturbances import (
+    DISTURBANCES,
+    AdversarialDisturbance,
+    ConstantDisturbance,
+    Disturbance,
+    GaussianDisturbance,
+    ImpulseDisturbance,
+    PeriodicDisturbance,
+    UniformDisturbance,
+    WorstCaseDisturbance,
+    ZeroDisturbance,
+    make_disturbance,
+)
+from .monitor import SubstepViolationMonitor
+from .single_joint import SingleJointEnv
+from .stress_wrappers import (
+    STRESS_WRAPPERS,
+    ActionDelayWrapper,
+    ModelMismatchWrapper,
+    ObservationNoiseWrapper,
+    make_stress_wrapper,
+)
+
+ENV_IDS = ("SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0")
+
+gymnasium.register(id="SafeJoints/SingleJoint-v0", entry_point="envs.single_joint:SingleJointEnv", max_episode_steps=50)
+gymnasium.register(id="SafeJoints/ArmReach-v0", entry_point="envs.arm_reach:ArmReachEnv", max_episode_steps=100)
+
+__all__ = [
+    "DISTURBANCES",
+    "ENV_IDS",
+    "STRESS_WRAPPERS",
+    "ActionDelayWrapper",
+    "AdversarialDisturbance",
+    "ArmReachEnv",
+    "ConstantDisturbance",
+    "Disturbance",
+    "DisturbanceWrapper",
+    "GaussianDisturbance",
+    "ImpulseDisturbance",
+    "ModelMismatchWrapper",
+    "ObservationNoiseWrapper",
+    "PeriodicDisturbance",
+    "SingleJointEnv",
+    "SubstepViolationMonitor",
+    "UniformDisturbance",
+    "WorstCaseDisturbance",
+    "ZeroDisturbance",
+    "make_disturbance",
+    "make_stress_wrapper",
+]

@@ -1,0 +1,140 @@
+"""The base class of joint-acceleration disturbances, and its size convention.
+
+A disturbance adds ``w`` to the joint accelerations: ``ddq = a + w`` (rad/s², m/s² for slide
+joints), sampled once per physics substep and held constant within it. Every model satisfies
+``|w| <= bound`` element-wise, the assumption of the robust bounds.
+
+Size convention: give either ``wbar`` (absolute, rad/s², scalar or one value per joint) or
+``alpha`` (a fraction of the joints' acceleration limits: ``wbar = alpha * ddq_max``, element-wise,
+which needs the limits; :class:`~envs.DisturbanceWrapper` takes them from
+``env.unwrapped.joint_limits``). The paper's experiments use ``alpha = 0.33``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, ClassVar
+
+import numpy as np
+
+from safe_joints.errors import ParameterError
+
+__all__ = ["Disturbance", "per_joint", "position_ranges"]
+
+
+def per_joint(name: str, value: Any, n: int, *, low: float = 0.0, high: float = np.inf) -> np.ndarray:
+    """``value`` (scalar or ``(n,)``) as a float array ``(n,)`` checked to lie in ``[low, high]``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be a number or one number per joint. Got: {value!r}") from exc
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
+        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
+    arr = np.broadcast_to(arr, (n,)).copy()
+    if not np.all(np.isfinite(arr)) or np.any(arr < low) or np.any(arr > high):
+        raise ParameterError(f"{name} must be finite and within [{low}, {high}]. Got: {value!r}")
+    return arr
+
+
+def position_ranges(limits: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(q_lo, q_hi)``, each ``(n,)``, from a ``JointLimits``, an ``(n, 2)`` range array or None."""
+    if limits is None:
+        return np.full(n, -np.inf), np.full(n, np.inf)
+    if hasattr(limits, "q_min"):
+        return np.asarray(limits.q_min, dtype=np.float64), np.asarray(limits.q_max, dtype=np.float64)
+    ranges = np.asarray(limits, dtype=np.float64).reshape(n, 2)
+    return ranges[:, 0], ranges[:, 1]
+
+
+class Disturbance:
+    """Base class: a joint-acceleration disturbance ``w`` with ``|w| <= bound``.
+
+    Args:
+        wbar: disturbance bound, rad/s², scalar or ``(n,)``, ``>= 0``.
+        alpha: bound as a fraction of ``ddq_max`` (``wbar = alpha * ddq_max``), in ``[0, 1)``.
+            Give one of ``wbar`` / ``alpha``.
+
+    Lifecycle: :meth:`reset` at every episode start (fixes ``n`` and the bound, draws
+    per-episode parameters from ``rng``), then :meth:`sample` once per physics substep.
+    """
+
+    name: ClassVar[str] = ""
+    needs_bound: ClassVar[bool] = True
+
+    def __init__(self, wbar: Any = None, alpha: Any = None) -> None:
+        if self.needs_bound and (wbar is None) == (alpha is None):
+            raise ParameterError(
+                f"{self.name} disturbance must be given exactly one of wbar (rad/s²) or alpha (fraction of "
+                f"ddq_max). Got: wbar={wbar!r}, alpha={alpha!r}"
+            )
+        self.wbar = wbar
+        self.alpha = alpha
+        self._bound: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def config(self) -> dict[str, Any]:
+        """The spec that rebuilds this disturbance with :func:`make_disturbance`."""
+        params = inspect.signature(type(self).__init__).parameters
+        return {"type": self.name, **{k: getattr(self, k) for k in params if k != "self"}}
+
+    def configure(self, n_joints: int, ddq_max: Any = None) -> None:
+        """Fix the number of joints and resolve the bound (``alpha`` needs ``ddq_max``, ``(n,)``)."""
+        n = int(n_joints)
+        if self.alpha is not None:
+            if ddq_max is None:
+                raise ParameterError(
+                    f"alpha must come with known acceleration limits (env.unwrapped.joint_limits). Got: "
+                    f"alpha={self.alpha!r} for an env without joint_limits; give wbar in rad/s² instead"
+                )
+            alpha = per_joint("alpha", self.alpha, n, high=np.nextafter(1.0, 0.0))
+            self._bound = alpha * per_joint("ddq_max", ddq_max, n)
+        elif self.wbar is not None:
+            self._bound = per_joint("wbar", self.wbar, n)
+        else:
+            self._bound = np.zeros(n)
+        self._check(n)
+
+    def _check(self, n: int) -> None:
+        """Validate model-specific parameters once ``n`` and the bound are known."""
+
+    @property
+    def bound(self) -> np.ndarray:
+        """Per-joint bound on ``|w|``, rad/s², shape ``(n,)`` (known after :meth:`configure`)."""
+        if self._bound is None:
+            raise ParameterError(f"{self.name} disturbance must be reset (or configured) before use. Got: no n_joints")
+        return self._bound
+
+    @property
+    def n(self) -> int:
+        return self.bound.shape[0]
+
+    # ------------------------------------------------------------------ sampling
+    def reset(self, rng: np.random.Generator, n_joints: int, ddq_max: Any = None) -> None:
+        """Start an episode: configure for ``n_joints`` and draw per-episode parameters."""
+        self.configure(n_joints, ddq_max)
+        self._reset_episode(rng)
+
+    def _reset_episode(self, rng: np.random.Generator) -> None:
+        """Draw per-episode parameters (override when the model has any)."""
+
+    def sample(self, rng: np.random.Generator, q: np.ndarray, dq: np.ndarray, limits: Any, t: float) -> np.ndarray:
+        """Disturbance for one substep, rad/s², shape ``(n,)``, ``|w| <= bound``.
+
+        Args:
+            rng: random generator (the env's ``np_random``).
+            q, dq: joint positions and velocities at the substep's start, ``(n,)``.
+            limits: position limits: a ``JointLimits``, an ``(n, 2)`` range array (``±inf`` for
+                unlimited joints) or None.
+            t: simulation time at the substep's start, s.
+        """
+        bound = self.bound
+        w = self._sample(rng, np.asarray(q, dtype=np.float64), np.asarray(dq, dtype=np.float64), limits, float(t))
+        return np.clip(np.asarray(w, dtype=np.float64), -bound, bound)
+
+    def _sample(self, rng: np.random.Generator, q: np.ndarray, dq: np.ndarray, limits: Any, t: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.config.items() if k != "type" and v is not None)
+        return f"{type(self).__name__}({args})"

@@ -1,0 +1,151 @@
+"""Apply a joint-acceleration disturbance to any Gymnasium MuJoCo environment, every substep.
+
+At the start of each physics substep the wrapper samples ``w`` (shape ``(n,)``, rad/s²) from its
+:class:`~envs.disturbances.Disturbance` with the env's ``np_random``, and adds to
+``data.qfrc_applied`` the generalised force that changes the selected joints' accelerations by
+exactly ``w`` and every other dof's by zero:
+
+    ``f = (M(q) + diag(h * damping_implicit)) @ w_full``   (``w_full``: ``w`` on the selected dofs, 0 elsewhere)
+
+(``M`` is the joint-space inertia, the damping term is the one MuJoCo's Euler integrator treats
+implicitly, zero under RK4). Under RK4 ``f`` is recomputed at each of the four stage states, so
+the disturbance is an acceleration, not a force, throughout the substep. Whatever the env itself
+put in ``qfrc_applied`` is kept: the force is added to the value found at the step's start, which
+is restored after the step; within the step each hook replaces only its own contribution, so
+several disturbance wrappers add up. Contacts and joint-limit constraints act on top, unbounded.
+
+The wrapper attaches a hook to :class:`safe_joints.substeps.SubstepLoop`, so it composes with
+``safe_joints.SafeJointsWrapper`` (which attaches its own hook to the same loop) in either order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from safe_joints.substeps import SubstepHook, SubstepLoop
+
+from .disturbances import Disturbance, make_disturbance
+from .joint_selection import JointSelection, limits_of_selection
+
+__all__ = ["DisturbanceWrapper"]
+
+
+class _DisturbanceHook(SubstepHook):
+    """Samples ``w`` at each substep's start and turns it into ``qfrc_applied`` at each stage."""
+
+    def __init__(self, owner: DisturbanceWrapper) -> None:
+        self.owner = owner
+        self.active = False
+        self.base: np.ndarray | None = None
+        self.w_full = np.zeros(owner.loop.model.nv)
+        self.force = np.zeros(owner.loop.model.nv)
+        self.added = np.zeros(owner.loop.model.nv)
+        self.samples: list[np.ndarray] = []
+
+    def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        if not self.active:
+            return
+        owner = self.owner
+        if self.base is None:
+            self.base = data.qfrc_applied.copy()
+        sel = owner.selection
+        w = owner.disturbance.sample(
+            owner.unwrapped.np_random, data.qpos[sel.qpos_ids], data.qvel[sel.dof_ids], sel.ranges, data.time
+        )
+        self.w_full[sel.dof_ids] = w
+        self.samples.append(w)
+
+    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        if not self.active or self.base is None:
+            return
+        self.owner.loop.accel_to_force(self.w_full, out=self.force)
+        data.qfrc_applied += self.force - self.added  # replace this hook's previous contribution
+        self.added[:] = self.force
+
+    def start_step(self) -> None:
+        self.active, self.base = True, None
+        self.added[:] = 0.0
+        self.samples = []
+
+    def finish_step(self, data: mujoco.MjData) -> None:
+        if self.base is not None:
+            data.qfrc_applied[:] = self.base
+        self.active, self.base = False, None
+        self.added[:] = 0.0
+
+
+class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Adds a bounded joint-acceleration disturbance to a MuJoCo env at every physics substep.
+
+    Args:
+        env: a Gymnasium ``MujocoEnv`` (any wrappers around it), integrator Euler, implicitfast
+            or RK4.
+        disturbance: a :class:`~envs.disturbances.Disturbance`, a type name or a spec dict for
+            :func:`~envs.make_disturbance` (e.g. ``{"type": "uniform", "alpha": 0.33}``).
+        joints: names of the disturbed hinge/slide joints; default: the actuated ones, in
+            actuator order. ``alpha`` specs need ``env.unwrapped.joint_limits`` to cover them.
+
+    ``info`` gains ``"disturbance"``: the ``w`` of each substep of the step, rad/s², shape
+    ``(frame_skip, n)``, and ``"disturbance_bound"``: the bound, ``(n,)``. Samples are drawn from
+    ``env.unwrapped.np_random``, so ``reset(seed=s)`` reproduces them.
+
+    Raises:
+        ParameterError: bad disturbance spec or joint names; ``alpha`` without known limits.
+        UnsupportedEnvError: not a MuJoCo env, or an unsupported integrator.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        disturbance: Disturbance | str | Mapping[str, Any],
+        *,
+        joints: Sequence[str] | None = None,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, disturbance=disturbance, joints=joints)
+        gym.Wrapper.__init__(self, env)
+        self.loop = SubstepLoop.attach(env)
+        self.selection = JointSelection.from_model(self.loop.model, joints)
+        self.disturbance = make_disturbance(disturbance)
+        limits = limits_of_selection(env, self.selection)
+        self._ddq_max = None if limits is None else np.asarray(limits.ddq_max)
+        self.disturbance.configure(self.selection.n, self._ddq_max)
+        self._hook = _DisturbanceHook(self)
+        self.loop.add(self._hook)
+
+    @property
+    def bound(self) -> np.ndarray:
+        """Per-joint disturbance bound, rad/s², ``(n,)``."""
+        return self.disturbance.bound
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.selection.names
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.disturbance.reset(self.unwrapped.np_random, self.selection.n, self._ddq_max)
+        info = dict(info)
+        info["disturbance_bound"] = self.bound.copy()
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        hook = self._hook
+        hook.start_step()
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        finally:
+            hook.finish_step(self.loop.data)
+        info = dict(info)
+        n = self.selection.n
+        info["disturbance"] = np.array(hook.samples, dtype=np.float64).reshape(len(hook.samples), n)
+        info["disturbance_bound"] = self.bound.copy()
+        return obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        self.loop.remove(self._hook)
+        super().close()

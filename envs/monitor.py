@@ -1,0 +1,174 @@
+"""Count joint-limit violations at every physics substep, independently of the safety wrapper.
+
+:class:`SubstepViolationMonitor` checks the state after each substep's integration against the
+*nominal* limits: the model's ``jnt_range`` (MuJoCo enforces ranges softly, so states beyond them
+happen) and velocity limits ``|dq| <= dq_max``. It reads nothing from ``safe_joints``' wrapper or
+bounds code, so it can be used to check them; it only borrows the substep loop to be called.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from safe_joints.errors import ParameterError
+from safe_joints.substeps import SubstepHook, SubstepLoop
+
+from .joint_selection import JointSelection, limits_of_selection
+
+__all__ = ["SubstepViolationMonitor"]
+
+
+class _ViolationCounter(SubstepHook):
+    """Accumulates violations of one step from the end state of every substep."""
+
+    def __init__(self, selection: JointSelection, dq_max: np.ndarray, tolerance: float) -> None:
+        self.qpos_ids, self.dof_ids = selection.qpos_ids, selection.dof_ids
+        self.lo, self.hi = selection.ranges[:, 0], selection.ranges[:, 1]
+        self.dq_max = dq_max
+        self.tolerance = tolerance
+        self.clear()
+
+    def clear(self) -> None:
+        self.per_joint = np.zeros(len(self.dof_ids), dtype=np.int64)
+        self.substeps = 0
+        self.violating_substeps = 0
+        self.max_position_overshoot = 0.0
+        self.max_velocity_overshoot = 0.0
+
+    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        q = data.qpos[self.qpos_ids]
+        dq = data.qvel[self.dof_ids]
+        position_overshoot = np.maximum(np.maximum(q - self.hi, self.lo - q), 0.0)  # 0 for ±inf ranges
+        velocity_overshoot = np.maximum(np.abs(dq) - self.dq_max, 0.0)
+        violating = (position_overshoot > self.tolerance) | (velocity_overshoot > self.tolerance)
+        self.substeps += 1
+        if violating.any():
+            self.per_joint += violating
+            self.violating_substeps += 1
+        self.max_position_overshoot = max(self.max_position_overshoot, float(position_overshoot.max()))
+        self.max_velocity_overshoot = max(self.max_velocity_overshoot, float(velocity_overshoot.max()))
+
+
+class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Counts, at every physics substep, joints outside their nominal position or velocity limits.
+
+    Args:
+        env: a Gymnasium ``MujocoEnv`` (any wrappers around it).
+        joints: names of the monitored hinge/slide joints; default: the actuated ones in actuator
+            order. Joints without a range (``jnt_limited`` false) are checked for velocity only.
+        dq_max: velocity limits, scalar or ``(n,)``; default ``env.unwrapped.joint_limits.dq_max``
+            when the env has it, else velocities are not checked.
+        tolerance: a joint violates a limit when it is beyond it by more than this (rad, rad/s).
+
+    ``info["monitor"]`` of each step holds ``violations`` (joint × substep count), ``violating_substeps``,
+    ``max_position_overshoot`` (rad), ``max_velocity_overshoot`` (rad/s), ``per_joint`` (int ``(n,)``,
+    substeps each joint was violating) and ``substeps``. Running totals across steps and resets
+    are attributes (``total_violations``, ``total_violating_substeps``, ``total_substeps``,
+    ``total_steps``, ``steps_with_violation``, ``per_joint_total``, ``max_position_overshoot``,
+    ``max_velocity_overshoot``); :meth:`summary` returns them as a dict, :meth:`reset_totals` zeroes them.
+    Substeps simulated inside an inner wrapper's ``reset`` are counted too (``info["monitor"]`` of
+    ``reset``, and in ``steps_with_violation``).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        *,
+        joints: Sequence[str] | None = None,
+        dq_max: Any = None,
+        tolerance: float = 1e-9,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, joints=joints, dq_max=dq_max, tolerance=tolerance)
+        gym.Wrapper.__init__(self, env)
+        if not (isinstance(tolerance, (int, float)) and tolerance >= 0 and np.isfinite(tolerance)):
+            raise ParameterError(f"tolerance must be a finite number >= 0. Got: {tolerance!r}")
+        self.loop = SubstepLoop.attach(env)
+        self.selection = JointSelection.from_model(self.loop.model, joints)
+        self.dq_max = self._velocity_limits(env, dq_max)
+        self._counter = _ViolationCounter(self.selection, self.dq_max, float(tolerance))
+        self.loop.add(self._counter)
+        self.reset_totals()
+
+    def _velocity_limits(self, env: gym.Env, dq_max: Any) -> np.ndarray:
+        n = self.selection.n
+        if dq_max is None:
+            limits = limits_of_selection(env, self.selection)
+            return np.full(n, np.inf) if limits is None else np.array(limits.dq_max, dtype=np.float64)
+        arr = np.asarray(dq_max, dtype=np.float64)
+        if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n) or np.any(~(arr > 0)):
+            raise ParameterError(f"dq_max must be positive, a scalar or shape ({n},). Got: {dq_max!r}")
+        return np.broadcast_to(arr, (n,)).copy()
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.selection.names
+
+    def reset_totals(self) -> None:
+        """Zero the running totals."""
+        self.total_violations = 0
+        self.total_violating_substeps = 0
+        self.total_substeps = 0
+        self.total_steps = 0
+        self.steps_with_violation = 0
+        self.per_joint_total = np.zeros(self.selection.n, dtype=np.int64)
+        self.max_position_overshoot = 0.0
+        self.max_velocity_overshoot = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        """Running totals since construction or the last :meth:`reset_totals`."""
+        return {
+            "violations": self.total_violations,
+            "violating_substeps": self.total_violating_substeps,
+            "substeps": self.total_substeps,
+            "steps": self.total_steps,
+            "steps_with_violation": self.steps_with_violation,
+            "per_joint": self.per_joint_total.copy(),
+            "max_position_overshoot": self.max_position_overshoot,
+            "max_velocity_overshoot": self.max_velocity_overshoot,
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._counter.clear()
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self._counter.substeps:  # an inner wrapper simulated during its reset: count those too
+            info = dict(info)
+            info["monitor"] = self._collect(count_step=False)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._counter.clear()
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info)
+        info["monitor"] = self._collect(count_step=True)
+        return obs, reward, terminated, truncated, info
+
+    def _collect(self, count_step: bool) -> dict[str, Any]:
+        """This step's counts as an info dict, folded into the running totals; clears the counter."""
+        counter = self._counter
+        step_info = {
+            "violations": int(counter.per_joint.sum()),
+            "violating_substeps": counter.violating_substeps,
+            "max_position_overshoot": counter.max_position_overshoot,
+            "max_velocity_overshoot": counter.max_velocity_overshoot,
+            "per_joint": counter.per_joint.copy(),
+            "substeps": counter.substeps,
+        }
+        self.total_violations += step_info["violations"]
+        self.total_violating_substeps += counter.violating_substeps
+        self.total_substeps += counter.substeps
+        self.total_steps += int(count_step)
+        self.steps_with_violation += int(counter.violating_substeps > 0)
+        self.per_joint_total += counter.per_joint
+        self.max_position_overshoot = max(self.max_position_overshoot, counter.max_position_overshoot)
+        self.max_velocity_overshoot = max(self.max_velocity_overshoot, counter.max_velocity_overshoot)
+        counter.clear()
+        return step_info
+
+    def close(self) -> None:
+        self.loop.remove(self._counter)
+        super().close()
