@@ -1,0 +1,139 @@
+"""Safety sweep: every env × bounded disturbance × policy × method, violations counted per substep.
+
+For each registered env (and optionally Pusher-v5), each bounded disturbance model with bound
+``wbar = alpha * ddq_max`` and each policy (uniform random, or adversarial: full acceleration
+toward a limit chosen at random, re-chosen every few steps), ``steps`` env steps run through
+``SafeJointsWrapper(method=..., wbar=wbar)``; an independent :class:`envs.SubstepViolationMonitor`
+counts the physics substeps with a joint outside its nominal position or velocity limits.
+
+Usage::
+
+    python -m train.safety_sweep --steps 1000000 --jobs 2      # the full experiment (hours)
+    python -m train.safety_sweep --steps 20000 --jobs 2        # a shorter one
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import envs
+from safe_joints import SafeJointsWrapper
+
+BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
+POLICIES = ("random", "adversarial")
+METHODS = ("robust", "viability")
+ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0}}  # wrapper kwargs for envs without joint_limits
+
+
+def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
+    wbar = alpha * limits.ddq_max
+    if name == "constant":
+        return envs.make_disturbance("constant", value=wbar)
+    if name == "gaussian":
+        return envs.make_disturbance("gaussian", wbar=wbar, sigma=0.5 * wbar)
+    return envs.make_disturbance(name, wbar=wbar)
+
+
+def make_env(env_id: str, disturbance: str, method: str, alpha: float):
+    """``gym.make`` → DisturbanceWrapper → SafeJointsWrapper → SubstepViolationMonitor."""
+    probe = SafeJointsWrapper(gym.make(env_id), **ENV_KWARGS.get(env_id, {}))
+    limits = probe.joint_limits
+    probe.close()
+    env = gym.make(env_id)
+    env = envs.DisturbanceWrapper(env, _disturbance(disturbance, alpha, limits))
+    env = SafeJointsWrapper(env, method=method, wbar=alpha * limits.ddq_max, **ENV_KWARGS.get(env_id, {}))
+    return envs.SubstepViolationMonitor(env, dq_max=limits.dq_max)
+
+
+def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int, alpha: float, seed: int) -> dict:
+    """Run one cell of the sweep; returns its counts (independent monitor) and timing."""
+    env = make_env(env_id, disturbance, method, alpha)
+    rng = np.random.default_rng(seed)
+    n = env.action_space.shape[0]
+    env.reset(seed=seed)
+    target = rng.choice([-1.0, 1.0], n)
+    start = time.perf_counter()
+    saturated = 0
+    for k in range(steps):
+        if policy == "random":
+            action = rng.uniform(-1.0, 1.0, n)
+        else:
+            if k % 25 == 0:
+                target = rng.choice([-1.0, 1.0], n)
+            action = target
+        _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        saturated += bool(info["saturated"])
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    summary = env.summary()
+    env.close()
+    return {
+        "env": env_id, "disturbance": disturbance, "policy": policy, "method": method, "steps": steps,
+        "violating_substeps": int(summary["violating_substeps"]),
+        "violations": int(summary["violations"]),
+        "max_position_overshoot": float(summary["max_position_overshoot"]),
+        "max_velocity_overshoot": float(summary["max_velocity_overshoot"]),
+        "saturated_steps": saturated, "steps_per_s": steps / elapsed,
+    }
+
+
+def _run(args: tuple) -> dict:
+    return run_cell(*args)
+
+
+def format_table(rows: list[dict]) -> str:
+    header = ["env", "disturbance", "policy", "method", "steps", "violating substeps", "max pos. over [rad]",
+              "max vel. over [rad/s]", "saturated steps"]
+    keys = ["env", "disturbance", "policy", "method", "steps", "violating_substeps", "max_position_overshoot",
+            "max_velocity_overshoot", "saturated_steps"]
+    cells = [[f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys] for r in rows]
+    widths = [max(len(x) for x in col) for col in zip(header, *cells)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    lines.append("-" * len(lines[0]))
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", default="SafeJoints/SingleJoint-v0,SafeJoints/ArmReach-v0",
+                        help="comma-separated env ids (Pusher-v5 works too)")
+    parser.add_argument("--disturbances", default=",".join(BOUNDED))
+    parser.add_argument("--policies", default=",".join(POLICIES))
+    parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per cell (default 1e6)")
+    parser.add_argument("--alpha", type=float, default=0.33, help="wbar as a fraction of ddq_max (default 0.33)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
+    parser.add_argument("--out", type=Path, default=Path("runs/safety_sweep.json"))
+    args = parser.parse_args(argv)
+    grid = list(itertools.product(args.envs.split(","), args.disturbances.split(","), args.policies.split(","),
+                                  args.methods.split(",")))
+    print(f"{len(grid)} cells × {args.steps} steps, alpha = {args.alpha}, {args.jobs} processes", flush=True)
+    jobs = [(e, d, p, m, args.steps, args.alpha, args.seed) for e, d, p, m in grid]
+    rows, start = [], time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for row in pool.map(_run, jobs):
+            rows.append(row)
+            print(f"[{len(rows)}/{len(jobs)} {time.perf_counter() - start:.0f} s] {row['env']} {row['disturbance']} "
+                  f"{row['policy']} {row['method']}: {row['violating_substeps']} violating substeps", flush=True)
+    print()
+    print(format_table(rows))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(rows, indent=2))
+    print(f"\nwritten {args.out}")
+    robust_bad = [r for r in rows if r["method"] == "robust" and r["violating_substeps"]]
+    return 1 if robust_bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
