@@ -31,10 +31,9 @@ def as_state(name: str, x: Any, n: int) -> np.ndarray:
 
 
 def as_dt(dt: Any) -> float:
-    try:
-        value = float(dt)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}") from exc
+    if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}")
+    value = float(dt)
     if not (value > 0 and np.isfinite(value)):
         raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}")
     return value
@@ -54,3 +53,12 @@ def as_wbar(wbar: Any, n: int) -> np.ndarray:
         j = int(bad[0])
         raise ParameterError(f"wbar must be finite and non-negative. Got: {arr[j]} at joint {j}")
     return arr
+
+
+def as_tolerance(name: str, tol: Any) -> float:
+    if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"{name} must be a finite number >= 0. Got: {tol!r}")
+    value = float(tol)
+    if not (value >= 0 and np.isfinite(value)):
+        raise ParameterError(f"{name} must be a finite number >= 0. Got: {tol!r}")
+    return value

@@ -121,7 +121,10 @@ class JointLimits:
 
         Raises :class:`~safe_joints.LimitsError` when the margin leaves no range.
         """
-        margin = np.broadcast_to(np.asarray(margin, dtype=np.float64), (self.n,))
+        try:
+            margin = np.broadcast_to(np.asarray(margin, dtype=np.float64), (self.n,))
+        except (TypeError, ValueError) as exc:
+            raise LimitsError(f"margin must be a number or an array of shape ({self.n},). Got: {margin!r}") from exc
         if np.any(margin < 0) or not np.all(np.isfinite(margin)):
             raise LimitsError(f"margin must be finite and non-negative. Got: {margin}")
         lo, hi = self.q_min + margin, self.q_max - margin

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import as_dt, as_limits, as_state, as_wbar
+from ._checks import as_dt, as_limits, as_state, as_tolerance, as_wbar
 from ._kernel import viable_batch
 from .errors import DisturbanceTooLargeError, LimitsError, StateError
 from .limits import JointLimits
@@ -87,8 +87,8 @@ def check_wbar(limits: JointLimits, dt: float, wbar: np.ndarray) -> None:
     if bad.size:
         j = int(bad[0])
         raise DisturbanceTooLargeError(
-            f"wbar must be at most max_wbar(limits, dt) = {bound[j]:.6g} at joint {j} (dt = {dt}). "
-            f"Got: {wbar[j]:.6g}"
+            f"wbar must be at most max_wbar(limits, dt) = {bound[j]:.10g} at joint {j} (dt = {dt}). "
+            f"Got: {wbar[j]:.10g}"
         )
 
 
@@ -109,6 +109,7 @@ def is_viable(q: Any, dq: Any, limits: JointLimits, wbar: Any = 0.0, *, tol: flo
     q = as_state("q", q, limits.n)
     dq = as_state("dq", dq, limits.n)
     wbar = as_wbar(wbar, limits.n)
+    tol = as_tolerance("tol", tol)
     bad = np.flatnonzero(wbar >= limits.ddq_max)
     if bad.size:
         j = int(bad[0])

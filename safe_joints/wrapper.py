@@ -105,8 +105,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if bad.size:
                 j = int(bad[0])
                 raise DisturbanceTooLargeError(
-                    f"wbar must be at most {cap[j]:.6g} for joint {sel.names[j]!r} (max_wbar of the limits "
-                    f"narrowed by h*dq_max/2, dt = {self.dt}). Got: {self.wbar[j]:.6g}")
+                    f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
+                    f"narrowed by h*dq_max/2, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
         self._packed = _packed_limits(self.bound_limits, self.dt, method)
         self._method_code = _METHOD_CODES[method]
         self._scale = projection == "scale"

@@ -1,0 +1,188 @@
+"""Speed of ``safe_joints.acc_bounds`` on the 7-joint Baxter arm (single thread).
+
+Figures, each printed with its target:
+
+(a) throughput: one call on a batch of 1e6 random 7-joint states, best of 5 runs, in million
+    joint-bounds per second (target >= 20 M/s);
+(b) latency: one call on a single 7-joint state, median over many calls, in µs (target <= 10 µs);
+(c) the same kernel run as plain scalar Python: a subprocess with ``NUMBA_DISABLE_JIT=1`` executes
+    the identical source without compiling it; reported in µs per joint and µs per 7-joint call,
+    with the speed-ups of the compiled kernel over it.
+
+Usage::
+
+    python benchmarks/bench_bounds.py            # full run (a few seconds)
+    python benchmarks/bench_bounds.py --quick    # smoke run: smaller batches, fewer repeats
+    python benchmarks/bench_bounds.py --check    # exit 1 if a target is missed
+
+The exit code is 0 otherwise: the script is a report.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Single thread, set before numba (or numpy's BLAS) is imported.
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from safe_joints import JointLimits, acc_bounds, max_wbar  # noqa: E402
+
+BAXTER = dict(
+    q_min=[-1.7016, -2.147, -3.0541, -0.05, -3.059, -1.5707, -3.059],
+    q_max=[1.7016, 1.047, 3.0541, 2.618, 3.059, 2.094, 3.059],
+    dq_max=[2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 4.0],
+    ddq_max=[12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0],
+)
+DT = 0.05
+THROUGHPUT_TARGET = 20.0  # million joint-bounds per second
+LATENCY_TARGET = 10.0  # µs per 7-joint call
+
+
+def _setup():
+    limits = JointLimits(**BAXTER)
+    wbar = 0.33 * limits.ddq_max
+    assert np.all(wbar <= max_wbar(limits, DT))
+    return limits, wbar
+
+
+def _states(limits: JointLimits, m: int, seed: int = 0):
+    """``m`` random states, ``(m, 7)``: uniform in the position range and ``|dq| <= dq_max`` (some are
+    outside the viability kernel, so the recovery branch is exercised as well)."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(limits.q_min, limits.q_max, (m, limits.n))
+    dq = rng.uniform(-limits.dq_max, limits.dq_max, (m, limits.n))
+    return q, dq
+
+
+def _median_call_us(fn, calls: int) -> float:
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter_ns()
+        fn()
+        times.append(time.perf_counter_ns() - t0)
+    return statistics.median(times) / 1e3
+
+
+def scalar_worker(batch: int, calls: int) -> dict:
+    """Run in the ``NUMBA_DISABLE_JIT=1`` subprocess: the kernel as plain Python."""
+    from safe_joints import _kernel
+
+    limits, wbar = _setup()
+    q, dq = _states(limits, batch, seed=1)
+    acc_bounds(q[:2], dq[:2], limits, DT, wbar)  # imports, caches
+    t0 = time.perf_counter()
+    acc_bounds(q, dq, limits, DT, wbar)
+    per_joint = (time.perf_counter() - t0) / (batch * limits.n) * 1e6
+    one_q, one_dq = q[0].copy(), dq[0].copy()
+    per_call = _median_call_us(lambda: acc_bounds(one_q, one_dq, limits, DT, wbar), calls)
+    check_q, check_dq = _states(limits, 200, seed=2)
+    b = acc_bounds(check_q, check_dq, limits, DT, wbar)
+    jit_disabled = not hasattr(_kernel.bounds_batch, "signatures")
+    return dict(per_joint_us=per_joint, per_call_us=per_call, lower=b.lower.tolist(), upper=b.upper.tolist(),
+                jit_disabled=jit_disabled)
+
+
+def run_scalar_subprocess(batch: int, calls: int) -> dict:
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p))
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--scalar-worker", str(batch), str(calls)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"plain-Python worker failed:\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small batches and few repeats (smoke test)")
+    parser.add_argument("--check", action="store_true", help="exit with status 1 if a target is missed")
+    parser.add_argument("--scalar-worker", nargs=2, type=int, metavar=("BATCH", "CALLS"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.scalar_worker:
+        print(json.dumps(scalar_worker(*args.scalar_worker)))
+        return 0
+
+    import numba
+
+    from safe_joints import _kernel
+
+    batch = 100_000 if args.quick else 1_000_000
+    repeats = 3 if args.quick else 5
+    calls = 3_000 if args.quick else 30_000
+    scalar_batch = 200 if args.quick else 2_000
+    scalar_calls = 30 if args.quick else 300
+
+    limits, wbar = _setup()
+    parallel = bool(_kernel.bounds_batch.targetoptions.get("parallel", False))
+    print("safe_joints.acc_bounds benchmark: Baxter arm (7 joints), dt = 0.05 s, wbar = 0.33 ddq_max, robust method")
+    print(f"numba {numba.__version__}, NUMBA_NUM_THREADS = {numba.config.NUMBA_NUM_THREADS}, "
+          f"kernel parallel = {parallel}, numpy {np.__version__}, python {sys.version.split()[0]}"
+          + (", QUICK run" if args.quick else ""))
+
+    # (a) throughput
+    q, dq = _states(limits, batch)
+    acc_bounds(q[:10], dq[:10], limits, DT, wbar)  # compile / load the cache
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        acc_bounds(q, dq, limits, DT, wbar)
+        best = min(best, time.perf_counter() - t0)
+    throughput = batch * limits.n / best / 1e6
+    compiled_per_joint_us = best / (batch * limits.n) * 1e6
+
+    # (b) latency
+    one_q, one_dq = q[0].copy(), dq[0].copy()
+    for _ in range(200):
+        acc_bounds(one_q, one_dq, limits, DT, wbar)
+    latency = _median_call_us(lambda: acc_bounds(one_q, one_dq, limits, DT, wbar), calls)
+
+    # (c) plain Python
+    scalar = run_scalar_subprocess(scalar_batch, scalar_calls)
+    check_q, check_dq = _states(limits, 200, seed=2)
+    b = acc_bounds(check_q, check_dq, limits, DT, wbar)
+    diff = max(float(np.max(np.abs(b.lower - np.array(scalar["lower"])))),
+               float(np.max(np.abs(b.upper - np.array(scalar["upper"])))))
+
+    rows = [
+        (f"(a) throughput, {batch:,} states x 7 joints, best of {repeats}", f"{throughput:8.1f} M joint-bounds/s",
+         f">= {THROUGHPUT_TARGET:g} M/s", "PASS" if throughput >= THROUGHPUT_TARGET else "FAIL"),
+        (f"(b) latency, one 7-joint state, median of {calls}", f"{latency:8.2f} µs/call",
+         f"<= {LATENCY_TARGET:g} µs", "PASS" if latency <= LATENCY_TARGET else "FAIL"),
+        ("(c) plain Python (NUMBA_DISABLE_JIT=1), per joint", f"{scalar['per_joint_us']:8.2f} µs/joint", "reference",
+         ""),
+        (f"    plain Python, one 7-joint state, median of {scalar_calls}", f"{scalar['per_call_us']:8.2f} µs/call",
+         "reference", ""),
+    ]
+    w0, w1, w2 = (max(len(r[i]) for r in rows) for i in range(3))
+    print()
+    print(f"{'figure':<{w0}}  {'measured':>{w1}}  {'target':<{w2}}  result")
+    print("-" * (w0 + w1 + w2 + 12))
+    for r in rows:
+        print(f"{r[0]:<{w0}}  {r[1]:>{w1}}  {r[2]:<{w2}}  {r[3]}")
+    print()
+    print(f"speed-up of the compiled kernel over plain Python: {scalar['per_joint_us'] / compiled_per_joint_us:,.0f}x "
+          f"per joint (batched), {scalar['per_call_us'] / latency:,.1f}x per 7-joint call")
+    print(f"plain-Python results equal the compiled ones: max |difference| = {diff:.3g} rad/s² "
+          f"(JIT disabled in the worker: {scalar['jit_disabled']})")
+    failed = [r[0] for r in rows if r[3] == "FAIL"]
+    print(f"summary: {'all targets met' if not failed else 'FAIL: ' + '; '.join(failed)}")
+    return 1 if (args.check and failed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
