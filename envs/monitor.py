@@ -24,34 +24,41 @@ __all__ = ["SubstepViolationMonitor"]
 
 
 class _ViolationCounter(SubstepHook):
-    """Accumulates violations of one step from the end state of every substep."""
+    """Records the end state of every substep; :meth:`evaluate` counts the violations among them."""
 
     def __init__(self, selection: JointSelection, dq_max: np.ndarray, tolerance: float) -> None:
         self.qpos_ids, self.dof_ids = selection.qpos_ids, selection.dof_ids
         self.lo, self.hi = selection.ranges[:, 0], selection.ranges[:, 1]
         self.dq_max = dq_max
         self.tolerance = tolerance
+        n = len(self.dof_ids)
+        self._q = np.zeros((16, n))
+        self._dq = np.zeros((16, n))
         self.clear()
 
     def clear(self) -> None:
-        self.per_joint = np.zeros(len(self.dof_ids), dtype=np.int64)
         self.substeps = 0
-        self.violating_substeps = 0
-        self.max_position_overshoot = 0.0
-        self.max_velocity_overshoot = 0.0
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
-        q = data.qpos[self.qpos_ids]
-        dq = data.qvel[self.dof_ids]
+        k = self.substeps
+        if k == self._q.shape[0]:  # more substeps than expected (an inner reset simulated): grow
+            self._q = np.concatenate([self._q, np.zeros_like(self._q)])
+            self._dq = np.concatenate([self._dq, np.zeros_like(self._dq)])
+        self._q[k] = data.qpos[self.qpos_ids]
+        self._dq[k] = data.qvel[self.dof_ids]
+        self.substeps = k + 1
+
+    def evaluate(self) -> tuple[np.ndarray, int, float, float]:
+        """``(per_joint, violating_substeps, max_position_overshoot, max_velocity_overshoot)`` of
+        the substeps recorded since :meth:`clear`."""
+        q, dq = self._q[: self.substeps], self._dq[: self.substeps]
+        if not self.substeps:
+            return np.zeros(len(self.dof_ids), dtype=np.int64), 0, 0.0, 0.0
         position_overshoot = np.maximum(np.maximum(q - self.hi, self.lo - q), 0.0)  # 0 for ±inf ranges
         velocity_overshoot = np.maximum(np.abs(dq) - self.dq_max, 0.0)
         violating = (position_overshoot > self.tolerance) | (velocity_overshoot > self.tolerance)
-        self.substeps += 1
-        if violating.any():
-            self.per_joint += violating
-            self.violating_substeps += 1
-        self.max_position_overshoot = max(self.max_position_overshoot, float(position_overshoot.max()))
-        self.max_velocity_overshoot = max(self.max_velocity_overshoot, float(velocity_overshoot.max()))
+        return (violating.sum(axis=0).astype(np.int64), int(violating.any(axis=1).sum()),
+                float(position_overshoot.max()), float(velocity_overshoot.max()))
 
 
 class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -150,22 +157,23 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _collect(self, count_step: bool) -> dict[str, Any]:
         """This step's counts as an info dict, folded into the running totals; clears the counter."""
         counter = self._counter
+        per_joint, violating_substeps, max_position, max_velocity = counter.evaluate()
         step_info = {
-            "violations": int(counter.per_joint.sum()),
-            "violating_substeps": counter.violating_substeps,
-            "max_position_overshoot": counter.max_position_overshoot,
-            "max_velocity_overshoot": counter.max_velocity_overshoot,
-            "per_joint": counter.per_joint.copy(),
+            "violations": int(per_joint.sum()),
+            "violating_substeps": violating_substeps,
+            "max_position_overshoot": max_position,
+            "max_velocity_overshoot": max_velocity,
+            "per_joint": per_joint,
             "substeps": counter.substeps,
         }
         self.total_violations += step_info["violations"]
-        self.total_violating_substeps += counter.violating_substeps
+        self.total_violating_substeps += violating_substeps
         self.total_substeps += counter.substeps
         self.total_steps += int(count_step)
-        self.steps_with_violation += int(counter.violating_substeps > 0)
-        self.per_joint_total += counter.per_joint
-        self.max_position_overshoot = max(self.max_position_overshoot, counter.max_position_overshoot)
-        self.max_velocity_overshoot = max(self.max_velocity_overshoot, counter.max_velocity_overshoot)
+        self.steps_with_violation += int(violating_substeps > 0)
+        self.per_joint_total += per_joint
+        self.max_position_overshoot = max(self.max_position_overshoot, max_position)
+        self.max_velocity_overshoot = max(self.max_velocity_overshoot, max_velocity)
         counter.clear()
         return step_info
 

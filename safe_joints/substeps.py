@@ -97,6 +97,8 @@ class SubstepLoop:
         self._original = unwrapped._step_mujoco_simulation
         self._substep = 0
         self._stage = 0
+        self._damping_key: tuple | None = None
+        self._damping = np.zeros(self.model.nv)
         unwrapped._step_mujoco_simulation = self._simulate
 
     @classmethod
@@ -125,12 +127,16 @@ class SubstepLoop:
     @property
     def implicit_damping(self) -> np.ndarray:
         m = self.model
-        disabled = int(m.opt.disableflags)
-        if not self.semi_implicit or disabled & int(mujoco.mjtDisableBit.mjDSBL_DAMPER):
-            return np.zeros(m.nv)
-        if self.integrator == "Euler" and disabled & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP):
-            return np.zeros(m.nv)
-        return self.timestep * np.asarray(m.dof_damping, dtype=np.float64)
+        key = (float(m.opt.timestep), int(m.opt.disableflags), m.dof_damping.tobytes())
+        if self._damping_key != key:
+            self._damping_key = key
+            disabled = key[1]
+            if not self.semi_implicit or disabled & int(mujoco.mjtDisableBit.mjDSBL_DAMPER) or (
+                    self.integrator == "Euler" and disabled & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)):
+                self._damping = np.zeros(m.nv)
+            else:
+                self._damping = self.timestep * np.asarray(m.dof_damping, dtype=np.float64)
+        return self._damping
 
     def accel_to_force(self, accel: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Generalised force ``(M(q) + diag(implicit_damping)) accel`` that realises the
