@@ -1,0 +1,181 @@
+"""Environment construction for training and evaluation.
+
+Per worker, from the inside out::
+
+    gymnasium.make(env_id, **env_kwargs)
+      -> envs.DisturbanceWrapper        (unless disturbance == "none"; every physics substep)
+      -> safe_joints.SafeJointsWrapper  (unless method == "none")
+      -> envs stress wrappers           (cfg.stress, optional)
+      -> envs.SubstepViolationMonitor   (nominal limits, every physics substep -> info["monitor"])
+      -> gymnasium RescaleAction        (a native Box presented as [-1, 1]; cfg.rescale_action)
+      -> stable_baselines3 Monitor      (episode returns and lengths)
+
+The nominal limits are resolved once (:func:`resolve_limits`) and stored in ``cfg.limits``, so every
+worker, the evaluation and a resumed run use the same numbers, also for envs without
+``joint_limits`` of their own (``Pusher-v5``: ``dq_max`` from the YAML config, ``ddq_max``
+estimated from the motors).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import envs
+from safe_joints import SafeJointsWrapper, estimate_ddq_max, select_joints
+from safe_joints.errors import ParameterError, UnsupportedEnvError
+
+from .config import TrainConfig
+
+__all__ = ["disturbance_spec", "make_env", "make_vec", "prepare", "resolve_limits"]
+
+if not hasattr(envs, "DisturbanceWrapper"):  # a namespace package: envs/__init__.py was not run
+    raise ImportError("envs must be importable as a package (run from the repository root, or reinstall with "
+                      f"`pip install -e .`). Got: a namespace package at {list(envs.__path__)}")
+
+EnvWrapper = Callable[[gym.Env], gym.Env]
+_LIMIT_KEYS = ("dq_max", "ddq_max")
+
+
+def _check_disturbance(name: str) -> None:
+    known = sorted(envs.DISTURBANCES)
+    if name not in known:
+        raise ParameterError(f"disturbance must be one of {known}. Got: {name!r}")
+
+
+def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ParameterError(f"wrapper.{name} must be positive, a scalar or {n} values. Got: {value!r}")
+    return np.broadcast_to(arr, (n,)).copy()
+
+
+def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
+    """The nominal limits and absolute disturbance bound of ``cfg``'s env, as JSON-ready lists.
+
+    ``dq_max`` / ``ddq_max``: ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an
+    env without limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from
+    :func:`safe_joints.estimate_ddq_max`, capped so that ``dq_max >= dt (1 + wbar) ddq_max``.
+    ``wbar`` (rad/s²) is ``cfg.wbar * ddq_max``.
+    """
+    env = gym.make(cfg.env_id, **cfg.env_kwargs)
+    try:
+        unwrapped = env.unwrapped
+        model = getattr(unwrapped, "model", None)
+        if model is None or not hasattr(unwrapped, "frame_skip"):
+            raise UnsupportedEnvError(f"env_id must name a Gymnasium MuJoCo env. Got: {cfg.env_id!r}")
+        sel = select_joints(model, cfg.wrapper.get("joints"))
+        dt = float(unwrapped.dt)
+        provided = getattr(unwrapped, "joint_limits", None)
+        if provided is not None and provided.n == model.nu and sel.n != provided.n:
+            provided = provided[[int(a) for a in sel.actuator_ids]]
+        dq_max = cfg.wrapper.get("dq_max")
+        if dq_max is None:
+            if provided is None:
+                raise ParameterError(
+                    f"wrapper.dq_max must be set (rad/s, in train/configs/{cfg.env_id.split('/')[-1]}.yaml or "
+                    f"--wrapper dq_max=...) for an env without joint_limits. Got: None for {cfg.env_id!r}")
+            dq_max = provided.dq_max
+        dq_max = _per_joint("dq_max", dq_max, sel.n)
+        ddq_max = cfg.wrapper.get("ddq_max")
+        if ddq_max is None and provided is not None:
+            ddq_max = provided.ddq_max
+        if ddq_max is None:
+            estimate = estimate_ddq_max(model, sel, dq_max=dq_max)
+            ddq_max = np.minimum(estimate, dq_max / (dt * (1.0 + cfg.wbar)))
+        ddq_max = _per_joint("ddq_max", ddq_max, sel.n)
+    finally:
+        env.close()
+    ranges = [[float(lo), float(hi)] if lim else None for lo, hi, lim in zip(sel.q_low, sel.q_high, sel.limited)]
+    return {
+        "joints": list(sel.names),
+        "dt": dt,
+        "q_range": ranges,
+        "dq_max": dq_max.tolist(),
+        "ddq_max": ddq_max.tolist(),
+        "alpha": cfg.wbar,
+        "wbar": (cfg.wbar * ddq_max).tolist(),
+    }
+
+
+def prepare(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with ``limits`` resolved, after building its env stack once to surface any error early."""
+    _check_disturbance(cfg.disturbance)
+    if cfg.limits is None:
+        cfg = cfg.replace(limits=resolve_limits(cfg))
+    make_env(cfg, sb3_monitor=False).close()
+    return cfg
+
+
+def disturbance_spec(cfg: TrainConfig, kind: str | None = None, alpha: float | None = None,
+                     kwargs: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The ``envs.make_disturbance`` spec of ``cfg`` (or of ``kind`` / ``alpha``), None for ``none``.
+
+    The bound is ``alpha * ddq_max`` (rad/s²); a ``constant`` disturbance without ``value``
+    pushes every joint by ``+bound``.
+    """
+    kind = cfg.disturbance if kind is None else kind
+    _check_disturbance(kind)
+    if kind == "none":
+        return None
+    if alpha is None:
+        alpha = cfg.wbar
+    elif isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0.0 <= alpha < 1.0:
+        raise ParameterError(f"wbar must be a fraction of ddq_max in [0, 1). Got: {alpha!r}")
+    extra = dict(cfg.disturbance_kwargs) if kind == cfg.disturbance else {}
+    extra.update(kwargs or {})
+    bound = (float(alpha) * np.asarray(_limits(cfg)["ddq_max"])).tolist()
+    if kind == "constant":
+        extra.setdefault("value", bound)
+    return {"type": kind, "wbar": bound, **extra}
+
+
+def _limits(cfg: TrainConfig) -> dict[str, Any]:
+    if cfg.limits is None:
+        raise ParameterError("cfg.limits must be resolved first (train.make.prepare(cfg)). Got: None")
+    return cfg.limits
+
+
+def make_env(cfg: TrainConfig, *, disturbance: str | None = None, alpha: float | None = None,
+             disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
+             extra_wrapper: EnvWrapper | None = None, sb3_monitor: bool = True) -> gym.Env:
+    """One env of ``cfg``'s stack (module docstring); ``disturbance``/``alpha`` replace the applied
+    disturbance only (the safety wrapper keeps the ``wbar`` it was trained with)."""
+    lim = _limits(cfg)
+    joints = cfg.wrapper.get("joints")
+    env = gym.make(cfg.env_id, **cfg.env_kwargs)
+    spec = disturbance_spec(cfg, disturbance, alpha, disturbance_kwargs)
+    if spec is not None:
+        env = envs.DisturbanceWrapper(env, spec, joints=joints)
+    if cfg.method != "none":
+        extra = {k: v for k, v in cfg.wrapper.items() if k not in _LIMIT_KEYS + ("joints",)}
+        env = SafeJointsWrapper(env, wbar=np.asarray(lim["wbar"]), method=cfg.method,
+                                dq_max=np.asarray(lim["dq_max"]), ddq_max=np.asarray(lim["ddq_max"]),
+                                joints=joints, action=cfg.action, projection=cfg.projection, **extra)
+    for item in cfg.stress if stress is None else stress:
+        env = envs.make_stress_wrapper(env, item)
+    env = envs.SubstepViolationMonitor(env, joints=joints, dq_max=np.asarray(lim["dq_max"]))
+    space = env.action_space
+    if cfg.rescale_action and isinstance(space, gym.spaces.Box) and not (
+            np.all(space.low == -1.0) and np.all(space.high == 1.0)):
+        unit = np.ones(space.shape, dtype=space.dtype)
+        env = gym.wrappers.RescaleAction(env, -unit, unit)
+    if extra_wrapper is not None:
+        env = extra_wrapper(env)
+    if sb3_monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env)
+    return env
+
+
+def make_vec(cfg: TrainConfig, *, extra_wrapper: EnvWrapper | None = None):
+    """``cfg.n_envs`` envs in a ``DummyVecEnv`` (default) or ``SubprocVecEnv`` (``vec: subproc``)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factories = [functools.partial(make_env, cfg, extra_wrapper=extra_wrapper) for _ in range(cfg.n_envs)]
+    return DummyVecEnv(factories) if cfg.vec == "dummy" else SubprocVecEnv(factories)
