@@ -49,6 +49,7 @@ mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
 mj_fwdConstraint = _function("mj_fwdConstraint", 2)
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+REFINE_STEPS = 3  # Gauss-Newton steps when an impact saturates the actuators
 
 
 @intrinsic
@@ -138,21 +139,156 @@ def _write_controls(dofs, acts, inv_gain, lo, hi, force, damped, bias, passive, 
 
 
 @njit(**_JIT)
-def substep_controls(mp, dp, accel, damped, dofs, others, acts, inv_gain, lo, hi, bias, passive, force, qacc,
-                     qfrc_constraint, work, island, ctrl, ctrl_sum):
+def _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, out):
+    """Accelerations (``out``, ``(n,)``) the current controls give the selected dofs this substep.
+
+    A forward solve (actuation, smooth dynamics, constraints) with the disturbance-free applied
+    forces, then the integrator's implicit damping: ``(M + h d) x = M qacc`` by three fixed-point
+    steps ``x = qacc - M^-1 (h d x)``.
+    """
+    n = dofs.shape[0]
+    work[2, :] = qfrc_applied
+    qfrc_applied[:] = 0.0
+    mj_fwdActuation(mp, dp)
+    mj_fwdAcceleration(mp, dp)
+    mj_fwdConstraint(mp, dp)
+    qfrc_applied[:] = work[2, :]
+    for i in range(n):
+        out[i] = qacc[dofs[i]]
+    for _ in range(3):
+        work[0, :] = 0.0
+        for i in range(n):
+            work[0, dofs[i]] = damping[i] * out[i]
+        mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
+        for i in range(n):
+            out[i] = qacc[dofs[i]] - work[1, dofs[i]]
+
+
+@njit(**_JIT)
+def _excess(a, bounds, e):
+    """``e = a - clip(a, lower, upper)``; returns ``sum |e|``."""
+    total = 0.0
+    for i in range(a.shape[0]):
+        e[i] = a[i] - min(max(a[i], bounds[0, i]), bounds[1, i])
+        total += abs(e[i])
+    return total
+
+
+@njit(**_JIT)
+def _solve(S, r):
+    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
+    n = r.shape[0]
+    A = S.copy()
+    x = r.copy()
+    for k in range(n):
+        p = k + np.argmax(np.abs(A[k:, k]))
+        if abs(A[p, k]) < 1e-12:
+            return None
+        if p != k:
+            for col in range(n):
+                A[k, col], A[p, col] = A[p, col], A[k, col]
+            x[k], x[p] = x[p], x[k]
+        for row in range(k + 1, n):
+            f = A[row, k] / A[k, k]
+            for col in range(k, n):
+                A[row, col] -= f * A[k, col]
+            x[row] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for col in range(k + 1, n):
+            acc -= A[k, col] * x[col]
+        x[k] = acc / A[k, k]
+    return x
+
+
+@njit(**_JIT)
+def _set_controls(ctrl, acts, c):
+    for i in range(acts.shape[0]):
+        ctrl[acts[i]] = c[i]
+
+
+@njit(**_JIT)
+def _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds, ctrl,
+                                  first, second):
+    """Controls within ``[lo, hi]`` whose accelerations leave ``bounds`` as little as possible.
+
+    Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
+    of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to three
+    Gauss-Newton steps on ``a(c) = bounds`` with a finite-difference sensitivity ``da/dc`` from
+    forward solves, keeping a step only when it reduces the excess. Leaves the result in ``ctrl``.
+    """
+    n = dofs.shape[0]
+    a = np.empty(n)
+    e = np.empty(n)
+    c = first.copy()
+    _set_controls(ctrl, acts, c)
+    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a)
+    score = _excess(a, bounds, e)
+    _set_controls(ctrl, acts, second)
+    a2 = np.empty(n)
+    e2 = np.empty(n)
+    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
+    score2 = _excess(a2, bounds, e2)
+    if score2 < score:
+        c[:] = second
+        a[:] = a2
+        e[:] = e2
+        score = score2
+    S = np.empty((n, n))
+    trial = np.empty(n)
+    for _ in range(REFINE_STEPS):
+        if score == 0.0:
+            break
+        for j in range(n):
+            width = hi[j] - lo[j]
+            step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(c[j])))
+            trial[:] = c
+            trial[j] = c[j] + step if c[j] + step <= hi[j] else c[j] - step
+            _set_controls(ctrl, acts, trial)
+            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
+            for i in range(n):
+                S[i, j] = (a2[i] - a[i]) / (trial[j] - c[j])
+        delta = _solve(S, -e)
+        if delta is None:
+            break
+        improved = False
+        for scale in (1.0, 0.5, 0.25):
+            for i in range(n):
+                trial[i] = min(max(c[i] + scale * delta[i], lo[i]), hi[i])
+            _set_controls(ctrl, acts, trial)
+            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
+            score2 = _excess(a2, bounds, e2)
+            if score2 < score:
+                c[:] = trial
+                a[:] = a2
+                e[:] = e2
+                score = score2
+                improved = True
+                break
+        if not improved:
+            break
+    _set_controls(ctrl, acts, c)
+
+
+@njit(**_JIT)
+def substep_controls(mp, dp, accel, damped, damping, dofs, others, acts, inv_gain, lo, hi, bias, passive, force,
+                     qacc, qfrc_constraint, qfrc_applied, work, bounds, island, ctrl, ctrl_sum):
     """Write the controls that give the selected dofs the acceleration ``accel[dofs]`` into ``ctrl``.
 
     ``mp``/``dp``: addresses of mjModel/mjData after the position and velocity stages;
-    ``accel``: ``(nv,)`` commanded accelerations (zero off the selected dofs); ``damped``:
-    ``h d a`` on the selected dofs (the damping the integrator treats implicitly). The integrator
-    realises ``a`` when ``tau = M a + h d a + bias - passive - qfrc_constraint``. Without a
-    constraint on the selected dofs (their ``island`` is -1) ``qfrc_constraint = 0``. Otherwise it
-    is the constraint force MuJoCo's soft constraints produce at the continuous-time acceleration
-    ``a + M^-1 h d a`` (``mj_invConstraint``); the other dofs keep their last acceleration in that
-    query, and when a constraint couples them to the selected dofs (same island, e.g. an arm
-    pushing an object) one forward solve with the controls found refines them first. ``work``:
-    ``(2, nv)`` scratch. Controls are clipped to ``[lo, hi]`` and added to ``ctrl_sum``; returns
-    whether any clipped.
+    ``accel``: ``(nv,)`` commanded accelerations (zero off the selected dofs); ``damping``: the
+    damping ``h d`` the integrator treats implicitly and ``damped = h d a``, on the selected dofs.
+    The integrator realises ``a`` when ``tau = M a + h d a + bias - passive - qfrc_constraint``.
+    Without a constraint on the selected dofs (their ``island`` is -1) ``qfrc_constraint = 0``.
+    Otherwise it is the constraint force MuJoCo's soft constraints produce at the continuous-time
+    acceleration ``a + M^-1 h d a`` (``mj_invConstraint``); the other dofs keep their last
+    acceleration in that query, and when a constraint couples them to the selected dofs (same
+    island, e.g. an arm pushing an object) one forward solve with the controls found refines them
+    first. Controls are clipped to ``[lo, hi]``. When they clip under a constraint (an impact the
+    actuators cannot cancel), :func:`_keep_accelerations_in_bounds` searches the controls whose
+    accelerations leave ``bounds`` (``(2, n)``: lower, upper) least, starting from the clipped
+    compensating and the plain free-space controls. ``work``: ``(4, nv)`` scratch. The controls
+    are added to ``ctrl_sum``; returns whether any clipped.
     """
     n = dofs.shape[0]
     constrained = False
@@ -183,15 +319,25 @@ def substep_controls(mp, dp, accel, damped, dofs, others, acts, inv_gain, lo, hi
             mj_invConstraint(mp, dp)
             saturated = _write_controls(dofs, acts, inv_gain, lo, hi, force, damped, bias, passive,
                                         qfrc_constraint, True, ctrl)
+        if saturated:  # an impact the actuators cannot cancel: keep the accelerations inside the bounds
+            compensating = np.empty(n)
+            for i in range(n):
+                compensating[i] = ctrl[acts[i]]
+            _write_controls(dofs, acts, inv_gain, lo, hi, force, damped, bias, passive, qfrc_constraint, False, ctrl)
+            free = np.empty(n)
+            for i in range(n):
+                free[i] = ctrl[acts[i]]
+            _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds,
+                                          ctrl, compensating, free)
     for i in range(n):
         ctrl_sum[i] += ctrl[acts[i]]
     return saturated
 
 
 @njit(**_JIT)
-def controlled_substeps(mp, dp, n_frames, accel, damped, dofs, others, qadr, acts, inv_gain, lo, hi, qpos, qvel, bias,
-                        passive, force, qacc, qfrc_constraint, work, offsets, ctrl, ctrl_sum, q_log, dq_log,
-                        step_ctrl):
+def controlled_substeps(mp, dp, n_frames, accel, damped, damping, dofs, others, qadr, acts, inv_gain, lo, hi, qpos,
+                        qvel, bias, passive, force, qacc, qfrc_constraint, qfrc_applied, work, bounds, offsets, ctrl,
+                        ctrl_sum, q_log, dq_log, step_ctrl):
     """Run ``n_frames`` Euler/implicitfast substeps with :func:`substep_controls` inside each.
 
     Logs the selected joints' positions and velocities after every substep into ``q_log`` and
@@ -208,8 +354,8 @@ def controlled_substeps(mp, dp, n_frames, accel, damped, dofs, others, qadr, act
         island = no_island
         if _load_i32(dp + offsets[1]) > 0:
             island = carray(_int32_pointer(dp + offsets[2]), (nv,))
-        if substep_controls(mp, dp, accel, damped, dofs, others, acts, inv_gain, lo, hi, bias, passive, force, qacc,
-                            qfrc_constraint, work, island, ctrl, ctrl_sum):
+        if substep_controls(mp, dp, accel, damped, damping, dofs, others, acts, inv_gain, lo, hi, bias, passive, force,
+                            qacc, qfrc_constraint, qfrc_applied, work, bounds, island, ctrl, ctrl_sum):
             saturated = True
         mj_step2(mp, dp)
         for i in range(n):

@@ -90,9 +90,9 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = No
     """The actuated hinge/slide joints of ``model`` (or the subset ``joints``, names or ids).
 
     Raises :class:`~safe_joints.UnsupportedEnvError` for actuators that are not motors on a joint,
-    actuated free/ball joints, joints with several actuators, unactuated dofs in the same kinematic
-    chain as a selected joint (their accelerations would couple through the mass matrix), and when no
-    selected joint has a position range.
+    actuated free/ball joints, joints with several actuators, unselected dofs in the kinematic chain
+    of a selected joint, above or below it (their accelerations would couple through the mass
+    matrix), and when no selected joint has a position range.
     """
     by_joint: dict[int, int] = {}
     for a in range(model.nu):
@@ -125,13 +125,16 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = No
         chosen.sort(key=lambda j: by_joint[j])
     dofs = [int(model.jnt_dofadr[j]) for j in chosen]
     selected = set(dofs)
-    for d in dofs:
-        for other in _ancestors(model, d):
-            if other not in selected:
-                raise UnsupportedEnvError(
-                    f"every dof in the kinematic chain of a selected joint must be selected and actuated. "
-                    f"Got: dof {other} (joint {_name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[other]))!r})"
-                )
+    for dof in range(model.nv):  # ancestors and descendants of selected dofs couple through M
+        if dof in selected:
+            continue
+        lineage = _ancestors(model, dof)
+        if lineage & selected or any(dof in _ancestors(model, d) for d in dofs):
+            other = _name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[dof]))
+            raise UnsupportedEnvError(
+                f"every dof in the kinematic chain of a selected joint must be selected and actuated. "
+                f"Got: joint {other!r} is in that chain but not selected"
+            )
     acts = np.array([by_joint[j] for j in chosen])
     gain = model.actuator_gear[acts, 0] * model.actuator_gainprm[acts, 0]
     lo = np.where(model.actuator_ctrllimited[acts] > 0, model.actuator_ctrlrange[acts, 0], -np.inf)
@@ -181,7 +184,9 @@ class AccelerationController(SubstepHook):
         model, data = loop.model, loop.data
         self._accel = np.zeros(model.nv)
         self._force = np.zeros(model.nv)
-        self._work = np.zeros((2, model.nv))
+        self._work = np.zeros((4, model.nv))
+        self._bounds = np.empty((2, selection.n))
+        self._bounds[0], self._bounds[1] = -np.inf, np.inf
         self._damping = loop.implicit_damping[selection.dof_adr]
         self._damped = np.zeros(selection.n)
         self._inv_gain = 1.0 / selection.gain
@@ -196,16 +201,21 @@ class AccelerationController(SubstepHook):
         self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
         sel = selection
         self._others = np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp)
-        self._args = (self._accel, self._damped, sel.dof_adr, self._others, sel.actuator_ids, self._inv_gain,
-                      sel.ctrl_low, sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force, data.qacc,
-                      data.qfrc_constraint, self._work, data.ctrl, self._ctrl_sum)
+        self._args = (self._accel, self._damped, self._damping, sel.dof_adr, self._others, sel.actuator_ids,
+                      self._inv_gain, sel.ctrl_low, sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force,
+                      data.qacc, data.qfrc_constraint, data.qfrc_applied, self._work, self._bounds)
+        self._tail = (data.ctrl, self._ctrl_sum)
 
-    def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None) -> None:
+    def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
+                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Hold the joint acceleration ``accel`` (rad/s², ``(n,)``) over the coming env step.
 
-        ``accel=None`` keeps what :func:`~safe_joints._kernel.project_action` wrote into the buffers.
+        ``bounds`` (lower, upper): the interval the realised acceleration should stay in when an
+        impact saturates the actuators (default: unbounded). ``accel=None`` keeps what
+        :func:`~safe_joints._kernel.project_action` wrote into the buffers (bounds included).
         """
         if accel is not None:
+            self._bounds[0], self._bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
             self._accel[self.sel.dof_adr] = accel
             np.multiply(self._damping, accel, out=self._damped)
             self._ctrl_sum[:] = 0.0
@@ -218,9 +228,10 @@ class AccelerationController(SubstepHook):
             self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
 
     @property
-    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(accel (nv,), damping (n,), damped (n,), ctrl_sum (n,))`` filled by ``project_action``."""
-        return self._accel, self._damping, self._damped, self._ctrl_sum
+    def buffers(self) -> tuple[np.ndarray, ...]:
+        """``(lower, upper, accel (nv,), damping (n,), damped (n,), ctrl_sum (n,))`` filled by
+        ``project_action``."""
+        return self._bounds[0], self._bounds[1], self._accel, self._damping, self._damped, self._ctrl_sum
 
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
@@ -231,8 +242,7 @@ class AccelerationController(SubstepHook):
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.active:
-            a = self._args
-            if _mjc.substep_controls(model._address, data._address, *a[:14], self._island(data), *a[14:]):
+            if _mjc.substep_controls(model._address, data._address, *self._args, self._island(data), *self._tail):
                 self.saturated = True
             self._applies += 1
 
@@ -248,13 +258,12 @@ class AccelerationController(SubstepHook):
         """The whole step compiled (Euler/implicitfast, no other hook). Returns False if inactive."""
         if not self.active or n_frames != self.q_log.shape[0] or self._offsets is None or self._islands_off:
             return False
-        if _mjc.controlled_substeps(model._address, data._address, n_frames, self._accel, self._damped,
+        if _mjc.controlled_substeps(model._address, data._address, n_frames, self._accel, self._damped, self._damping,
                                     self.sel.dof_adr, self._others, self.sel.qpos_adr, self.sel.actuator_ids,
-                                    self._inv_gain,
-                                    self.sel.ctrl_low, self.sel.ctrl_high, data.qpos, data.qvel, data.qfrc_bias,
-                                    data.qfrc_passive, self._force, data.qacc, data.qfrc_constraint, self._work,
-                                    self._offsets,
-                                    data.ctrl, self._ctrl_sum, self.q_log, self.dq_log,
+                                    self._inv_gain, self.sel.ctrl_low, self.sel.ctrl_high, data.qpos, data.qvel,
+                                    data.qfrc_bias, data.qfrc_passive, self._force, data.qacc, data.qfrc_constraint,
+                                    data.qfrc_applied, self._work, self._bounds, self._offsets, data.ctrl,
+                                    self._ctrl_sum, self.q_log, self.dq_log,
                                     _NO_CTRL if self._step_ctrl is None else self._step_ctrl):
             self.saturated = True
         self._applies = n_frames

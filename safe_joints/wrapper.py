@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _kernel
+from ._checks import as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .dynamics import AccelerationController, estimate_ddq_max, select_joints
 from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
@@ -94,7 +95,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         model = self.loop.model
         self.selection = sel = select_joints(model, joints)
         n = sel.n
-        self.wbar = _per_joint("wbar", wbar, n)
+        self.wbar = as_wbar(wbar, n).copy()
         self.joint_limits = self._nominal_limits(env, dq_max, ddq_max)
         self.dt = self.loop.dt
         self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
@@ -129,6 +130,10 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                   "joint_limits. Got: None")
             dq_max = provided.dq_max
         dq_max = _per_joint("dq_max", dq_max, n)
+        for ok, rule in ((np.isfinite(dq_max), "finite"), (dq_max > 0, "positive")):
+            if not ok.all():
+                j = int(np.flatnonzero(~ok)[0])
+                raise LimitsError(f"dq_max must be {rule}. Got: {dq_max[j]} at joint {j}")
         if ddq_max is None:
             if provided is not None:
                 ddq_max = provided.ddq_max
@@ -221,10 +226,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._ctrl[:] = act
             unit = self._native_to_accel(act) / lim.ddq_max
         d = self.loop.data
-        lower, upper, accel = np.empty(sel.n), np.empty(sel.n), np.empty(sel.n)
+        accel = np.empty(sel.n)
+        lower, upper, *buffers = ctl.buffers
         intervention, recovering, status = _kernel.project_action(
             unit, d.qpos, d.qvel, sel.qpos_adr, sel.dof_adr, sel.limited, self._half_h, self._packed, self.wbar,
-            self.dt, self._method_code, self._scale, lower, upper, accel, *ctl.buffers)
+            self.dt, self._method_code, self._scale, lower, upper, accel, *buffers)
         if status:
             self._raise_for(status, act)
         ctl.command(None, self._ctrl)
@@ -235,7 +241,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        info["acc_bounds"] = (lower, upper)
+        info["acc_bounds"] = (lower.copy(), upper.copy())
         info["acceleration"] = accel
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering

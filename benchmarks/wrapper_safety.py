@@ -1,0 +1,232 @@
+"""How often joints leave their nominal limits with and without ``SafeJointsWrapper``.
+
+Every count comes from an independent recount: a :class:`safe_joints.SubstepHook` of this script reads
+``qpos``/``qvel`` after every physics substep and compares them with the model's ``jnt_range`` and the
+``dq_max`` given here (it never reads the wrapper's ``info`` for counting).
+
+(a) random policy: ``--steps`` steps of uniformly random actions on Pusher-v5 (dq_max 1 rad/s) and
+    Reacher-v5 (dq_max 5 rad/s), through the wrapper (actions in its Box(-1, 1)) and unwrapped (raw
+    random torques over the ctrlrange).
+(b) disturbance: the same random policy with an external joint-acceleration disturbance
+    ``|w| <= wbar`` applied at every substep by ``envs.DisturbanceWrapper`` (uniform random, and
+    adversarial ``w = wbar sign(dq)``), wrapper methods robust / viability / naive with the same wbar
+    and the same ddq_max; ``wbar = --frac * max_wbar`` of the wrapper's narrowed limits.
+(c) realised acceleration: over the wrapped runs of (a), max |(dq_end - dq_start)/h - a| over the
+    substeps of the steps on which no control saturated, and the fraction of saturated steps.
+
+"after sat." counts the violating substeps that come after a saturated step in the same episode
+(on Pusher-v5 the wrist can hit the table, whose contact force exceeds the motors' range).
+
+    python benchmarks/wrapper_safety.py                # 100000 steps per row
+    python benchmarks/wrapper_safety.py --quick        # 500 steps per row (smoke run)
+    python benchmarks/wrapper_safety.py --steps 20000 --frac 0.5 --envs Pusher-v5,SafeJoints/ArmReach-v0
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  # noqa: E402
+
+TOL = 1e-9
+DQ_MAX = {"Pusher-v5": 1.0, "Reacher-v5": 5.0}  # None: the env's own joint_limits
+METHODS = ("robust", "viability", "naive")
+DISTURBANCES = ("uniform", "adversarial")
+
+
+class Recount(SubstepHook):
+    """Per-substep check of the actuated joints against ``jnt_range`` and ``dq_max``.
+
+    After each step: ``pos``/``vel`` (any joint out in position / velocity at some substep),
+    ``bad_substeps`` (substeps with any joint out), ``pos_over``/``vel_over`` (largest overshoot,
+    rad / rad/s), ``accel`` (``(K, n)`` applied accelerations).
+    """
+
+    def __init__(self, env: gym.Env, dq_max: np.ndarray) -> None:
+        loop = SubstepLoop.attach(env)
+        m = loop.model
+        joints = np.array([int(m.actuator_trnid[a, 0]) for a in range(m.nu)])
+        self.qadr, self.dadr = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
+        self.lo, self.hi = m.jnt_range[joints, 0], m.jnt_range[joints, 1]
+        self.limited = m.jnt_limited[joints].astype(bool)
+        self.dq_max = np.broadcast_to(np.asarray(dq_max, dtype=float), joints.shape).copy()
+        self.h = float(m.opt.timestep)
+        self._v0 = np.zeros(joints.shape)
+        self.start_step()
+        loop.add(self)
+
+    def start_step(self) -> None:
+        self.pos = self.vel = False
+        self.bad_substeps = 0
+        self.pos_over = self.vel_over = 0.0
+        self.accel: list[np.ndarray] = []
+
+    def begin_substep(self, model, data, substep):
+        self._v0 = data.qvel[self.dadr].copy()
+
+    def end_substep(self, model, data, substep):
+        q, dq = data.qpos[self.qadr], data.qvel[self.dadr]
+        pos_over = float(np.max(np.where(self.limited, np.maximum(q - self.hi, self.lo - q), 0.0)))
+        vel_over = float(np.max(np.abs(dq) - self.dq_max))
+        pos, vel = pos_over > TOL, vel_over > TOL
+        self.pos_over = max(self.pos_over, pos_over)
+        self.vel_over = max(self.vel_over, vel_over)
+        self.pos |= pos
+        self.vel |= vel
+        self.bad_substeps += pos or vel
+        self.accel.append((dq - self._v0) / self.h)
+
+
+class Progress:
+    """Prints a line to stderr every 10 % of the total number of steps, with the elapsed time."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self.done, self.next = total, 0, 0.1
+        self.t0 = time.perf_counter()
+
+    def add(self, steps: int) -> None:
+        self.done += steps
+        while self.done >= self.next * self.total - 1e-9 and self.next <= 1.0 + 1e-9:
+            print(f"[progress] {self.next:4.0%} ({self.done}/{self.total} steps), elapsed "
+                  f"{time.perf_counter() - self.t0:.1f} s", file=sys.stderr, flush=True)
+            self.next += 0.1
+
+
+def _limits_dq_max(env_id: str) -> np.ndarray | float:
+    if DQ_MAX.get(env_id) is not None:
+        return DQ_MAX[env_id]
+    return gym.make(env_id).unwrapped.joint_limits.dq_max
+
+
+def run(env_id: str, steps: int, seed: int, progress: Progress, *, wrapped: bool = True, method: str = "robust",
+        disturbance: str | None = None, frac: float = 0.9) -> dict:
+    """One row: ``steps`` random steps; counts from :class:`Recount`."""
+    dq_max = _limits_dq_max(env_id)
+    kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": dq_max}
+    wbar = None
+    env = gym.make(env_id)
+    if disturbance is not None:
+        probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
+        wbar = frac * max_wbar(probe.bound_limits, probe.dt)
+        kwargs["ddq_max"] = probe.joint_limits.ddq_max  # the same for every method
+        env = envs.DisturbanceWrapper(env, envs.make_disturbance(disturbance, wbar=wbar))
+    if wrapped:
+        env = SafeJointsWrapper(env, method=method, wbar=0.0 if wbar is None else wbar, **kwargs)
+    rec = Recount(env, dq_max)
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    env.reset(seed=seed)
+    out = {"steps": steps, "substeps": 0, "bad_substeps": 0, "bad_steps": 0, "pos_steps": 0, "vel_steps": 0,
+           "after_sat": 0, "saturated": 0, "max_err": 0.0, "pos_over": 0.0, "vel_over": 0.0}
+    saturated_in_episode = False
+    chunk = max(1, steps // 100)
+    for i in range(steps):
+        rec.start_step()
+        _, _, terminated, truncated, info = env.step(rng.uniform(low, high))
+        out["substeps"] += len(rec.accel)
+        out["bad_substeps"] += rec.bad_substeps
+        out["bad_steps"] += rec.pos or rec.vel
+        out["pos_steps"] += rec.pos
+        out["vel_steps"] += rec.vel
+        out["pos_over"] = max(out["pos_over"], rec.pos_over)
+        out["vel_over"] = max(out["vel_over"], rec.vel_over)
+        if wrapped:
+            saturated_in_episode |= info["saturated"]
+            out["saturated"] += info["saturated"]
+            out["after_sat"] += rec.bad_substeps if saturated_in_episode else 0
+            if not info["saturated"] and disturbance is None:
+                err = float(np.max(np.abs(np.array(rec.accel) - info["acceleration"])))
+                out["max_err"] = max(out["max_err"], err)
+        if terminated or truncated:
+            env.reset()
+            saturated_in_episode = False
+        if (i + 1) % chunk == 0 or i + 1 == steps:
+            progress.add((i + 1) % chunk or chunk)
+    env.close()
+    return out
+
+
+def _over(x: float) -> str:
+    return f"{x:.1e}" if x > TOL else "0"
+
+
+def _pct(k: int, n: int) -> str:
+    return f"{100.0 * k / n:.3f}%" if n else "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=100_000, help="steps per row (default 100000)")
+    parser.add_argument("--quick", action="store_true", help="smoke run: 500 steps per row")
+    parser.add_argument("--frac", type=float, default=0.9, help="wbar as a fraction of max_wbar (default 0.9)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs", default="Pusher-v5,Reacher-v5", help="comma-separated env ids")
+    args = parser.parse_args(argv)
+    steps = 500 if args.quick else args.steps
+    env_ids = [e for e in args.envs.split(",") if e]
+    warnings.filterwarnings("ignore", message="Cannot cache compiled function")
+
+    cmd = shlex.join(["benchmarks/wrapper_safety.py", *(sys.argv[1:] if argv is None else argv)])
+    print(f"# command: python {cmd}")
+    print(f"# {steps} steps per row, seed {args.seed}; violations recounted after every physics substep against "
+          f"jnt_range and dq_max {({e: DQ_MAX.get(e, 'env joint_limits') for e in env_ids})}")
+    print(f"# gymnasium {gym.__version__}, mujoco {mujoco.__version__}")
+    rows_b = [(e, d, m) for e in env_ids for d in DISTURBANCES for m in METHODS]
+    progress = Progress(steps * (2 * len(env_ids) + len(rows_b)))
+
+    print("\n(a) random policy, no disturbance")
+    print(f"{'env':<22} {'variant':<10} {'steps':>7} {'substeps':>9} {'bad substeps':>12} {'bad steps':>10} "
+          f"{'position':>9} {'velocity':>9} {'max q over':>10} {'max dq over':>11} {'after sat.':>10} "
+          f"{'saturated':>10}")
+    wrapped_rows = {}
+    for env_id in env_ids:
+        for variant in ("wrapped", "unwrapped"):
+            wrapped = variant == "wrapped"
+            r = run(env_id, steps, args.seed, progress, wrapped=wrapped)
+            if wrapped:
+                wrapped_rows[env_id] = r
+            after_sat, saturated = (r["after_sat"], _pct(r["saturated"], r["steps"])) if wrapped else ("-", "-")
+            print(f"{env_id:<22} {variant:<10} {r['steps']:>7} {r['substeps']:>9} {r['bad_substeps']:>12} "
+                  f"{_pct(r['bad_steps'], r['steps']):>10} {_pct(r['pos_steps'], r['steps']):>9} "
+                  f"{_pct(r['vel_steps'], r['steps']):>9} {_over(r['pos_over']):>10} {_over(r['vel_over']):>11} "
+                  f"{after_sat:>10} {saturated:>10}", flush=True)
+    print("  bad steps: steps with a joint outside its nominal position or velocity limits at some substep "
+          "(position / velocity: of each kind); max q over / dq over: largest overshoot, rad / rad/s")
+
+    print(f"\n(b) disturbance |w| <= wbar = {args.frac} * max_wbar (narrowed limits), random policy")
+    for env_id in env_ids:
+        dq_kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": DQ_MAX[env_id]}
+        probe = SafeJointsWrapper(gym.make(env_id), **dq_kwargs)
+        wbar = args.frac * max_wbar(probe.bound_limits, probe.dt)
+        print(f"  {env_id}: wbar = {np.array2string(wbar, precision=4, separator=', ')} rad/s^2 "
+              f"(ddq_max = {np.array2string(probe.joint_limits.ddq_max, precision=4, separator=', ')})")
+    print(f"{'env':<22} {'disturbance':<12} {'method':<10} {'steps':>7} {'bad substeps':>12} {'bad steps':>10} "
+          f"{'max q over':>10} {'max dq over':>11} {'after sat.':>10} {'saturated':>10}")
+    for env_id, dist, method in rows_b:
+        r = run(env_id, steps, args.seed, progress, method=method, disturbance=dist, frac=args.frac)
+        print(f"{env_id:<22} {dist:<12} {method:<10} {r['steps']:>7} {r['bad_substeps']:>12} "
+              f"{_pct(r['bad_steps'], r['steps']):>10} {_over(r['pos_over']):>10} {_over(r['vel_over']):>11} "
+              f"{r['after_sat']:>10} {_pct(r['saturated'], r['steps']):>10}", flush=True)
+
+    print("\n(c) realised acceleration, wrapped runs of (a)")
+    print(f"{'env':<22} {'steps':>7} {'saturated':>10} {'max |realised - commanded| unsaturated (rad/s^2)':>50}")
+    for env_id, r in wrapped_rows.items():
+        print(f"{env_id:<22} {r['steps']:>7} {_pct(r['saturated'], r['steps']):>10} {r['max_err']:>50.3e}")
+    print(f"# total {time.perf_counter() - progress.t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,512 @@
+"""SafeJointsWrapper on Gymnasium's Pusher-v5 and Reacher-v5: API conformance, SB3 training, safety of
+random rollouts counted independently at every physics substep, the Pusher start state, projections,
+unlimited joints, joint subsets and the benchmark's smoke run.
+
+The violation counts here never come from the wrapper: :class:`SubstepRecorder` is a
+:class:`safe_joints.SubstepHook` of its own that reads ``qpos``/``qvel`` after every physics substep
+and compares them with the model's ``jnt_range`` and the ``dq_max`` the test passed. It also
+records the velocity at the start of each substep, so ``(dq_end - dq_start) / h`` is the
+acceleration the simulator really applied.
+
+The helpers of this module (:class:`SubstepRecorder`, :class:`XmlEnv`, :func:`write_env`, ...) are
+imported by ``test_wrapper_dynamics.py`` and ``test_wrapper_errors.py``.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.envs.mujoco import MujocoEnv
+from gymnasium.spaces import Box
+from gymnasium.utils.env_checker import check_env
+
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop
+
+REPO = Path(__file__).resolve().parents[1]
+TOL = 1e-9  # rad, rad/s: slack of the recount (MuJoCo's state is float64)
+PUSHER_DQ_MAX = 1.0
+REACHER_DQ_MAX = 5.0
+ROLLOUT_STEPS = 3000
+
+
+# ------------------------------ helpers
+def joint_indices(model: mujoco.MjModel, names) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(qpos_adr, dof_adr, range (n, 2), limited)`` of the named joints, straight from the model."""
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in names]
+    assert min(ids) >= 0, names
+    ids = np.array(ids)
+    return (model.jnt_qposadr[ids].copy(), model.jnt_dofadr[ids].copy(), model.jnt_range[ids].copy(),
+            model.jnt_limited[ids].astype(bool))
+
+
+def actuated_joint_names(model: mujoco.MjModel) -> list[str]:
+    """Names of the joints driven by the model's actuators, in actuator order."""
+    joint = mujoco.mjtObj.mjOBJ_JOINT
+    return [mujoco.mj_id2name(model, joint, int(model.actuator_trnid[a, 0])) for a in range(model.nu)]
+
+
+class SubstepRecorder(SubstepHook):
+    """Independent per-substep record of some joints: state after every substep and applied acceleration.
+
+    Attributes (lists, one entry per substep since the last :meth:`clear`):
+        q, dq: ``(n,)`` positions and velocities after the substep's integration.
+        accel: ``(n,)`` ``(dq_after - dq_before) / h``, the acceleration the integrator applied.
+        ctrl0: ``data.ctrl`` seen at the first :meth:`apply` of each substep (after the hooks added
+            before this one), ``(nu,)``.
+    """
+
+    def __init__(self, env: gym.Env, names, dq_max) -> None:
+        self.loop = SubstepLoop.attach(env)
+        model = self.loop.model
+        self.names = list(names)
+        self.qadr, self.dadr, rng, self.limited = joint_indices(model, self.names)
+        self.lo, self.hi = rng[:, 0], rng[:, 1]
+        self.dq_max = np.broadcast_to(np.asarray(dq_max, dtype=float), (len(self.names),)).copy()
+        self.h = float(model.opt.timestep)
+        self._v0 = np.zeros(len(self.names))
+        self._first_apply = False
+        self.clear()
+        self.loop.add(self)
+
+    def clear(self) -> None:
+        self.q, self.dq, self.accel, self.ctrl0 = [], [], [], []
+
+    def begin_substep(self, model, data, substep):
+        self._v0 = data.qvel[self.dadr].copy()
+        self._first_apply = True
+
+    def apply(self, model, data):
+        if self._first_apply:
+            self.ctrl0.append(data.ctrl.copy())
+            self._first_apply = False
+
+    def end_substep(self, model, data, substep):
+        dq = data.qvel[self.dadr].copy()
+        self.q.append(data.qpos[self.qadr].copy())
+        self.dq.append(dq)
+        self.accel.append((dq - self._v0) / self.h)
+
+    def outside(self) -> np.ndarray:
+        """``(substeps, n)`` bool: joint outside its nominal position or velocity limits (+ TOL)."""
+        if not self.q:
+            return np.zeros((0, len(self.names)), dtype=bool)
+        q, dq = np.array(self.q), np.array(self.dq)
+        pos = self.limited & ((q > self.hi + TOL) | (q < self.lo - TOL))
+        return pos | (np.abs(dq) > self.dq_max + TOL)
+
+    def violations(self) -> int:
+        """Number of (substep, joint) entries outside the limits since the last :meth:`clear`."""
+        return int(self.outside().sum())
+
+
+def wrap(env_id: str, *, recorder: bool = True, dq_max: float | None = None, make_kwargs=None, **kwargs):
+    """``SafeJointsWrapper(gym.make(env_id))`` and, if asked, a :class:`SubstepRecorder` on its joints."""
+    env = gym.make(env_id, **(make_kwargs or {}))
+    if dq_max is None:
+        dq_max = {"Pusher-v5": PUSHER_DQ_MAX, "Reacher-v5": REACHER_DQ_MAX}[env_id]
+    wrapped = SafeJointsWrapper(env, dq_max=dq_max, **kwargs)
+    rec = None
+    if recorder:
+        names = kwargs.get("joints") or actuated_joint_names(env.unwrapped.model)
+        rec = SubstepRecorder(env, names, dq_max)
+    return wrapped, rec
+
+
+def random_rollout(wrapped, rec: SubstepRecorder, steps: int, seed: int, policy=None):
+    """Run ``steps`` steps (resetting at episode ends); per-step stats as a dict of arrays:
+    ``recount`` (independent violation count), ``info_violations``, ``saturated``,
+    ``after_saturation`` (a control saturated at this or an earlier step of the episode) and
+    ``accel_error`` (max |realised - info["acceleration"]| over the step's substeps)."""
+    rng = np.random.default_rng(seed)
+    wrapped.reset(seed=seed)
+    low, high = wrapped.action_space.low, wrapped.action_space.high
+    out = {"recount": [], "info_violations": [], "saturated": [], "after_saturation": [], "accel_error": []}
+    saturated_in_episode = False
+    for _ in range(steps):
+        action = rng.uniform(low, high) if policy is None else policy(wrapped)
+        rec.clear()
+        _, _, terminated, truncated, info = wrapped.step(action)
+        saturated_in_episode |= info["saturated"]
+        out["recount"].append(rec.violations())
+        out["info_violations"].append(info["violations"])
+        out["saturated"].append(info["saturated"])
+        out["after_saturation"].append(saturated_in_episode)
+        out["accel_error"].append(float(np.max(np.abs(np.array(rec.accel) - info["acceleration"]))))
+        if terminated or truncated:
+            wrapped.reset()
+            saturated_in_episode = False
+    return {k: np.array(v) for k, v in out.items()}
+
+
+class XmlEnv(MujocoEnv):
+    """The smallest Gymnasium ``MujocoEnv`` around an MJCF file: observation ``[qpos, qvel]``, reward 0.
+
+    The start state is ``qpos0`` plus ``U[-noise, noise]``, at rest.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
+
+    def __init__(self, xml_path: str, frame_skip: int = 4, noise: float = 0.05, **kwargs) -> None:
+        MujocoEnv.__init__(self, str(xml_path), frame_skip, observation_space=None, **kwargs)
+        self.noise = noise
+        self.observation_space = Box(-np.inf, np.inf, (self.model.nq + self.model.nv,), np.float64)
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self.data.qpos, self.data.qvel])
+
+    def step(self, action):
+        self.do_simulation(action, self.frame_skip)
+        return self._obs(), 0.0, False, False, {}
+
+    def reset_model(self) -> np.ndarray:
+        qpos = self.init_qpos + self.np_random.uniform(-self.noise, self.noise, self.model.nq)
+        self.set_state(qpos, self.init_qvel)
+        return self._obs()
+
+
+def write_env(tmp_path: Path, xml: str, name: str = "model.xml", max_episode_steps: int = 200, **kwargs) -> gym.Env:
+    """Write ``xml`` to ``tmp_path / name`` and return a time-limited :class:`XmlEnv` on it."""
+    path = tmp_path / name
+    path.write_text(xml)
+    return gym.wrappers.TimeLimit(XmlEnv(str(path), **kwargs), max_episode_steps)
+
+
+# ------------------------------ API conformance
+@pytest.mark.parametrize("projection", ["clip", "scale"])
+@pytest.mark.parametrize("action", ["acceleration", "native"])
+@pytest.mark.parametrize(("env_id", "dq_max"), [("Pusher-v5", PUSHER_DQ_MAX), ("Reacher-v5", REACHER_DQ_MAX)])
+def test_check_env_passes(env_id, dq_max, action, projection):
+    """Gymnasium's env checker accepts the wrapped env in every action mode and projection."""
+    wrapped = SafeJointsWrapper(gym.make(env_id), dq_max=dq_max, action=action, projection=projection)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the checker's advice about infinite observation bounds etc.
+        check_env(wrapped, skip_render_check=True)
+    n = wrapped.unwrapped.model.nu
+    if action == "acceleration":
+        assert wrapped.action_space == Box(-1.0, 1.0, (n,), np.float32)
+    else:
+        assert wrapped.action_space == wrapped.env.action_space
+    assert wrapped.observation_space == wrapped.env.observation_space
+    _, info = wrapped.reset(seed=3)
+    assert isinstance(info["reset_viable"], bool)
+    _, _, _, _, info = wrapped.step(wrapped.action_space.sample())
+    for key in ("cost", "violations", "intervention", "acc_bounds", "acceleration", "saturated", "recovering"):
+        assert key in info, key
+    lower, upper = info["acc_bounds"]
+    assert lower.shape == upper.shape == info["acceleration"].shape == (n,)
+
+
+class _StepStats(gym.Wrapper):
+    """Counts steps and sums ``info["violations"]`` of the wrapper below it."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps = 0
+        self.violations = 0
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.steps += 1
+        self.violations += out[4]["violations"]
+        return out
+
+
+def _stats_wrapper(env, **kwargs):
+    return _StepStats(SafeJointsWrapper(env, **kwargs))
+
+
+def _train_ppo(n_steps: int, total: int):
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    torch.set_num_threads(1)
+    venv = make_vec_env("Pusher-v5", n_envs=2, seed=0, wrapper_class=_stats_wrapper,
+                        wrapper_kwargs={"dq_max": PUSHER_DQ_MAX})
+    kwargs = {} if n_steps == 2048 else {"n_steps": n_steps, "batch_size": 64, "n_epochs": 2}
+    model = PPO("MlpPolicy", venv, seed=0, device="cpu", verbose=0, **kwargs)
+    model.learn(total)
+    return model, [_find(env, _StepStats) for env in venv.envs]
+
+
+def _find(env, cls):
+    while not isinstance(env, cls):
+        env = env.env
+    return env
+
+
+def test_sb3_ppo_learns_2048_steps_through_the_wrapper():
+    """``make_vec_env(..., wrapper_class=SafeJointsWrapper)`` + ``PPO.learn(2048)`` with PPO's defaults
+    (one 2048-step rollout per env); every step goes through the wrapper and none violates."""
+    model, stats = _train_ppo(2048, 2048)
+    assert model.num_timesteps >= 2048
+    assert model.action_space == Box(-1.0, 1.0, (7,), np.float32)
+    assert [s.steps for s in stats] == [2048, 2048]
+    assert sum(s.violations for s in stats) == 0
+
+
+def test_sb3_ppo_short_rollouts():
+    """Several short PPO rollouts/updates (n_steps=64): resets between rollouts work through the wrapper."""
+    model, stats = _train_ppo(64, 256)
+    assert model.num_timesteps == 256
+    assert [s.steps for s in stats] == [128, 128]
+
+
+# ------------------------------ safety of random rollouts
+@pytest.mark.parametrize("action", ["acceleration", "native"])
+@pytest.mark.parametrize("env_id", ["Pusher-v5", "Reacher-v5"])
+def test_random_rollout_never_leaves_the_limits(env_id, action):
+    """A few thousand uniformly random actions: no joint outside its nominal range or velocity limit at
+    any substep (independent recount), and the wrapper's ``info["violations"]`` agrees step by step.
+
+    On Pusher-v5 a random policy very rarely (about 1 step in 10^4, see benchmarks/wrapper_safety.py)
+    drives the wrist into the table hard enough to saturate the motors; what follows such a step in
+    its episode is outside the guarantee (test_pusher_pressing_on_the_table_saturates_before_it_violates)
+    and is excluded here; Reacher-v5 has no contacts and must never saturate."""
+    wrapped, rec = wrap(env_id, action=action)
+    stats = random_rollout(wrapped, rec, ROLLOUT_STEPS, seed=1)
+    covered = ~stats["after_saturation"]
+    assert covered.mean() > 0.95
+    if env_id == "Reacher-v5":
+        assert covered.all()
+    assert stats["recount"][covered].sum() == 0
+    np.testing.assert_array_equal(stats["info_violations"], stats["recount"])
+    assert len(rec.q) == wrapped.loop.frame_skip  # the recorder ran at every substep of the last step
+
+
+@pytest.mark.parametrize(("env_id", "dq_max"), [("Pusher-v5", PUSHER_DQ_MAX), ("Reacher-v5", REACHER_DQ_MAX)])
+def test_the_recount_sees_violations_of_the_unwrapped_env(env_id, dq_max):
+    """The same recount on the raw env under random torques does find violations (so a 0 above means
+    something): Pusher-v5 and Reacher-v5 both leave their nominal limits."""
+    env = gym.make(env_id)
+    rec = SubstepRecorder(env, actuated_joint_names(env.unwrapped.model), dq_max)
+    env.reset(seed=1)
+    env.action_space.seed(1)
+    steps_outside = 0
+    for _ in range(1000):
+        rec.clear()
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps_outside += rec.violations() > 0
+        if terminated or truncated:
+            env.reset()
+    assert steps_outside > 20
+
+
+def test_info_violations_equals_the_recount_when_there_are_violations():
+    """With method="naive" and a policy that always pushes every joint up, Pusher-v5 violates; the
+    wrapper's per-step count matches the independent recount exactly (position or velocity, per joint
+    and substep)."""
+    wrapped, rec = wrap("Pusher-v5", method="naive")
+    stats = random_rollout(wrapped, rec, 600, seed=2, policy=lambda w: np.ones(7))
+    assert stats["recount"].sum() > 50
+    np.testing.assert_array_equal(stats["info_violations"], stats["recount"])
+
+
+def test_pusher_pressing_on_the_table_saturates_before_it_violates():
+    """Known limitation, documented: a policy that always commands +ddq_max drives Pusher-v5's wrist
+    into the table. Realising the commanded acceleration against that impact needs far more torque
+    than the motors have (ctrlrange ±2), so the controls saturate, and the joints may then leave the
+    kernel and violate later in the episode. The guarantee holds as long as the torque suffices: no
+    step violates unless a control has saturated earlier in the same episode."""
+    wrapped, rec = wrap("Pusher-v5")
+    wrapped.reset(seed=0)
+    saturated_in_episode = False
+    saturated_steps = violating_steps = unexplained = 0
+    for _ in range(1000):
+        rec.clear()
+        _, _, terminated, truncated, info = wrapped.step(np.ones(7))
+        saturated_in_episode |= info["saturated"]
+        saturated_steps += info["saturated"]
+        if rec.violations():
+            violating_steps += 1
+            unexplained += not saturated_in_episode
+        assert info["violations"] == rec.violations()
+        if terminated or truncated:
+            wrapped.reset()
+            saturated_in_episode = False
+    assert saturated_steps > 0  # the scenario happens: the wrist does hit the table
+    assert unexplained == 0, f"{unexplained} of {violating_steps} violating steps without an earlier saturation"
+
+
+# ------------------------------ Pusher's start state
+def test_pusher_starts_on_its_upper_limits_and_recovers_without_violation():
+    """Pusher-v5 resets with elbow and wrist flex exactly at q_max = 0 and |dq| <= 0.005 rad/s, i.e.
+    outside the (narrowed) kernel: ``reset_viable`` is False, the first step brakes those joints at
+    full -ddq_max whatever the action (Algorithm 4), they move strictly inside at the first substep,
+    nothing violates, and the wrapper leaves recovery within a few steps."""
+    wrapped, rec = wrap("Pusher-v5")
+    model = wrapped.unwrapped.model
+    names = actuated_joint_names(model)
+    elbow, wrist = names.index("r_elbow_flex_joint"), names.index("r_wrist_flex_joint")
+    for seed in range(5):
+        _, info = wrapped.reset(seed=seed)
+        q0 = wrapped.unwrapped.data.qpos[rec.qadr].copy()
+        assert q0[elbow] == rec.hi[elbow] == 0.0 and q0[wrist] == rec.hi[wrist] == 0.0
+        assert info["reset_viable"] is False
+        ddq_max = wrapped.joint_limits.ddq_max
+        recovered_at = None
+        for step in range(10):
+            rec.clear()
+            _, _, _, _, info = wrapped.step(np.ones(7))  # the policy pushes toward the limit
+            if step == 0:
+                assert info["recovering"] is True
+                for j in (elbow, wrist):
+                    assert info["acceleration"][j] == pytest.approx(-ddq_max[j], rel=1e-12)
+                    assert rec.q[0][j] < 0.0  # strictly inside after the first substep
+            assert not info["saturated"]
+            assert rec.violations() == 0 and info["violations"] == 0
+            q = np.array(rec.q)
+            assert np.all(q[:, [elbow, wrist]] <= 0.0)
+            if recovered_at is None and not info["recovering"]:
+                recovered_at = step
+        assert recovered_at is not None and recovered_at <= 3
+
+
+def test_reacher_starts_viable():
+    """Reacher-v5 starts near the middle of its range, at low speed: viable."""
+    wrapped, _ = wrap("Reacher-v5", recorder=False)
+    for seed in range(5):
+        assert wrapped.reset(seed=seed)[1]["reset_viable"] is True
+
+
+# ------------------------------ projections
+def _state_with_nonzero_bounds(wrapped, seed):
+    """Reset and step a few random actions so the bounds are not the recovery collapse."""
+    wrapped.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(5):
+        wrapped.step(rng.uniform(-1, 1, wrapped.action_space.shape))
+
+
+@pytest.mark.parametrize("env_id", ["Pusher-v5", "Reacher-v5"])
+def test_scale_projection_maps_the_action_box_onto_the_bounds(env_id):
+    """projection="scale": -1 gives the lower bound, +1 the upper bound, 0 the midpoint, and u in
+    between the affine interpolation, joint by joint (bounds read before the step)."""
+    wrapped, _ = wrap(env_id, recorder=False, projection="scale")
+    _state_with_nonzero_bounds(wrapped, seed=4)
+    n = wrapped.action_space.shape[0]
+    for u in (-np.ones(n), np.ones(n), np.zeros(n), np.linspace(-1, 1, n)):
+        lower, upper = wrapped.current_bounds()
+        _, _, _, _, info = wrapped.step(u)
+        np.testing.assert_allclose(info["acc_bounds"][0], lower, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(info["acc_bounds"][1], upper, rtol=0, atol=1e-12)
+        expected = lower + (u + 1.0) / 2.0 * (upper - lower)
+        np.testing.assert_allclose(info["acceleration"], expected, rtol=0, atol=1e-12)
+    assert np.any(upper - lower > 1e-3)  # not a collapsed interval
+
+
+@pytest.mark.parametrize("env_id", ["Pusher-v5", "Reacher-v5"])
+def test_clip_projection_clips_the_scaled_action(env_id):
+    """projection="clip": a = clip(u * ddq_max, lower, upper); out-of-box actions are clipped to ±1
+    first; the intervention is ||a - u ddq_max|| / ||ddq_max||."""
+    wrapped, _ = wrap(env_id, recorder=False)
+    _state_with_nonzero_bounds(wrapped, seed=5)
+    ddq_max = wrapped.joint_limits.ddq_max
+    n = ddq_max.shape[0]
+    for u in (np.ones(n), -np.ones(n), np.linspace(-1, 1, n), np.full(n, 0.3)):
+        _, _, _, _, info = wrapped.step(u)
+        lower, upper = info["acc_bounds"]
+        assert np.all(lower <= upper)
+        np.testing.assert_allclose(info["acceleration"], np.clip(u * ddq_max, lower, upper), rtol=0, atol=1e-12)
+        expected = np.linalg.norm(info["acceleration"] - u * ddq_max) / np.linalg.norm(ddq_max)
+        assert info["intervention"] == pytest.approx(expected, rel=1e-9, abs=1e-15)
+
+
+# ------------------------------ unlimited joint, subsets
+def test_reacher_unlimited_joint_is_bounded_in_velocity_only():
+    """Reacher-v5's joint0 has no range: always commanding +1 spins it several turns (far past any
+    placeholder range) at up to dq_max, never faster; at rest it gets the full ±ddq_max at any angle."""
+    wrapped, rec = wrap("Reacher-v5", make_kwargs={"max_episode_steps": 400})
+    model = wrapped.unwrapped.model
+    assert not model.jnt_limited[rec.qadr[0]] and model.jnt_limited[1]
+    wrapped.reset(seed=0)
+    q_all, dq_all = [], []
+    for _ in range(300):
+        rec.clear()
+        _, _, _, _, info = wrapped.step(np.array([1.0, 0.0]))
+        assert info["violations"] == 0 and rec.violations() == 0
+        q_all += rec.q
+        dq_all += rec.dq
+    q, dq = np.array(q_all), np.array(dq_all)
+    assert q[-1, 0] - q[0, 0] > 4 * np.pi
+    assert dq[:, 0].max() <= REACHER_DQ_MAX + TOL
+    assert dq[:, 0].max() > 0.98 * REACHER_DQ_MAX
+    ddq_max = wrapped.joint_limits.ddq_max
+    data = wrapped.unwrapped.data
+    for angle in (-50.0, 0.0, 123.4):
+        qpos = data.qpos.copy()
+        qpos[0] = angle
+        qpos[1] = 0.0
+        wrapped.unwrapped.set_state(qpos, np.zeros(model.nv))
+        lower, upper = wrapped.current_bounds()
+        assert upper[0] == pytest.approx(ddq_max[0], rel=1e-12)
+        assert lower[0] == pytest.approx(-ddq_max[0], rel=1e-12)
+
+
+PUSHER_CHAIN = ["r_shoulder_pan_joint", "r_shoulder_lift_joint", "r_upper_arm_roll_joint", "r_elbow_flex_joint"]
+
+
+TWO_ARMS = """<mujoco><compiler angle="radian"/><option timestep="0.01"/><worldbody>
+  <body name="left"><joint name="left" type="hinge" axis="0 0 1" range="-1 1" damping="0.1"/>
+    <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1" contype="0" conaffinity="0"/></body>
+  <body name="right" pos="0 1 0"><joint name="right" type="hinge" axis="0 0 1" range="-1 1"/>
+    <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1" contype="0" conaffinity="0"/></body>
+</worldbody><actuator><motor joint="left" ctrlrange="-5 5"/><motor joint="right" ctrlrange="-5 5"/></actuator>
+</mujoco>"""
+
+
+def test_joint_subset_api(tmp_path):
+    """``joints=[...]`` on a model of two independent arms: the action space and all per-joint info
+    have the subset's size, the subset's joint gets exactly the commanded acceleration, and the
+    other arm's actuator gets zero control."""
+    wrapped = SafeJointsWrapper(write_env(tmp_path, TWO_ARMS), dq_max=2.0, ddq_max=5.0, joints=["right"])
+    rec = SubstepRecorder(wrapped, ["right"], dq_max=2.0)
+    assert wrapped.action_space == Box(-1.0, 1.0, (1,), np.float32)
+    assert wrapped.selection.names == ("right",)
+    wrapped.reset(seed=0)
+    for action in (0.5, -0.5, 1.0):
+        rec.clear()
+        _, _, _, _, info = wrapped.step(np.array([action]))
+        assert info["acceleration"].shape == info["acc_bounds"][0].shape == (1,)
+        for ctrl in rec.ctrl0:
+            assert ctrl[0] == 0.0 and ctrl[1] != 0.0
+        np.testing.assert_allclose(np.concatenate(rec.accel), info["acceleration"][0], atol=1e-6)
+
+
+# ------------------------------ benchmark smoke runs
+def _run_script(*args: str) -> str:
+    proc = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def test_bench_wrapper_quick_prints_the_table():
+    """``benchmarks/bench_wrapper.py --quick`` runs and prints a row per case with the expected columns
+    (the numbers themselves are not checked: the quick run is too short to be meaningful)."""
+    out = _run_script("benchmarks/bench_wrapper.py", "--quick")
+    assert "benchmarks/bench_wrapper.py --quick" in out
+    row = re.compile(r"^(\S+)\s+(\S+)\s+(\d+(\.\d+)?)\s+(\d+(\.\d+)?)\s+(\d+\.\d+)x\s+(PASS|FAIL|info)\s*$", re.M)
+    rows = row.findall(out)
+    assert [(r[0], r[1]) for r in rows] == [("Pusher-v5", "acceleration"), ("Pusher-v5", "native"),
+                                            ("Reacher-v5", "acceleration")]
+
+
+def test_wrapper_safety_quick_prints_the_tables():
+    """``benchmarks/wrapper_safety.py --quick`` runs and prints its three tables (format only)."""
+    out = _run_script("benchmarks/wrapper_safety.py", "--quick")
+    assert "benchmarks/wrapper_safety.py --quick" in out
+    for title in ("(a) random policy", "(b) disturbance", "(c) realised acceleration"):
+        assert title in out
+    assert re.search(r"^Pusher-v5\s+wrapped\s+\d+", out, re.M)
+    assert re.search(r"^Pusher-v5\s+unwrapped\s+\d+", out, re.M)
+    for method in ("robust", "viability", "naive"):
+        assert re.search(rf"^Reacher-v5\s+(uniform|adversarial)\s+{method}\s", out, re.M)
