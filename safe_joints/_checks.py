@@ -16,18 +16,29 @@ def as_limits(limits: Any) -> JointLimits:
     return limits
 
 
-def as_state(name: str, x: Any, n: int) -> np.ndarray:
-    """``x`` as a float64 array of shape ``(..., n)`` with finite entries."""
+def as_state(name: str, x: Any, n: int, check_finite: bool = True) -> np.ndarray:
+    """``x`` as a float64 array of shape ``(..., n)`` (with finite entries unless told not to check)."""
     try:
         arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise StateError(f"{name} must be an array of numbers of shape (..., {n}). Got: {x!r}") from exc
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise StateError(f"{name} must have shape (..., {n}). Got: shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    if check_finite and not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise StateError(f"{name} must be finite. Got: {arr[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
     return arr
+
+
+def broadcast_states(q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``q`` and ``dq`` broadcast to one shape, as writable arrays."""
+    if q.shape == dq.shape:
+        return q, dq
+    try:
+        shape = np.broadcast_shapes(q.shape, dq.shape)
+    except ValueError as exc:
+        raise StateError(f"q and dq must broadcast together. Got: shapes {q.shape} and {dq.shape}") from exc
+    return np.broadcast_to(q, shape).copy(), np.broadcast_to(dq, shape).copy()
 
 
 def as_dt(dt: Any) -> float:

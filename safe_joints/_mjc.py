@@ -208,34 +208,38 @@ def _set_controls(ctrl, acts, c):
 
 
 @njit(**_JIT)
+def _accept_if_better(mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl, candidate, best, score,
+                      a, e, a_try, e_try):
+    """Simulate the controls ``candidate``; if their excess beats ``score`` copy them into ``best``
+    (and their accelerations/excess into ``a``/``e``). Returns ``(score, accepted)``."""
+    _set_controls(ctrl, acts, candidate)
+    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
+    trial_score = _excess(a_try, bounds, e_try)
+    if trial_score < score:
+        best[:] = candidate
+        a[:] = a_try
+        e[:] = e_try
+        return trial_score, True
+    return score, False
+
+
+@njit(**_JIT)
 def _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds, ctrl,
                                   first, second):
     """Controls within ``[lo, hi]`` whose accelerations leave ``bounds`` as little as possible.
 
     Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
-    of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to three
-    Gauss-Newton steps on ``a(c) = bounds`` with a finite-difference sensitivity ``da/dc`` from
-    forward solves, keeping a step only when it reduces the excess. Leaves the result in ``ctrl``.
+    of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to
+    :data:`REFINE_STEPS` Gauss-Newton steps on ``a(c) = clip(a(c), bounds)`` with a
+    finite-difference sensitivity ``da/dc`` from forward solves, keeping a step (or its half or
+    quarter) only when it reduces the excess. Leaves the result in ``ctrl``.
     """
     n = dofs.shape[0]
-    a = np.empty(n)
-    e = np.empty(n)
-    c = first.copy()
-    _set_controls(ctrl, acts, c)
-    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a)
-    score = _excess(a, bounds, e)
-    _set_controls(ctrl, acts, second)
-    a2 = np.empty(n)
-    e2 = np.empty(n)
-    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
-    score2 = _excess(a2, bounds, e2)
-    if score2 < score:
-        c[:] = second
-        a[:] = a2
-        e[:] = e2
-        score = score2
+    a, e, a_try, e_try, c, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
+    args = (mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl)
+    score, _ = _accept_if_better(*args, first, c, np.inf, a, e, a_try, e_try)
+    score, _ = _accept_if_better(*args, second, c, score, a, e, a_try, e_try)
     S = np.empty((n, n))
-    trial = np.empty(n)
     for _ in range(REFINE_STEPS):
         if score == 0.0:
             break
@@ -245,9 +249,9 @@ def _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfr
             trial[:] = c
             trial[j] = c[j] + step if c[j] + step <= hi[j] else c[j] - step
             _set_controls(ctrl, acts, trial)
-            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
+            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
             for i in range(n):
-                S[i, j] = (a2[i] - a[i]) / (trial[j] - c[j])
+                S[i, j] = (a_try[i] - a[i]) / (trial[j] - c[j])
         delta = _solve(S, -e)
         if delta is None:
             break
@@ -255,15 +259,8 @@ def _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfr
         for scale in (1.0, 0.5, 0.25):
             for i in range(n):
                 trial[i] = min(max(c[i] + scale * delta[i], lo[i]), hi[i])
-            _set_controls(ctrl, acts, trial)
-            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a2)
-            score2 = _excess(a2, bounds, e2)
-            if score2 < score:
-                c[:] = trial
-                a[:] = a2
-                e[:] = e2
-                score = score2
-                improved = True
+            score, improved = _accept_if_better(*args, trial, c, score, a, e, a_try, e_try)
+            if improved:
                 break
         if not improved:
             break

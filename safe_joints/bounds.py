@@ -31,8 +31,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import _kernel
-from ._checks import as_dt, as_limits, as_state, as_wbar
-from .errors import ParameterError, StateError
+from ._checks import as_dt, as_limits, as_state, as_wbar, broadcast_states
+from .errors import ParameterError
 from .limits import JointLimits
 from .viability import check_dt, check_wbar, max_wbar
 
@@ -64,16 +64,6 @@ class ActiveConstraints(NamedTuple):
 
     lower: np.ndarray
     upper: np.ndarray
-
-
-def _state_array(name: str, x: Any, n: int) -> np.ndarray:
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise StateError(f"{name} must be an array of numbers of shape (..., {n}). Got: {x!r}") from exc
-    if arr.ndim == 0 or arr.shape[-1] != n:
-        raise StateError(f"{name} must have shape (..., {n}). Got: shape {arr.shape}")
-    return arr
 
 
 def _packed_limits(limits: JointLimits, dt: float, method: str) -> np.ndarray:
@@ -122,17 +112,12 @@ def _run(q: Any, dq: Any, limits: Any, dt: Any, wbar: Any, method: Any, want_act
     if code is None:
         raise ParameterError(f"method must be one of {METHODS}. Got: {method!r}")
     n = limits.n
-    q = _state_array("q", q, n)
-    dq = _state_array("dq", dq, n)
+    q = as_state("q", q, n, check_finite=False)  # the kernel reports non-finite entries
+    dq = as_state("dq", dq, n, check_finite=False)
     dt = as_dt(dt)
     packed = _packed_limits(limits, dt, method)
     w = _wbar_array(wbar, n)
-    if q.shape != dq.shape:
-        try:
-            shape = np.broadcast_shapes(q.shape, dq.shape)
-        except ValueError as exc:
-            raise StateError(f"q and dq must broadcast together. Got: shapes {q.shape} and {dq.shape}") from exc
-        q, dq = np.broadcast_to(q, shape).copy(), np.broadcast_to(dq, shape).copy()
+    q, dq = broadcast_states(q, dq)
     shape = q.shape
     Q = np.ascontiguousarray(q).reshape(-1, n)
     DQ = np.ascontiguousarray(dq).reshape(-1, n)

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import as_dt, as_limits, as_state, as_tolerance, as_wbar
+from ._checks import as_dt, as_limits, as_state, as_tolerance, as_wbar, broadcast_states
 from ._kernel import viable_batch
-from .errors import DisturbanceTooLargeError, LimitsError, StateError
+from .errors import DisturbanceTooLargeError, LimitsError
 from .limits import JointLimits
 
 __all__ = ["is_viable", "max_wbar", "check_dt"]
@@ -117,12 +117,7 @@ def is_viable(q: Any, dq: Any, limits: JointLimits, wbar: Any = 0.0, *, tol: flo
             f"wbar must be below ddq_max = {limits.ddq_max[j]}. Got: {wbar[j]} at joint {j}"
         )
     brake = limits.ddq_max - wbar
-    if q.shape != dq.shape:
-        try:
-            full = np.broadcast_shapes(q.shape, dq.shape)
-        except ValueError as exc:
-            raise StateError(f"q and dq must broadcast together. Got: shapes {q.shape} and {dq.shape}") from exc
-        q, dq = np.broadcast_to(q, full).copy(), np.broadcast_to(dq, full).copy()
+    q, dq = broadcast_states(q, dq)
     shape = q.shape[:-1]
     out = np.empty(int(np.prod(shape, dtype=np.int64)), dtype=bool)
     viable_batch(np.ascontiguousarray(q).reshape(-1, limits.n), np.ascontiguousarray(dq).reshape(-1, limits.n),
