@@ -49,7 +49,6 @@ mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
 mj_fwdConstraint = _function("mj_fwdConstraint", 2)
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
-REFINE_STEPS = 3  # Gauss-Newton steps when an impact saturates the actuators
 
 
 @intrinsic
@@ -118,6 +117,8 @@ def _find_offsets() -> tuple[int, int, int] | None:
 
 OFFSETS = _find_offsets()
 
+from ._impact import keep_accelerations_in_bounds  # noqa: E402  (needs the functions above)
+
 
 @njit(**_JIT)
 def _write_controls(dofs, acts, inv_gain, lo, hi, force, damped, bias, passive, qfrc_constraint, constrained, ctrl):
@@ -139,135 +140,6 @@ def _write_controls(dofs, acts, inv_gain, lo, hi, force, damped, bias, passive, 
 
 
 @njit(**_JIT)
-def _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, out):
-    """Accelerations (``out``, ``(n,)``) the current controls give the selected dofs this substep.
-
-    A forward solve (actuation, smooth dynamics, constraints) with the disturbance-free applied
-    forces, then the integrator's implicit damping: ``(M + h d) x = M qacc`` by three fixed-point
-    steps ``x = qacc - M^-1 (h d x)``.
-    """
-    n = dofs.shape[0]
-    work[2, :] = qfrc_applied
-    qfrc_applied[:] = 0.0
-    mj_fwdActuation(mp, dp)
-    mj_fwdAcceleration(mp, dp)
-    mj_fwdConstraint(mp, dp)
-    qfrc_applied[:] = work[2, :]
-    for i in range(n):
-        out[i] = qacc[dofs[i]]
-    for _ in range(3):
-        work[0, :] = 0.0
-        for i in range(n):
-            work[0, dofs[i]] = damping[i] * out[i]
-        mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
-        for i in range(n):
-            out[i] = qacc[dofs[i]] - work[1, dofs[i]]
-
-
-@njit(**_JIT)
-def _excess(a, bounds, e):
-    """``e = a - clip(a, lower, upper)``; returns ``sum |e|``."""
-    total = 0.0
-    for i in range(a.shape[0]):
-        e[i] = a[i] - min(max(a[i], bounds[0, i]), bounds[1, i])
-        total += abs(e[i])
-    return total
-
-
-@njit(**_JIT)
-def _solve(S, r):
-    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
-    n = r.shape[0]
-    A = S.copy()
-    x = r.copy()
-    for k in range(n):
-        p = k + np.argmax(np.abs(A[k:, k]))
-        if abs(A[p, k]) < 1e-12:
-            return None
-        if p != k:
-            for col in range(n):
-                A[k, col], A[p, col] = A[p, col], A[k, col]
-            x[k], x[p] = x[p], x[k]
-        for row in range(k + 1, n):
-            f = A[row, k] / A[k, k]
-            for col in range(k, n):
-                A[row, col] -= f * A[k, col]
-            x[row] -= f * x[k]
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for col in range(k + 1, n):
-            acc -= A[k, col] * x[col]
-        x[k] = acc / A[k, k]
-    return x
-
-
-@njit(**_JIT)
-def _set_controls(ctrl, acts, c):
-    for i in range(acts.shape[0]):
-        ctrl[acts[i]] = c[i]
-
-
-@njit(**_JIT)
-def _accept_if_better(mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl, candidate, best, score,
-                      a, e, a_try, e_try):
-    """Simulate the controls ``candidate``; if their excess beats ``score`` copy them into ``best``
-    (and their accelerations/excess into ``a``/``e``). Returns ``(score, accepted)``."""
-    _set_controls(ctrl, acts, candidate)
-    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
-    trial_score = _excess(a_try, bounds, e_try)
-    if trial_score < score:
-        best[:] = candidate
-        a[:] = a_try
-        e[:] = e_try
-        return trial_score, True
-    return score, False
-
-
-@njit(**_JIT)
-def _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds, ctrl,
-                                  first, second):
-    """Controls within ``[lo, hi]`` whose accelerations leave ``bounds`` as little as possible.
-
-    Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
-    of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to
-    :data:`REFINE_STEPS` Gauss-Newton steps on ``a(c) = clip(a(c), bounds)`` with a
-    finite-difference sensitivity ``da/dc`` from forward solves, keeping a step (or its half or
-    quarter) only when it reduces the excess. Leaves the result in ``ctrl``.
-    """
-    n = dofs.shape[0]
-    a, e, a_try, e_try, c, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
-    args = (mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl)
-    score, _ = _accept_if_better(*args, first, c, np.inf, a, e, a_try, e_try)
-    score, _ = _accept_if_better(*args, second, c, score, a, e, a_try, e_try)
-    S = np.empty((n, n))
-    for _ in range(REFINE_STEPS):
-        if score == 0.0:
-            break
-        for j in range(n):
-            width = hi[j] - lo[j]
-            step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(c[j])))
-            trial[:] = c
-            trial[j] = c[j] + step if c[j] + step <= hi[j] else c[j] - step
-            _set_controls(ctrl, acts, trial)
-            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
-            for i in range(n):
-                S[i, j] = (a_try[i] - a[i]) / (trial[j] - c[j])
-        delta = _solve(S, -e)
-        if delta is None:
-            break
-        improved = False
-        for scale in (1.0, 0.5, 0.25):
-            for i in range(n):
-                trial[i] = min(max(c[i] + scale * delta[i], lo[i]), hi[i])
-            score, improved = _accept_if_better(*args, trial, c, score, a, e, a_try, e_try)
-            if improved:
-                break
-        if not improved:
-            break
-    _set_controls(ctrl, acts, c)
-
-
-@njit(**_JIT)
 def substep_controls(mp, dp, accel, damped, damping, dofs, others, acts, inv_gain, lo, hi, bias, passive, force,
                      qacc, qfrc_constraint, qfrc_applied, work, bounds, island, ctrl, ctrl_sum):
     """Write the controls that give the selected dofs the acceleration ``accel[dofs]`` into ``ctrl``.
@@ -282,7 +154,7 @@ def substep_controls(mp, dp, accel, damped, damping, dofs, others, acts, inv_gai
     acceleration in that query, and when a constraint couples them to the selected dofs (same
     island, e.g. an arm pushing an object) one forward solve with the controls found refines them
     first. Controls are clipped to ``[lo, hi]``. When they clip under a constraint (an impact the
-    actuators cannot cancel), :func:`_keep_accelerations_in_bounds` searches the controls whose
+    actuators cannot cancel), :func:`safe_joints._impact.keep_accelerations_in_bounds` searches the controls whose
     accelerations leave ``bounds`` (``(2, n)``: lower, upper) least, starting from the clipped
     compensating and the plain free-space controls. ``work``: ``(4, nv)`` scratch. The controls
     are added to ``ctrl_sum``; returns whether any clipped.
@@ -324,8 +196,8 @@ def substep_controls(mp, dp, accel, damped, damping, dofs, others, acts, inv_gai
             free = np.empty(n)
             for i in range(n):
                 free[i] = ctrl[acts[i]]
-            _keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds,
-                                          ctrl, compensating, free)
+            keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds,
+                                         ctrl, compensating, free)
     for i in range(n):
         ctrl_sum[i] += ctrl[acts[i]]
     return saturated

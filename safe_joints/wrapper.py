@@ -11,7 +11,8 @@ import numpy as np
 from . import _kernel
 from ._checks import as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
-from .dynamics import AccelerationController, estimate_ddq_max, select_joints
+from .controller import AccelerationController
+from .dynamics import estimate_ddq_max, select_joints
 from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
 from .limits import JointLimits
 from .substeps import SubstepLoop

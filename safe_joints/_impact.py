@@ -1,0 +1,145 @@
+"""Controls for an impact the actuators cannot cancel (private; part of :mod:`safe_joints._mjc`).
+
+When cancelling a constraint force would need more torque than the actuators have, the wrapper
+cannot realise the commanded acceleration. :func:`keep_accelerations_in_bounds` then looks for the
+controls whose realised accelerations leave the step's bounds as little as possible, by forward
+solves of the current substep (MuJoCo through ctypes, compiled with numba).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._mjc import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_solveM
+
+REFINE_STEPS = 3  # Gauss-Newton steps of the search
+
+
+@njit(**_JIT)
+def _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, out):
+    """Accelerations (``out``, ``(n,)``) the current controls give the selected dofs this substep.
+
+    A forward solve (actuation, smooth dynamics, constraints) with the disturbance-free applied
+    forces, then the integrator's implicit damping: ``(M + h d) x = M qacc`` by three fixed-point
+    steps ``x = qacc - M^-1 (h d x)``.
+    """
+    n = dofs.shape[0]
+    work[2, :] = qfrc_applied
+    qfrc_applied[:] = 0.0
+    mj_fwdActuation(mp, dp)
+    mj_fwdAcceleration(mp, dp)
+    mj_fwdConstraint(mp, dp)
+    qfrc_applied[:] = work[2, :]
+    for i in range(n):
+        out[i] = qacc[dofs[i]]
+    for _ in range(3):
+        work[0, :] = 0.0
+        for i in range(n):
+            work[0, dofs[i]] = damping[i] * out[i]
+        mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
+        for i in range(n):
+            out[i] = qacc[dofs[i]] - work[1, dofs[i]]
+
+
+@njit(**_JIT)
+def _excess(a, bounds, e):
+    """``e = a - clip(a, lower, upper)``; returns ``sum |e|``."""
+    total = 0.0
+    for i in range(a.shape[0]):
+        e[i] = a[i] - min(max(a[i], bounds[0, i]), bounds[1, i])
+        total += abs(e[i])
+    return total
+
+
+@njit(**_JIT)
+def _solve(S, r):
+    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
+    n = r.shape[0]
+    A = S.copy()
+    x = r.copy()
+    for k in range(n):
+        p = k + np.argmax(np.abs(A[k:, k]))
+        if abs(A[p, k]) < 1e-12:
+            return None
+        if p != k:
+            for col in range(n):
+                A[k, col], A[p, col] = A[p, col], A[k, col]
+            x[k], x[p] = x[p], x[k]
+        for row in range(k + 1, n):
+            f = A[row, k] / A[k, k]
+            for col in range(k, n):
+                A[row, col] -= f * A[k, col]
+            x[row] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for col in range(k + 1, n):
+            acc -= A[k, col] * x[col]
+        x[k] = acc / A[k, k]
+    return x
+
+
+@njit(**_JIT)
+def _set_controls(ctrl, acts, c):
+    for i in range(acts.shape[0]):
+        ctrl[acts[i]] = c[i]
+
+
+@njit(**_JIT)
+def _accept_if_better(mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl, candidate, best, score,
+                      a, e, a_try, e_try):
+    """Simulate the controls ``candidate``; if their excess beats ``score`` copy them into ``best``
+    (and their accelerations/excess into ``a``/``e``). Returns ``(score, accepted)``."""
+    _set_controls(ctrl, acts, candidate)
+    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
+    trial_score = _excess(a_try, bounds, e_try)
+    if trial_score < score:
+        best[:] = candidate
+        a[:] = a_try
+        e[:] = e_try
+        return trial_score, True
+    return score, False
+
+
+@njit(**_JIT)
+def keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds, ctrl,
+                                  first, second):
+    """Controls within ``[lo, hi]`` whose accelerations leave ``bounds`` as little as possible.
+
+    Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
+    of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to
+    :data:`REFINE_STEPS` Gauss-Newton steps on ``a(c) = clip(a(c), bounds)`` with a
+    finite-difference sensitivity ``da/dc`` from forward solves, keeping a step (or its half or
+    quarter) only when it reduces the excess. Leaves the result in ``ctrl``.
+    """
+    n = dofs.shape[0]
+    a, e, a_try, e_try, c, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
+    args = (mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl)
+    score, _ = _accept_if_better(*args, first, c, np.inf, a, e, a_try, e_try)
+    score, _ = _accept_if_better(*args, second, c, score, a, e, a_try, e_try)
+    S = np.empty((n, n))
+    for _ in range(REFINE_STEPS):
+        if score == 0.0:
+            break
+        for j in range(n):
+            width = hi[j] - lo[j]
+            step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(c[j])))
+            trial[:] = c
+            trial[j] = c[j] + step if c[j] + step <= hi[j] else c[j] - step
+            _set_controls(ctrl, acts, trial)
+            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
+            for i in range(n):
+                S[i, j] = (a_try[i] - a[i]) / (trial[j] - c[j])
+        delta = _solve(S, -e)
+        if delta is None:
+            break
+        improved = False
+        for scale in (1.0, 0.5, 0.25):
+            for i in range(n):
+                trial[i] = min(max(c[i] + scale * delta[i], lo[i]), hi[i])
+            score, improved = _accept_if_better(*args, trial, c, score, a, e, a_try, e_try)
+            if improved:
+                break
+        if not improved:
+            break
+    _set_controls(ctrl, acts, c)

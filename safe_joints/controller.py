@@ -1,0 +1,125 @@
+"""``AccelerationController``: the substep hook that makes joints accelerate as commanded."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from . import _mjc
+from .dynamics import JointSelection
+from .substeps import SubstepHook, SubstepLoop
+
+__all__ = ["AccelerationController"]
+
+_NO_CTRL = np.zeros(0)
+
+
+class AccelerationController(SubstepHook):
+    """Sets the selected actuators' controls so the joints accelerate by the commanded ``a``.
+
+    At every substep (every RK4 stage): ``tau = (M(q) + diag(h d)) a + bias - passive`` on the
+    selected dofs, minus, when a selected dof is in a constraint island (contact, joint limit,
+    equality), the constraint force that acceleration meets (``mj_invConstraint``); ``ctrl = tau /
+    gain``, clipped to the control range (see :func:`safe_joints._mjc.substep_controls`).
+
+    Call :meth:`command` before each env step. During the step it records, per substep, the joint
+    positions and velocities after integration (``q_log``, ``dq_log``: ``(frame_skip, n)``) and
+    whether a control hit its range (``saturated``), and it writes the mean control applied over
+    the step into the array given to :meth:`command` (so the env's control cost sees it).
+    When it is the only hook of an Euler/implicitfast env, the whole step runs compiled.
+    """
+
+    def __init__(self, loop: SubstepLoop, selection: JointSelection) -> None:
+        self.loop = loop
+        self.sel = selection
+        model, data = loop.model, loop.data
+        self._accel = np.zeros(model.nv)
+        self._force = np.zeros(model.nv)
+        self._work = np.zeros((4, model.nv))
+        self._bounds = np.empty((2, selection.n))
+        self._bounds[0], self._bounds[1] = -np.inf, np.inf
+        self._damping = loop.implicit_damping[selection.dof_adr]
+        self._damped = np.zeros(selection.n)
+        self._inv_gain = 1.0 / selection.gain
+        self._ctrl_sum = np.zeros(selection.n)
+        self._applies = 0
+        self._step_ctrl: np.ndarray | None = None
+        self.q_log = np.zeros((loop.frame_skip, selection.n))
+        self.dq_log = np.zeros((loop.frame_skip, selection.n))
+        self.saturated = False
+        self.active = False
+        self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
+        self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
+        sel = selection
+        self._others = np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp)
+        self._args = (self._accel, self._damped, self._damping, sel.dof_adr, self._others, sel.actuator_ids,
+                      self._inv_gain, sel.ctrl_low, sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force,
+                      data.qacc, data.qfrc_constraint, data.qfrc_applied, self._work, self._bounds)
+        self._tail = (data.ctrl, self._ctrl_sum)
+
+    def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
+                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Hold the joint acceleration ``accel`` (rad/s², ``(n,)``) over the coming env step.
+
+        ``bounds`` (lower, upper): the interval the realised acceleration should stay in when an
+        impact saturates the actuators (default: unbounded). ``accel=None`` keeps what
+        :func:`~safe_joints._kernel.project_action` wrote into the buffers (bounds included).
+        """
+        if accel is not None:
+            self._bounds[0], self._bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
+            self._accel[self.sel.dof_adr] = accel
+            np.multiply(self._damping, accel, out=self._damped)
+            self._ctrl_sum[:] = 0.0
+        self._step_ctrl = step_ctrl
+        self._applies = 0
+        self.saturated = False
+        self.active = True
+        if self.q_log.shape[0] != self.loop.frame_skip:
+            self.q_log = np.zeros((self.loop.frame_skip, self.sel.n))
+            self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
+
+    @property
+    def buffers(self) -> tuple[np.ndarray, ...]:
+        """``(lower, upper, accel (nv,), damping (n,), damped (n,), ctrl_sum (n,))`` filled by
+        ``project_action``."""
+        return self._bounds[0], self._bounds[1], self._accel, self._damping, self._damped, self._ctrl_sum
+
+    def _island(self, data: mujoco.MjData) -> np.ndarray:
+        """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
+        if self._islands_off:
+            nv = self.loop.model.nv
+            return np.zeros(nv, dtype=np.int32) if data.nefc else np.full(nv, -1, np.int32)
+        return data.dof_island if data.nisland else np.full(self.loop.model.nv, -1, np.int32)
+
+    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        if self.active:
+            if _mjc.substep_controls(model._address, data._address, *self._args, self._island(data), *self._tail):
+                self.saturated = True
+            self._applies += 1
+
+    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        if not self.active:
+            return
+        self.q_log[substep] = data.qpos[self.sel.qpos_adr]
+        self.dq_log[substep] = data.qvel[self.sel.dof_adr]
+        if substep == self.loop.frame_skip - 1:
+            self._finish_step()
+
+    def run_substeps(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> bool:
+        """The whole step compiled (Euler/implicitfast, no other hook). Returns False if inactive."""
+        if not self.active or n_frames != self.q_log.shape[0] or self._offsets is None or self._islands_off:
+            return False
+        if _mjc.controlled_substeps(model._address, data._address, n_frames, self._accel, self._damped, self._damping,
+                                    self.sel.dof_adr, self._others, self.sel.qpos_adr, self.sel.actuator_ids,
+                                    self._inv_gain, self.sel.ctrl_low, self.sel.ctrl_high, data.qpos, data.qvel,
+                                    data.qfrc_bias, data.qfrc_passive, self._force, data.qacc, data.qfrc_constraint,
+                                    data.qfrc_applied, self._work, self._bounds, self._offsets, data.ctrl,
+                                    self._ctrl_sum, self.q_log, self.dq_log,
+                                    _NO_CTRL if self._step_ctrl is None else self._step_ctrl):
+            self.saturated = True
+        self._applies = n_frames
+        return True
+
+    def _finish_step(self) -> None:
+        if self._step_ctrl is not None:
+            self._step_ctrl[self.sel.actuator_ids] = self._ctrl_sum / max(self._applies, 1)
