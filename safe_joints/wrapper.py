@@ -34,7 +34,7 @@ def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
 
 
 class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Projects joint accelerations into robustly viable bounds so joints never leave their limits.
+    """Projects joint accelerations into robustly viable bounds so joints stay inside their limits.
 
     At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
     computes acceleration bounds with :func:`~safe_joints.acc_bounds` for the control period
@@ -77,6 +77,12 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             at rest on a limit, like Pusher-v5, never violates) or ``"raise"`` (a ``LimitsError``).
 
     Unlimited joints are bounded in velocity and acceleration only.
+
+    The promise assumes the commanded acceleration is realised up to ``|w| <= wbar``. Contact and
+    joint-limit forces on the controlled joints are compensated by the inverse dynamics, but an
+    impact whose compensation needs more torque than the actuators have (``info["saturated"]``)
+    is not: then the wrapper picks the controls whose accelerations leave the bounds least, and a
+    violation can follow (Pusher-v5's wrist hitting the table, for example).
     """
 
     def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
