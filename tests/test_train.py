@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import train.ppo
-from safe_joints.errors import DisturbanceTooLargeError, ParameterError
+from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_env, make_vec, prepare, resolve_limits
@@ -246,7 +246,8 @@ def test_bad_config_files_and_run_folders_raise_parameter_error(tmp_path, capsys
         load_config(ENV, config_file=bad)
     with pytest.raises(ParameterError, match=r"disturbance must be one of .*Got: 'gust'"):
         prepare(load_config(ENV, {"disturbance": "gust"}))
-    with pytest.raises(ParameterError, match=r"wrapper\.dq_max must be set .*Got: None"):
+    # the cart of InvertedPendulum carries a passive pole: its acceleration cannot be commanded alone
+    with pytest.raises(UnsupportedEnvError, match=r"kinematic chain of a selected joint must be selected .*'hinge'"):
         resolve_limits(load_config("InvertedPendulum-v5"))
     with pytest.raises(DisturbanceTooLargeError, match=r"wbar must be at most"):
         prepare(load_config(ENV, {"wbar": 0.34}))
