@@ -106,16 +106,6 @@ class ArmReachEnv(JointTargetEnv, utils.EzPickle):
         reward_control_weight: float = 1e-3,
         **kwargs: Any,
     ) -> None:
-        utils.EzPickle.__init__(
-            self,
-            xml_file,
-            frame_skip,
-            default_camera_config,
-            reset_noise_scale,
-            target_margin,
-            reward_control_weight,
-            **kwargs,
-        )
         JointTargetEnv.__init__(
             self,
             xml_file,

@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
+from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
@@ -55,6 +56,9 @@ class JointTargetEnv(MujocoEnv):
         reward_control_weight: float,
         **kwargs: Any,
     ) -> None:
+        # EzPickle rebuilds type(self) with these arguments, so the subclasses need not call it
+        utils.EzPickle.__init__(self, xml_file, frame_skip, default_camera_config, reset_noise_scale, target_margin,
+                                reward_control_weight, **kwargs)
         if not isinstance(frame_skip, (int, np.integer)) or isinstance(frame_skip, bool) or frame_skip < 1:
             raise ParameterError(f"frame_skip must be a positive integer. Got: {frame_skip!r}")
         for name, value, high in (
