@@ -99,6 +99,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
         self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
         self.loop = SubstepLoop.attach(env)
+        if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
+            raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
+                                 "controls). Got: a second SafeJointsWrapper on the same env")
         model = self.loop.model
         self.selection = sel = select_joints(model, joints)
         n = sel.n

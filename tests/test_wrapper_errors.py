@@ -274,3 +274,9 @@ def test_action_outside_the_box_is_clipped_not_rejected(pusher):
     pusher.reset(seed=1)
     _, _, _, _, one = pusher.step(np.ones(7))
     np.testing.assert_array_equal(big["acceleration"], one["acceleration"])
+
+
+def test_wrapping_one_env_twice_is_rejected():
+    inner = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0)
+    with pytest.raises(ParameterError, match=r"env must not already be wrapped by a SafeJointsWrapper"):
+        SafeJointsWrapper(inner, dq_max=1.0)
