@@ -48,7 +48,8 @@ mj_fwdActuation = _function("mj_fwdActuation", 2)
 mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
 mj_fwdConstraint = _function("mj_fwdConstraint", 2)
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+# No on-disk cache: functions that call MuJoCo through ctypes cannot be cached by numba.
+_JIT = dict(cache=False, nogil=True, error_model="numpy")
 
 
 @intrinsic
