@@ -50,20 +50,25 @@ def as_dt(dt: Any) -> float:
     return value
 
 
-def as_wbar(wbar: Any, n: int) -> np.ndarray:
-    """``wbar`` as a float64 array of shape ``(n,)``, finite and non-negative."""
+def as_nonnegative(name: str, value: Any, n: int) -> np.ndarray:
+    """``value`` (scalar or ``(n,)``) as a float64 array of shape ``(n,)``, finite and non-negative."""
     try:
-        arr = np.asarray(wbar, dtype=np.float64)
+        arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"wbar must be a non-negative number or an array of shape ({n},). Got: {wbar!r}") from exc
+        raise ParameterError(f"{name} must be a non-negative number or an array of shape ({n},). Got: {value!r}") from exc
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
-        raise ParameterError(f"wbar must be a scalar or have shape ({n},). Got: shape {arr.shape}")
+        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
     arr = np.broadcast_to(arr, (n,))
     bad = np.flatnonzero(~(np.isfinite(arr) & (arr >= 0)))
     if bad.size:
         j = int(bad[0])
-        raise ParameterError(f"wbar must be finite and non-negative. Got: {arr[j]} at joint {j}")
+        raise ParameterError(f"{name} must be finite and non-negative. Got: {arr[j]} at joint {j}")
     return arr
+
+
+def as_wbar(wbar: Any, n: int) -> np.ndarray:
+    """``wbar`` as a float64 array of shape ``(n,)``, finite and non-negative."""
+    return as_nonnegative("wbar", wbar, n)
 
 
 def as_tolerance(name: str, tol: Any) -> float:

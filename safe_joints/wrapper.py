@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _kernel
-from ._checks import as_wbar
+from ._checks import as_nonnegative, as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import estimate_ddq_max, select_joints
@@ -75,6 +75,10 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         unviable_reset: what ``reset`` does when the initial state is outside the robust kernel:
             ``"recover"`` (brake at full acceleration, Algorithm 4, until inside; an env that starts
             at rest on a limit, like Pusher-v5, never violates) or ``"raise"`` (a ``LimitsError``).
+        position_margin: rad (m for slide joints), scalar or ``(n,)``: the bounds keep positions
+            this far inside the model's range (soft limits inside the nominal ones). Default 0.
+        velocity_margin: rad/s, scalar or ``(n,)``: the bounds keep ``|dq| <= dq_max -
+            velocity_margin``. Default 0. ``info`` still counts violations of the nominal limits.
 
     Unlimited joints are bounded in velocity and acceleration only.
 
@@ -82,15 +86,19 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     joint-limit forces on the controlled joints are compensated by the inverse dynamics, but an
     impact whose compensation needs more torque than the actuators have (``info["saturated"]``)
     is not: then the wrapper picks the controls whose accelerations leave the bounds least, and a
-    violation can follow (Pusher-v5's wrist hitting the table, for example).
+    violation can follow (Pusher-v5's fingers hitting the table, for example). The margins give
+    such impacts room: the guarantee then holds for the narrowed limits, and impacts up to the
+    margins' size cannot push a joint past its nominal ones (an empirical, not a proven, bound).
     """
 
     def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
                  ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",
-                 projection: str = "clip", unviable_reset: str = "recover") -> None:
+                 projection: str = "clip", unviable_reset: str = "recover", position_margin: Any = 0.0,
+                 velocity_margin: Any = 0.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self, wbar=wbar, method=method, dq_max=dq_max, ddq_max=ddq_max, joints=joints, action=action,
-            projection=projection, unviable_reset=unviable_reset)
+            projection=projection, unviable_reset=unviable_reset, position_margin=position_margin,
+            velocity_margin=velocity_margin)
         gym.Wrapper.__init__(self, env)
         for name, value, allowed in (("method", method, METHODS), ("action", action, _ACTIONS),
                                      ("projection", projection, _PROJECTIONS),
@@ -106,6 +114,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.selection = sel = select_joints(model, joints)
         n = sel.n
         self.wbar = as_wbar(wbar, n).copy()
+        self.position_margin = as_nonnegative("position_margin", position_margin, n).copy()
+        self.velocity_margin = as_nonnegative("velocity_margin", velocity_margin, n).copy()
         self.joint_limits = self._nominal_limits(env, dq_max, ddq_max)
         self.dt = self.loop.dt
         self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
@@ -144,12 +154,17 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if not ok.all():
                 j = int(np.flatnonzero(~ok)[0])
                 raise LimitsError(f"dq_max must be {rule}. Got: {dq_max[j]} at joint {j}")
+        bad = np.flatnonzero(self.velocity_margin >= dq_max)
+        if bad.size:
+            j = int(bad[0])
+            raise ParameterError(f"velocity_margin must be below dq_max ({dq_max[j]:.6g} rad/s for joint "
+                                 f"{sel.names[j]!r}). Got: {self.velocity_margin[j]:.6g}")
         if ddq_max is None:
             if provided is not None:
                 ddq_max = provided.ddq_max
             else:
                 estimate = estimate_ddq_max(self.loop.model, sel, dq_max=dq_max)
-                ddq_max = np.minimum(estimate, dq_max / self.loop.dt - self.wbar)
+                ddq_max = np.minimum(estimate, (dq_max - self.velocity_margin) / self.loop.dt - self.wbar)
         ddq_max = _per_joint("ddq_max", ddq_max, n)
         span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))
         q_min = np.where(sel.limited, sel.q_low, -span)  # placeholders for unlimited joints
@@ -158,7 +173,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _limits_for_bounds(self) -> JointLimits:
         lim, sel = self.joint_limits, self.selection
-        margin = self._half_h * lim.dq_max
+        dq_max = lim.dq_max - self.velocity_margin
+        margin = self._half_h * dq_max + self.position_margin
         # Unlimited joints: a virtual range so wide that position never binds (q is passed as 0).
         far = 100.0 * (lim.dq_max**2 / lim.ddq_max + lim.dq_max * self.loop.dt + lim.ddq_max * self.loop.dt**2 + 1.0)
         q_min = np.where(sel.limited, lim.q_min + margin, -far)
@@ -166,9 +182,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         bad = np.flatnonzero(q_min >= q_max)
         if bad.size:
             j = int(bad[0])
-            raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed h*dq_max = "
-                              f"{2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
-        return JointLimits(q_min, q_max, lim.dq_max, lim.ddq_max)
+            raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed h*dq_max + "
+                              f"2*position_margin = {2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
+        return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
 
     # ------------------------------------------------------------------ state and bounds
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:

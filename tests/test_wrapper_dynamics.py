@@ -258,6 +258,45 @@ def test_non_robust_methods_violate_under_the_same_disturbance(env_id, dq_max, m
     assert out["reported"] == out["recount"]
 
 
+def test_margins_hold_the_narrowed_limits_and_reach_them():
+    """position_margin / velocity_margin on ArmReach under the adversarial disturbance (|w| = wbar toward the
+    limit): an independent recount against the *narrowed* limits (range shrunk by the margin on both
+    sides, |dq| <= dq_max - velocity_margin) sees 0 violations over 1500 steps of a policy that pushes
+    every joint at full acceleration toward a limit, and the joints do get close to those limits."""
+    env_id, steps = "SafeJoints/ArmReach-v0", 1500
+    limits = gym.make(env_id).unwrapped.joint_limits
+    position_margin, velocity_margin = 0.1, 0.2 * limits.dq_max
+    kwargs = dict(position_margin=position_margin, velocity_margin=velocity_margin)
+    probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
+    wbar = 0.9 * max_wbar(probe.bound_limits, probe.dt)
+    env = gym.make(env_id)
+    wrapped = SafeJointsWrapper(envs.DisturbanceWrapper(env, envs.make_disturbance("adversarial", wbar=wbar)),
+                                wbar=wbar, **kwargs)
+    names = actuated_joint_names(env.unwrapped.model)
+    rec = SubstepRecorder(env, names, limits.dq_max - velocity_margin)
+    rec.lo, rec.hi = limits.q_min + position_margin, limits.q_max - position_margin
+    rng = np.random.default_rng(11)
+    wrapped.reset(seed=11)
+    direction = np.ones(len(names))
+    violations, q_seen, dq_seen = 0, [], []
+    for k in range(steps):
+        if k % 30 == 0:
+            direction = rng.choice([-1.0, 1.0], len(names))
+        rec.clear()
+        _, _, terminated, truncated, info = wrapped.step(direction)
+        assert not info["saturated"]
+        violations += rec.violations()
+        q_seen.append(np.array(rec.q))
+        dq_seen.append(np.array(rec.dq))
+        if terminated or truncated:
+            wrapped.reset()
+    q, dq = np.concatenate(q_seen), np.concatenate(dq_seen)
+    assert violations == 0
+    reach = 0.05 * limits.q_range
+    assert np.all(q.max(axis=0) > rec.hi - reach) and np.all(q.min(axis=0) < rec.lo + reach)
+    assert np.all(np.abs(dq).max(axis=0) > 0.9 * rec.dq_max)
+
+
 # ------------------------------ states of the kernel
 def _kernel_states(wrapped, rng, m, edge_fraction=0.5):
     """``m`` random joint states ``(q, dq)`` of the wrapper's documented kernel (wbar = 0 here):

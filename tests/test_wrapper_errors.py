@@ -197,6 +197,33 @@ def test_wbar_not_finite(method):
         SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, ddq_max=1.0, wbar=float("nan"), method=method)
 
 
+@pytest.mark.parametrize("name", ["position_margin", "velocity_margin"])
+@pytest.mark.parametrize(("value", "message"), [
+    (-0.01, r"must be finite and non-negative\. Got: -0\.01 at joint 0"),
+    (float("inf"), r"must be finite and non-negative\. Got: inf at joint 0"),
+    (np.zeros(3), r"must be a scalar or have shape \(7,\)\. Got: shape \(3,\)"),
+    ("wide", r"must be a non-negative number or an array of shape \(7,\)\. Got: 'wide'"),
+])
+def test_bad_margins(name, value, message):
+    with pytest.raises(ParameterError, match=rf"{name} {message}"):
+        SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, **{name: value})
+
+
+def test_velocity_margin_must_stay_below_dq_max():
+    with pytest.raises(ParameterError, match=r"velocity_margin must be below dq_max \(1 rad/s for joint "
+                                             r"'r_shoulder_pan_joint'\)\. Got: 1"):
+        SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, velocity_margin=1.0)
+
+
+def test_position_margin_must_leave_a_range():
+    """Pusher-v5's wrist flex spans 1.094 rad: a margin of 0.6 rad on each side leaves nothing."""
+    with pytest.raises(LimitsError, match=r"the position range of joint 'r_wrist_flex_joint' must exceed "
+                                          r"h\*dq_max \+ 2\*position_margin = 1\.21\. Got: 1\.094"):
+        margin = np.zeros(7)
+        margin[5] = 0.6
+        SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, position_margin=margin)
+
+
 # ------------------------------ options
 @pytest.mark.parametrize(("option", "value", "allowed"), [
     ("method", "fast", "('robust', 'viability', 'naive')"),
