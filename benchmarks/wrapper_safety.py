@@ -14,6 +14,11 @@ Every count comes from an independent recount: a :class:`safe_joints.SubstepHook
 (c) realised acceleration: over the wrapped runs of (a), max |(dq_end - dq_start)/h - a| over the
     substeps of the steps on which no control saturated, and the fraction of saturated steps.
 
+Pusher-v5's fingers can hit the table with forces beyond its ±2 N·m motors; the wrapper runs there
+with ``position_margin=0.05`` rad and ``velocity_margin=0.3`` rad/s (bounds inside the nominal
+limits, room for such impacts); ``--no-margins`` runs it without. Violations are always counted
+against the nominal limits.
+
 "after sat." counts the violating substeps that come after a saturated step in the same episode
 (on Pusher-v5 the wrist can hit the table, whose contact force exceeds the motors' range).
 
@@ -42,6 +47,7 @@ from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  #
 
 TOL = 1e-9
 DQ_MAX = {"Pusher-v5": 1.0, "Reacher-v5": 5.0}  # None: the env's own joint_limits
+MARGINS = {"Pusher-v5": {"position_margin": 0.05, "velocity_margin": 0.3}}  # room for table impacts
 METHODS = ("robust", "viability", "naive")
 DISTURBANCES = ("uniform", "adversarial")
 
@@ -104,6 +110,11 @@ class Progress:
             self.next += 0.1
 
 
+def _wrapper_kwargs(env_id: str, margins: bool) -> dict:
+    kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": DQ_MAX[env_id]}
+    return {**kwargs, **(MARGINS.get(env_id, {}) if margins else {})}
+
+
 def _limits_dq_max(env_id: str) -> np.ndarray | float:
     if DQ_MAX.get(env_id) is not None:
         return DQ_MAX[env_id]
@@ -111,10 +122,10 @@ def _limits_dq_max(env_id: str) -> np.ndarray | float:
 
 
 def run(env_id: str, steps: int, seed: int, progress: Progress, *, wrapped: bool = True, method: str = "robust",
-        disturbance: str | None = None, frac: float = 0.9) -> dict:
+        disturbance: str | None = None, frac: float = 0.9, margins: bool = True) -> dict:
     """One row: ``steps`` random steps; counts from :class:`Recount`."""
     dq_max = _limits_dq_max(env_id)
-    kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": dq_max}
+    kwargs = _wrapper_kwargs(env_id, margins)
     wbar = None
     env = gym.make(env_id)
     if disturbance is not None:
@@ -173,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frac", type=float, default=0.9, help="wbar as a fraction of max_wbar (default 0.9)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--envs", default="Pusher-v5,Reacher-v5", help="comma-separated env ids")
+    parser.add_argument("--no-margins", action="store_true", help="run Pusher-v5 without position/velocity margins")
     args = parser.parse_args(argv)
     steps = 500 if args.quick else args.steps
     env_ids = [e for e in args.envs.split(",") if e]
@@ -182,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# command: python {cmd}")
     print(f"# {steps} steps per row, seed {args.seed}; violations recounted after every physics substep against "
           f"jnt_range and dq_max {({e: DQ_MAX.get(e, 'env joint_limits') for e in env_ids})}")
+    margins = not args.no_margins
+    print(f"# wrapper margins: {({e: MARGINS.get(e, 'none') for e in env_ids}) if margins else 'none (--no-margins)'}")
     print(f"# gymnasium {gym.__version__}, mujoco {mujoco.__version__}")
     rows_b = [(e, d, m) for e in env_ids for d in DISTURBANCES for m in METHODS]
     progress = Progress(steps * (2 * len(env_ids) + len(rows_b)))
@@ -194,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     for env_id in env_ids:
         for variant in ("wrapped", "unwrapped"):
             wrapped = variant == "wrapped"
-            r = run(env_id, steps, args.seed, progress, wrapped=wrapped)
+            r = run(env_id, steps, args.seed, progress, wrapped=wrapped, margins=margins)
             if wrapped:
                 wrapped_rows[env_id] = r
             after_sat, saturated = (r["after_sat"], _pct(r["saturated"], r["steps"])) if wrapped else ("-", "-")
@@ -207,15 +221,15 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"\n(b) disturbance |w| <= wbar = {args.frac} * max_wbar (narrowed limits), random policy")
     for env_id in env_ids:
-        dq_kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": DQ_MAX[env_id]}
-        probe = SafeJointsWrapper(gym.make(env_id), **dq_kwargs)
+        probe = SafeJointsWrapper(gym.make(env_id), **_wrapper_kwargs(env_id, margins))
         wbar = args.frac * max_wbar(probe.bound_limits, probe.dt)
         print(f"  {env_id}: wbar = {np.array2string(wbar, precision=4, separator=', ')} rad/s^2 "
               f"(ddq_max = {np.array2string(probe.joint_limits.ddq_max, precision=4, separator=', ')})")
     print(f"{'env':<22} {'disturbance':<12} {'method':<10} {'steps':>7} {'bad substeps':>12} {'bad steps':>10} "
           f"{'max q over':>10} {'max dq over':>11} {'after sat.':>10} {'saturated':>10}")
     for env_id, dist, method in rows_b:
-        r = run(env_id, steps, args.seed, progress, method=method, disturbance=dist, frac=args.frac)
+        r = run(env_id, steps, args.seed, progress, method=method, disturbance=dist, frac=args.frac,
+                margins=margins)
         print(f"{env_id:<22} {dist:<12} {method:<10} {r['steps']:>7} {r['bad_substeps']:>12} "
               f"{_pct(r['bad_steps'], r['steps']):>10} {_over(r['pos_over']):>10} {_over(r['vel_over']):>11} "
               f"{r['after_sat']:>10} {_pct(r['saturated'], r['steps']):>10}", flush=True)

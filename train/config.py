@@ -37,7 +37,7 @@ METHODS = ("none", "naive", "viability", "robust")
 VEC_KINDS = ("dummy", "subproc")
 ACTIONS = ("acceleration", "native")
 PROJECTIONS = ("clip", "scale")
-WRAPPER_KEYS = ("dq_max", "ddq_max", "joints", "unviable_reset")
+WRAPPER_KEYS = ("dq_max", "ddq_max", "joints", "unviable_reset", "position_margin", "velocity_margin")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 _DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", "ppo")
 

@@ -59,7 +59,7 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
 
     ``dq_max`` / ``ddq_max``: ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an
     env without limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from
-    :func:`safe_joints.estimate_ddq_max`, capped so that ``dq_max >= dt (1 + wbar) ddq_max``.
+    :func:`safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (1 + wbar) ddq_max``.
     ``wbar`` (rad/s²) is ``cfg.wbar * ddq_max``.
     """
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
@@ -86,7 +86,11 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
             ddq_max = provided.ddq_max
         if ddq_max is None:
             estimate = estimate_ddq_max(model, sel, dq_max=dq_max)
-            ddq_max = np.minimum(estimate, dq_max / (dt * (1.0 + cfg.wbar)))
+            margin = cfg.wrapper.get("velocity_margin", 0.0)
+            bound_dq_max = dq_max - np.asarray(margin, dtype=np.float64)
+            if np.any(bound_dq_max <= 0):
+                raise ParameterError(f"wrapper.velocity_margin must be below dq_max = {dq_max.tolist()}. Got: {margin!r}")
+            ddq_max = np.minimum(estimate, bound_dq_max / (dt * (1.0 + cfg.wbar)))
         ddq_max = _per_joint("ddq_max", ddq_max, sel.n)
     finally:
         env.close()

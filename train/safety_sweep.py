@@ -30,7 +30,8 @@ from safe_joints import SafeJointsWrapper
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
 POLICIES = ("random", "adversarial")
 METHODS = ("robust", "viability")
-ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0}}  # wrapper kwargs for envs without joint_limits
+# wrapper kwargs for envs without joint_limits (Pusher-v5: margins give its table impacts room)
+ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0, "position_margin": 0.05, "velocity_margin": 0.3}}
 
 
 def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
