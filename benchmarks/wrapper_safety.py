@@ -15,7 +15,7 @@ Every count comes from an independent recount: a :class:`safe_joints.SubstepHook
     substeps of the steps on which no control saturated, and the fraction of saturated steps.
 
 Pusher-v5's fingers can hit the table with forces beyond its ±2 N·m motors; the wrapper runs there
-with ``position_margin=0.05`` rad and ``velocity_margin=0.3`` rad/s (bounds inside the nominal
+with ``position_margin=0.1`` rad and ``velocity_margin=0.5`` rad/s (bounds inside the nominal
 limits, room for such impacts); ``--no-margins`` runs it without. Violations are always counted
 against the nominal limits.
 
@@ -47,7 +47,7 @@ from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  #
 
 TOL = 1e-9
 DQ_MAX = {"Pusher-v5": 1.0, "Reacher-v5": 5.0}  # None: the env's own joint_limits
-MARGINS = {"Pusher-v5": {"position_margin": 0.05, "velocity_margin": 0.3}}  # room for table impacts
+MARGINS = {"Pusher-v5": {"position_margin": 0.1, "velocity_margin": 0.5}}  # room for table impacts
 METHODS = ("robust", "viability", "naive")
 DISTURBANCES = ("uniform", "adversarial")
 

@@ -31,7 +31,7 @@ BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "perio
 POLICIES = ("random", "adversarial")
 METHODS = ("robust", "viability")
 # wrapper kwargs for envs without joint_limits (Pusher-v5: margins give its table impacts room)
-ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0, "position_margin": 0.05, "velocity_margin": 0.3}}
+ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0, "position_margin": 0.1, "velocity_margin": 0.5}}
 
 
 def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:

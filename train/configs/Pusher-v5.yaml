@@ -7,8 +7,8 @@
 timesteps: 1000000
 wrapper:
   dq_max: 1.0
-  position_margin: 0.05
-  velocity_margin: 0.3
+  position_margin: 0.1
+  velocity_margin: 0.5
 ppo:
   n_steps: 500
   batch_size: 100
