@@ -17,6 +17,7 @@ import pytest
 
 import train.ppo
 from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
+from safe_joints import SafeJointsWrapper
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_env, make_vec, prepare, resolve_limits
@@ -218,11 +219,22 @@ def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
     assert cfg.limits["wbar"] == pytest.approx((0.2 * np.asarray(cfg.limits["ddq_max"])).tolist())
     env = make_env(cfg)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+    safety = env
+    while not isinstance(safety, SafeJointsWrapper):
+        safety = safety.env
+    np.testing.assert_array_equal(safety.position_margin, np.full(7, 0.1))  # the YAML's room for table impacts
+    np.testing.assert_array_equal(safety.bound_limits.dq_max, np.full(7, 0.5))
     env.reset(seed=0)
     for _ in range(5):
         *_, info = env.step(env.action_space.sample())
         assert info["monitor"]["violations"] == 0
     env.close()
+
+
+def test_velocity_margin_at_dq_max_is_rejected_before_any_env_is_built():
+    cfg = load_config("Pusher-v5", {"method": "robust", "wrapper": {"dq_max": 1.0, "velocity_margin": 1.0}})
+    with pytest.raises(ParameterError, match=r"wrapper\.velocity_margin must be below dq_max = \[1\.0, .*Got: 1\.0"):
+        prepare(cfg)
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
