@@ -40,14 +40,10 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from envs.arm_reach import BAXTER_LIMITS  # noqa: E402
 from safe_joints import JointLimits, acc_bounds, max_wbar  # noqa: E402
 
-BAXTER = dict(
-    q_min=[-1.7016, -2.147, -3.0541, -0.05, -3.059, -1.5707, -3.059],
-    q_max=[1.7016, 1.047, 3.0541, 2.618, 3.059, 2.094, 3.059],
-    dq_max=[2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 4.0],
-    ddq_max=[12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0],
-)
+BAXTER = {name: getattr(BAXTER_LIMITS, name).tolist() for name in ("q_min", "q_max", "dq_max", "ddq_max")}
 DT = 0.05
 THROUGHPUT_TARGET = 20.0  # million joint-bounds per second
 LATENCY_TARGET = 10.0  # µs per 7-joint call

@@ -16,7 +16,7 @@ model errors.
 
 import gymnasium
 
-from .arm_reach import ArmReachEnv
+from .arm_reach import BAXTER_LIMITS, ArmReachEnv
 from .disturbance_wrapper import DisturbanceWrapper
 from .disturbances import (
     DISTURBANCES,
@@ -53,6 +53,7 @@ __all__ = [
     "ActionDelayWrapper",
     "AdversarialDisturbance",
     "ArmReachEnv",
+    "BAXTER_LIMITS",
     "ConstantDisturbance",
     "Disturbance",
     "DisturbanceWrapper",

@@ -7,9 +7,19 @@ from typing import Any
 import numpy as np
 from gymnasium import utils
 
+from safe_joints import JointLimits
+
 from .joint_target_env import JointTargetEnv
 
-__all__ = ["ArmReachEnv"]
+__all__ = ["BAXTER_LIMITS", "ArmReachEnv"]
+
+#: Baxter's left-arm limits (Zanolli & Del Prete 2022, Sec. IV-B); the MJCF's joint ranges are these.
+BAXTER_LIMITS = JointLimits(
+    q_min=[-1.7016, -2.147, -3.0541, -0.05, -3.059, -1.5707, -3.059],
+    q_max=[1.7016, 1.047, 3.0541, 2.618, 3.059, 2.094, 3.059],
+    dq_max=[2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 4.0],
+    ddq_max=[12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0],
+)
 
 DEFAULT_CAMERA_CONFIG: dict[str, Any] = {
     "distance": 2.2,
@@ -93,8 +103,8 @@ class ArmReachEnv(JointTargetEnv, utils.EzPickle):
     * v0: Initial version.
     """
 
-    DQ_MAX = np.array([2.0, 2.0, 2.0, 2.0, 4.0, 4.0, 4.0])
-    DDQ_MAX = np.array([12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0])
+    DQ_MAX = np.array(BAXTER_LIMITS.dq_max)
+    DDQ_MAX = np.array(BAXTER_LIMITS.ddq_max)
 
     def __init__(
         self,

@@ -21,18 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from envs.arm_reach import BAXTER_LIMITS
 from envs.joint_sim import RolloutResult, rollout
 from safe_joints import Constraint, JointLimits, acc_bounds_with_active, is_viable
 
 METHODS = ("naive", "viability", "robust")
 SINGLE = JointLimits(q_min=-2.0, q_max=2.0, dq_max=5.0, ddq_max=10.0)
 SINGLE_DT = 0.1
-BAXTER = JointLimits(
-    q_min=[-1.7016, -2.147, -3.0541, -0.05, -3.059, -1.5707, -3.059],
-    q_max=[1.7016, 1.047, 3.0541, 2.618, 3.059, 2.094, 3.059],
-    dq_max=[2, 2, 2, 2, 4, 4, 4],
-    ddq_max=[12, 2, 30, 30, 30, 30, 30],
-)
+BAXTER = BAXTER_LIMITS
 BAXTER_DT = 0.05
 ALPHA = 0.33
 
