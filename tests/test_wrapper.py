@@ -204,6 +204,20 @@ def test_check_env_passes(env_id, dq_max, action, projection):
     assert lower.shape == upper.shape == info["acceleration"].shape == (n,)
 
 
+def test_check_env_passes_with_margins_and_the_constructor_args_rebuild_it():
+    """Margins on Pusher-v5 (native actions): the checker accepts it, and the recorded constructor
+    arguments (RecordConstructorArgs, used by gymnasium's spec machinery) include the margins."""
+    wrapped = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, action="native", position_margin=0.1,
+                                velocity_margin=0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(wrapped, skip_render_check=True)
+    kwargs = wrapped._saved_kwargs
+    assert kwargs["position_margin"] == 0.1 and kwargs["velocity_margin"] == 0.5
+    rebuilt = SafeJointsWrapper(gym.make("Pusher-v5"), **kwargs)
+    assert rebuilt.bound_limits == wrapped.bound_limits
+
+
 class _StepStats(gym.Wrapper):
     """Counts steps and sums ``info["violations"]`` of the wrapper below it."""
 
