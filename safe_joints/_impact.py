@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._kernel import solve_small
 from ._mjc import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_solveM
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
@@ -50,33 +51,6 @@ def _excess(a, bounds, e):
         e[i] = a[i] - min(max(a[i], bounds[0, i]), bounds[1, i])
         total += abs(e[i])
     return total
-
-
-@njit(**_JIT)
-def _solve(S, r):
-    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
-    n = r.shape[0]
-    A = S.copy()
-    x = r.copy()
-    for k in range(n):
-        p = k + np.argmax(np.abs(A[k:, k]))
-        if abs(A[p, k]) < 1e-12:
-            return None
-        if p != k:
-            for col in range(n):
-                A[k, col], A[p, col] = A[p, col], A[k, col]
-            x[k], x[p] = x[p], x[k]
-        for row in range(k + 1, n):
-            f = A[row, k] / A[k, k]
-            for col in range(k, n):
-                A[row, col] -= f * A[k, col]
-            x[row] -= f * x[k]
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for col in range(k + 1, n):
-            acc -= A[k, col] * x[col]
-        x[k] = acc / A[k, k]
-    return x
 
 
 @njit(**_JIT)
@@ -130,7 +104,7 @@ def keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc
             _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
             for i in range(n):
                 S[i, j] = (a_try[i] - a[i]) / (trial[j] - c[j])
-        delta = _solve(S, -e)
+        delta = solve_small(S, -e)
         if delta is None:
             break
         improved = False

@@ -197,6 +197,56 @@ def project_action(unit, qpos, qvel, qadr, dofs, limited, half_h, P, W, dt, meth
 
 
 @njit(**_JIT)
+def solve_small(S, r):
+    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
+    n = r.shape[0]
+    A = S.copy()
+    x = r.copy()
+    for k in range(n):
+        p = k + np.argmax(np.abs(A[k:, k]))
+        if abs(A[p, k]) < 1e-12:
+            return None
+        if p != k:
+            for col in range(n):
+                A[k, col], A[p, col] = A[p, col], A[k, col]
+            x[k], x[p] = x[p], x[k]
+        for row in range(k + 1, n):
+            f = A[row, k] / A[k, k]
+            for col in range(k, n):
+                A[row, col] -= f * A[k, col]
+            x[row] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for col in range(k + 1, n):
+            acc -= A[k, col] * x[col]
+        x[k] = acc / A[k, k]
+    return x
+
+
+@njit(**_JIT)
+def native_accel(mass, dofs, damping, ctrl, acts, lo, hi, gain, bias, passive, ddq_max, out):
+    """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``) give the
+    selected dofs this substep: ``(M[dofs, dofs] + diag(damping)) a = gain clip(ctrl[acts], lo, hi)
+    - bias[dofs] + passive[dofs]``, ``out = a / ddq_max`` (``(n,)``). ``mass``: the dense ``(nv, nv)``
+    inertia. Returns False when that matrix is singular."""
+    n = dofs.shape[0]
+    S = np.empty((n, n))
+    r = np.empty(n)
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = mass[dofs[i], dofs[j]]
+        S[i, i] += damping[i]
+        c = min(max(ctrl[acts[i]], lo[i]), hi[i])
+        r[i] = gain[i] * c - bias[dofs[i]] + passive[dofs[i]]
+    a = solve_small(S, r)
+    if a is None:
+        return False
+    for i in range(n):
+        out[i] = a[i] / ddq_max[i]
+    return True
+
+
+@njit(**_JIT)
 def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
     """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
     count = 0

@@ -49,6 +49,8 @@ class AccelerationController(SubstepHook):
         self.saturated = False
         self.active = False
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
+        self._no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
+        self._one_island = np.zeros(model.nv, np.int32)
         self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
         sel = selection
         self._others = np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp)
@@ -87,9 +89,8 @@ class AccelerationController(SubstepHook):
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
         if self._islands_off:
-            nv = self.loop.model.nv
-            return np.zeros(nv, dtype=np.int32) if data.nefc else np.full(nv, -1, np.int32)
-        return data.dof_island if data.nisland else np.full(self.loop.model.nv, -1, np.int32)
+            return self._one_island if data.nefc else self._no_island
+        return data.dof_island if data.nisland else self._no_island
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.active:

@@ -137,6 +137,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
+        self._unit = np.zeros(n)
 
     # ------------------------------------------------------------------ setup
     def _nominal_limits(self, env: gym.Env, dq_max: Any, ddq_max: Any) -> JointLimits:
@@ -230,17 +231,19 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ActionError(f"action must be finite. Got: {act}")
         return act
 
-    def _native_to_accel(self, ctrl: np.ndarray) -> np.ndarray:
+    def _native_to_unit_accel(self, ctrl: np.ndarray) -> np.ndarray:
+        """The accelerations (fractions of ``ddq_max``, ``(n,)``) the controls would give now."""
         import mujoco
 
         m, d, sel = self.loop.model, self.loop.data, self.selection
         mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
         mujoco.mj_fullM(m, d, self._mass)
-        dofs = sel.dof_adr
-        M = self._mass[np.ix_(dofs, dofs)] + np.diag(self.loop.implicit_damping[dofs])
-        c = np.clip(ctrl[sel.actuator_ids], sel.ctrl_low, sel.ctrl_high)
-        tau = sel.gain * c - d.qfrc_bias[dofs] + d.qfrc_passive[dofs]
-        return np.linalg.solve(M, tau)
+        if not _kernel.native_accel(self._mass, sel.dof_adr, self.controller.buffers[3], ctrl, sel.actuator_ids,
+                                    sel.ctrl_low, sel.ctrl_high, sel.gain, d.qfrc_bias, d.qfrc_passive,
+                                    self.joint_limits.ddq_max, self._unit):
+            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
+                              f"matrix at q = {self.joint_state()[0]}")
+        return self._unit
 
     def step(self, action: Any):
         act = self._commanded(action)
@@ -250,7 +253,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             unit = act
         else:
             self._ctrl[:] = act
-            unit = self._native_to_accel(act) / lim.ddq_max
+            unit = self._native_to_unit_accel(act)
         d = self.loop.data
         accel = np.empty(sel.n)
         lower, upper, *buffers = ctl.buffers

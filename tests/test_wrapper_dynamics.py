@@ -130,6 +130,32 @@ def test_native_action_outside_the_bounds_is_changed():
 
 
 # ------------------------------ compiled vs Python loop
+def test_native_accel_kernel_matches_a_dense_solve():
+    """safe_joints._kernel.native_accel (the native-mode conversion) against numpy on random SPD inertias
+    embedded in a larger model (other dofs interleaved), random controls beyond and inside the range."""
+    from safe_joints import _kernel
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        nv, n = 9, 5
+        A = rng.normal(size=(nv, nv))
+        mass = A @ A.T + 0.1 * np.eye(nv)
+        dofs = np.sort(rng.choice(nv, n, replace=False))
+        acts = rng.permutation(n + 2)[:n]
+        damping, gain = rng.uniform(0, 1, n), rng.uniform(0.5, 3, n)
+        lo, hi = -rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
+        ctrl = rng.uniform(-3, 3, n + 2)
+        bias, passive, ddq_max = rng.normal(size=nv), rng.normal(size=nv), rng.uniform(1, 10, n)
+        out = np.empty(n)
+        assert _kernel.native_accel(mass, dofs, damping, ctrl, acts, lo, hi, gain, bias, passive, ddq_max, out)
+        tau = gain * np.clip(ctrl[acts], lo, hi) - bias[dofs] + passive[dofs]
+        expected = np.linalg.solve(mass[np.ix_(dofs, dofs)] + np.diag(damping), tau) / ddq_max
+        np.testing.assert_allclose(out, expected, rtol=1e-9, atol=1e-12)
+    singular = np.zeros((3, 3))
+    assert not _kernel.native_accel(singular, np.arange(2), np.zeros(2), np.ones(2), np.arange(2), -np.ones(2),
+                                    np.ones(2), np.ones(2), np.zeros(3), np.zeros(3), np.ones(2), np.empty(2))
+
+
 class _NoOp(SubstepHook):
     """A hook that does nothing: attaching it makes the loop run the Python path."""
 
