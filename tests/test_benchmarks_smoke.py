@@ -55,3 +55,22 @@ def test_single_joint_comparison_table():
     fig5 = next(r for r in rows if r.startswith("viability") and "+wbar every step" in r and "upper bound" in r)
     assert int(re.split(r"\s{2,}", fig5.strip())[3].replace(",", "")) > 0
     assert "robust: no violation in any rollout. 18 rollouts of 1,500 steps" in out
+
+
+def test_bench_training_prints_both_rates_and_the_ratio():
+    """One warm-up and one timed PPO run per method (one 2000-step rollout each on ArmReach-v0)."""
+    proc = _run("bench_training.py", "--timesteps", "2000", "--repeats", "1", "--warmup", "2000")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rates = {m: float(v) for m, v in re.findall(r"^  (none|robust)\s+(\d+) env steps/s", proc.stdout, re.M)}
+    assert set(rates) == {"none", "robust"} and all(v > 0 for v in rates.values())
+    ratio = float(re.search(r"ratio robust / none = ([\d.]+)", proc.stdout).group(1))
+    assert abs(ratio - rates["robust"] / rates["none"]) < 0.01
+
+
+def test_armreach_reference_quick():
+    """Two episodes, one gain: the limit-respecting PD controller never violates, the unconstrained one does."""
+    proc = _run("armreach_reference.py", "--episodes", "2", "--gains", "100")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = dict(re.findall(r"^(pd_clipped_robust|pd_target_none)\s+100\s+\S+\s+\S+\s+(\d+)$", proc.stdout, re.M))
+    assert rows["pd_clipped_robust"] == "0" and int(rows["pd_target_none"]) > 0
+    assert re.search(r"unavoidable cost of any limit-respecting policy: \d+\.\d per episode", proc.stdout)
