@@ -127,7 +127,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 j = int(bad[0])
                 raise DisturbanceTooLargeError(
                     f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
-                    f"narrowed by h*dq_max/2, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
+                    f"narrowed by h*dq_max/2 and the margins, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
         self._packed = _packed_limits(self.bound_limits, self.dt, method)
         self._method_code = _METHOD_CODES[method]
         self._scale = projection == "scale"

@@ -176,7 +176,7 @@ def test_wbar_above_max_wbar():
     SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, ddq_max=1.0, wbar=cap)  # the cap itself is fine
     with pytest.raises(DisturbanceTooLargeError,
                        match=r"wbar must be at most 0\.33333+ for joint 'r_shoulder_pan_joint' \(max_wbar of the "
-                             r"limits narrowed by h\*dq_max/2, dt = 0\.05\)\. Got: 0\.34"):
+                             r"limits narrowed by h\*dq_max/2 and the margins, dt = 0\.05\)\. Got: 0\.34"):
         SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, ddq_max=1.0, wbar=0.34)
     per_joint = np.full(7, 0.1)
     per_joint[4] = 0.5
