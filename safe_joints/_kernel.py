@@ -2,7 +2,9 @@
 
 One scalar formula per joint, compiled with numba and looped over a ``(m, n)`` batch; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain scalar Python (the benchmark's baseline).
-The math is documented in :mod:`safe_joints.bounds`.
+The math is documented in :mod:`safe_joints.bounds`. The wrapper's per-step helpers live here too
+(:func:`project_action`, :func:`native_accel`, :func:`count_violations`, and :func:`solve_small`,
+which the impact search shares).
 """
 
 from __future__ import annotations

@@ -87,8 +87,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     impact whose compensation needs more torque than the actuators have (``info["saturated"]``)
     is not: then the wrapper picks the controls whose accelerations leave the bounds least, and a
     violation can follow (Pusher-v5's fingers hitting the table, for example). The margins give
-    such impacts room: the guarantee then holds for the narrowed limits, and impacts up to the
-    margins' size cannot push a joint past its nominal ones (an empirical, not a proven, bound).
+    such impacts room: the guarantee holds for the narrowed limits, so an impact must push a joint
+    farther than the margin to reach a nominal limit; how much room a model needs is measured, not
+    proven.
     """
 
     def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
