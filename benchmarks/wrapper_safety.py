@@ -20,7 +20,7 @@ limits, room for such impacts); ``--no-margins`` runs it without. Violations are
 against the nominal limits.
 
 "after sat." counts the violating substeps that come after a saturated step in the same episode
-(on Pusher-v5 the wrist can hit the table, whose contact force exceeds the motors' range).
+(a finger hitting the table, whose contact force exceeds the motors' range).
 
     python benchmarks/wrapper_safety.py                # 100000 steps per row
     python benchmarks/wrapper_safety.py --quick        # 500 steps per row (smoke run)

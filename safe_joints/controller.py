@@ -81,6 +81,11 @@ class AccelerationController(SubstepHook):
             self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
 
     @property
+    def damping(self) -> np.ndarray:
+        """``h d`` on the selected dofs, ``(n,)``: the damping the integrator treats implicitly."""
+        return self._damping
+
+    @property
     def buffers(self) -> tuple[np.ndarray, ...]:
         """``(lower, upper, accel (nv,), damping (n,), damped (n,), ctrl_sum (n,))`` filled by
         ``project_action``."""

@@ -239,7 +239,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         m, d, sel = self.loop.model, self.loop.data, self.selection
         mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
         mujoco.mj_fullM(m, d, self._mass)
-        if not _kernel.native_accel(self._mass, sel.dof_adr, self.controller.buffers[3], ctrl, sel.actuator_ids,
+        if not _kernel.native_accel(self._mass, sel.dof_adr, self.controller.damping, ctrl, sel.actuator_ids,
                                     sel.ctrl_low, sel.ctrl_high, sel.gain, d.qfrc_bias, d.qfrc_passive,
                                     self.joint_limits.ddq_max, self._unit):
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
