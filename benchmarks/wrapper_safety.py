@@ -14,10 +14,11 @@ Every count comes from an independent recount: a :class:`safe_joints.SubstepHook
 (c) realised acceleration: over the wrapped runs of (a), max |(dq_end - dq_start)/h - a| over the
     substeps of the steps on which no control saturated, and the fraction of saturated steps.
 
-Pusher-v5's fingers can hit the table with forces beyond its ±2 N·m motors; the wrapper runs there
-with ``position_margin=0.1`` rad and ``velocity_margin=0.5`` rad/s (bounds inside the nominal
-limits, room for such impacts); ``--no-margins`` runs it without. Violations are always counted
-against the nominal limits.
+The wrapper's settings (``dq_max``, margins) are those of ``train/configs/<env>.yaml``, the ones
+training uses. Pusher-v5's arm can press on the table with forces beyond its ±2 N·m motors; its
+config sets ``position_margin`` 0.1 rad and ``velocity_margin`` 0.5 rad/s on the elbow, forearm and
+wrist joints (bounds inside the nominal limits there, room for the contacts); ``--no-margins`` runs
+it without. Violations are always counted against the nominal limits.
 
 "after sat." counts the violating substeps that come after a saturated step in the same episode
 (a finger hitting the table, whose contact force exceeds the motors' range).
@@ -44,10 +45,10 @@ import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
 from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  # noqa: E402
+from train.config import load_config  # noqa: E402
 
 TOL = 1e-9
-DQ_MAX = {"Pusher-v5": 1.0, "Reacher-v5": 5.0}  # None: the env's own joint_limits
-MARGINS = {"Pusher-v5": {"position_margin": 0.1, "velocity_margin": 0.5}}  # room for table impacts
+MARGIN_KEYS = ("position_margin", "velocity_margin")
 METHODS = ("robust", "viability", "naive")
 DISTURBANCES = ("uniform", "adversarial")
 
@@ -111,14 +112,14 @@ class Progress:
 
 
 def _wrapper_kwargs(env_id: str, margins: bool) -> dict:
-    kwargs = {} if DQ_MAX.get(env_id) is None else {"dq_max": DQ_MAX[env_id]}
-    return {**kwargs, **(MARGINS.get(env_id, {}) if margins else {})}
+    """The ``SafeJointsWrapper`` kwargs of ``train/configs/<env>.yaml`` (margins dropped unless ``margins``)."""
+    kwargs = dict(load_config(env_id).wrapper)
+    return kwargs if margins else {k: v for k, v in kwargs.items() if k not in MARGIN_KEYS}
 
 
 def _limits_dq_max(env_id: str) -> np.ndarray | float:
-    if DQ_MAX.get(env_id) is not None:
-        return DQ_MAX[env_id]
-    return gym.make(env_id).unwrapped.joint_limits.dq_max
+    dq_max = load_config(env_id).wrapper.get("dq_max")
+    return gym.make(env_id).unwrapped.joint_limits.dq_max if dq_max is None else dq_max
 
 
 def run(env_id: str, steps: int, seed: int, progress: Progress, *, wrapped: bool = True, method: str = "robust",
@@ -193,9 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     cmd = shlex.join(["benchmarks/wrapper_safety.py", *(sys.argv[1:] if argv is None else argv)])
     print(f"# command: python {cmd}")
     print(f"# {steps} steps per row, seed {args.seed}; violations recounted after every physics substep against "
-          f"jnt_range and dq_max {({e: DQ_MAX.get(e, 'env joint_limits') for e in env_ids})}")
+          f"jnt_range and dq_max {({e: load_config(e).wrapper.get('dq_max', 'env joint_limits') for e in env_ids})}")
     margins = not args.no_margins
-    print(f"# wrapper margins: {({e: MARGINS.get(e, 'none') for e in env_ids}) if margins else 'none (--no-margins)'}")
+    shown = {e: {k: v for k, v in _wrapper_kwargs(e, True).items() if k in MARGIN_KEYS} or "none" for e in env_ids}
+    print(f"# wrapper margins: {shown if margins else 'none (--no-margins)'}")
     print(f"# gymnasium {gym.__version__}, mujoco {mujoco.__version__}")
     rows_b = [(e, d, m) for e in env_ids for d in DISTURBANCES for m in METHODS]
     progress = Progress(steps * (2 * len(env_ids) + len(rows_b)))

@@ -27,11 +27,11 @@ import numpy as np
 import envs
 from safe_joints import SafeJointsWrapper
 
+from .config import load_config
+
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
 POLICIES = ("random", "adversarial")
 METHODS = ("robust", "viability")
-# wrapper kwargs for envs without joint_limits (Pusher-v5: margins give its table impacts room)
-ENV_KWARGS = {"Pusher-v5": {"dq_max": 1.0, "position_margin": 0.1, "velocity_margin": 0.5}}
 
 
 def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
@@ -44,13 +44,18 @@ def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
 
 
 def make_env(env_id: str, disturbance: str, method: str, alpha: float):
-    """``gym.make`` → DisturbanceWrapper → SafeJointsWrapper → SubstepViolationMonitor."""
-    probe = SafeJointsWrapper(gym.make(env_id), **ENV_KWARGS.get(env_id, {}))
+    """``gym.make`` → DisturbanceWrapper → SafeJointsWrapper → SubstepViolationMonitor.
+
+    The wrapper gets the ``wrapper`` settings of ``train/configs/<env>.yaml`` (Pusher-v5: ``dq_max``
+    and the margins that give its table contacts room), as in training.
+    """
+    kwargs = load_config(env_id).wrapper
+    probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
     limits = probe.joint_limits
     probe.close()
     env = gym.make(env_id)
     env = envs.DisturbanceWrapper(env, _disturbance(disturbance, alpha, limits))
-    env = SafeJointsWrapper(env, method=method, wbar=alpha * limits.ddq_max, **ENV_KWARGS.get(env_id, {}))
+    env = SafeJointsWrapper(env, method=method, wbar=alpha * limits.ddq_max, **kwargs)
     return envs.SubstepViolationMonitor(env, dq_max=limits.dq_max)
 
 
