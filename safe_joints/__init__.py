@@ -7,6 +7,7 @@ applies it to joint-space MuJoCo environments.
 
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
 from .dynamics import estimate_ddq_max, select_joints
+from .env_limits import resolve_joint_limits
 from .errors import (
     ActionError,
     DisturbanceTooLargeError,
@@ -45,5 +46,6 @@ __all__ = [
     "estimate_ddq_max",
     "is_viable",
     "max_wbar",
+    "resolve_joint_limits",
     "select_joints",
 ]

@@ -12,7 +12,8 @@ from . import _kernel
 from ._checks import as_nonnegative, as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
-from .dynamics import estimate_ddq_max, select_joints
+from .dynamics import select_joints
+from .env_limits import resolve_joint_limits
 from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
 from .limits import JointLimits
 from .substeps import SubstepLoop
@@ -24,13 +25,6 @@ _ACTIONS = ("acceleration", "native")
 _PROJECTIONS = ("clip", "scale")
 _RESETS = ("recover", "raise")
 _TOL = 1e-9  # slack when counting violations (rad, rad/s)
-
-
-def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
-        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
-    return np.broadcast_to(arr, (n,)).copy()
 
 
 class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -67,7 +61,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         method: ``"robust"``, ``"viability"`` or ``"naive"`` (see :func:`~safe_joints.acc_bounds`).
         dq_max: velocity limits, rad/s, scalar or ``(n,)``; default ``env.unwrapped.joint_limits``.
         ddq_max: acceleration limits, rad/s²; default ``env.unwrapped.joint_limits``, else
-            :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max >= dt (ddq_max + wbar)``.
+            :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (ddq_max + wbar)``.
         joints: names of the actuated joints to control (default: all actuated hinge/slide joints).
         action: ``"acceleration"`` or ``"native"``.
         projection: ``"clip"`` (clip into ``[lower, upper]``) or ``"scale"`` (map ``[-1, 1]``
@@ -117,8 +111,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.wbar = as_wbar(wbar, n).copy()
         self.position_margin = as_nonnegative("position_margin", position_margin, n).copy()
         self.velocity_margin = as_nonnegative("velocity_margin", velocity_margin, n).copy()
-        self.joint_limits = self._nominal_limits(env, dq_max, ddq_max)
         self.dt = self.loop.dt
+        self.joint_limits = resolve_joint_limits(env, sel, dq_max=dq_max, ddq_max=ddq_max, dt=self.dt,
+                                                 velocity_margin=self.velocity_margin, wbar=self.wbar)
         self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
         self.bound_limits = self._limits_for_bounds()
         if method == "robust" and self.wbar.any():
@@ -141,38 +136,6 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._unit = np.zeros(n)
 
     # ------------------------------------------------------------------ setup
-    def _nominal_limits(self, env: gym.Env, dq_max: Any, ddq_max: Any) -> JointLimits:
-        sel, n = self.selection, self.selection.n
-        provided = getattr(env.unwrapped, "joint_limits", None)
-        if provided is not None and not (isinstance(provided, JointLimits) and provided.n == n):
-            raise LimitsError(f"env.unwrapped.joint_limits must be a JointLimits for {n} joints. Got: {provided!r}")
-        if dq_max is None:
-            if provided is None:
-                raise LimitsError("dq_max must be given (rad/s, scalar or per joint) when the env provides no "
-                                  "joint_limits. Got: None")
-            dq_max = provided.dq_max
-        dq_max = _per_joint("dq_max", dq_max, n)
-        for ok, rule in ((np.isfinite(dq_max), "finite"), (dq_max > 0, "positive")):
-            if not ok.all():
-                j = int(np.flatnonzero(~ok)[0])
-                raise LimitsError(f"dq_max must be {rule}. Got: {dq_max[j]} at joint {j}")
-        bad = np.flatnonzero(self.velocity_margin >= dq_max)
-        if bad.size:
-            j = int(bad[0])
-            raise ParameterError(f"velocity_margin must be below dq_max ({dq_max[j]:.6g} rad/s for joint "
-                                 f"{sel.names[j]!r}). Got: {self.velocity_margin[j]:.6g}")
-        if ddq_max is None:
-            if provided is not None:
-                ddq_max = provided.ddq_max
-            else:
-                estimate = estimate_ddq_max(self.loop.model, sel, dq_max=dq_max)
-                ddq_max = np.minimum(estimate, (dq_max - self.velocity_margin) / self.loop.dt - self.wbar)
-        ddq_max = _per_joint("ddq_max", ddq_max, n)
-        span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))
-        q_min = np.where(sel.limited, sel.q_low, -span)  # placeholders for unlimited joints
-        q_max = np.where(sel.limited, sel.q_high, span)
-        return JointLimits(q_min, q_max, dq_max, ddq_max)
-
     def _limits_for_bounds(self) -> JointLimits:
         lim, sel = self.joint_limits, self.selection
         dq_max = lim.dq_max - self.velocity_margin

@@ -232,9 +232,17 @@ def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
     env.close()
 
 
-def test_velocity_margin_at_dq_max_is_rejected_before_any_env_is_built():
+def test_velocity_margin_at_dq_max_is_rejected_naming_the_setting():
     cfg = load_config("Pusher-v5", {"method": "robust", "wrapper": {"dq_max": 1.0, "velocity_margin": 1.0}})
-    with pytest.raises(ParameterError, match=r"wrapper\.velocity_margin must be below dq_max = \[1\.0, .*Got: 1\.0"):
+    with pytest.raises(ParameterError, match=r"wrapper\.velocity_margin must be below dq_max \(1 rad/s for joint "
+                                             r"'r_shoulder_pan_joint'\)\. Got: 1 \(settings: train/configs/Pusher-v5"):
+        prepare(cfg)
+
+
+def test_an_env_without_limits_needs_dq_max_in_the_settings():
+    cfg = load_config("Pusher-v5", {"method": "robust"}).replace(wrapper={})
+    with pytest.raises(ParameterError, match=r"wrapper\.dq_max must be given \(rad/s, scalar or per joint\) when the "
+                                             r"env provides no joint_limits\. Got: None \(settings: "):
         prepare(cfg)
 
 

@@ -26,8 +26,8 @@ import gymnasium as gym
 import numpy as np
 
 import envs
-from safe_joints import SafeJointsWrapper, estimate_ddq_max, select_joints
-from safe_joints.errors import ParameterError, UnsupportedEnvError
+from safe_joints import SafeJointsWrapper, resolve_joint_limits, select_joints
+from safe_joints.errors import ParameterError, SafeJointsError, UnsupportedEnvError
 
 from .config import TrainConfig
 
@@ -47,20 +47,14 @@ def _check_disturbance(name: str) -> None:
         raise ParameterError(f"disturbance must be one of {known}. Got: {name!r}")
 
 
-def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ParameterError(f"wrapper.{name} must be positive, a scalar or {n} values. Got: {value!r}")
-    return np.broadcast_to(arr, (n,)).copy()
-
-
 def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
     """The nominal limits and absolute disturbance bound of ``cfg``'s env, as JSON-ready lists.
 
-    ``dq_max`` / ``ddq_max``: ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an
-    env without limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from
-    :func:`safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (1 + wbar) ddq_max``.
-    ``wbar`` (rad/s²) is ``cfg.wbar * ddq_max``.
+    :func:`safe_joints.resolve_joint_limits` decides them, as the wrapper does: ``dq_max`` /
+    ``ddq_max`` from ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an env without
+    limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from :func:`safe_joints.estimate_ddq_max`,
+    capped so that ``dq_max - velocity_margin >= dt (1 + alpha) ddq_max``. ``wbar`` (rad/s²) is
+    ``alpha * ddq_max``, ``alpha = cfg.wbar``.
     """
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
     try:
@@ -70,28 +64,14 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
             raise UnsupportedEnvError(f"env_id must name a Gymnasium MuJoCo env. Got: {cfg.env_id!r}")
         sel = select_joints(model, cfg.wrapper.get("joints"))
         dt = float(unwrapped.dt)
-        provided = getattr(unwrapped, "joint_limits", None)
-        if provided is not None and provided.n == model.nu and sel.n != provided.n:
-            provided = provided[[int(a) for a in sel.actuator_ids]]
-        dq_max = cfg.wrapper.get("dq_max")
-        if dq_max is None:
-            if provided is None:
-                raise ParameterError(
-                    f"wrapper.dq_max must be set (rad/s, in train/configs/{cfg.env_id.split('/')[-1]}.yaml or "
-                    f"--wrapper dq_max=...) for an env without joint_limits. Got: None for {cfg.env_id!r}")
-            dq_max = provided.dq_max
-        dq_max = _per_joint("dq_max", dq_max, sel.n)
-        ddq_max = cfg.wrapper.get("ddq_max")
-        if ddq_max is None and provided is not None:
-            ddq_max = provided.ddq_max
-        if ddq_max is None:
-            estimate = estimate_ddq_max(model, sel, dq_max=dq_max)
-            margin = cfg.wrapper.get("velocity_margin", 0.0)
-            bound_dq_max = dq_max - np.asarray(margin, dtype=np.float64)
-            if np.any(bound_dq_max <= 0):
-                raise ParameterError(f"wrapper.velocity_margin must be below dq_max = {dq_max.tolist()}. Got: {margin!r}")
-            ddq_max = np.minimum(estimate, bound_dq_max / (dt * (1.0 + cfg.wbar)))
-        ddq_max = _per_joint("ddq_max", ddq_max, sel.n)
+        try:
+            limits = resolve_joint_limits(env, sel, dq_max=cfg.wrapper.get("dq_max"),
+                                          ddq_max=cfg.wrapper.get("ddq_max"), dt=dt,
+                                          velocity_margin=cfg.wrapper.get("velocity_margin", 0.0), alpha=cfg.wbar)
+        except SafeJointsError as exc:  # name the setting to change
+            where = f"train/configs/{cfg.env_id.split('/')[-1]}.yaml or --wrapper KEY=VALUE"
+            raise ParameterError(f"wrapper.{exc} (settings: {where}, env {cfg.env_id!r})") from exc
+        dq_max, ddq_max = limits.dq_max, limits.ddq_max
     finally:
         env.close()
     ranges = [[float(lo), float(hi)] if lim else None for lo, hi, lim in zip(sel.q_low, sel.q_high, sel.limited)]
