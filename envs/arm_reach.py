@@ -106,23 +106,6 @@ class ArmReachEnv(JointTargetEnv, utils.EzPickle):
     DQ_MAX = np.array(BAXTER_LIMITS.dq_max)
     DDQ_MAX = np.array(BAXTER_LIMITS.ddq_max)
 
-    def __init__(
-        self,
-        xml_file: str = "arm_reach.xml",
-        frame_skip: int = 5,
-        default_camera_config: dict[str, Any] = DEFAULT_CAMERA_CONFIG,
-        reset_noise_scale: float = 0.5,
-        target_margin: float = 0.25,
-        reward_control_weight: float = 1e-3,
-        **kwargs: Any,
-    ) -> None:
-        JointTargetEnv.__init__(
-            self,
-            xml_file,
-            frame_skip,
-            default_camera_config,
-            reset_noise_scale,
-            target_margin,
-            reward_control_weight,
-            **kwargs,
-        )
+    XML_FILE = "arm_reach.xml"
+    FRAME_SKIP = 5
+    CAMERA_CONFIG = DEFAULT_CAMERA_CONFIG

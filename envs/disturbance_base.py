@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from safe_joints._checks import as_per_joint
 from safe_joints.errors import ParameterError
 
 __all__ = ["Disturbance", "per_joint", "position_ranges"]
@@ -24,13 +25,7 @@ __all__ = ["Disturbance", "per_joint", "position_ranges"]
 
 def per_joint(name: str, value: Any, n: int, *, low: float = 0.0, high: float = np.inf) -> np.ndarray:
     """``value`` (scalar or ``(n,)``) as a float array ``(n,)`` checked to lie in ``[low, high]``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be a number or one number per joint. Got: {value!r}") from exc
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
-        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
-    arr = np.broadcast_to(arr, (n,)).copy()
+    arr = as_per_joint(name, value, n)
     if not np.all(np.isfinite(arr)) or np.any(arr < low) or np.any(arr > high):
         raise ParameterError(f"{name} must be finite and within [{low}, {high}]. Got: {value!r}")
     return arr

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from safe_joints import JointLimits, ParameterError, acc_bounds
+from safe_joints._checks import as_per_joint
 
 __all__ = ["DISTURBANCES", "COMMANDS", "VIOLATION_TOL", "RolloutResult", "rollout", "step_extremes"]
 
@@ -137,13 +138,7 @@ CommandFn = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray], Any]
 def _vector(name: str, x: Any, n: int, default: np.ndarray) -> np.ndarray:
     if x is None:
         return default.copy()
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be a number or an array of shape ({n},). Got: {x!r}") from exc
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
-        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
-    arr = np.broadcast_to(arr, (n,)).copy()
+    arr = as_per_joint(name, x, n)
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} must be finite. Got: {arr}")
     return arr

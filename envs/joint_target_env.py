@@ -37,25 +37,32 @@ def asset_path(xml_file: str) -> str:
 class JointTargetEnv(MujocoEnv):
     """Reach a joint-space target with ``n`` torque-controlled joints (see the subclasses' docs).
 
-    Subclasses set ``DQ_MAX`` and ``DDQ_MAX`` (``(n,)``, rad/s and rad/s²); the position limits
-    are the XML joint ranges of the actuated joints.
+    Subclasses set ``DQ_MAX`` and ``DDQ_MAX`` (``(n,)``, rad/s and rad/s²) and the defaults of
+    ``xml_file``, ``frame_skip`` and ``default_camera_config`` (``XML_FILE``, ``FRAME_SKIP``,
+    ``CAMERA_CONFIG``); the position limits are the XML joint ranges of the actuated joints.
     """
 
     DQ_MAX: ClassVar[np.ndarray]
     DDQ_MAX: ClassVar[np.ndarray]
+    XML_FILE: ClassVar[str]
+    FRAME_SKIP: ClassVar[int]
+    CAMERA_CONFIG: ClassVar[dict[str, Any]]
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
 
     def __init__(
         self,
-        xml_file: str,
-        frame_skip: int,
-        default_camera_config: dict[str, Any],
-        reset_noise_scale: float,
-        target_margin: float,
-        reward_control_weight: float,
+        xml_file: str | None = None,
+        frame_skip: int | None = None,
+        default_camera_config: dict[str, Any] | None = None,
+        reset_noise_scale: float = 0.5,
+        target_margin: float = 0.25,
+        reward_control_weight: float = 1e-3,
         **kwargs: Any,
     ) -> None:
+        xml_file = self.XML_FILE if xml_file is None else xml_file
+        frame_skip = self.FRAME_SKIP if frame_skip is None else frame_skip
+        default_camera_config = self.CAMERA_CONFIG if default_camera_config is None else default_camera_config
         # EzPickle rebuilds type(self) with these arguments, so the subclasses need not call it
         utils.EzPickle.__init__(self, xml_file, frame_skip, default_camera_config, reset_noise_scale, target_margin,
                                 reward_control_weight, **kwargs)

@@ -77,23 +77,6 @@ class SingleJointEnv(JointTargetEnv, utils.EzPickle):
     DQ_MAX = np.array([5.0])
     DDQ_MAX = np.array([10.0])
 
-    def __init__(
-        self,
-        xml_file: str = "single_joint.xml",
-        frame_skip: int = 10,
-        default_camera_config: dict[str, Any] = DEFAULT_CAMERA_CONFIG,
-        reset_noise_scale: float = 0.5,
-        target_margin: float = 0.25,
-        reward_control_weight: float = 1e-3,
-        **kwargs: Any,
-    ) -> None:
-        JointTargetEnv.__init__(
-            self,
-            xml_file,
-            frame_skip,
-            default_camera_config,
-            reset_noise_scale,
-            target_margin,
-            reward_control_weight,
-            **kwargs,
-        )
+    XML_FILE = "single_joint.xml"
+    FRAME_SKIP = 10
+    CAMERA_CONFIG = DEFAULT_CAMERA_CONFIG

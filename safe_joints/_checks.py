@@ -50,15 +50,20 @@ def as_dt(dt: Any) -> float:
     return value
 
 
-def as_nonnegative(name: str, value: Any, n: int) -> np.ndarray:
-    """``value`` (scalar or ``(n,)``) as a float64 array of shape ``(n,)``, finite and non-negative."""
+def as_per_joint(name: str, value: Any, n: int, *, what: str = "a number") -> np.ndarray:
+    """``value`` (scalar or ``(n,)``) as a new float64 array of shape ``(n,)``; checks type and shape only."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be a non-negative number or an array of shape ({n},). Got: {value!r}") from exc
+        raise ParameterError(f"{name} must be {what} or an array of shape ({n},). Got: {value!r}") from exc
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
         raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
-    arr = np.broadcast_to(arr, (n,))
+    return np.broadcast_to(arr, (n,)).copy()
+
+
+def as_nonnegative(name: str, value: Any, n: int) -> np.ndarray:
+    """``value`` (scalar or ``(n,)``) as a float64 array of shape ``(n,)``, finite and non-negative."""
+    arr = as_per_joint(name, value, n, what="a non-negative number")
     bad = np.flatnonzero(~(np.isfinite(arr) & (arr >= 0)))
     if bad.size:
         j = int(bad[0])

@@ -21,19 +21,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ._checks import as_per_joint
 from .dynamics import JointSelection, estimate_ddq_max
 from .errors import LimitsError, ParameterError
 from .limits import JointLimits
 
 __all__ = ["resolve_joint_limits"]
-
-
-def per_joint(name: str, value: Any, n: int) -> np.ndarray:
-    """``value`` (scalar or ``(n,)``) as a float64 ``(n,)`` array; a wrong shape raises ParameterError."""
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):
-        raise ParameterError(f"{name} must be a scalar or have shape ({n},). Got: shape {arr.shape}")
-    return np.broadcast_to(arr, (n,)).copy()
 
 
 def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
@@ -73,12 +66,12 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
             raise LimitsError("dq_max must be given (rad/s, scalar or per joint) when the env provides no "
                               "joint_limits. Got: None")
         dq_max = provided.dq_max
-    dq_max = per_joint("dq_max", dq_max, n)
+    dq_max = as_per_joint("dq_max", dq_max, n)
     for ok, rule in ((np.isfinite(dq_max), "finite"), (dq_max > 0, "positive")):
         if not ok.all():
             j = int(np.flatnonzero(~ok)[0])
             raise LimitsError(f"dq_max must be {rule}. Got: {dq_max[j]} at joint {j}")
-    velocity_margin = per_joint("velocity_margin", velocity_margin, n)
+    velocity_margin = as_per_joint("velocity_margin", velocity_margin, n)
     bad = np.flatnonzero(velocity_margin >= dq_max)
     if bad.size:
         j = int(bad[0])
@@ -90,7 +83,7 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
         estimate = estimate_ddq_max(env.unwrapped.model, sel, dq_max=dq_max)
         cap = (dq_max - velocity_margin - dt * np.asarray(wbar, dtype=np.float64)) / (dt * (1.0 + alpha))
         ddq_max = np.minimum(estimate, cap)
-    ddq_max = per_joint("ddq_max", ddq_max, n)
+    ddq_max = as_per_joint("ddq_max", ddq_max, n)
     span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))
     q_min = np.where(sel.limited, sel.q_low, -span)  # placeholders for unlimited joints
     q_max = np.where(sel.limited, sel.q_high, span)

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import train.ppo
-from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
 from safe_joints import SafeJointsWrapper
+from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_env, make_vec, prepare, resolve_limits
