@@ -14,11 +14,18 @@ Every count comes from an independent recount: a :class:`safe_joints.SubstepHook
 (c) realised acceleration: over the wrapped runs of (a), max |(dq_end - dq_start)/h - a| over the
     substeps of the steps on which no control saturated, and the fraction of saturated steps.
 
-The wrapper's settings (``dq_max``, margins) are those of ``train/configs/<env>.yaml``, the ones
-training uses. Pusher-v5's arm can press on the table with forces beyond its ±2 N·m motors; its
-config sets ``position_margin`` 0.1 rad and ``velocity_margin`` 0.5 rad/s on the elbow, forearm and
-wrist joints (bounds inside the nominal limits there, room for the contacts); ``--no-margins`` runs
-it without. Violations are always counted against the nominal limits.
+``dq_max`` is that of ``train/configs/<env>.yaml`` (the one training uses). Pusher-v5's arm can
+press on the table with forces beyond its ±2 N·m motors, so the wrapper needs margins there
+(bounds inside the nominal limits, room for the contacts). ``--margins`` picks them:
+
+* ``exploration`` (default): ``EXPLORATION_MARGINS``, 0.1 rad and 0.5 rad/s on the elbow, forearm
+  and wrist joints only. Measured with ``--margins none``, a random policy's table contacts push
+  only those four joints past their limits;
+* ``config``: the training config's margins (all seven joints: learned policies press harder and
+  also drive the upper-arm roll); they absorb the disturbance's effect on the non-robust methods too;
+* ``none``: no margins.
+
+Violations are always counted against the nominal limits.
 
 "after sat." counts the violating substeps that come after a saturated step in the same episode
 (a finger hitting the table, whose contact force exceeds the motors' range).
@@ -49,6 +56,10 @@ from train.config import load_config  # noqa: E402
 
 TOL = 1e-9
 MARGIN_KEYS = ("position_margin", "velocity_margin")
+# random exploration: room for table contacts on the four distal joints (see the module docstring)
+EXPLORATION_MARGINS = {"Pusher-v5": {"position_margin": [0.0, 0.0, 0.0, 0.1, 0.1, 0.1, 0.1],
+                                     "velocity_margin": [0.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5]}}
+MARGIN_CHOICES = ("exploration", "config", "none")
 METHODS = ("robust", "viability", "naive")
 DISTURBANCES = ("uniform", "adversarial")
 
@@ -111,10 +122,14 @@ class Progress:
             self.next += 0.1
 
 
-def _wrapper_kwargs(env_id: str, margins: bool) -> dict:
-    """The ``SafeJointsWrapper`` kwargs of ``train/configs/<env>.yaml`` (margins dropped unless ``margins``)."""
-    kwargs = dict(load_config(env_id).wrapper)
-    return kwargs if margins else {k: v for k, v in kwargs.items() if k not in MARGIN_KEYS}
+def _wrapper_kwargs(env_id: str, margins: str) -> dict:
+    """The wrapper kwargs: ``train/configs/<env>.yaml``'s, with the margins ``margins`` picks."""
+    kwargs = {k: v for k, v in load_config(env_id).wrapper.items() if k not in MARGIN_KEYS}
+    if margins == "config":
+        kwargs.update({k: v for k, v in load_config(env_id).wrapper.items() if k in MARGIN_KEYS})
+    elif margins == "exploration":
+        kwargs.update(EXPLORATION_MARGINS.get(env_id, {}))
+    return kwargs
 
 
 def _limits_dq_max(env_id: str) -> np.ndarray | float:
@@ -123,7 +138,7 @@ def _limits_dq_max(env_id: str) -> np.ndarray | float:
 
 
 def run(env_id: str, steps: int, seed: int, progress: Progress, *, wrapped: bool = True, method: str = "robust",
-        disturbance: str | None = None, frac: float = 0.9, margins: bool = True) -> dict:
+        disturbance: str | None = None, frac: float = 0.9, margins: str = "exploration") -> dict:
     """One row: ``steps`` random steps; counts from :class:`Recount`."""
     dq_max = _limits_dq_max(env_id)
     kwargs = _wrapper_kwargs(env_id, margins)
@@ -185,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frac", type=float, default=0.9, help="wbar as a fraction of max_wbar (default 0.9)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--envs", default="Pusher-v5,Reacher-v5", help="comma-separated env ids")
-    parser.add_argument("--no-margins", action="store_true", help="run Pusher-v5 without position/velocity margins")
+    parser.add_argument("--margins", choices=MARGIN_CHOICES, default="exploration",
+                        help="Pusher-v5's position/velocity margins (default exploration: distal joints only)")
     args = parser.parse_args(argv)
     steps = 500 if args.quick else args.steps
     env_ids = [e for e in args.envs.split(",") if e]
@@ -195,9 +211,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# command: python {cmd}")
     print(f"# {steps} steps per row, seed {args.seed}; violations recounted after every physics substep against "
           f"jnt_range and dq_max {({e: load_config(e).wrapper.get('dq_max', 'env joint_limits') for e in env_ids})}")
-    margins = not args.no_margins
-    shown = {e: {k: v for k, v in _wrapper_kwargs(e, True).items() if k in MARGIN_KEYS} or "none" for e in env_ids}
-    print(f"# wrapper margins: {shown if margins else 'none (--no-margins)'}")
+    margins = args.margins
+    shown = {e: {k: v for k, v in _wrapper_kwargs(e, margins).items() if k in MARGIN_KEYS} or "none" for e in env_ids}
+    print(f"# wrapper margins (--margins {margins}): {shown}")
     print(f"# gymnasium {gym.__version__}, mujoco {mujoco.__version__}")
     rows_b = [(e, d, m) for e in env_ids for d in DISTURBANCES for m in METHODS]
     progress = Progress(steps * (2 * len(env_ids) + len(rows_b)))

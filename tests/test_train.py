@@ -222,9 +222,8 @@ def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
     safety = env
     while not isinstance(safety, SafeJointsWrapper):
         safety = safety.env
-    distal = np.array([0, 0, 0, 1, 1, 1, 1], dtype=float)  # the YAML's room for table contacts: elbow to wrist
-    np.testing.assert_array_equal(safety.position_margin, 0.1 * distal)
-    np.testing.assert_array_equal(safety.bound_limits.dq_max, 1.0 - 0.5 * distal)
+    np.testing.assert_array_equal(safety.position_margin, np.full(7, 0.1))  # the YAML's room for table contacts
+    np.testing.assert_array_equal(safety.bound_limits.dq_max, np.full(7, 0.5))
     env.reset(seed=0)
     for _ in range(5):
         *_, info = env.step(env.action_space.sample())
