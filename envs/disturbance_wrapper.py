@@ -38,6 +38,8 @@ __all__ = ["DisturbanceWrapper"]
 class _DisturbanceHook(SubstepHook):
     """Samples ``w`` at each substep's start and turns it into ``qfrc_applied`` at each stage."""
 
+    begin_reads_state_only = True  # the samples depend on qpos, qvel and time only
+
     def __init__(self, owner: DisturbanceWrapper) -> None:
         self.owner = owner
         self.active = False
@@ -66,6 +68,9 @@ class _DisturbanceHook(SubstepHook):
         self.owner.loop.accel_to_force(self.w_full, out=self.force)
         data.qfrc_applied += self.force - self.added  # replace this hook's previous contribution
         self.added[:] = self.force
+
+    def compiled_stage(self) -> tuple:
+        return ("force", self.w_full, self.force, self.added) if self.active else ()
 
     def start_step(self) -> None:
         self.active, self.base = True, None

@@ -103,6 +103,12 @@ class AccelerationController(SubstepHook):
                 self.saturated = True
             self._applies += 1
 
+    def compiled_stage(self) -> tuple | None:
+        """Under RK4 the compiled stages compute the same controls (islands must be enabled)."""
+        if self._islands_off or self._offsets is None:
+            return None
+        return ("controls", self) if self.active else ()
+
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:
             return

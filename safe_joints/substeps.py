@@ -7,7 +7,9 @@ substep, so that controls and applied forces can be computed from the *current* 
 
 * Euler and implicitfast: each substep is split as ``mj_step1`` → hooks → ``mj_step2``;
 * RK4: the hooks run from MuJoCo's control callback, which fires at each of the four stages of a
-  step (the callback is process-global; it is installed only while the loop runs and restored).
+  step (the callback is process-global; it is installed only while the loop runs and restored);
+  when the hooks allow it (:meth:`SubstepHook.compiled_stage`) that callback is compiled
+  (:mod:`safe_joints._rk4`).
 
 With no hook attached the loop calls ``mj_step`` exactly like the original method.
 """
@@ -19,6 +21,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from . import _rk4
 from .errors import UnsupportedEnvError
 
 __all__ = ["SubstepHook", "SubstepLoop"]
@@ -38,7 +41,25 @@ class SubstepHook:
     * :meth:`apply` sets ``data.ctrl`` / ``data.qfrc_applied`` from the current state; under RK4
       it runs at every stage (the stage state), after :meth:`begin_substep` on the first one;
     * :meth:`end_substep` runs after the substep's integration (the new state is in ``data``).
+
+    Under RK4 the stages can run compiled (no Python call per stage) when every hook that
+    overrides :meth:`apply` describes its work with :meth:`compiled_stage`, and every hook that
+    overrides :meth:`begin_substep` sets ``begin_reads_state_only`` (it is then called just before
+    the step, with ``qpos``, ``qvel`` and ``time`` of the start state, the rest not yet updated).
     """
+
+    begin_reads_state_only = False
+
+    def compiled_stage(self) -> tuple | None:
+        """This env step's :meth:`apply` work as data for the compiled RK4 stages, or None.
+
+        ``("force", accel, force, added)`` (``(nv,)`` float64 arrays): add the generalised force
+        that changes the accelerations by ``accel``, replacing the previous stage's contribution
+        kept in ``added`` (``force`` is scratch); ``("controls", controller)``: an
+        :class:`~safe_joints.controller.AccelerationController`; ``()``: nothing this step;
+        None (the default): call :meth:`apply` from Python at every stage.
+        """
+        return None
 
     def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         """Called once at the start of substep ``substep`` (0-based within the env step)."""
@@ -99,6 +120,7 @@ class SubstepLoop:
         self._stage = 0
         self._damping_key: tuple | None = None
         self._damping = np.zeros(self.model.nv)
+        self.compiled_rk4 = True  # False: RK4 stages always call the hooks from Python
         unwrapped._step_mujoco_simulation = self._simulate
 
     @classmethod
@@ -177,6 +199,8 @@ class SubstepLoop:
                 mujoco.mj_step2(m, d)
                 for hook in hooks:
                     hook.end_substep(m, d, k)
+        elif (plan := self._compiled_plan(hooks)) is not None:
+            _rk4.simulate(m, d, hooks, plan[0], plan[1], n_frames)
         else:
             previous = mujoco.get_mjcb_control()
             mujoco.set_mjcb_control(self._rk4_stage)
@@ -189,6 +213,30 @@ class SubstepLoop:
             finally:
                 mujoco.set_mjcb_control(previous)
         mujoco.mj_rnePostConstraint(m, d)
+
+    def _compiled_plan(self, hooks: tuple) -> tuple | None:
+        """``(force, controller)`` for :func:`safe_joints._rk4.simulate`, or None (Python stages)."""
+        if not self.compiled_rk4 or not _rk4.available():
+            return None
+        force, controller = None, None
+        for hook in hooks:
+            cls = type(hook)
+            if cls.begin_substep is not SubstepHook.begin_substep and not hook.begin_reads_state_only:
+                return None
+            if cls.apply is SubstepHook.apply:
+                continue
+            work = hook.compiled_stage()
+            if work is None:
+                return None
+            if not work:
+                continue
+            if work[0] == "force" and force is None and controller is None:  # the Python order: force first
+                force = (*work[1:], self.implicit_damping)
+            elif work[0] == "controls" and controller is None:
+                controller = work[1]
+            else:
+                return None
+        return force, controller
 
     def _rk4_stage(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         if d is not self.data:  # another model stepped while the callback was installed
