@@ -18,6 +18,7 @@ arithmetic as the Python hooks (``tests/test_rk4_compiled.py`` checks the trajec
 from __future__ import annotations
 
 import ctypes
+import warnings
 from typing import Any
 
 import mujoco
@@ -37,6 +38,7 @@ CONTEXT = np.zeros(32, dtype=np.int64)  # addresses and sizes; lives as long as 
 _CONTROLS, _FORCE = 1, 2
 _GLOBAL = ctypes.c_void_p.in_dll(_mjc._LIB, "mjcb_control")
 _CALLBACK: Any = None
+_FAILED = False
 
 
 @intrinsic
@@ -106,9 +108,21 @@ def _compile() -> Any:
     return callback
 
 
+def _callback() -> Any:
+    """The compiled callback, compiled on first use; None if that failed (then Python stages run)."""
+    global _CALLBACK, _FAILED
+    if _CALLBACK is None and not _FAILED and _mjc.OFFSETS is not None:
+        try:
+            _CALLBACK = _compile()
+        except Exception as exc:  # pragma: no cover - depends on the numba/llvm build
+            _FAILED = True
+            warnings.warn(f"compiled RK4 stages unavailable, the hooks run from Python: {exc}", stacklevel=2)
+    return _CALLBACK
+
+
 def available() -> bool:
     """Whether the compiled callback can run here (it needs :data:`safe_joints._mjc.OFFSETS`)."""
-    return _mjc.OFFSETS is not None
+    return _callback() is not None
 
 
 def _address(a: np.ndarray) -> int:
@@ -120,9 +134,7 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
     """``n_frames`` RK4 substeps with the compiled stage callback doing ``force`` / ``controller``'s work;
     the hooks' :meth:`begin_substep` (before the step, on its start state) and :meth:`end_substep`
     run from Python."""
-    global _CALLBACK
-    if _CALLBACK is None:
-        _CALLBACK = _compile()
+    callback = _callback()
     ctx = CONTEXT
     ctx[:] = 0
     ctx[_DATA], ctx[_NV], ctx[_NU] = data._address, model.nv, model.nu
@@ -144,7 +156,7 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
         keep.append(controller._args)
         ctx[_FLAGS] |= _CONTROLS
     previous = _GLOBAL.value
-    _GLOBAL.value = _CALLBACK.address
+    _GLOBAL.value = callback.address
     try:
         for k in range(n_frames):
             for hook in hooks:
