@@ -9,7 +9,9 @@ substep, so that controls and applied forces can be computed from the *current* 
 * RK4: the hooks run from MuJoCo's control callback, which fires at each of the four stages of a
   step (the callback is process-global; it is installed only while the loop runs and restored);
   when the hooks allow it (:meth:`SubstepHook.compiled_stage`) that callback is compiled
-  (:mod:`safe_joints._rk4`).
+  (:mod:`safe_joints._rk4`). Because the callback is process-global, RK4 envs with hooks must not
+  be stepped from several threads at once (vectorised envs in one process step one after the
+  other; ``SubprocVecEnv`` uses processes).
 
 With no hook attached the loop calls ``mj_step`` exactly like the original method.
 """
