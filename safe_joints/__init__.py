@@ -3,11 +3,19 @@
 Implements Zanolli & Del Prete, "Robust Satisfaction of Joint Position and Velocity Bounds in
 Discrete-Time Acceleration Control of Robot Manipulators" (2022), and a Gymnasium wrapper that
 applies it to joint-space MuJoCo environments.
+
+Two halves: the math core (limits, bounds, viability, errors) needs only numpy and numba and is
+imported eagerly, so ``from safe_joints import acc_bounds, JointLimits`` works on a robot's control
+computer without MuJoCo or Gymnasium; the MuJoCo side (joint selection, the substep loop, the
+wrapper) is imported on first use of one of its names.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
-from .dynamics import estimate_ddq_max, select_joints
-from .env_limits import resolve_joint_limits
 from .errors import (
     ActionError,
     DisturbanceTooLargeError,
@@ -18,11 +26,39 @@ from .errors import (
     UnsupportedEnvError,
 )
 from .limits import JointLimits
-from .substeps import SubstepHook, SubstepLoop
 from .viability import check_dt, is_viable, max_wbar
-from .wrapper import SafeJointsWrapper
+
+if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
+    from .dynamics import estimate_ddq_max, select_joints
+    from .env_limits import resolve_joint_limits
+    from .substeps import SubstepHook, SubstepLoop
+    from .wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
+
+# Public names of the MuJoCo side -> the module that defines them (imported on first access).
+_LAZY = {
+    "estimate_ddq_max": "dynamics",
+    "select_joints": "dynamics",
+    "resolve_joint_limits": "env_limits",
+    "SubstepHook": "substeps",
+    "SubstepLoop": "substeps",
+    "SafeJointsWrapper": "wrapper",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'safe_joints' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "METHODS",

@@ -1,4 +1,4 @@
-"""Controls for an impact the actuators cannot cancel (private; part of :mod:`safe_joints._mjc`).
+"""Controls for an impact the actuators cannot cancel (private; used by :mod:`safe_joints._mjc`).
 
 When cancelling a constraint force would need more torque than the actuators have, the wrapper
 cannot realise the commanded acceleration. :func:`keep_accelerations_in_bounds` then looks for the
@@ -11,33 +11,34 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._kernel import solve_small
-from ._mjc import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_solveM
+from ._mjlib import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_solveM
+from ._step_kernels import solve_small
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
 
 
 @njit(**_JIT)
-def _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, out):
+def _realised(mp, dp, c, out):
     """Accelerations (``out``, ``(n,)``) the current controls give the selected dofs this substep.
 
     A forward solve (actuation, smooth dynamics, constraints) with the disturbance-free applied
     forces, then the integrator's implicit damping: ``(M + h d) x = M qacc`` by three fixed-point
-    steps ``x = qacc - M^-1 (h d x)``.
+    steps ``x = qacc - M^-1 (h d x)``. ``c``: a :class:`~safe_joints._arrays.ControlArrays`.
     """
+    dofs, work, qacc = c.dofs, c.work, c.qacc
     n = dofs.shape[0]
-    work[2, :] = qfrc_applied
-    qfrc_applied[:] = 0.0
+    work[2, :] = c.qfrc_applied
+    c.qfrc_applied[:] = 0.0
     mj_fwdActuation(mp, dp)
     mj_fwdAcceleration(mp, dp)
     mj_fwdConstraint(mp, dp)
-    qfrc_applied[:] = work[2, :]
+    c.qfrc_applied[:] = work[2, :]
     for i in range(n):
         out[i] = qacc[dofs[i]]
     for _ in range(3):
         work[0, :] = 0.0
         for i in range(n):
-            work[0, dofs[i]] = damping[i] * out[i]
+            work[0, dofs[i]] = c.damping[i] * out[i]
         mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
         for i in range(n):
             out[i] = qacc[dofs[i]] - work[1, dofs[i]]
@@ -60,13 +61,12 @@ def _set_controls(ctrl, acts, c):
 
 
 @njit(**_JIT)
-def _accept_if_better(mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl, candidate, best, score,
-                      a, e, a_try, e_try):
+def _accept_if_better(mp, dp, c, candidate, best, score, a, e, a_try, e_try):
     """Simulate the controls ``candidate``; if their excess beats ``score`` copy them into ``best``
     (and their accelerations/excess into ``a``/``e``). Returns ``(score, accepted)``."""
-    _set_controls(ctrl, acts, candidate)
-    _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
-    trial_score = _excess(a_try, bounds, e_try)
+    _set_controls(c.ctrl, c.acts, candidate)
+    _realised(mp, dp, c, a_try)
+    trial_score = _excess(a_try, c.bounds, e_try)
     if trial_score < score:
         best[:] = candidate
         a[:] = a_try
@@ -76,44 +76,44 @@ def _accept_if_better(mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bou
 
 
 @njit(**_JIT)
-def keep_accelerations_in_bounds(mp, dp, dofs, acts, damping, lo, hi, qacc, qfrc_applied, work, bounds, ctrl,
-                                  first, second):
-    """Controls within ``[lo, hi]`` whose accelerations leave ``bounds`` as little as possible.
+def keep_accelerations_in_bounds(mp, dp, c, first, second):
+    """Controls within ``[c.ctrl_low, c.ctrl_high]`` whose accelerations leave ``c.bounds`` as little as possible.
 
     Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
     of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to
     :data:`REFINE_STEPS` Gauss-Newton steps on ``a(c) = clip(a(c), bounds)`` with a
     finite-difference sensitivity ``da/dc`` from forward solves, keeping a step (or its half or
-    quarter) only when it reduces the excess. Leaves the result in ``ctrl``.
+    quarter) only when it reduces the excess. Leaves the result in ``c.ctrl``.
     """
-    n = dofs.shape[0]
-    a, e, a_try, e_try, c, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
-    args = (mp, dp, dofs, acts, damping, qacc, qfrc_applied, work, bounds, ctrl)
-    score, _ = _accept_if_better(*args, first, c, np.inf, a, e, a_try, e_try)
-    score, _ = _accept_if_better(*args, second, c, score, a, e, a_try, e_try)
+    n = c.dofs.shape[0]
+    lo, hi = c.ctrl_low, c.ctrl_high
+    a, e, a_try, e_try, u, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
+    score, _ = _accept_if_better(mp, dp, c, first, u, np.inf, a, e, a_try, e_try)
+    score, _ = _accept_if_better(mp, dp, c, second, u, score, a, e, a_try, e_try)
     S = np.empty((n, n))
     for _ in range(REFINE_STEPS):
         if score == 0.0:
             break
         for j in range(n):
             width = hi[j] - lo[j]
-            step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(c[j])))
-            trial[:] = c
-            trial[j] = c[j] + step if c[j] + step <= hi[j] else c[j] - step
-            _set_controls(ctrl, acts, trial)
-            _realised(mp, dp, dofs, damping, qacc, qfrc_applied, work, a_try)
+            # a finite-difference step of 0.1 % of the control range (of the control if unlimited)
+            step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(u[j])))
+            trial[:] = u
+            trial[j] = u[j] + step if u[j] + step <= hi[j] else u[j] - step
+            _set_controls(c.ctrl, c.acts, trial)
+            _realised(mp, dp, c, a_try)
             for i in range(n):
-                S[i, j] = (a_try[i] - a[i]) / (trial[j] - c[j])
+                S[i, j] = (a_try[i] - a[i]) / (trial[j] - u[j])
         delta = solve_small(S, -e)
         if delta is None:
             break
         improved = False
         for scale in (1.0, 0.5, 0.25):
             for i in range(n):
-                trial[i] = min(max(c[i] + scale * delta[i], lo[i]), hi[i])
-            score, improved = _accept_if_better(*args, trial, c, score, a, e, a_try, e_try)
+                trial[i] = min(max(u[i] + scale * delta[i], lo[i]), hi[i])
+            score, improved = _accept_if_better(mp, dp, c, trial, u, score, a, e, a_try, e_try)
             if improved:
                 break
         if not improved:
             break
-    _set_controls(ctrl, acts, c)
+    _set_controls(c.ctrl, c.acts, u)

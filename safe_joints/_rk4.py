@@ -23,85 +23,71 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from llvmlite import ir
 from numba import carray, cfunc, njit, types
-from numba.extending import intrinsic
 
-from . import _mjc
+from . import _mjc, _mjlib
+from ._arrays import ControlArrays
+from ._mjlib import f64_pointer as _f64
+from ._mjlib import i32_pointer as _i32
+from ._mjlib import i64_pointer as _i64
 
-(_DATA, _NV, _N, _NU, _FLAGS, _SATURATED, _APPLIES, _NO_ISLAND_AT, _N_OTHERS, _ACCEL, _DAMPED, _DAMPING, _DOFS,
- _OTHERS, _ACTS, _INV_GAIN, _LO, _HI, _BIAS, _PASSIVE, _CFORCE, _QACC, _QFRC_CONSTRAINT, _QFRC_APPLIED, _WORK, _BOUNDS,
- _CTRL, _CTRL_SUM, _W, _W_FORCE, _W_ADDED, _W_DAMPING) = range(32)
-_CONTROLLER_SLOTS = (_ACCEL, _DAMPED, _DAMPING, _DOFS, _OTHERS, _ACTS, _INV_GAIN, _LO, _HI, _BIAS, _PASSIVE, _CFORCE,
-                     _QACC, _QFRC_CONSTRAINT, _QFRC_APPLIED, _WORK, _BOUNDS)  # the order of controller._args
-CONTEXT = np.zeros(32, dtype=np.int64)  # addresses and sizes; lives as long as the module
+# Slots of CONTEXT: a header of sizes and flags, the disturbance force's arrays, then the address of
+# every ControlArrays field in field order.
+(_DATA, _NV, _N, _NU, _NQ, _FLAGS, _SATURATED, _APPLIES, _NO_ISLAND_AT, _N_OTHERS, _W, _W_FORCE, _W_ADDED,
+ _W_DAMPING) = range(14)
+_ARRAYS = 14
+_QFRC_APPLIED = _ARRAYS + ControlArrays._fields.index("qfrc_applied")
+CONTEXT = np.zeros(_ARRAYS + len(ControlArrays._fields), dtype=np.int64)  # lives as long as the module
 _CONTROLS, _FORCE = 1, 2
-_GLOBAL = ctypes.c_void_p.in_dll(_mjc._LIB, "mjcb_control")
+_GLOBAL = ctypes.c_void_p.in_dll(_mjlib._LIB, "mjcb_control")
 _CALLBACK: Any = None
 _FAILED = False
 
 
-@intrinsic
-def _f64(typingctx, addr):
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
-    return types.CPointer(types.float64)(types.int64), codegen
-
-
-@intrinsic
-def _i64(typingctx, addr):
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
-    return types.CPointer(types.int64)(types.int64), codegen
-
-
-@intrinsic
-def _i32(typingctx, addr):
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(32).as_pointer())
-    return types.CPointer(types.int32)(types.int64), codegen
-
-
-@njit(**_mjc._JIT)
+@njit(**_mjlib._JIT)
 def replace_accel_force(mp, dp, accel, damping, force, added, qfrc_applied):
     """``qfrc_applied += f - added; added = f`` for ``f = M(q) accel + damping * accel`` (``(nv,)``)."""
-    _mjc.mj_mulM(mp, dp, force.ctypes.data, accel.ctypes.data)
+    _mjlib.mj_mulM(mp, dp, force.ctypes.data, accel.ctypes.data)
     for i in range(force.shape[0]):
         force[i] += damping[i] * accel[i]
         qfrc_applied[i] += force[i] - added[i]
         added[i] = force[i]
 
 
+@njit(**_mjlib._JIT)
+def _control_arrays(ctx, nv, n, nq, nu):
+    """The :class:`ControlArrays` whose field addresses are in ``ctx[_ARRAYS:]``."""
+    at = _ARRAYS
+    return ControlArrays(
+        carray(_f64(ctx[at + 0]), (nv,)), carray(_f64(ctx[at + 1]), (n,)), carray(_f64(ctx[at + 2]), (n,)),
+        carray(_i64(ctx[at + 3]), (n,)), carray(_i64(ctx[at + 4]), (ctx[_N_OTHERS],)),
+        carray(_i64(ctx[at + 5]), (n,)), carray(_i64(ctx[at + 6]), (n,)), carray(_f64(ctx[at + 7]), (n,)),
+        carray(_f64(ctx[at + 8]), (n,)), carray(_f64(ctx[at + 9]), (n,)), carray(_f64(ctx[at + 10]), (2, n)),
+        carray(_f64(ctx[at + 11]), (nv,)), carray(_f64(ctx[at + 12]), (4, nv)), carray(_f64(ctx[at + 13]), (n,)),
+        carray(_f64(ctx[at + 14]), (nq,)), carray(_f64(ctx[at + 15]), (nv,)), carray(_f64(ctx[at + 16]), (nv,)),
+        carray(_f64(ctx[at + 17]), (nv,)), carray(_f64(ctx[at + 18]), (nv,)), carray(_f64(ctx[at + 19]), (nv,)),
+        carray(_f64(ctx[at + 20]), (nv,)), carray(_f64(ctx[at + 21]), (nu,)))
+
+
 def _compile() -> Any:
     ctx_addr = int(CONTEXT.ctypes.data)
-    nisland_off, island_ptr_off = _mjc.OFFSETS[1], _mjc.OFFSETS[2]
-    substep_controls = _mjc.substep_controls
-    load_i32, int32_pointer = _mjc._load_i32, _mjc._int32_pointer
+    size = CONTEXT.shape[0]
+    offsets = np.array(_mjc.OFFSETS, dtype=np.intp)
+    substep_controls, island_of = _mjc.substep_controls, _mjc.island_of
 
     @cfunc(types.void(types.int64, types.int64), error_model="numpy")
     def callback(mp, dp):
-        ctx = carray(_i64(ctx_addr), (32,))
+        ctx = carray(_i64(ctx_addr), (size,))
         if ctx[_DATA] != dp:  # another model stepping while the callback is installed
             return
-        nv, n, nu, flags = ctx[_NV], ctx[_N], ctx[_NU], ctx[_FLAGS]
+        nv, n, nu, nq, flags = ctx[_NV], ctx[_N], ctx[_NU], ctx[_NQ], ctx[_FLAGS]
         if flags & _FORCE:
             replace_accel_force(mp, dp, carray(_f64(ctx[_W]), (nv,)), carray(_f64(ctx[_W_DAMPING]), (nv,)),
                                 carray(_f64(ctx[_W_FORCE]), (nv,)), carray(_f64(ctx[_W_ADDED]), (nv,)),
                                 carray(_f64(ctx[_QFRC_APPLIED]), (nv,)))
         if flags & _CONTROLS:
-            island = carray(_i32(ctx[_NO_ISLAND_AT]), (nv,))
-            if load_i32(dp + nisland_off) > 0:
-                island = carray(int32_pointer(dp + island_ptr_off), (nv,))
-            if substep_controls(mp, dp, carray(_f64(ctx[_ACCEL]), (nv,)), carray(_f64(ctx[_DAMPED]), (n,)),
-                                carray(_f64(ctx[_DAMPING]), (n,)), carray(_i64(ctx[_DOFS]), (n,)),
-                                carray(_i64(ctx[_OTHERS]), (ctx[_N_OTHERS],)), carray(_i64(ctx[_ACTS]), (n,)),
-                                carray(_f64(ctx[_INV_GAIN]), (n,)), carray(_f64(ctx[_LO]), (n,)),
-                                carray(_f64(ctx[_HI]), (n,)), carray(_f64(ctx[_BIAS]), (nv,)),
-                                carray(_f64(ctx[_PASSIVE]), (nv,)), carray(_f64(ctx[_CFORCE]), (nv,)),
-                                carray(_f64(ctx[_QACC]), (nv,)), carray(_f64(ctx[_QFRC_CONSTRAINT]), (nv,)),
-                                carray(_f64(ctx[_QFRC_APPLIED]), (nv,)), carray(_f64(ctx[_WORK]), (4, nv)),
-                                carray(_f64(ctx[_BOUNDS]), (2, n)), island, carray(_f64(ctx[_CTRL]), (nu,)),
-                                carray(_f64(ctx[_CTRL_SUM]), (n,))):
+            island = island_of(dp, offsets, carray(_i32(ctx[_NO_ISLAND_AT]), (nv,)))
+            if substep_controls(mp, dp, _control_arrays(ctx, nv, n, nq, nu), island):
                 ctx[_SATURATED] = 1
             ctx[_APPLIES] += 1
 
@@ -137,9 +123,9 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
     callback = _callback()
     ctx = CONTEXT
     ctx[:] = 0
-    ctx[_DATA], ctx[_NV], ctx[_NU] = data._address, model.nv, model.nu
+    ctx[_DATA], ctx[_NV], ctx[_NU], ctx[_NQ] = data._address, model.nv, model.nu, model.nq
     no_island = np.full(model.nv, -1, dtype=np.int32)
-    keep = [no_island]  # arrays whose addresses are in the context stay referenced until the step ends
+    keep: list = [no_island]  # arrays whose addresses are in the context stay referenced until the step ends
     ctx[_NO_ISLAND_AT] = _address(no_island)
     ctx[_QFRC_APPLIED] = _address(data.qfrc_applied)
     if force is not None:  # (accel, force, added, damping), each (nv,)
@@ -148,12 +134,12 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
         keep.append(force)
         ctx[_FLAGS] |= _FORCE
     if controller is not None:
-        for slot, a in zip(_CONTROLLER_SLOTS, controller._args):
-            ctx[slot] = _address(a)
-        ctx[_CTRL], ctx[_CTRL_SUM] = _address(controller._tail[0]), _address(controller._tail[1])
-        ctx[_N], ctx[_N_OTHERS] = controller.sel.n, controller._others.shape[0]
+        arrays = controller.arrays
+        for k, a in enumerate(arrays):
+            ctx[_ARRAYS + k] = _address(a)
+        ctx[_N], ctx[_N_OTHERS] = arrays.dofs.shape[0], arrays.others.shape[0]
         ctx[_APPLIES] = controller._applies
-        keep.append(controller._args)
+        keep.append(arrays)
         ctx[_FLAGS] |= _CONTROLS
     previous = _GLOBAL.value
     _GLOBAL.value = callback.address

@@ -20,7 +20,7 @@ Upper-side candidates, in effective acceleration (``D = q_max - q``, ``V = dq``)
 
 Then ``upper = min(candidates - wbar, ddq_max)`` (Alg. 3; the box is not shifted). States for which
 the interval is empty or that are outside the kernel get Algorithm 4's full braking. The
-per-joint formulas live in :mod:`safe_joints._kernel` (compiled with numba, looped over the batch).
+per-joint formulas live in :mod:`safe_joints._bounds_kernel` (compiled with numba, looped over the batch).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import _kernel
+from . import _bounds_kernel as _kernel
 from ._checks import as_dt, as_limits, as_state, as_wbar, broadcast_states
 from .errors import ParameterError
 from .limits import JointLimits

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 
 from . import _mjc
+from ._arrays import ControlArrays
 from .dynamics import JointSelection
 from .substeps import SubstepHook, SubstepLoop
 
@@ -31,33 +32,29 @@ class AccelerationController(SubstepHook):
 
     def __init__(self, loop: SubstepLoop, selection: JointSelection) -> None:
         self.loop = loop
-        self.sel = selection
+        self.sel = sel = selection
         model, data = loop.model, loop.data
-        self._accel = np.zeros(model.nv)
-        self._force = np.zeros(model.nv)
-        self._work = np.zeros((4, model.nv))
-        self._bounds = np.empty((2, selection.n))
-        self._bounds[0], self._bounds[1] = -np.inf, np.inf
-        self._damping = loop.implicit_damping[selection.dof_adr]
-        self._damped = np.zeros(selection.n)
-        self._inv_gain = 1.0 / selection.gain
-        self._ctrl_sum = np.zeros(selection.n)
+        n = sel.n
+        bounds = np.empty((2, n))
+        bounds[0], bounds[1] = -np.inf, np.inf
+        self.arrays = ControlArrays(
+            accel=np.zeros(model.nv), damped=np.zeros(n), damping=loop.implicit_damping[sel.dof_adr].copy(),
+            dofs=sel.dof_adr, others=np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp),
+            qadr=sel.qpos_adr, acts=sel.actuator_ids, inv_gain=1.0 / sel.gain, ctrl_low=sel.ctrl_low,
+            ctrl_high=sel.ctrl_high, bounds=bounds, force=np.zeros(model.nv), work=np.zeros((4, model.nv)),
+            ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
+            passive=data.qfrc_passive, qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied,
+            ctrl=data.ctrl)
         self._applies = 0
         self._step_ctrl: np.ndarray | None = None
-        self.q_log = np.zeros((loop.frame_skip, selection.n))
-        self.dq_log = np.zeros((loop.frame_skip, selection.n))
+        self.q_log = np.zeros((loop.frame_skip, n))
+        self.dq_log = np.zeros((loop.frame_skip, n))
         self.saturated = False
         self.active = False
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
         self._no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
         self._one_island = np.zeros(model.nv, np.int32)
         self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
-        sel = selection
-        self._others = np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp)
-        self._args = (self._accel, self._damped, self._damping, sel.dof_adr, self._others, sel.actuator_ids,
-                      self._inv_gain, sel.ctrl_low, sel.ctrl_high, data.qfrc_bias, data.qfrc_passive, self._force,
-                      data.qacc, data.qfrc_constraint, data.qfrc_applied, self._work, self._bounds)
-        self._tail = (data.ctrl, self._ctrl_sum)
 
     def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -65,13 +62,14 @@ class AccelerationController(SubstepHook):
 
         ``bounds`` (lower, upper): the interval the realised acceleration should stay in when an
         impact saturates the actuators (default: unbounded). ``accel=None`` keeps what
-        :func:`~safe_joints._kernel.project_action` wrote into the buffers (bounds included).
+        :func:`~safe_joints._step_kernels.project_action` wrote into :attr:`arrays` (bounds included).
         """
+        c = self.arrays
         if accel is not None:
-            self._bounds[0], self._bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
-            self._accel[self.sel.dof_adr] = accel
-            np.multiply(self._damping, accel, out=self._damped)
-            self._ctrl_sum[:] = 0.0
+            c.bounds[0], c.bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
+            c.accel[c.dofs] = accel
+            np.multiply(c.damping, accel, out=c.damped)
+            c.ctrl_sum[:] = 0.0
         self._step_ctrl = step_ctrl
         self._applies = 0
         self.saturated = False
@@ -83,13 +81,7 @@ class AccelerationController(SubstepHook):
     @property
     def damping(self) -> np.ndarray:
         """``h d`` on the selected dofs, ``(n,)``: the damping the integrator treats implicitly."""
-        return self._damping
-
-    @property
-    def buffers(self) -> tuple[np.ndarray, ...]:
-        """``(lower, upper, accel (nv,), damping (n,), damped (n,), ctrl_sum (n,))`` filled by
-        ``project_action``."""
-        return self._bounds[0], self._bounds[1], self._accel, self._damping, self._damped, self._ctrl_sum
+        return self.arrays.damping
 
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
@@ -99,7 +91,7 @@ class AccelerationController(SubstepHook):
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.active:
-            if _mjc.substep_controls(model._address, data._address, *self._args, self._island(data), *self._tail):
+            if _mjc.substep_controls(model._address, data._address, self.arrays, self._island(data)):
                 self.saturated = True
             self._applies += 1
 
@@ -121,17 +113,12 @@ class AccelerationController(SubstepHook):
         """The whole step compiled (Euler/implicitfast, no other hook). Returns False if inactive."""
         if not self.active or n_frames != self.q_log.shape[0] or self._offsets is None or self._islands_off:
             return False
-        if _mjc.controlled_substeps(model._address, data._address, n_frames, self._accel, self._damped, self._damping,
-                                    self.sel.dof_adr, self._others, self.sel.qpos_adr, self.sel.actuator_ids,
-                                    self._inv_gain, self.sel.ctrl_low, self.sel.ctrl_high, data.qpos, data.qvel,
-                                    data.qfrc_bias, data.qfrc_passive, self._force, data.qacc, data.qfrc_constraint,
-                                    data.qfrc_applied, self._work, self._bounds, self._offsets, data.ctrl,
-                                    self._ctrl_sum, self.q_log, self.dq_log,
-                                    _NO_CTRL if self._step_ctrl is None else self._step_ctrl):
+        if _mjc.controlled_substeps(model._address, data._address, n_frames, self.arrays, self._offsets, self.q_log,
+                                    self.dq_log, _NO_CTRL if self._step_ctrl is None else self._step_ctrl):
             self.saturated = True
         self._applies = n_frames
         return True
 
     def _finish_step(self) -> None:
         if self._step_ctrl is not None:
-            self._step_ctrl[self.sel.actuator_ids] = self._ctrl_sum / max(self._applies, 1)
+            self._step_ctrl[self.sel.actuator_ids] = self.arrays.ctrl_sum / max(self._applies, 1)

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from ._bounds_kernel import viable_batch
 from ._checks import as_dt, as_limits, as_state, as_tolerance, as_wbar, broadcast_states
-from ._kernel import viable_batch
 from .errors import DisturbanceTooLargeError, LimitsError
 from .limits import JointLimits
 

@@ -8,7 +8,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _kernel
+from . import _bounds_kernel, _step_kernels
+from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
@@ -125,8 +126,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
                     f"narrowed by h*dq_max/2 and the margins, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
         self._packed = _packed_limits(self.bound_limits, self.dt, method)
-        self._method_code = _METHOD_CODES[method]
-        self._scale = projection == "scale"
+        self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
+                                           half_h=self._half_h, method=_METHOD_CODES[method],
+                                           scale=projection == "scale")
         self.controller = AccelerationController(self.loop, sel)
         self.loop.add(self.controller)
         if action == "acceleration":
@@ -165,8 +167,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """``(lower, upper)`` acceleration bounds, rad/s², for the current state."""
         q, dq = self.joint_state()
         out = np.empty((2, 1, self.selection.n))
-        status = _kernel.bounds_batch(self._bounds_state(q, dq)[None], dq[None], self._packed, self.wbar,
-                                      self.dt, _METHOD_CODES[self.method], out, _kernel.NO_CODES)
+        status = _bounds_kernel.bounds_batch(self._bounds_state(q, dq)[None], dq[None], self._packed, self.wbar,
+                                             self.dt, _METHOD_CODES[self.method], out, _bounds_kernel.NO_CODES)
         if status:  # non-finite simulator state: let the public function raise its typed error
             acc_bounds(self._bounds_state(q, dq), dq, self.bound_limits, self.dt, self.wbar, self.method)
         return out[0, 0], out[1, 0]
@@ -202,9 +204,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         m, d, sel = self.loop.model, self.loop.data, self.selection
         mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
         mujoco.mj_fullM(m, d, self._mass)
-        if not _kernel.native_accel(self._mass, sel.dof_adr, self.controller.damping, ctrl, sel.actuator_ids,
-                                    sel.ctrl_low, sel.ctrl_high, sel.gain, d.qfrc_bias, d.qfrc_passive,
-                                    self.joint_limits.ddq_max, self._unit):
+        if not _step_kernels.native_accel(self._mass, self.controller.arrays, sel.gain, ctrl, self.joint_limits.ddq_max,
+                                          self._unit):
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
                               f"matrix at q = {self.joint_state()[0]}")
         return self._unit
@@ -218,23 +219,19 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             self._ctrl[:] = act
             unit = self._native_to_unit_accel(act)
-        d = self.loop.data
         accel = np.empty(sel.n)
-        lower, upper, *buffers = ctl.buffers
-        intervention, recovering, status = _kernel.project_action(
-            unit, d.qpos, d.qvel, sel.qpos_adr, sel.dof_adr, sel.limited, self._half_h, self._packed, self.wbar,
-            self.dt, self._method_code, self._scale, lower, upper, accel, *buffers)
+        intervention, recovering, status = _step_kernels.project_action(unit, self._projection, ctl.arrays, accel)
         if status:
             self._raise_for(status, act)
         ctl.command(None, self._ctrl)
         obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
         ctl.active = False
-        violations = _kernel.count_violations(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited,
-                                              _TOL)
+        violations = _step_kernels.count_violations(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max,
+                                                    sel.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        info["acc_bounds"] = (lower.copy(), upper.copy())
+        info["acc_bounds"] = (ctl.arrays.bounds[0].copy(), ctl.arrays.bounds[1].copy())
         info["acceleration"] = accel
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _mjc, _rk4
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _mjlib, _rk4
 
 CASES = [  # env id, disturbance, wrapper kwargs, action mode
     ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration"),
@@ -89,7 +89,7 @@ def test_a_hook_without_compiled_stage_keeps_the_python_path(monkeypatch):
 
 
 def test_the_process_wide_control_callback_is_restored():
-    global_cb = ctypes.c_void_p.in_dll(_mjc._LIB, "mjcb_control")
+    global_cb = ctypes.c_void_p.in_dll(_mjlib._LIB, "mjcb_control")
     before_raw, before_py = global_cb.value, mujoco.get_mjcb_control()
     env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.3})
     env = SafeJointsWrapper(env, wbar=3.0)

@@ -130,10 +130,24 @@ def test_native_action_outside_the_bounds_is_changed():
 
 
 # ------------------------------ compiled vs Python loop
+def _control_arrays(nv, dofs, acts, damping, lo, hi, bias, passive, nu):
+    """A ControlArrays with the fields native_accel reads; the rest are placeholders."""
+    from safe_joints._arrays import ControlArrays
+
+    n = len(dofs)
+    empty = np.zeros(0)
+    return ControlArrays(
+        accel=np.zeros(nv), damped=np.zeros(n), damping=damping, dofs=np.asarray(dofs, np.intp),
+        others=np.zeros(0, np.intp), qadr=np.asarray(dofs, np.intp), acts=np.asarray(acts, np.intp),
+        inv_gain=np.ones(n), ctrl_low=lo, ctrl_high=hi, bounds=np.zeros((2, n)), force=np.zeros(nv),
+        work=np.zeros((4, nv)), ctrl_sum=np.zeros(n), qpos=empty, qvel=empty, qacc=empty, bias=bias,
+        passive=passive, qfrc_constraint=empty, qfrc_applied=empty, ctrl=np.zeros(nu))
+
+
 def test_native_accel_kernel_matches_a_dense_solve():
-    """safe_joints._kernel.native_accel (the native-mode conversion) against numpy on random SPD inertias
-    embedded in a larger model (other dofs interleaved), random controls beyond and inside the range."""
-    from safe_joints import _kernel
+    """safe_joints._step_kernels.native_accel (the native-mode conversion) against numpy on random SPD
+    inertias embedded in a larger model (other dofs interleaved), random controls beyond and inside the range."""
+    from safe_joints import _step_kernels
 
     rng = np.random.default_rng(3)
     for _ in range(200):
@@ -147,13 +161,15 @@ def test_native_accel_kernel_matches_a_dense_solve():
         ctrl = rng.uniform(-3, 3, n + 2)
         bias, passive, ddq_max = rng.normal(size=nv), rng.normal(size=nv), rng.uniform(1, 10, n)
         out = np.empty(n)
-        assert _kernel.native_accel(mass, dofs, damping, ctrl, acts, lo, hi, gain, bias, passive, ddq_max, out)
+        arrays = _control_arrays(nv, dofs, acts, damping, lo, hi, bias, passive, n + 2)
+        assert _step_kernels.native_accel(mass, arrays, gain, ctrl, ddq_max, out)
         tau = gain * np.clip(ctrl[acts], lo, hi) - bias[dofs] + passive[dofs]
         expected = np.linalg.solve(mass[np.ix_(dofs, dofs)] + np.diag(damping), tau) / ddq_max
         np.testing.assert_allclose(out, expected, rtol=1e-9, atol=1e-12)
     singular = np.zeros((3, 3))
-    assert not _kernel.native_accel(singular, np.arange(2), np.zeros(2), np.ones(2), np.arange(2), -np.ones(2),
-                                    np.ones(2), np.ones(2), np.zeros(3), np.zeros(3), np.ones(2), np.empty(2))
+    arrays = _control_arrays(3, np.arange(2), np.arange(2), np.zeros(2), -np.ones(2), np.ones(2), np.zeros(3),
+                             np.zeros(3), 2)
+    assert not _step_kernels.native_accel(singular, arrays, np.ones(2), np.ones(2), np.ones(2), np.empty(2))
 
 
 class _NoOp(SubstepHook):

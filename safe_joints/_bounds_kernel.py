@@ -2,9 +2,8 @@
 
 One scalar formula per joint, compiled with numba and looped over a ``(m, n)`` batch; with
 ``NUMBA_DISABLE_JIT=1`` the same code runs as plain scalar Python (the benchmark's baseline).
-The math is documented in :mod:`safe_joints.bounds`. The wrapper's per-step helpers live here too
-(:func:`project_action`, :func:`native_accel`, :func:`count_violations`, and :func:`solve_small`,
-which the impact search shares).
+The math is documented in :mod:`safe_joints.bounds`. numpy and numba only: no MuJoCo here (the
+wrapper's per-step kernels are in :mod:`safe_joints._step_kernels`).
 """
 
 from __future__ import annotations
@@ -147,115 +146,3 @@ def viable_batch(Q, DQ, q_min, q_max, dq_max, brake, tol, out):
 
 
 NO_CODES = np.empty((0, 0, 0), dtype=np.int8)
-
-
-@njit(**_JIT)
-def project_action(unit, qpos, qvel, qadr, dofs, limited, half_h, P, W, dt, method, scale, lower, upper, accel,
-                   accel_full, damping, damped, ctrl_sum):
-    """Bounds for the current state of the selected joints and the projected acceleration.
-
-    ``unit``: the action as fractions of ``ddq_max`` (``(n,)``, clipped to [-1, 1] here); the
-    bounds are computed for ``p = q - half_h dq`` on limited joints and ``p = 0`` on unlimited ones
-    (``P`` holds the matching narrowed/virtual limits). ``scale`` False: clip ``unit * ddq_max``
-    into ``[lower, upper]``; True: map [-1, 1] affinely onto it. Fills ``lower``, ``upper``,
-    ``accel`` (rad/s²), and the controller's buffers: ``accel_full[dofs] = accel``,
-    ``damped = damping * accel``, ``ctrl_sum = 0``. Returns ``(intervention, recovering, status)``: the normalised size
-    ``‖accel - desired‖ / ‖ddq_max‖``, whether a joint is in Algorithm 4's recovery, and 0, or
-    ``1 + j`` if ``unit[j]`` is not finite, or ``-1 - j`` if joint ``j``'s state is not finite.
-    """
-    n = unit.shape[0]
-    stride = 1 if W.shape[0] > 1 else 0
-    change = 0.0
-    norm = 0.0
-    recovering = False
-    for j in range(n):
-        u = unit[j]
-        if not math.isfinite(u):
-            return 0.0, False, 1 + j
-        q = qpos[qadr[j]]
-        dq = qvel[dofs[j]]
-        if not (math.isfinite(q) and math.isfinite(dq)):
-            return 0.0, False, -1 - j
-        p = q - half_h * dq if limited[j] else 0.0
-        dd = P[3, j]
-        lb, ub, cl, cu = joint_bounds(p, dq, P[0, j], P[1, j], P[2, j], dd, dt, W[j * stride], method)
-        u = min(max(u, -1.0), 1.0)
-        desired = u * dd
-        if scale:
-            a = lb + 0.5 * (u + 1.0) * (ub - lb)
-        else:
-            a = min(max(desired, lb), ub)
-        lower[j] = lb
-        upper[j] = ub
-        accel[j] = a
-        accel_full[dofs[j]] = a
-        damped[j] = damping[j] * a
-        ctrl_sum[j] = 0.0
-        change += (a - desired) ** 2
-        norm += dd * dd
-        if cu == RECOVERY:
-            recovering = True
-    return math.sqrt(change / norm), recovering, 0
-
-
-@njit(**_JIT)
-def solve_small(S, r):
-    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
-    n = r.shape[0]
-    A = S.copy()
-    x = r.copy()
-    for k in range(n):
-        p = k + np.argmax(np.abs(A[k:, k]))
-        if abs(A[p, k]) < 1e-12:
-            return None
-        if p != k:
-            for col in range(n):
-                A[k, col], A[p, col] = A[p, col], A[k, col]
-            x[k], x[p] = x[p], x[k]
-        for row in range(k + 1, n):
-            f = A[row, k] / A[k, k]
-            for col in range(k, n):
-                A[row, col] -= f * A[k, col]
-            x[row] -= f * x[k]
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for col in range(k + 1, n):
-            acc -= A[k, col] * x[col]
-        x[k] = acc / A[k, k]
-    return x
-
-
-@njit(**_JIT)
-def native_accel(mass, dofs, damping, ctrl, acts, lo, hi, gain, bias, passive, ddq_max, out):
-    """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``) give the
-    selected dofs this substep: ``(M[dofs, dofs] + diag(damping)) a = gain clip(ctrl[acts], lo, hi)
-    - bias[dofs] + passive[dofs]``, ``out = a / ddq_max`` (``(n,)``). ``mass``: the dense ``(nv, nv)``
-    inertia. Returns False when that matrix is singular."""
-    n = dofs.shape[0]
-    S = np.empty((n, n))
-    r = np.empty(n)
-    for i in range(n):
-        for j in range(n):
-            S[i, j] = mass[dofs[i], dofs[j]]
-        S[i, i] += damping[i]
-        c = min(max(ctrl[acts[i]], lo[i]), hi[i])
-        r[i] = gain[i] * c - bias[dofs[i]] + passive[dofs[i]]
-    a = solve_small(S, r)
-    if a is None:
-        return False
-    for i in range(n):
-        out[i] = a[i] / ddq_max[i]
-    return True
-
-
-@njit(**_JIT)
-def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
-    """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
-    count = 0
-    K, n = q_log.shape
-    for k in range(K):
-        for j in range(n):
-            q = q_log[k, j]
-            if abs(dq_log[k, j]) > dq_max[j] + tol or (limited[j] and (q > q_max[j] + tol or q < q_min[j] - tol)):
-                count += 1
-    return count

@@ -1,0 +1,57 @@
+"""The arrays one wrapped env step shares between the wrapper, the controller and the compiled loops.
+
+Plain NamedTuples of numpy arrays (numba accepts them as kernel arguments), so every kernel reads
+fields by name. numpy only: the math core and the per-step kernels import this without MuJoCo.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["ControlArrays", "ProjectionSetup"]
+
+
+class ControlArrays(NamedTuple):
+    """What the controller computes controls from, and where it writes them, for ``n`` controlled
+    joints of a model with ``nv`` dofs and ``nu`` actuators (float64 unless said otherwise).
+
+    Owned by :class:`~safe_joints.controller.AccelerationController`; the ``data.*`` fields are views
+    of the env's ``MjData`` arrays (their addresses are fixed for the life of the ``MjData``).
+    """
+
+    accel: np.ndarray  # (nv,) commanded joint acceleration, rad/s², on the controlled dofs (0 elsewhere)
+    damped: np.ndarray  # (n,) implicit damping times accel, h d a, N·m
+    damping: np.ndarray  # (n,) damping the integrator treats implicitly, h d, N·m·s²/rad
+    dofs: np.ndarray  # (n,) intp, dof addresses of the controlled joints
+    others: np.ndarray  # (nv - n,) intp, the remaining dofs
+    qadr: np.ndarray  # (n,) intp, qpos addresses of the controlled joints
+    acts: np.ndarray  # (n,) intp, actuator of each controlled joint
+    inv_gain: np.ndarray  # (n,) control per unit of joint torque
+    ctrl_low: np.ndarray  # (n,) control range, forcerange folded in (±inf if unlimited)
+    ctrl_high: np.ndarray  # (n,)
+    bounds: np.ndarray  # (2, n) lower/upper acceleration bounds of the step, rad/s²
+    force: np.ndarray  # (nv,) scratch: M accel
+    work: np.ndarray  # (4, nv) scratch
+    ctrl_sum: np.ndarray  # (n,) sum of the controls applied over the step's substeps
+    qpos: np.ndarray  # (nq,) data.qpos
+    qvel: np.ndarray  # (nv,) data.qvel
+    qacc: np.ndarray  # (nv,) data.qacc
+    bias: np.ndarray  # (nv,) data.qfrc_bias
+    passive: np.ndarray  # (nv,) data.qfrc_passive
+    qfrc_constraint: np.ndarray  # (nv,) data.qfrc_constraint
+    qfrc_applied: np.ndarray  # (nv,) data.qfrc_applied
+    ctrl: np.ndarray  # (nu,) data.ctrl
+
+
+class ProjectionSetup(NamedTuple):
+    """How :func:`safe_joints._step_kernels.project_action` computes one step's bounds."""
+
+    packed: np.ndarray  # (5, n) rows q_min, q_max, dq_max, ddq_max, wbar_max of the bound limits
+    wbar: np.ndarray  # (n,) disturbance bound, rad/s²
+    limited: np.ndarray  # (n,) bool, joints with a position range
+    dt: float  # control period, s
+    half_h: float  # h/2 under Euler/implicitfast (bounds for p = q - h dq / 2), 0 under RK4
+    method: int  # method code of safe_joints._bounds_kernel
+    scale: bool  # True: map [-1, 1] affinely onto [lower, upper]; False: clip

@@ -1,0 +1,141 @@
+"""MuJoCo's C library for numba-compiled code (private): function pointers, struct offsets, pointer loads.
+
+Compiled kernels (:mod:`safe_joints._mjc`, :mod:`safe_joints._impact`, :mod:`safe_joints._rk4`) call
+MuJoCo's C functions through ctypes with the ``mjModel``/``mjData`` addresses, so a whole env step
+runs without returning to Python. Everything they need from the library itself is here.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+
+import mujoco
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+
+def _library() -> ctypes.CDLL:
+    folder = os.path.dirname(mujoco.__file__)
+    patterns = ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+    candidates = sorted(path for pattern in patterns for path in glob.glob(os.path.join(folder, pattern)))
+    if not candidates:  # pragma: no cover - depends on the platform's wheel layout
+        raise ImportError(f"the MuJoCo shared library must be next to the mujoco package. Got: none in {folder}")
+    return ctypes.CDLL(candidates[0])
+
+
+_LIB = _library()
+
+
+def _function(name: str, nargs: int):
+    f = getattr(_LIB, name)
+    f.argtypes = [ctypes.c_size_t] * nargs  # pointers passed as integers (x86-64/arm64 ABI)
+    f.restype = None
+    return f
+
+
+mj_step1 = _function("mj_step1", 2)
+mj_step2 = _function("mj_step2", 2)
+mj_mulM = _function("mj_mulM", 4)
+mj_solveM = _function("mj_solveM", 5)
+mj_invConstraint = _function("mj_invConstraint", 2)
+mj_fwdActuation = _function("mj_fwdActuation", 2)
+mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
+mj_fwdConstraint = _function("mj_fwdConstraint", 2)
+
+# No on-disk cache: functions that call MuJoCo through ctypes cannot be cached by numba.
+_JIT = dict(cache=False, nogil=True, error_model="numpy")
+
+
+@intrinsic
+def _load_i32(typingctx, addr):
+    """The int32 stored at address ``addr``."""
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.IntType(32).as_pointer()))
+    return types.int32(types.intp), codegen
+
+
+@intrinsic
+def _int32_pointer(typingctx, addr):
+    """The int32* stored at address ``addr``."""
+    def codegen(context, builder, signature, args):
+        slot = builder.inttoptr(args[0], ir.IntType(32).as_pointer().as_pointer())
+        return builder.load(slot)
+    return types.CPointer(types.int32)(types.intp), codegen
+
+
+def _find_offsets() -> tuple[int, int, int] | None:
+    """Byte offsets in ``mjData`` of ``nefc``, ``nisland`` and the ``dof_island`` pointer.
+
+    The compiled loop reads them to see, inside a substep, whether a controlled dof is in a
+    constraint island. They are found on a probe model with a contact by searching the struct for
+    known values, and verified; None (use the Python path) if anything does not match.
+    """
+    xml = """<mujoco><worldbody><geom type="plane" size="1 1 .1"/>
+             <body pos="0 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body></worldbody></mujoco>"""
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        if data.nisland < 1 or data.nefc < 1:
+            return None
+        saved, sentinel = data.time, 123456.789012345
+        data.time = sentinel
+        pattern = np.float64(sentinel).tobytes()
+        time_off, base = None, 0
+        while time_off is None and base < (1 << 22):
+            chunk = ctypes.string_at(data._address + base, 4096 + 8)
+            i = chunk.find(pattern)
+            while i != -1 and (base + i) % 8:
+                i = chunk.find(pattern, i + 1)
+            time_off = None if i == -1 else base + i
+            base += 4096
+        data.time = saved
+        if time_off is None:
+            return None
+        head = np.frombuffer(ctypes.string_at(data._address + time_off - 256, 256), dtype=np.int32)
+        signature = np.array([data.ncon, data.ne, data.nf, data.nl, data.nefc], dtype=np.int32)
+        hits = [k for k in range(len(head) - 5) if (head[k:k + 5] == signature).all()]
+        if len(hits) != 1:
+            return None
+        nefc_off = time_off - 256 + 4 * (hits[0] + 4)
+        nisland_off = nefc_off + 44
+        if int(np.frombuffer(ctypes.string_at(data._address + nisland_off, 4), np.int32)[0]) != data.nisland:
+            return None
+        tail = np.frombuffer(ctypes.string_at(data._address + time_off, 1 << 16), dtype=np.uint64)
+        ptr_hits = np.flatnonzero(tail == np.uint64(data.dof_island.ctypes.data))
+        if len(ptr_hits) != 1:
+            return None
+        return nefc_off, nisland_off, time_off + 8 * int(ptr_hits[0])
+    except Exception:  # pragma: no cover - any surprise means: use the Python path
+        return None
+
+
+OFFSETS = _find_offsets()
+
+
+@intrinsic
+def f64_pointer(typingctx, addr):
+    """``addr`` (an int64) as a float64*."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
+    return types.CPointer(types.float64)(types.int64), codegen
+
+
+@intrinsic
+def i64_pointer(typingctx, addr):
+    """``addr`` (an int64) as an int64*."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+    return types.CPointer(types.int64)(types.int64), codegen
+
+
+@intrinsic
+def i32_pointer(typingctx, addr):
+    """``addr`` (an int64) as an int32*."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.IntType(32).as_pointer())
+    return types.CPointer(types.int32)(types.int64), codegen

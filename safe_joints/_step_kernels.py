@@ -1,0 +1,135 @@
+"""The wrapper's compiled per-step kernels (private): projection, native conversion, violation count.
+
+:func:`project_action` computes one step's bounds with :func:`safe_joints._bounds_kernel.joint_bounds`
+and projects the action; :func:`native_accel` turns native controls into accelerations;
+:func:`count_violations` counts logged substeps outside the limits; :func:`solve_small` is the
+small dense solver shared with the impact search. numpy and numba only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ._bounds_kernel import _JIT, RECOVERY, joint_bounds
+
+
+@njit(**_JIT)
+def project_action(unit, s, c, accel):
+    """Bounds for the current state of the controlled joints and the projected acceleration.
+
+    ``unit``: the action as fractions of ``ddq_max`` (``(n,)``, clipped to [-1, 1] here); ``s``: a
+    :class:`~safe_joints._arrays.ProjectionSetup`; ``c``: the controller's
+    :class:`~safe_joints._arrays.ControlArrays` (state read from ``c.qpos``/``c.qvel``). The bounds
+    are computed for ``p = q - half_h dq`` on limited joints and ``p = 0`` on unlimited ones
+    (``s.packed`` holds the matching narrowed/virtual limits). ``s.scale`` False: clip
+    ``unit * ddq_max`` into ``[lower, upper]``; True: map [-1, 1] affinely onto it. Fills
+    ``c.bounds`` (lower, upper), ``accel`` (``(n,)``, rad/s²) and the controller's step buffers:
+    ``c.accel[dofs] = accel``, ``c.damped = c.damping * accel``, ``c.ctrl_sum = 0``. Returns
+    ``(intervention, recovering, status)``: the normalised size ``‖accel - desired‖ / ‖ddq_max‖``,
+    whether a joint is in Algorithm 4's recovery, and 0, or ``1 + j`` if ``unit[j]`` is not finite,
+    or ``-1 - j`` if joint ``j``'s state is not finite.
+    """
+    n = unit.shape[0]
+    P, W = s.packed, s.wbar
+    stride = 1 if W.shape[0] > 1 else 0
+    change = 0.0
+    norm = 0.0
+    recovering = False
+    for j in range(n):
+        u = unit[j]
+        if not math.isfinite(u):
+            return 0.0, False, 1 + j
+        dof = c.dofs[j]
+        q = c.qpos[c.qadr[j]]
+        dq = c.qvel[dof]
+        if not (math.isfinite(q) and math.isfinite(dq)):
+            return 0.0, False, -1 - j
+        p = q - s.half_h * dq if s.limited[j] else 0.0
+        dd = P[3, j]
+        lb, ub, cl, cu = joint_bounds(p, dq, P[0, j], P[1, j], P[2, j], dd, s.dt, W[j * stride], s.method)
+        u = min(max(u, -1.0), 1.0)
+        desired = u * dd
+        if s.scale:
+            a = lb + 0.5 * (u + 1.0) * (ub - lb)
+        else:
+            a = min(max(desired, lb), ub)
+        c.bounds[0, j] = lb
+        c.bounds[1, j] = ub
+        accel[j] = a
+        c.accel[dof] = a
+        c.damped[j] = c.damping[j] * a
+        c.ctrl_sum[j] = 0.0
+        change += (a - desired) ** 2
+        norm += dd * dd
+        if cu == RECOVERY:
+            recovering = True
+    return math.sqrt(change / norm), recovering, 0
+
+
+@njit(**_JIT)
+def solve_small(S, r):
+    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
+    n = r.shape[0]
+    A = S.copy()
+    x = r.copy()
+    for k in range(n):
+        p = k + np.argmax(np.abs(A[k:, k]))
+        if abs(A[p, k]) < 1e-12:
+            return None
+        if p != k:
+            for col in range(n):
+                A[k, col], A[p, col] = A[p, col], A[k, col]
+            x[k], x[p] = x[p], x[k]
+        for row in range(k + 1, n):
+            f = A[row, k] / A[k, k]
+            for col in range(k, n):
+                A[row, col] -= f * A[k, col]
+            x[row] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for col in range(k + 1, n):
+            acc -= A[k, col] * x[col]
+        x[k] = acc / A[k, k]
+    return x
+
+
+@njit(**_JIT)
+def native_accel(mass, c, gain, ctrl, ddq_max, out):
+    """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``) give the
+    controlled dofs this substep: ``(M[dofs, dofs] + diag(damping)) a = gain clip(ctrl[acts], lo, hi)
+    - bias[dofs] + passive[dofs]``, ``out = a / ddq_max`` (``(n,)``). ``mass``: the dense ``(nv, nv)``
+    inertia; ``c``: the controller's :class:`~safe_joints._arrays.ControlArrays` (bias and passive
+    forces of the current state); ``gain``: ``(n,)`` joint torque per unit of control. Returns False
+    when that matrix is singular."""
+    dofs = c.dofs
+    n = dofs.shape[0]
+    S = np.empty((n, n))
+    r = np.empty(n)
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = mass[dofs[i], dofs[j]]
+        S[i, i] += c.damping[i]
+        u = min(max(ctrl[c.acts[i]], c.ctrl_low[i]), c.ctrl_high[i])
+        r[i] = gain[i] * u - c.bias[dofs[i]] + c.passive[dofs[i]]
+    a = solve_small(S, r)
+    if a is None:
+        return False
+    for i in range(n):
+        out[i] = a[i] / ddq_max[i]
+    return True
+
+
+@njit(**_JIT)
+def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
+    """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
+    count = 0
+    K, n = q_log.shape
+    for k in range(K):
+        for j in range(n):
+            q = q_log[k, j]
+            if abs(dq_log[k, j]) > dq_max[j] + tol or (limited[j] and (q > q_max[j] + tol or q < q_min[j] - tol)):
+                count += 1
+    return count
