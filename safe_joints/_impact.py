@@ -11,37 +11,29 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._mjlib import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_solveM
+from ._mjlib import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint
 from ._step_kernels import solve_small
+from ._trees import realised_accel
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
 
 
 @njit(**_JIT)
 def _realised(mp, dp, c, out):
-    """Accelerations (``out``, ``(n,)``) the current controls give the selected dofs this substep.
-
-    A forward solve (actuation, smooth dynamics, constraints) with the disturbance-free applied
-    forces, then the integrator's implicit damping: ``(M + h d) x = M qacc`` by three fixed-point
-    steps ``x = qacc - M^-1 (h d x)``. ``c``: a :class:`~safe_joints._arrays.ControlArrays`.
-    """
-    dofs, work, qacc = c.dofs, c.work, c.qacc
-    n = dofs.shape[0]
+    """Accelerations (``out``, ``(n,)``) the current controls give the controlled dofs this substep:
+    a forward solve without the disturbance channel ``qfrc_applied``, then the integrator's
+    implicit step on the controlled trees (:func:`~safe_joints._trees.realised_accel`; needs
+    ``c.mass`` of the substep). ``c``: a :class:`~safe_joints._arrays.ControlArrays`."""
+    work = c.work
     work[2, :] = c.qfrc_applied
     c.qfrc_applied[:] = 0.0
     mj_fwdActuation(mp, dp)
     mj_fwdAcceleration(mp, dp)
     mj_fwdConstraint(mp, dp)
     c.qfrc_applied[:] = work[2, :]
-    for i in range(n):
-        out[i] = qacc[dofs[i]]
-    for _ in range(3):
-        work[0, :] = 0.0
-        for i in range(n):
-            work[0, dofs[i]] = c.damping[i] * out[i]
-        mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
-        for i in range(n):
-            out[i] = qacc[dofs[i]] - work[1, dofs[i]]
+    a = realised_accel(mp, dp, c)
+    for i in range(out.shape[0]):
+        out[i] = c.qacc[c.dofs[i]] if a is None else a[i]
 
 
 @njit(**_JIT)
@@ -77,7 +69,7 @@ def _accept_if_better(mp, dp, c, candidate, best, score, a, e, a_try, e_try):
 
 @njit(**_JIT)
 def keep_accelerations_in_bounds(mp, dp, c, first, second):
-    """Controls within ``[c.ctrl_low, c.ctrl_high]`` whose accelerations leave ``c.bounds`` as little as possible.
+    """Controls within the control range whose accelerations leave ``c.bounds`` as little as possible.
 
     Used when the actuators cannot cancel a constraint force (an impact). Starts from the better
     of the candidate controls ``first`` and ``second`` (``(n,)``), then takes up to
@@ -86,7 +78,7 @@ def keep_accelerations_in_bounds(mp, dp, c, first, second):
     quarter) only when it reduces the excess. Leaves the result in ``c.ctrl``.
     """
     n = c.dofs.shape[0]
-    lo, hi = c.ctrl_low, c.ctrl_high
+    lo, hi = c.actuators.ctrl_low, c.actuators.ctrl_high
     a, e, a_try, e_try, u, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), first.copy(), np.empty(n)
     score, _ = _accept_if_better(mp, dp, c, first, u, np.inf, a, e, a_try, e_try)
     score, _ = _accept_if_better(mp, dp, c, second, u, score, a, e, a_try, e_try)

@@ -15,6 +15,17 @@ import numpy as np
 from numba import carray, njit
 
 from ._impact import keep_accelerations_in_bounds
+from ._step_kernels import solve_small
+from ._trees import (
+    _tree_block,
+    continuous_qacc,
+    controlled_torque,
+    fill_mass,
+    realised_accel,
+    shift_tree_accel,
+    tree_accel,
+)
+from .actuators import control_for_torque, force_is_clamped, joint_torque
 from ._mjlib import (
     _JIT,
     OFFSETS,
@@ -24,88 +35,119 @@ from ._mjlib import (
     mj_fwdActuation,
     mj_fwdConstraint,
     mj_invConstraint,
-    mj_mulM,
-    mj_solveM,
     mj_step1,
     mj_step2,
 )
 
-__all__ = ["OFFSETS", "controlled_substeps", "island_of", "substep_controls"]
+__all__ = ["OFFSETS", "controlled_substeps", "island_of", "native_accel", "substep_controls"]
+
+
+REFINE_ROUNDS = 3  # forward-solve rounds when constraints couple the controlled dofs to other dofs of their trees
+CONVERGED = 1e-10  # rad/s², relative to 1 + |a|: a round whose realised acceleration is this close stops
 
 
 @njit(**_JIT)
-def _write_controls(c, constrained):
-    """``ctrl[acts] = clip((force + h d a + bias - passive [- qfrc_constraint]) / gain)``; whether any clipped."""
+def _write_controls(mp, dp, c, constrained):
+    """``ctrl[acts]`` = the controls whose joint torque is :func:`~safe_joints._trees.controlled_torque`
+    for ``a = c.work[3]`` (through :func:`~safe_joints.actuators.control_for_torque`, so servos get
+    the target that gives that torque at the current state); whether any saturated."""
+    n = c.dofs.shape[0]
+    tau = np.empty(n)
+    controlled_torque(mp, dp, c, constrained, tau)
     saturated = False
-    for i in range(c.dofs.shape[0]):
+    for i in range(n):
         dof = c.dofs[i]
-        tau = c.force[dof] + c.damped[i] + c.bias[dof] - c.passive[dof]
-        if constrained:
-            tau -= c.qfrc_constraint[dof]
-        u = tau * c.inv_gain[i]
-        if u < c.ctrl_low[i]:
-            u = c.ctrl_low[i]
-            saturated = True
-        elif u > c.ctrl_high[i]:
-            u = c.ctrl_high[i]
-            saturated = True
+        u, clipped = control_for_torque(c.actuators, i, tau[i], c.qpos[c.qadr[i]], c.qvel[dof],
+                                        c.qfrc_gravcomp[dof])
         c.ctrl[c.acts[i]] = u
+        saturated |= clipped
     return saturated
 
 
 @njit(**_JIT)
+def _forward_without_applied(mp, dp, c):
+    """A forward solve (actuation, smooth dynamics, constraints) of the current controls with
+    ``qfrc_applied`` (the disturbance channel) left out, restored afterwards."""
+    work = c.work
+    work[2, :] = c.qfrc_applied
+    c.qfrc_applied[:] = 0.0
+    mj_fwdActuation(mp, dp)
+    mj_fwdAcceleration(mp, dp)
+    mj_fwdConstraint(mp, dp)
+    c.qfrc_applied[:] = work[2, :]
+
+
+@njit(**_JIT)
+def _in_island(island, dofs, isl):
+    for d in dofs:
+        if island[d] == isl:
+            return True
+    return False
+
+
+@njit(**_JIT)
 def substep_controls(mp, dp, c, island):
-    """Write the controls that give the selected dofs the acceleration ``c.accel[c.dofs]`` into ``c.ctrl``.
+    """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``.
 
     ``mp``/``dp``: addresses of mjModel/mjData after the position and velocity stages; ``c``: a
     :class:`~safe_joints._arrays.ControlArrays`; ``island``: ``(nv,)`` int32 constraint island of
-    every dof (-1: none). ``c.damping`` is the damping ``h d`` the integrator treats implicitly and
-    ``c.damped = h d a``, on the selected dofs. The integrator realises ``a`` when
-    ``tau = M a + h d a + bias - passive - qfrc_constraint``. Without a constraint on the selected
-    dofs (their ``island`` is -1) ``qfrc_constraint = 0``. Otherwise it is the constraint force
-    MuJoCo's soft constraints produce at the continuous-time acceleration ``a + M^-1 h d a``
-    (``mj_invConstraint``); the other dofs keep their last acceleration in that query, and when a
-    constraint couples them to the selected dofs (same island, e.g. an arm pushing an object) one
-    forward solve with the controls found refines them first. Controls are clipped to
-    ``[ctrl_low, ctrl_high]``. When they clip under a constraint (an impact the actuators cannot
-    cancel), :func:`safe_joints._impact.keep_accelerations_in_bounds` searches the controls whose
-    accelerations leave ``c.bounds`` least, starting from the clipped compensating and the plain
-    free-space controls. The controls are added to ``c.ctrl_sum``; returns whether any clipped.
+    every dof (-1: none). Free space: the uncontrolled dofs C of the controlled trees move by their
+    own forces (:func:`~safe_joints._trees.tree_accel`) and the controlled actuators produce
+    ``tau_G = (Mt a)_G + bias_G - passive_G`` (``Mt = M + diag(c.implicit)``), inverted per
+    actuator at the current state. When G or C is in a constraint island (contact, joint limit, dof
+    friction, equality), ``tau_G`` also cancels the constraint force MuJoCo's soft constraints
+    produce at the continuous-time acceleration ``M^-1 Mt a`` (``mj_invConstraint``). That force
+    depends on the accelerations of C and of other trees in the island (an arm pushing an
+    object), which the controls change: then up to :data:`REFINE_ROUNDS` forward solves with the
+    controls found give their accelerations (C's shifted by the free-tree response to the
+    difference between the realised and the commanded ``a_G``), until the realised ``a_G`` is
+    within :data:`CONVERGED` of the command. When the controls saturate under a constraint (an
+    impact the actuators cannot cancel), :func:`safe_joints._impact.keep_accelerations_in_bounds`
+    searches the controls whose accelerations leave ``c.bounds`` least, starting from the clipped
+    compensating and the plain free-space controls. The controls are added to ``c.ctrl_sum``;
+    returns whether any saturated.
     """
     dofs, acts = c.dofs, c.acts
-    n = dofs.shape[0]
+    n, nc = dofs.shape[0], c.tree.shape[0]
     constrained = False
     coupled = False
-    for i in range(n):
-        isl = island[dofs[i]]
-        if isl >= 0:
-            constrained = True
-            for o in c.others:
-                if island[o] == isl:
+    for group in (dofs, c.tree):
+        for d in group:
+            isl = island[d]
+            if isl >= 0:
+                constrained = True
+                if _in_island(island, c.others, isl):
                     coupled = True
-    mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
-    saturated = _write_controls(c, False)
+    if nc > 0 or constrained:
+        fill_mass(mp, dp, c)
+    if nc > 0:
+        mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (the controlled ones act on G only)
+    tree_accel(c, False)
+    saturated = _write_controls(mp, dp, c, False)
     if constrained:
-        work = c.work
-        for r in range(2 if coupled else 1):
-            if r == 1:  # coupled: a forward solve with the controls found gives the other dofs' accelerations
-                mj_fwdActuation(mp, dp)
-                mj_fwdAcceleration(mp, dp)
-                mj_fwdConstraint(mp, dp)
-            # the continuous-time acceleration the constraint solver sees: a + M^-1 (h d a)
-            work[0, :] = 0.0
-            for i in range(n):
-                work[0, dofs[i]] = c.damped[i]
-            mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
-            for i in range(n):
-                c.qacc[dofs[i]] = c.accel[dofs[i]] + work[1, dofs[i]]
+        rounds = 1 + (REFINE_ROUNDS if nc > 0 else (1 if coupled else 0))
+        for r in range(rounds):
+            if r > 0:
+                _forward_without_applied(mp, dp, c)
+                realised = realised_accel(mp, dp, c)
+                if realised is None:
+                    break
+                err, size = 0.0, 1.0
+                for i in range(n):
+                    err = max(err, abs(realised[i] - c.accel[dofs[i]]))
+                    size = max(size, abs(c.accel[dofs[i]]))
+                if err <= CONVERGED * size:
+                    break
+                shift_tree_accel(c, realised)
+            continuous_qacc(mp, dp, c)
             mj_invConstraint(mp, dp)
-            saturated = _write_controls(c, True)
+            saturated = _write_controls(mp, dp, c, True)
         if saturated:  # an impact the actuators cannot cancel: keep the accelerations inside the bounds
             compensating = np.empty(n)
             for i in range(n):
                 compensating[i] = c.ctrl[acts[i]]
-            _write_controls(c, False)
+            tree_accel(c, False)
+            _write_controls(mp, dp, c, False)
             free = np.empty(n)
             for i in range(n):
                 free[i] = c.ctrl[acts[i]]
@@ -113,6 +155,39 @@ def substep_controls(mp, dp, c, island):
     for i in range(n):
         c.ctrl_sum[i] += c.ctrl[acts[i]]
     return saturated
+
+
+@njit(**_JIT)
+def native_accel(mp, dp, c, ctrl, ddq_max, out):
+    """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``, already in
+    ``data.ctrl``) give the controlled dofs this substep in free space: the actuators' joint
+    torques through :func:`~safe_joints.actuators.joint_torque` at the current state, the trees'
+    other forces, and ``Mt_TT a_T = f_T`` with the implicit term MuJoCo uses for these controls
+    (a servo clamped by ``forcerange`` loses its ``kv`` share). ``out``: ``(n,)``. Needs the
+    position and velocity stages of the substep. Returns False when ``Mt_TT`` is singular."""
+    fill_mass(mp, dp, c)
+    mj_fwdActuation(mp, dp)
+    n = c.dofs.shape[0]
+    T, S = _tree_block(c)
+    f = np.empty(T.shape[0])
+    for i in range(T.shape[0]):
+        d = T[i]
+        f[i] = c.passive[d] - c.bias[d]
+        if i >= n:
+            f[i] += c.qfrc_actuator[d]
+    am = c.actuators
+    for i in range(n):
+        d = c.dofs[i]
+        q, dq = c.qpos[c.qadr[i]], c.qvel[d]
+        f[i] += joint_torque(am, i, ctrl[c.acts[i]], q, dq, c.qfrc_gravcomp[d])
+        if force_is_clamped(am, i, ctrl[c.acts[i]], q, dq):
+            S[i, i] -= am.implicit_kv[i]
+    a = solve_small(S, f)
+    if a is None:
+        return False
+    for i in range(n):
+        out[i] = a[i] / ddq_max[i]
+    return True
 
 
 @njit(**_JIT)

@@ -40,6 +40,7 @@ def _function(name: str, nargs: int):
 mj_step1 = _function("mj_step1", 2)
 mj_step2 = _function("mj_step2", 2)
 mj_mulM = _function("mj_mulM", 4)
+mj_fullM = _function("mj_fullM", 3)  # (m, d, dst): the dense inertia, MuJoCo 4 signature
 mj_solveM = _function("mj_solveM", 5)
 mj_invConstraint = _function("mj_invConstraint", 2)
 mj_fwdActuation = _function("mj_fwdActuation", 2)

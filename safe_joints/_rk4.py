@@ -27,17 +27,19 @@ from numba import carray, cfunc, njit, types
 
 from . import _mjc, _mjlib
 from ._arrays import ControlArrays
+from .actuators import ActuatorModel
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
 
 # Slots of CONTEXT: a header of sizes and flags, the disturbance force's arrays, then the address of
-# every ControlArrays field in field order.
+# every ControlArrays field in field order (the nested ActuatorModel's fields after them).
 (_DATA, _NV, _N, _NU, _NQ, _FLAGS, _SATURATED, _APPLIES, _NO_ISLAND_AT, _N_OTHERS, _W, _W_FORCE, _W_ADDED,
- _W_DAMPING) = range(14)
-_ARRAYS = 14
+ _W_DAMPING, _N_TREE) = range(15)
+_ARRAYS = 15
 _QFRC_APPLIED = _ARRAYS + ControlArrays._fields.index("qfrc_applied")
-CONTEXT = np.zeros(_ARRAYS + len(ControlArrays._fields), dtype=np.int64)  # lives as long as the module
+_ACTUATORS = _ARRAYS + len(ControlArrays._fields)
+CONTEXT = np.zeros(_ACTUATORS + len(ActuatorModel._fields), dtype=np.int64)  # lives as long as the module
 _CONTROLS, _FORCE = 1, 2
 _GLOBAL = ctypes.c_void_p.in_dll(_mjlib._LIB, "mjcb_control")
 _CALLBACK: Any = None
@@ -55,18 +57,31 @@ def replace_accel_force(mp, dp, accel, damping, force, added, qfrc_applied):
 
 
 @njit(**_mjlib._JIT)
+def _actuator_model(ctx, n):
+    """The :class:`~safe_joints.actuators.ActuatorModel` whose field addresses are in ``ctx[_ACTUATORS:]``
+    (two intp arrays, then float64 arrays, all ``(n,)``)."""
+    at = _ACTUATORS
+    return ActuatorModel(
+        carray(_i64(ctx[at + 0]), (n,)), carray(_i64(ctx[at + 1]), (n,)), carray(_f64(ctx[at + 2]), (n,)),
+        carray(_f64(ctx[at + 3]), (n,)), carray(_f64(ctx[at + 4]), (n,)), carray(_f64(ctx[at + 5]), (n,)),
+        carray(_f64(ctx[at + 6]), (n,)), carray(_f64(ctx[at + 7]), (n,)), carray(_f64(ctx[at + 8]), (n,)),
+        carray(_f64(ctx[at + 9]), (n,)), carray(_f64(ctx[at + 10]), (n,)), carray(_f64(ctx[at + 11]), (n,)),
+        carray(_f64(ctx[at + 12]), (n,)), carray(_f64(ctx[at + 13]), (n,)), carray(_f64(ctx[at + 14]), (n,)))
+
+
+@njit(**_mjlib._JIT)
 def _control_arrays(ctx, nv, n, nq, nu):
     """The :class:`ControlArrays` whose field addresses are in ``ctx[_ARRAYS:]``."""
     at = _ARRAYS
     return ControlArrays(
-        carray(_f64(ctx[at + 0]), (nv,)), carray(_f64(ctx[at + 1]), (n,)), carray(_f64(ctx[at + 2]), (n,)),
-        carray(_i64(ctx[at + 3]), (n,)), carray(_i64(ctx[at + 4]), (ctx[_N_OTHERS],)),
-        carray(_i64(ctx[at + 5]), (n,)), carray(_i64(ctx[at + 6]), (n,)), carray(_f64(ctx[at + 7]), (n,)),
-        carray(_f64(ctx[at + 8]), (n,)), carray(_f64(ctx[at + 9]), (n,)), carray(_f64(ctx[at + 10]), (2, n)),
-        carray(_f64(ctx[at + 11]), (nv,)), carray(_f64(ctx[at + 12]), (4, nv)), carray(_f64(ctx[at + 13]), (n,)),
-        carray(_f64(ctx[at + 14]), (nq,)), carray(_f64(ctx[at + 15]), (nv,)), carray(_f64(ctx[at + 16]), (nv,)),
+        carray(_f64(ctx[at + 0]), (nv,)), carray(_f64(ctx[at + 1]), (nv,)), carray(_i64(ctx[at + 2]), (n,)),
+        carray(_i64(ctx[at + 3]), (ctx[_N_TREE],)), carray(_i64(ctx[at + 4]), (ctx[_N_OTHERS],)),
+        carray(_i64(ctx[at + 5]), (n,)), carray(_i64(ctx[at + 6]), (n,)), _actuator_model(ctx, n),
+        carray(_f64(ctx[at + 8]), (2, n)), carray(_f64(ctx[at + 9]), (nv,)), carray(_f64(ctx[at + 10]), (4, nv)),
+        carray(_f64(ctx[at + 11]), (nv, nv)), carray(_f64(ctx[at + 12]), (n,)), carray(_f64(ctx[at + 13]), (nq,)),
+        carray(_f64(ctx[at + 14]), (nv,)), carray(_f64(ctx[at + 15]), (nv,)), carray(_f64(ctx[at + 16]), (nv,)),
         carray(_f64(ctx[at + 17]), (nv,)), carray(_f64(ctx[at + 18]), (nv,)), carray(_f64(ctx[at + 19]), (nv,)),
-        carray(_f64(ctx[at + 20]), (nv,)), carray(_f64(ctx[at + 21]), (nu,)))
+        carray(_f64(ctx[at + 20]), (nv,)), carray(_f64(ctx[at + 21]), (nv,)), carray(_f64(ctx[at + 22]), (nu,)))
 
 
 def _compile() -> Any:
@@ -136,8 +151,11 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
     if controller is not None:
         arrays = controller.arrays
         for k, a in enumerate(arrays):
-            ctx[_ARRAYS + k] = _address(a)
-        ctx[_N], ctx[_N_OTHERS] = arrays.dofs.shape[0], arrays.others.shape[0]
+            if isinstance(a, np.ndarray):
+                ctx[_ARRAYS + k] = _address(a)
+        for k, a in enumerate(arrays.actuators):
+            ctx[_ACTUATORS + k] = _address(a)
+        ctx[_N], ctx[_N_OTHERS], ctx[_N_TREE] = arrays.dofs.shape[0], arrays.others.shape[0], arrays.tree.shape[0]
         ctx[_APPLIES] = controller._applies
         keep.append(arrays)
         ctx[_FLAGS] |= _CONTROLS

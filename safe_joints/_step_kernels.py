@@ -1,9 +1,9 @@
-"""The wrapper's compiled per-step kernels (private): projection, native conversion, violation count.
+"""The wrapper's compiled per-step kernels (private): projection, violation count, small solves.
 
 :func:`project_action` computes one step's bounds with :func:`safe_joints._bounds_kernel.joint_bounds`
-and projects the action; :func:`native_accel` turns native controls into accelerations;
-:func:`count_violations` counts logged substeps outside the limits; :func:`solve_small` is the
-small dense solver shared with the impact search. numpy and numba only.
+and projects the action; :func:`count_violations` counts logged substeps outside the limits;
+:func:`solve_small` is the small dense solver shared with the inverse dynamics. numpy and numba
+only (native controls are turned into accelerations by :func:`safe_joints._mjc.native_accel`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def project_action(unit, s, c, accel):
     (``s.packed`` holds the matching narrowed/virtual limits). ``s.scale`` False: clip
     ``unit * ddq_max`` into ``[lower, upper]``; True: map [-1, 1] affinely onto it. Fills
     ``c.bounds`` (lower, upper), ``accel`` (``(n,)``, rad/s²) and the controller's step buffers:
-    ``c.accel[dofs] = accel``, ``c.damped = c.damping * accel``, ``c.ctrl_sum = 0``. Returns
+    ``c.accel[dofs] = accel``, ``c.ctrl_sum = 0``. Returns
     ``(intervention, recovering, status)``: the normalised size ``‖accel - desired‖ / ‖ddq_max‖``,
     whether a joint is in Algorithm 4's recovery, and 0, or ``1 + j`` if ``unit[j]`` is not finite,
     or ``-1 - j`` if joint ``j``'s state is not finite.
@@ -60,7 +60,6 @@ def project_action(unit, s, c, accel):
         c.bounds[1, j] = ub
         accel[j] = a
         c.accel[dof] = a
-        c.damped[j] = c.damping[j] * a
         c.ctrl_sum[j] = 0.0
         change += (a - desired) ** 2
         norm += dd * dd
@@ -94,32 +93,6 @@ def solve_small(S, r):
             acc -= A[k, col] * x[col]
         x[k] = acc / A[k, k]
     return x
-
-
-@njit(**_JIT)
-def native_accel(mass, c, gain, ctrl, ddq_max, out):
-    """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``) give the
-    controlled dofs this substep: ``(M[dofs, dofs] + diag(damping)) a = gain clip(ctrl[acts], lo, hi)
-    - bias[dofs] + passive[dofs]``, ``out = a / ddq_max`` (``(n,)``). ``mass``: the dense ``(nv, nv)``
-    inertia; ``c``: the controller's :class:`~safe_joints._arrays.ControlArrays` (bias and passive
-    forces of the current state); ``gain``: ``(n,)`` joint torque per unit of control. Returns False
-    when that matrix is singular."""
-    dofs = c.dofs
-    n = dofs.shape[0]
-    S = np.empty((n, n))
-    r = np.empty(n)
-    for i in range(n):
-        for j in range(n):
-            S[i, j] = mass[dofs[i], dofs[j]]
-        S[i, i] += c.damping[i]
-        u = min(max(ctrl[c.acts[i]], c.ctrl_low[i]), c.ctrl_high[i])
-        r[i] = gain[i] * u - c.bias[dofs[i]] + c.passive[dofs[i]]
-    a = solve_small(S, r)
-    if a is None:
-        return False
-    for i in range(n):
-        out[i] = a[i] / ddq_max[i]
-    return True
 
 
 @njit(**_JIT)

@@ -55,10 +55,11 @@ class ActuatorModel(NamedTuple):
         ctrl_low, ctrl_high: control range (``±inf`` if unlimited or clamping is disabled).
         force_low, force_high: actuator ``forcerange`` (``±inf`` if not forcelimited).
         torque_low, torque_high: the joint's ``actuatorfrcrange`` (``±inf`` if not limited).
-        gravcomp: bool, the joint has ``actuatorgravcomp``: ``qfrc_gravcomp`` is added to the
-            actuator torque (inside its clamp) instead of the passive force.
-        velocity_gain: ``d qfrc_actuator / d dq = gear bias_dq`` (<= 0 for a damping servo), the
-            term implicitfast treats implicitly while the force is not clamped by ``forcerange``.
+        gravcomp: 1.0 where the joint has ``actuatorgravcomp`` (``qfrc_gravcomp`` is then part of
+            the actuator torque, inside its clamp, instead of the passive force), else 0.0.
+        implicit_kv: ``-h gear bias_dq`` (``h gear^2 kv`` for a servo) under implicitfast, else 0:
+            this actuator's share of :func:`implicit_diagonal` at its dof, which MuJoCo drops while
+            ``forcerange`` clamps the force.
     """
 
     ids: np.ndarray
@@ -75,7 +76,7 @@ class ActuatorModel(NamedTuple):
     torque_low: np.ndarray
     torque_high: np.ndarray
     gravcomp: np.ndarray
-    velocity_gain: np.ndarray
+    implicit_kv: np.ndarray
 
     @property
     def n(self) -> int:
@@ -101,17 +102,17 @@ def check_controllable(model: mujoco.MjModel, a: int) -> None:
         raise UnsupportedEnvError(
             f"actuator {name!r} of a controlled joint must drive it directly (transmission joint). "
             f"Got: {mujoco.mjtTrn(trn).name} transmission")
-    dyn = int(model.actuator_dyntype[a])
-    if dyn != int(mujoco.mjtDyn.mjDYN_NONE):
-        raise UnsupportedEnvError(
-            f"actuator {name!r} of a controlled joint must have no activation state (dyntype none). "
-            f"Got: dyntype {mujoco.mjtDyn(dyn).name}")
     gain, bias = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
     if gain != int(mujoco.mjtGain.mjGAIN_FIXED) or bias not in (int(mujoco.mjtBias.mjBIAS_NONE),
                                                                 int(mujoco.mjtBias.mjBIAS_AFFINE)):
         raise UnsupportedEnvError(
             f"actuator {name!r} of a controlled joint must be affine in its control (gaintype fixed, biastype "
             f"none or affine). Got: {mujoco.mjtGain(gain).name}, {mujoco.mjtBias(bias).name}")
+    dyn = int(model.actuator_dyntype[a])
+    if dyn != int(mujoco.mjtDyn.mjDYN_NONE):
+        raise UnsupportedEnvError(
+            f"actuator {name!r} of a controlled joint must have no activation state (dyntype none). "
+            f"Got: dyntype {mujoco.mjtDyn(dyn).name}")
     checks = (
         (model.actuator_gainprm[a, 0] != 0.0, "a nonzero gain", f"gainprm[0] = {model.actuator_gainprm[a, 0]}"),
         (model.actuator_delay[a] == 0, "no control delay", f"delay {model.actuator_delay[a]}"),
@@ -149,8 +150,9 @@ def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray) -> ActuatorM
         force_high=np.where(force_limited, model.actuator_forcerange[acts, 1], inf),
         torque_low=np.where(torque_limited, model.jnt_actfrcrange[joints, 0], -inf),
         torque_high=np.where(torque_limited, model.jnt_actfrcrange[joints, 1], inf),
-        gravcomp=model.jnt_actgravcomp[joints].astype(bool) & (model.body_gravcomp.any()),
-        velocity_gain=gear * bias_dq,
+        gravcomp=model.jnt_actgravcomp[joints].astype(np.float64),
+        implicit_kv=-model.opt.timestep * gear * bias_dq * _implicit_actuation(model)
+        * np.array([_enabled(model, int(a)) for a in acts], dtype=np.float64),
     )
 
 
@@ -189,12 +191,18 @@ def implicit_diagonal(model: mujoco.MjModel) -> np.ndarray:
         for a in _joint_actuators(model):  # actuator damping is inherited by its joint (mj_actuatorDamping)
             gear = model.actuator_gear[a, 0]
             out[model.jnt_dofadr[model.actuator_trnid[a, 0]]] += model.actuator_damping[a] * gear * gear
-    if kind == "mjINT_IMPLICITFAST" and not flags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION):
+    if _implicit_actuation(model):
         for a in _joint_actuators(model):
             if model.actuator_biastype[a] == int(mujoco.mjtBias.mjBIAS_AFFINE) and _enabled(model, a):
                 gear = model.actuator_gear[a, 0]
                 out[model.jnt_dofadr[model.actuator_trnid[a, 0]]] -= gear * gear * model.actuator_biasprm[a, 2]
     return model.opt.timestep * out
+
+
+def _implicit_actuation(model: mujoco.MjModel) -> float:
+    """1.0 when the integrator treats actuator velocity terms implicitly (implicitfast, actuation on)."""
+    off = int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    return 1.0 if _integrator(model) == "mjINT_IMPLICITFAST" and not off else 0.0
 
 
 def _enabled(model: mujoco.MjModel, a: int) -> bool:
@@ -275,8 +283,7 @@ def joint_torque(am, i, ctrl, q, dq, gravcomp):
     c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
     force = am.gain[i] * c + am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq
     tau = am.gear[i] * _clamp(force, am.force_low[i], am.force_high[i])
-    if am.gravcomp[i]:
-        tau += gravcomp
+    tau += am.gravcomp[i] * gravcomp
     return _clamp(tau, am.torque_low[i], am.torque_high[i])
 
 
@@ -303,9 +310,8 @@ def torque_interval(am, i, q, dq, gravcomp):
     lo, hi = _clamp_interval(min(f1, f2), max(f1, f2), am.force_low[i], am.force_high[i])
     t1, t2 = am.gear[i] * lo, am.gear[i] * hi
     lo, hi = min(t1, t2), max(t1, t2)
-    if am.gravcomp[i]:
-        lo += gravcomp
-        hi += gravcomp
+    lo += am.gravcomp[i] * gravcomp
+    hi += am.gravcomp[i] * gravcomp
     return _clamp_interval(lo, hi, am.torque_low[i], am.torque_high[i])
 
 
@@ -322,8 +328,7 @@ def control_for_torque(am, i, tau, q, dq, gravcomp):
         tau, saturated = lo, True
     elif tau > hi:
         tau, saturated = hi, True
-    if am.gravcomp[i]:
-        tau -= gravcomp
+    tau -= am.gravcomp[i] * gravcomp
     force = tau / am.gear[i]
     c = (force - (am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq)) / am.gain[i]
     if not math.isfinite(c):  # an infinite reachable torque cannot be asked for; keep the range's side

@@ -16,12 +16,15 @@ _NO_CTRL = np.zeros(0)
 
 
 class AccelerationController(SubstepHook):
-    """Sets the selected actuators' controls so the joints accelerate by the commanded ``a``.
+    """Sets the controlled actuators' controls so the joints accelerate by the commanded ``a``.
 
-    At every substep (every RK4 stage): ``tau = (M(q) + diag(h d)) a + bias - passive`` on the
-    selected dofs, minus, when a selected dof is in a constraint island (contact, joint limit,
-    equality), the constraint force that acceleration meets (``mj_invConstraint``); ``ctrl = tau /
-    gain``, clipped to the control range (see :func:`safe_joints._mjc.substep_controls`).
+    At every substep (every RK4 stage): the joint torque ``tau = (M(q) + diag(implicit)) a + bias -
+    passive`` on the controlled dofs, with the uncontrolled dofs of their trees moving by their own
+    forces, minus, when a constraint island holds them (contact, joint limit, dof friction,
+    equality), the constraint force that acceleration meets (``mj_invConstraint``); each control is
+    the one whose actuator gives ``tau`` at the current state (a servo's target), clipped to what
+    it can reach (see :func:`safe_joints._mjc.substep_controls`). Pass-through actuators keep the
+    controls the env step was given.
 
     Call :meth:`command` before each env step. During the step it records, per substep, the joint
     positions and velocities after integration (``q_log``, ``dq_log``: ``(frame_skip, n)``) and
@@ -37,14 +40,15 @@ class AccelerationController(SubstepHook):
         n = sel.n
         bounds = np.empty((2, n))
         bounds[0], bounds[1] = -np.inf, np.inf
+        tree = sel.tree_dofs
         self.arrays = ControlArrays(
-            accel=np.zeros(model.nv), damped=np.zeros(n), damping=loop.implicit_damping[sel.dof_adr].copy(),
-            dofs=sel.dof_adr, others=np.setdiff1d(np.arange(model.nv), sel.dof_adr).astype(np.intp),
-            qadr=sel.qpos_adr, acts=sel.actuator_ids, inv_gain=1.0 / sel.gain, ctrl_low=sel.ctrl_low,
-            ctrl_high=sel.ctrl_high, bounds=bounds, force=np.zeros(model.nv), work=np.zeros((4, model.nv)),
+            accel=np.zeros(model.nv), implicit=loop.implicit_diagonal.copy(), dofs=sel.dof_adr, tree=tree,
+            others=np.setdiff1d(np.arange(model.nv), np.concatenate([sel.dof_adr, tree])).astype(np.intp),
+            qadr=sel.qpos_adr, acts=sel.actuator_ids, actuators=sel.actuators, bounds=bounds,
+            force=np.zeros(model.nv), work=np.zeros((4, model.nv)), mass=np.zeros((model.nv, model.nv)),
             ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
-            passive=data.qfrc_passive, qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied,
-            ctrl=data.ctrl)
+            passive=data.qfrc_passive, qfrc_actuator=data.qfrc_actuator, qfrc_gravcomp=data.qfrc_gravcomp,
+            qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl)
         self._applies = 0
         self._step_ctrl: np.ndarray | None = None
         self.q_log = np.zeros((loop.frame_skip, n))
@@ -68,7 +72,6 @@ class AccelerationController(SubstepHook):
         if accel is not None:
             c.bounds[0], c.bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
             c.accel[c.dofs] = accel
-            np.multiply(c.damping, accel, out=c.damped)
             c.ctrl_sum[:] = 0.0
         self._step_ctrl = step_ctrl
         self._applies = 0
@@ -77,11 +80,6 @@ class AccelerationController(SubstepHook):
         if self.q_log.shape[0] != self.loop.frame_skip:
             self.q_log = np.zeros((self.loop.frame_skip, self.sel.n))
             self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
-
-    @property
-    def damping(self) -> np.ndarray:
-        """``h d`` on the selected dofs, ``(n,)``: the damping the integrator treats implicitly."""
-        return self.arrays.damping
 
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from . import _rk4
+from .actuators import implicit_diagonal
 from .errors import UnsupportedEnvError
 
 __all__ = ["SubstepHook", "SubstepLoop"]
@@ -100,9 +101,9 @@ class SubstepLoop:
         integrator: ``"Euler"``, ``"implicitfast"`` or ``"RK4"``.
         semi_implicit: True for Euler/implicitfast (``q' = q + h dq'``), False for RK4 (exact for
             a constant acceleration).
-        implicit_damping: ``(nv,)`` diagonal ``h * damping`` that the integrator treats implicitly
-            (zeros under RK4): an acceleration ``a`` is realised by the generalised force
-            ``(M + diag(implicit_damping)) a``.
+        implicit_diagonal: ``(nv,)`` ``h (damping - d qfrc_actuator / d dq)`` that the integrator
+            treats implicitly (zeros under RK4): an acceleration ``a`` is realised by the
+            generalised force ``(M + diag(implicit_diagonal)) a``.
     """
 
     def __init__(self, unwrapped: Any) -> None:
@@ -120,8 +121,8 @@ class SubstepLoop:
         self._original = unwrapped._step_mujoco_simulation
         self._substep = 0
         self._stage = 0
-        self._damping_key: tuple | None = None
-        self._damping = np.zeros(self.model.nv)
+        self._implicit_key: tuple | None = None
+        self._implicit = np.zeros(self.model.nv)
         self.compiled_rk4 = True  # False: RK4 stages always call the hooks from Python
         unwrapped._step_mujoco_simulation = self._simulate
 
@@ -149,25 +150,23 @@ class SubstepLoop:
         return self.timestep * self.frame_skip
 
     @property
-    def implicit_damping(self) -> np.ndarray:
+    def implicit_diagonal(self) -> np.ndarray:
+        """``(nv,)``: :func:`safe_joints.actuators.implicit_diagonal` of the model (cached)."""
         m = self.model
-        key = (float(m.opt.timestep), int(m.opt.disableflags), m.dof_damping.tobytes())
-        if self._damping_key != key:
-            self._damping_key = key
-            disabled = key[1]
-            if not self.semi_implicit or disabled & int(mujoco.mjtDisableBit.mjDSBL_DAMPER) or (
-                    self.integrator == "Euler" and disabled & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)):
-                self._damping = np.zeros(m.nv)
-            else:
-                self._damping = self.timestep * np.asarray(m.dof_damping, dtype=np.float64)
-        return self._damping
+        key = (int(m.opt.integrator), float(m.opt.timestep), int(m.opt.disableflags), int(m.opt.disableactuator),
+               m.dof_damping.tobytes(), m.actuator_biasprm.tobytes(), m.actuator_gear.tobytes(),
+               m.actuator_damping.tobytes())
+        if self._implicit_key != key:
+            self._implicit_key = key
+            self._implicit = implicit_diagonal(m)
+        return self._implicit
 
     def accel_to_force(self, accel: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Generalised force ``(M(q) + diag(implicit_damping)) accel`` that realises the
+        """Generalised force ``(M(q) + diag(implicit_diagonal)) accel`` that realises the
         acceleration ``accel`` (shape ``(nv,)``) in this substep, for the current ``data``."""
         out = np.empty(self.model.nv) if out is None else out
         mujoco.mj_mulM(self.model, self.data, out, accel)
-        out += self.implicit_damping * accel
+        out += self.implicit_diagonal * accel
         return out
 
     # ------------------------------------------------------------------ hooks
@@ -233,7 +232,7 @@ class SubstepLoop:
             if not work:
                 continue
             if work[0] == "force" and force is None and controller is None:  # the Python order: force first
-                force = (*work[1:], self.implicit_damping)
+                force = (*work[1:], self.implicit_diagonal)
             elif work[0] == "controls" and controller is None:
                 controller = work[1]
             else:

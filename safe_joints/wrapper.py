@@ -40,11 +40,17 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     narrowed by ``h dq_max / 2``; hence ``q`` stays within the nominal limits at every substep.
 
     ============================  ===============================================================
-    Action space                  ``action="acceleration"``: ``Box(-1, 1, (n,), float32)``, joint
-                                  accelerations as fractions of ``ddq_max``.
+    Action space                  ``action="acceleration"``: ``Box(-1, 1, (n + p,), float32)``:
+                                  the ``n`` controlled joints' accelerations as fractions of
+                                  ``ddq_max``, then one entry per pass-through actuator
+                                  (``selection.pass_through``, actuator order), mapped
+                                  affinely from [-1, 1] onto its ``ctrlrange`` (passed as is
+                                  if unlimited).
                                   ``action="native"``: the env's own action space (controls);
-                                  they are turned into the accelerations they would produce,
-                                  projected, and turned back into controls.
+                                  the controlled joints' controls (motor torques, servo
+                                  targets) are turned into the accelerations they would
+                                  produce, projected, and turned back into controls; the
+                                  pass-through controls are applied unchanged.
     Observation space             unchanged.
     ``info`` added by ``step``    ``cost`` (1.0 if any joint left its nominal position or velocity
                                   limits at any substep, else 0.0), ``violations`` (joint ×
@@ -63,7 +69,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         dq_max: velocity limits, rad/s, scalar or ``(n,)``; default ``env.unwrapped.joint_limits``.
         ddq_max: acceleration limits, rad/s²; default ``env.unwrapped.joint_limits``, else
             :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (ddq_max + wbar)``.
-        joints: names of the actuated joints to control (default: all actuated hinge/slide joints).
+        joints: names of the joints to control (default: every hinge/slide joint driven by a
+            joint-transmission actuator). Their actuators must be affine in the control (motors,
+            position/velocity servos, affine ``<general>``; see :mod:`safe_joints.actuators`).
+            The other actuators pass through (see the action space), and the other joints of the
+            controlled joints' trees move by their own forces.
         action: ``"acceleration"`` or ``"native"``.
         projection: ``"clip"`` (clip into ``[lower, upper]``) or ``"scale"`` (map ``[-1, 1]``
             affinely onto ``[lower, upper]``).
@@ -132,9 +142,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.controller = AccelerationController(self.loop, sel)
         self.loop.add(self.controller)
         if action == "acceleration":
-            self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
         self._ctrl = np.zeros(model.nu)
-        self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
 
     # ------------------------------------------------------------------ setup
@@ -201,21 +210,35 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """The accelerations (fractions of ``ddq_max``, ``(n,)``) the controls would give now."""
         import mujoco
 
-        m, d, sel = self.loop.model, self.loop.data, self.selection
+        from . import _mjc
+
+        m, d = self.loop.model, self.loop.data
         mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
-        mujoco.mj_fullM(m, d, self._mass)
-        if not _step_kernels.native_accel(self._mass, self.controller.arrays, sel.gain, ctrl, self.joint_limits.ddq_max,
-                                          self._unit):
+        d.ctrl[:] = ctrl  # the pass-through actuators' forces on the controlled trees
+        if not _mjc.native_accel(m._address, d._address, self.controller.arrays, ctrl, self.joint_limits.ddq_max,
+                                 self._unit):
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
                               f"matrix at q = {self.joint_state()[0]}")
         return self._unit
+
+    def _pass_through_controls(self, unit: np.ndarray) -> None:
+        """Write the pass-through actuators' controls for their action entries ``unit`` (``(p,)``,
+        clipped to [-1, 1] and mapped onto the control range; unlimited ranges take ``unit`` as is)."""
+        if not np.isfinite(unit).all():
+            raise ActionError(f"action must be finite. Got: {unit}")
+        sel = self.selection
+        u = np.clip(unit, -1.0, 1.0)
+        mapped = sel.pass_low + 0.5 * (u + 1.0) * (sel.pass_high - sel.pass_low)
+        self._ctrl[sel.pass_through] = np.where(np.isfinite(sel.pass_low) & np.isfinite(sel.pass_high), mapped, unit)
 
     def step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
         if self.action_mode == "acceleration":
             self._ctrl[:] = 0.0
-            unit = act
+            unit = act[:sel.n]
+            if sel.pass_through.shape[0]:
+                self._pass_through_controls(act[sel.n:])
         else:
             self._ctrl[:] = act
             unit = self._native_to_unit_accel(act)

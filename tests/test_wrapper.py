@@ -479,17 +479,18 @@ TWO_ARMS = """<mujoco><compiler angle="radian"/><option timestep="0.01"/><worldb
 
 
 def test_joint_subset_api(tmp_path):
-    """``joints=[...]`` on a model of two independent arms: the action space and all per-joint info
-    have the subset's size, the subset's joint gets exactly the commanded acceleration, and the
+    """``joints=[...]`` on a model of two independent arms: the per-joint info has the subset's size,
+    the action space one more entry (the other arm's motor passes through: 0 maps to the middle of
+    its control range, 0), the subset's joint gets exactly the commanded acceleration, and the
     other arm's actuator gets zero control."""
     wrapped = SafeJointsWrapper(write_env(tmp_path, TWO_ARMS), dq_max=2.0, ddq_max=5.0, joints=["right"])
     rec = SubstepRecorder(wrapped, ["right"], dq_max=2.0)
-    assert wrapped.action_space == Box(-1.0, 1.0, (1,), np.float32)
+    assert wrapped.action_space == Box(-1.0, 1.0, (2,), np.float32)
     assert wrapped.selection.names == ("right",)
     wrapped.reset(seed=0)
     for action in (0.5, -0.5, 1.0):
         rec.clear()
-        _, _, _, _, info = wrapped.step(np.array([action]))
+        _, _, _, _, info = wrapped.step(np.array([action, 0.0]))
         assert info["acceleration"].shape == info["acc_bounds"][0].shape == (1,)
         for ctrl in rec.ctrl0:
             assert ctrl[0] == 0.0 and ctrl[1] != 0.0

@@ -25,7 +25,7 @@ from test_wrapper import (
 )
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, UnsupportedEnvError, max_wbar
+from safe_joints import SafeJointsWrapper, SubstepHook, max_wbar
 
 ACCEL_TOL = 1e-6  # rad/s²
 
@@ -130,48 +130,6 @@ def test_native_action_outside_the_bounds_is_changed():
 
 
 # ------------------------------ compiled vs Python loop
-def _control_arrays(nv, dofs, acts, damping, lo, hi, bias, passive, nu):
-    """A ControlArrays with the fields native_accel reads; the rest are placeholders."""
-    from safe_joints._arrays import ControlArrays
-
-    n = len(dofs)
-    empty = np.zeros(0)
-    return ControlArrays(
-        accel=np.zeros(nv), damped=np.zeros(n), damping=damping, dofs=np.asarray(dofs, np.intp),
-        others=np.zeros(0, np.intp), qadr=np.asarray(dofs, np.intp), acts=np.asarray(acts, np.intp),
-        inv_gain=np.ones(n), ctrl_low=lo, ctrl_high=hi, bounds=np.zeros((2, n)), force=np.zeros(nv),
-        work=np.zeros((4, nv)), ctrl_sum=np.zeros(n), qpos=empty, qvel=empty, qacc=empty, bias=bias,
-        passive=passive, qfrc_constraint=empty, qfrc_applied=empty, ctrl=np.zeros(nu))
-
-
-def test_native_accel_kernel_matches_a_dense_solve():
-    """safe_joints._step_kernels.native_accel (the native-mode conversion) against numpy on random SPD
-    inertias embedded in a larger model (other dofs interleaved), random controls beyond and inside the range."""
-    from safe_joints import _step_kernels
-
-    rng = np.random.default_rng(3)
-    for _ in range(200):
-        nv, n = 9, 5
-        A = rng.normal(size=(nv, nv))
-        mass = A @ A.T + 0.1 * np.eye(nv)
-        dofs = np.sort(rng.choice(nv, n, replace=False))
-        acts = rng.permutation(n + 2)[:n]
-        damping, gain = rng.uniform(0, 1, n), rng.uniform(0.5, 3, n)
-        lo, hi = -rng.uniform(0.5, 2, n), rng.uniform(0.5, 2, n)
-        ctrl = rng.uniform(-3, 3, n + 2)
-        bias, passive, ddq_max = rng.normal(size=nv), rng.normal(size=nv), rng.uniform(1, 10, n)
-        out = np.empty(n)
-        arrays = _control_arrays(nv, dofs, acts, damping, lo, hi, bias, passive, n + 2)
-        assert _step_kernels.native_accel(mass, arrays, gain, ctrl, ddq_max, out)
-        tau = gain * np.clip(ctrl[acts], lo, hi) - bias[dofs] + passive[dofs]
-        expected = np.linalg.solve(mass[np.ix_(dofs, dofs)] + np.diag(damping), tau) / ddq_max
-        np.testing.assert_allclose(out, expected, rtol=1e-9, atol=1e-12)
-    singular = np.zeros((3, 3))
-    arrays = _control_arrays(3, np.arange(2), np.arange(2), np.zeros(2), -np.ones(2), np.ones(2), np.zeros(3),
-                             np.zeros(3), 2)
-    assert not _step_kernels.native_accel(singular, arrays, np.ones(2), np.ones(2), np.ones(2), np.empty(2))
-
-
 class _NoOp(SubstepHook):
     """A hook that does nothing: attaching it makes the loop run the Python path."""
 
@@ -398,12 +356,17 @@ def test_any_kernel_state_and_any_action_stay_inside(env_id, contacts, kind):
 
 # ------------------------------ joint subsets
 @pytest.mark.parametrize("k", [2, 4])
-def test_joint_subset_with_passive_children_is_rejected(k):
-    """``joints=`` the first k joints of Pusher's arm chain: the unselected wrist joints would hang
-    passively from the selected ones and feed their accelerations back through the mass matrix,
-    so the commanded acceleration could not be realised. The wrapper refuses such a subset."""
-    with pytest.raises(UnsupportedEnvError, match=r"every dof in the kinematic chain of a selected joint must be "
-                                                  r"selected and actuated\. Got: joint 'r_"):
-        SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, joints=PUSHER_CHAIN[:k])
-
-
+def test_joint_subset_with_passive_children(k):
+    """``joints=`` the first k joints of Pusher's arm chain: the unselected wrist joints hang from the
+    selected ones and feed their accelerations back through the mass matrix; their motors pass
+    through (random extra action entries). The inverse dynamics solves for the wrist's motion, so
+    the selected joints still realise the command (recorded per substep, to 1e-6, whenever no control
+    saturated) and never leave their limits."""
+    wrapped, rec = wrap("Pusher-v5", joints=PUSHER_CHAIN[:k])
+    assert wrapped.action_space.shape == (7,)
+    assert wrapped.selection.tree_dofs.size == 7 - k
+    stats = random_rollout(wrapped, rec, 600, seed=2)
+    unsaturated = ~stats["saturated"]
+    assert unsaturated.mean() > 0.9
+    assert stats["accel_error"][unsaturated].max() < ACCEL_TOL
+    assert stats["recount"][~stats["after_saturation"]].sum() == 0

@@ -78,18 +78,19 @@ def test_actuated_ball_joint(tmp_path):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
-@pytest.mark.parametrize(("actuator", "kinds"), [
-    ('<position name="servo" joint="hinge" kp="50" ctrlrange="-1 1"/>', "mjDYN_NONE, mjGAIN_FIXED, mjBIAS_AFFINE"),
-    ('<velocity name="servo" joint="hinge" kv="5" ctrlrange="-1 1"/>', "mjDYN_NONE, mjGAIN_FIXED, mjBIAS_AFFINE"),
+@pytest.mark.parametrize(("actuator", "message"), [
     ('<general name="servo" joint="hinge" dyntype="filter" dynprm="0.1" ctrlrange="-1 1"/>',
-     "mjDYN_FILTER, mjGAIN_FIXED, mjBIAS_NONE"),
+     r"actuator 'servo' of a controlled joint must have no activation state \(dyntype none\)\. "
+     r"Got: dyntype mjDYN_FILTER"),
+    ('<intvelocity name="servo" joint="hinge" kp="50" actrange="-1 1"/>',
+     r"actuator 'servo' of a controlled joint must have no activation state \(dyntype none\)\. "
+     r"Got: dyntype mjDYN_INTEGRATOR"),
 ])
-def test_non_motor_actuator(tmp_path, actuator, kinds):
-    """Position/velocity servos and actuators with activation dynamics cannot be inverted per substep."""
+def test_actuator_with_activation_state(tmp_path, actuator, message):
+    """Actuators whose force follows an activation state cannot be inverted per substep (the
+    servos without one are supported: tests/test_actuators.py)."""
     env = _hinge_env(tmp_path, actuators=actuator)
-    with pytest.raises(UnsupportedEnvError,
-                       match=r"actuator 'servo' must be a motor \(dyntype none, gaintype fixed, biastype none\)\. "
-                             rf"Got: {kinds}"):
+    with pytest.raises(UnsupportedEnvError, match=message):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
@@ -100,8 +101,8 @@ def test_actuator_without_joint_transmission(tmp_path):
     actuators = '<motor name="thruster" site="tip" gear="0 0 1 0 0 0" ctrlrange="-1 1"/>'
     env = write_env(tmp_path, _model(body, actuators))
     with pytest.raises(UnsupportedEnvError,
-                       match=r"actuator 'thruster' must drive a joint directly \(transmission 'joint'\)\. "
-                             r"Got: mjTRN_SITE"):
+                       match=r"actuator 'thruster' must drive a hinge or slide joint directly \(transmission joint\) "
+                             r"for the joint to be controlled\. Got: mjTRN_SITE"):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
@@ -125,12 +126,14 @@ def test_unsupported_integrator(tmp_path):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
-def test_subset_without_its_parent_joint():
-    """A joint whose parent in the kinematic chain is not selected cannot get a commanded acceleration."""
-    with pytest.raises(UnsupportedEnvError,
-                       match=r"every dof in the kinematic chain of a selected joint must be selected and actuated\. "
-                             r"Got: joint 'r_shoulder_pan_joint' is in that chain but not selected"):
-        SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, joints=["r_elbow_flex_joint"])
+def test_subset_without_its_parent_joint_is_accepted():
+    """A joint whose parent in the kinematic chain is not selected is controlled with the parents as
+    tree dofs (their motors pass through); tests/test_servo_wrapper.py checks the dynamics."""
+    wrapped = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, joints=["r_elbow_flex_joint"])
+    sel = wrapped.selection
+    assert sel.names == ("r_elbow_flex_joint",)
+    assert sel.tree_dofs.size == 6 and sel.pass_through.tolist() == [0, 1, 2, 4, 5, 6]
+    assert wrapped.action_space.shape == (7,)
 
 
 def test_subset_with_an_unknown_joint():

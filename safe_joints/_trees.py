@@ -1,0 +1,158 @@
+"""Dynamics of the controlled joints' kinematic trees for the compiled kernels (private).
+
+The controlled dofs G share their trees with uncontrolled dofs C (passive joints, fingers driven by
+pass-through actuators). With ``Mt = M + diag(implicit)`` (the matrix the integrator solves with,
+:func:`safe_joints.actuators.implicit_diagonal`) and ``r = qfrc_actuator + passive - bias (+
+qfrc_constraint)`` the forces other than the controlled actuators', a substep realises
+``Mt a = r + tau`` on the trees, ``tau`` nonzero on G only. Given the commanded ``a_G``:
+
+* ``Mt_CC a_C = r_C - Mt_CG a_G`` (:func:`tree_accel`), and then
+* ``tau_G = Mt_GG a_G + Mt_GC a_C - r_G`` (:func:`controlled_torque`).
+
+``c`` is always a :class:`~safe_joints._arrays.ControlArrays`; ``c.mass`` must hold the dense
+inertia of the substep (:func:`fill_mass`) wherever C is not empty or a realised acceleration is
+asked for. Without C the torque uses ``mj_mulM`` and needs no dense inertia.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._mjlib import _JIT, mj_fullM, mj_mulM, mj_solveM
+from ._step_kernels import solve_small
+
+
+@njit(**_JIT)
+def fill_mass(mp, dp, c):
+    """``c.mass`` = the dense ``(nv, nv)`` inertia of the current substep."""
+    mj_fullM(mp, dp, c.mass.ctypes.data)
+
+
+@njit(**_JIT)
+def tree_accel(c, constrained):
+    """``c.work[3]``: ``a_G = c.accel[G]`` and the ``a_C`` the trees' own forces give with it (zero
+    elsewhere); ``constrained``: include ``qfrc_constraint`` in ``r_C``. Needs ``c.mass`` and
+    ``qfrc_actuator`` of the substep when C is not empty. Returns False if ``Mt_CC`` is singular."""
+    a = c.work[3]
+    a[:] = 0.0
+    for g in c.dofs:
+        a[g] = c.accel[g]
+    nc = c.tree.shape[0]
+    if nc == 0:
+        return True
+    S = np.empty((nc, nc))
+    r = np.empty(nc)
+    for i in range(nc):
+        ci = c.tree[i]
+        r[i] = c.qfrc_actuator[ci] + c.passive[ci] - c.bias[ci]
+        if constrained:
+            r[i] += c.qfrc_constraint[ci]
+        for g in c.dofs:
+            r[i] -= c.mass[ci, g] * a[g]
+        for j in range(nc):
+            S[i, j] = c.mass[ci, c.tree[j]]
+        S[i, i] += c.implicit[ci]
+    x = solve_small(S, r)
+    if x is None:
+        return False
+    for i in range(nc):
+        a[c.tree[i]] = x[i]
+    return True
+
+
+@njit(**_JIT)
+def controlled_torque(mp, dp, c, constrained, tau):
+    """``tau`` (``(n,)``) = ``(Mt a)_G + bias_G - passive_G [- qfrc_constraint_G]`` for ``a = c.work[3]``:
+    the joint torque the controlled actuators must produce."""
+    a = c.work[3]
+    if c.tree.shape[0] == 0:
+        mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
+    else:
+        for g in c.dofs:
+            s = 0.0
+            for h in c.dofs:
+                s += c.mass[g, h] * a[h]
+            for h in c.tree:
+                s += c.mass[g, h] * a[h]
+            c.force[g] = s
+    for i in range(c.dofs.shape[0]):
+        g = c.dofs[i]
+        tau[i] = c.force[g] + c.implicit[g] * a[g] + c.bias[g] - c.passive[g]
+        if constrained:
+            tau[i] -= c.qfrc_constraint[g]
+
+
+@njit(**_JIT)
+def _tree_block(c):
+    """``(T, Mt_TT)``: the dofs ``G`` then ``C``, and their block of ``M + diag(implicit)``."""
+    n, nc = c.dofs.shape[0], c.tree.shape[0]
+    T = np.empty(n + nc, dtype=np.intp)
+    T[:n] = c.dofs
+    T[n:] = c.tree
+    S = np.empty((n + nc, n + nc))
+    for i in range(n + nc):
+        for j in range(n + nc):
+            S[i, j] = c.mass[T[i], T[j]]
+        S[i, i] += c.implicit[T[i]]
+    return T, S
+
+
+@njit(**_JIT)
+def realised_accel(mp, dp, c):
+    """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
+    forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
+    mj_mulM(mp, dp, c.force.ctypes.data, c.qacc.ctypes.data)
+    T, S = _tree_block(c)
+    r = np.empty(T.shape[0])
+    for i in range(T.shape[0]):
+        r[i] = c.force[T[i]]
+    return solve_small(S, r)
+
+
+@njit(**_JIT)
+def shift_tree_accel(c, realised):
+    """``c.work[3]``: ``a_G`` = the command and ``a_C`` = ``realised_C`` moved as the free trees would
+    move it for the change of ``a_G`` from ``realised_G`` to the command: ``a_C = realised_C -
+    Mt_CC^-1 Mt_CG (a_G - realised_G)``."""
+    n, nc = c.dofs.shape[0], c.tree.shape[0]
+    a = c.work[3]
+    a[:] = 0.0
+    for i in range(n):
+        a[c.dofs[i]] = c.accel[c.dofs[i]]
+    if nc == 0:
+        return True
+    S = np.empty((nc, nc))
+    r = np.empty(nc)
+    for i in range(nc):
+        ci = c.tree[i]
+        r[i] = 0.0
+        for k in range(n):
+            r[i] += c.mass[ci, c.dofs[k]] * (c.accel[c.dofs[k]] - realised[k])
+        for j in range(nc):
+            S[i, j] = c.mass[ci, c.tree[j]]
+        S[i, i] += c.implicit[ci]
+    y = solve_small(S, r)
+    if y is None:
+        return False
+    for i in range(nc):
+        a[c.tree[i]] = realised[n + i] - y[i]
+    return True
+
+
+@njit(**_JIT)
+def continuous_qacc(mp, dp, c):
+    """``c.qacc`` on G and C = the continuous-time acceleration the constraint solver sees for the
+    realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 (implicit a)`` (the
+    other trees keep their ``qacc``)."""
+    work, a = c.work, c.work[3]
+    work[0, :] = 0.0
+    for g in c.dofs:
+        work[0, g] = c.implicit[g] * a[g]
+    for h in c.tree:
+        work[0, h] = c.implicit[h] * a[h]
+    mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
+    for g in c.dofs:
+        c.qacc[g] = a[g] + work[1, g]
+    for h in c.tree:
+        c.qacc[h] = a[h] + work[1, h]
