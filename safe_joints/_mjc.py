@@ -21,8 +21,7 @@ from ._trees import (
     continuous_qacc,
     controlled_torque,
     fill_mass,
-    realised_accel,
-    shift_tree_accel,
+    converge_tree,
     tree_accel,
 )
 from .actuators import control_for_torque, force_is_clamped, joint_torque
@@ -40,10 +39,6 @@ from ._mjlib import (
 )
 
 __all__ = ["OFFSETS", "controlled_substeps", "island_of", "native_accel", "substep_controls"]
-
-
-REFINE_ROUNDS = 3  # forward-solve rounds when constraints couple the controlled dofs to other dofs of their trees
-CONVERGED = 1e-10  # rad/s², relative to 1 + |a|: a round whose realised acceleration is this close stops
 
 
 @njit(**_JIT)
@@ -97,11 +92,11 @@ def substep_controls(mp, dp, c, island):
     actuator at the current state. When G or C is in a constraint island (contact, joint limit, dof
     friction, equality), ``tau_G`` also cancels the constraint force MuJoCo's soft constraints
     produce at the continuous-time acceleration ``M^-1 Mt a`` (``mj_invConstraint``). That force
-    depends on the accelerations of C and of other trees in the island (an arm pushing an
-    object), which the controls change: then up to :data:`REFINE_ROUNDS` forward solves with the
-    controls found give their accelerations (C's shifted by the free-tree response to the
-    difference between the realised and the commanded ``a_G``), until the realised ``a_G`` is
-    within :data:`CONVERGED` of the command. When the controls saturate under a constraint (an
+    depends on the accelerations of C, which solve their own equations with it
+    (:func:`~safe_joints._trees.converge_tree`, Newton steps on ``mj_invConstraint``), and of other
+    trees in the island (an arm pushing an object), which keep their last acceleration; when such a
+    tree is coupled, one forward solve with the controls found refines its acceleration and the
+    controls are recomputed. When the controls saturate under a constraint (an
     impact the actuators cannot cancel), :func:`safe_joints._impact.keep_accelerations_in_bounds`
     searches the controls whose accelerations leave ``c.bounds`` least, starting from the clipped
     compensating and the plain free-space controls. The controls are added to ``c.ctrl_sum``;
@@ -125,20 +120,11 @@ def substep_controls(mp, dp, c, island):
     tree_accel(c, False)
     saturated = _write_controls(mp, dp, c, False)
     if constrained:
-        rounds = 1 + (REFINE_ROUNDS if nc > 0 else (1 if coupled else 0))
-        for r in range(rounds):
-            if r > 0:
+        for r in range(2 if coupled else 1):
+            if r == 1:  # coupled: a forward solve with the controls found gives the other trees' accelerations
                 _forward_without_applied(mp, dp, c)
-                realised = realised_accel(mp, dp, c)
-                if realised is None:
-                    break
-                err, size = 0.0, 1.0
-                for i in range(n):
-                    err = max(err, abs(realised[i] - c.accel[dofs[i]]))
-                    size = max(size, abs(c.accel[dofs[i]]))
-                if err <= CONVERGED * size:
-                    break
-                shift_tree_accel(c, realised)
+            if nc > 0:
+                converge_tree(mp, dp, c)
             continuous_qacc(mp, dp, c)
             mj_invConstraint(mp, dp)
             saturated = _write_controls(mp, dp, c, True)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._mjlib import _JIT, mj_fullM, mj_mulM, mj_solveM
+from ._mjlib import _JIT, mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
 from ._step_kernels import solve_small
 
 
@@ -111,36 +111,6 @@ def realised_accel(mp, dp, c):
 
 
 @njit(**_JIT)
-def shift_tree_accel(c, realised):
-    """``c.work[3]``: ``a_G`` = the command and ``a_C`` = ``realised_C`` moved as the free trees would
-    move it for the change of ``a_G`` from ``realised_G`` to the command: ``a_C = realised_C -
-    Mt_CC^-1 Mt_CG (a_G - realised_G)``."""
-    n, nc = c.dofs.shape[0], c.tree.shape[0]
-    a = c.work[3]
-    a[:] = 0.0
-    for i in range(n):
-        a[c.dofs[i]] = c.accel[c.dofs[i]]
-    if nc == 0:
-        return True
-    S = np.empty((nc, nc))
-    r = np.empty(nc)
-    for i in range(nc):
-        ci = c.tree[i]
-        r[i] = 0.0
-        for k in range(n):
-            r[i] += c.mass[ci, c.dofs[k]] * (c.accel[c.dofs[k]] - realised[k])
-        for j in range(nc):
-            S[i, j] = c.mass[ci, c.tree[j]]
-        S[i, i] += c.implicit[ci]
-    y = solve_small(S, r)
-    if y is None:
-        return False
-    for i in range(nc):
-        a[c.tree[i]] = realised[n + i] - y[i]
-    return True
-
-
-@njit(**_JIT)
 def continuous_qacc(mp, dp, c):
     """``c.qacc`` on G and C = the continuous-time acceleration the constraint solver sees for the
     realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 (implicit a)`` (the
@@ -156,3 +126,83 @@ def continuous_qacc(mp, dp, c):
         c.qacc[g] = a[g] + work[1, g]
     for h in c.tree:
         c.qacc[h] = a[h] + work[1, h]
+
+
+NEWTON_STEPS = 8  # Newton steps of converge_tree
+NEWTON_TOL = 1e-11  # N·m: residual of the tree dofs' equations (relative to 1 + the largest force) that stops it
+
+
+@njit(**_JIT)
+def _tree_residual(mp, dp, c, g):
+    """``g`` (``(nc,)``) = ``(Mt a)_C - r_C - qfrc_constraint_C(a)`` for ``a = c.work[3]``, the
+    constraint force from ``mj_invConstraint`` at the continuous-time acceleration of ``a``;
+    returns ``max |g|`` relative to ``1 + max |r_C|``."""
+    continuous_qacc(mp, dp, c)
+    mj_invConstraint(mp, dp)
+    a = c.work[3]
+    worst, size = 0.0, 1.0
+    for i in range(c.tree.shape[0]):
+        ci = c.tree[i]
+        r = c.qfrc_actuator[ci] + c.passive[ci] - c.bias[ci]
+        s = c.implicit[ci] * a[ci] - r - c.qfrc_constraint[ci]
+        for g_dof in c.dofs:
+            s += c.mass[ci, g_dof] * a[g_dof]
+        for h in c.tree:
+            s += c.mass[ci, h] * a[h]
+        g[i] = s
+        worst = max(worst, abs(s))
+        size = max(size, abs(r), abs(c.qfrc_constraint[ci]))
+    return worst / size
+
+
+@njit(**_JIT)
+def converge_tree(mp, dp, c):
+    """Solve the tree dofs' equations under constraints for ``a_C`` (``c.work[3]``, starting from
+    its value), ``a_G`` fixed at the command: ``Mt_CC a_C + Mt_CG a_G = r_C + qfrc_constraint_C``.
+
+    MuJoCo's soft-constraint force is the gradient of a convex function of the acceleration, so
+    these equations are the optimality conditions of a strictly convex problem in ``a_C``: Newton
+    steps with a finite-difference Jacobian (``nc + 1`` calls of ``mj_invConstraint``, no forward
+    solve) and step halving converge where the plain substitution oscillates (stiff contacts and
+    limits on the tree dofs). At most :data:`NEWTON_STEPS`; leaves ``qfrc_constraint`` at the final
+    ``a``. Returns the final relative residual."""
+    nc = c.tree.shape[0]
+    a = c.work[3]
+    g = np.empty(nc)
+    g_try = np.empty(nc)
+    J = np.empty((nc, nc))
+    start = np.empty(nc)
+    score = _tree_residual(mp, dp, c, g)
+    for _ in range(NEWTON_STEPS):
+        if score <= NEWTON_TOL:
+            break
+        for j in range(nc):
+            start[j] = a[c.tree[j]]
+        for j in range(nc):
+            step = 1e-6 * (1.0 + abs(start[j]))  # finite-difference step, rad/s²
+            a[c.tree[j]] = start[j] + step
+            _tree_residual(mp, dp, c, g_try)
+            for i in range(nc):
+                J[i, j] = (g_try[i] - g[i]) / step
+            a[c.tree[j]] = start[j]
+        delta = solve_small(J, -g)
+        if delta is None:
+            break
+        improved = False
+        scale = 1.0
+        for _halving in range(6):
+            for j in range(nc):
+                a[c.tree[j]] = start[j] + scale * delta[j]
+            trial = _tree_residual(mp, dp, c, g_try)
+            if trial < score:
+                score = trial
+                g[:] = g_try
+                improved = True
+                break
+            scale *= 0.5
+        if not improved:
+            for j in range(nc):
+                a[c.tree[j]] = start[j]
+            score = _tree_residual(mp, dp, c, g)
+            break
+    return score

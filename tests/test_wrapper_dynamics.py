@@ -358,15 +358,23 @@ def test_any_kernel_state_and_any_action_stay_inside(env_id, contacts, kind):
 @pytest.mark.parametrize("k", [2, 4])
 def test_joint_subset_with_passive_children(k):
     """``joints=`` the first k joints of Pusher's arm chain: the unselected wrist joints hang from the
-    selected ones and feed their accelerations back through the mass matrix; their motors pass
-    through (random extra action entries). The inverse dynamics solves for the wrist's motion, so
-    the selected joints still realise the command (recorded per substep, to 1e-6, whenever no control
-    saturated) and never leave their limits."""
+    selected ones and feed their accelerations back through the mass matrix, and hit their joint
+    limits and the table; their motors pass through (extra action entries, held at 0 here: the
+    middle of their control range). The inverse dynamics solves for the wrist's motion under those
+    constraints, so the selected joints still realise the command (recorded per substep, to 1e-6,
+    whenever no control saturated) and never leave their limits."""
     wrapped, rec = wrap("Pusher-v5", joints=PUSHER_CHAIN[:k])
     assert wrapped.action_space.shape == (7,)
     assert wrapped.selection.tree_dofs.size == 7 - k
-    stats = random_rollout(wrapped, rec, 600, seed=2)
+    rng = np.random.default_rng(2)
+
+    def policy(_):
+        action = np.zeros(7)
+        action[:k] = rng.uniform(-1, 1, k)
+        return action
+
+    stats = random_rollout(wrapped, rec, 400, seed=2, policy=policy)
     unsaturated = ~stats["saturated"]
-    assert unsaturated.mean() > 0.9
+    assert unsaturated.mean() > 0.95
     assert stats["accel_error"][unsaturated].max() < ACCEL_TOL
     assert stats["recount"][~stats["after_saturation"]].sum() == 0
