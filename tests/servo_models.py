@@ -13,7 +13,7 @@ ACTUATORS = {
     # joint torque = gear * force; every one reaches well over the load of the arm under gravity
     "motor": '<motor name="a_{j}" joint="{j}" gear="2" ctrlrange="-15 15"/>',
     "position": '<position name="a_{j}" joint="{j}" kp="400" kv="12" ctrlrange="-3 3" forcerange="-40 40"/>',
-    "position_gear": '<position name="a_{j}" joint="{j}" kp="200" kv="6" gear="1.5" ctrlrange="-2 2"/>',
+    "position_gear": '<position name="a_{j}" joint="{j}" kp="200" kv="6" gear="1.5" ctrlrange="-3.5 3.5"/>',
     "dampratio": '<position name="a_{j}" joint="{j}" kp="400" dampratio="1" ctrlrange="-3 3" forcerange="-40 40"/>',
     "velocity": '<velocity name="a_{j}" joint="{j}" kv="30" ctrlrange="-4 4"/>',
     "general": '<general name="a_{j}" joint="{j}" gainprm="60" biasprm="0.5 -10 -3" gear="1.2" ctrlrange="-1 1"/>',
