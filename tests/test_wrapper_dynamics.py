@@ -364,6 +364,10 @@ def test_joint_subset_with_passive_children(k):
     constraints, so the selected joints still realise the command (recorded per substep, to 1e-6,
     whenever no control saturated) and never leave their limits."""
     wrapped, rec = wrap("Pusher-v5", joints=PUSHER_CHAIN[:k])
+    # MuJoCo's forward constraint solver stops at opt.tolerance (1e-8 in Pusher): on the wrist's table
+    # contacts that leaves the realised acceleration up to ~1e-4 off the exact solution; a tighter
+    # tolerance shows the inverse dynamics itself is exact
+    wrapped.unwrapped.model.opt.tolerance = 1e-12
     assert wrapped.action_space.shape == (7,)
     assert wrapped.selection.tree_dofs.size == 7 - k
     rng = np.random.default_rng(2)
