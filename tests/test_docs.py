@@ -1,0 +1,153 @@
+"""The documentation stays navigable and true to the code.
+
+* README.md stays short (at most 160 lines) and keeps the CI's install-and-test command verbatim;
+* every relative link in README.md and docs/*.md points to an existing file, and every ``#anchor``
+  to a heading of that file (GitHub's anchor rules);
+* every ``python -m X`` named there is an importable module and every ``python path/to/x.py`` an
+  existing script;
+* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md.
+
+Nothing here imports torch or Stable-Baselines3: ``train``'s ``__all__`` lists are read from the
+source with :mod:`ast`.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+PAGES = [README, *DOCS]
+MAX_README_LINES = 160
+TRAIN_MODULES = ("config", "make", "ppo", "evaluate", "compare", "callbacks", "plots", "quickstart")
+
+_FENCE = re.compile(r"^(```|~~~).*?^\1[ \t]*$", re.MULTILINE | re.DOTALL)
+_CODE_SPAN = re.compile(r"(`+)(.+?)\1", re.DOTALL)
+_LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+_HEADING = re.compile(r"^(#{1,6})[ \t]+(.+?)[ \t]*#*[ \t]*$", re.MULTILINE)
+_PYTHON_M = re.compile(r"\bpython3?\s+-m\s+([A-Za-z_](?:[\w.]*\w)?)")
+_PYTHON_SCRIPT = re.compile(r"\bpython3?\s+([\w./-]+\.py)\b")
+
+
+def _text(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def _prose(text: str) -> str:
+    """The text without fenced code blocks (their ``#`` lines are not headings, ``[..](..)`` not links)."""
+    return _FENCE.sub("", text)
+
+
+def github_anchor(heading: str) -> str:
+    """GitHub's anchor of a heading: code and link markup dropped, lower case, punctuation (``*`` too)
+    dropped, spaces to ``-``."""
+    text = _CODE_SPAN.sub(lambda m: m.group(2), heading)
+    text = re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", text)  # links keep their text
+    text = text.strip().lower()
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    """Every heading anchor of a Markdown file (repeated headings get ``-1``, ``-2``, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for match in _HEADING.finditer(_prose(_text(path))):
+        slug = github_anchor(match.group(2))
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        out.add(slug if count == 0 else f"{slug}-{count}")
+    return out
+
+
+def links(path: Path) -> list[str]:
+    prose = _CODE_SPAN.sub("", _prose(_text(path)))
+    return _LINK.findall(prose)
+
+
+def _mentions(text: str) -> tuple[set[str], set[str]]:
+    modules = set(_PYTHON_M.findall(text))
+    scripts = set(_PYTHON_SCRIPT.findall(text))
+    return modules, scripts
+
+
+def _all_from_source(path: Path) -> list[str]:
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in node.targets):
+            return list(ast.literal_eval(node.value))
+    return []
+
+
+# ---------------------------------------------------------------------------------------------- tests
+def test_docs_pages_exist():
+    names = {p.name for p in DOCS}
+    assert {"results.md", "theory.md", "api.md", "training.md", "dependencies.md"} <= names, names
+
+
+def test_readme_is_short():
+    lines = _text(README).splitlines()
+    assert len(lines) <= MAX_README_LINES, f"README.md has {len(lines)} lines, at most {MAX_README_LINES}"
+
+
+def test_readme_keeps_the_ci_test_command():
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    command = [line for line in ci if line.startswith("python3 -m venv")]
+    assert len(command) == 1, ".ci/run must hold one install-and-test command line"
+    assert command[0] in _text(README).splitlines(), "README.md must show .ci/run's command verbatim"
+
+
+def test_readme_starts_with_the_quick_start():
+    headings = [m.group(2) for m in _HEADING.finditer(_prose(_text(README))) if len(m.group(1)) == 2]
+    assert headings[:1] == ["Quick start"], f"the first section must be the quick start. Got: {headings[:3]}"
+
+
+def test_anchor_rules():
+    assert github_anchor("The paper's experiments") == "the-papers-experiments"
+    assert github_anchor("`SafeJointsWrapper`") == "safejointswrapper"
+    assert github_anchor("train.safety_sweep") == "trainsafety_sweep"
+    assert github_anchor("Train one run: `train.ppo`") == "train-one-run-trainppo"
+    assert github_anchor("SAC/TD3") == "sactd3"
+    assert github_anchor("Environments x disturbances sweep") == "environments-x-disturbances-sweep"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_relative_links_resolve(page):
+    broken = []
+    for target in links(page):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto:
+            continue
+        file_part, _, anchor = target.partition("#")
+        path = (page.parent / file_part).resolve() if file_part else page
+        if not path.exists():
+            broken.append(f"{target}: no file {path.relative_to(ROOT) if ROOT in path.parents else path}")
+            continue
+        if anchor and path.suffix == ".md" and anchor not in anchors(path):
+            broken.append(f"{target}: no heading with anchor #{anchor} in {path.name}")
+    assert not broken, f"{page.name} has broken links:\n" + "\n".join(broken)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_named_commands_exist(page):
+    modules, scripts = _mentions(_text(page))
+    missing = [m for m in sorted(modules) if importlib.util.find_spec(m) is None]
+    missing += [s for s in sorted(scripts) if not (ROOT / s).is_file()]
+    assert not missing, f"{page.name} names commands that do not exist: {missing}"
+
+
+def test_api_mentions_every_public_name():
+    import envs
+    import safe_joints
+
+    api = _text(ROOT / "docs" / "api.md")
+    public = {"safe_joints": safe_joints.__all__, "envs": envs.__all__}
+    for module in TRAIN_MODULES:
+        public[f"train.{module}"] = _all_from_source(ROOT / "train" / f"{module}.py")
+    missing = [f"{module}.{name}" for module, names in public.items() for name in names
+               if not re.search(rf"(?<!\w){re.escape(name)}(?!\w)", api)]
+    assert not missing, f"docs/api.md must document every public name. Missing: {missing}"
