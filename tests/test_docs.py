@@ -5,7 +5,9 @@
   to a heading of that file (GitHub's anchor rules);
 * every ``python -m X`` named there is an importable module and every ``python path/to/x.py`` an
   existing script;
-* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md.
+* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md,
+  and every signature docs/api.md shows in a ``python`` block has the code's parameters (names,
+  kinds, defaults).
 
 Nothing here imports torch or Stable-Baselines3: ``train``'s ``__all__`` lists are read from the
 source with :mod:`ast`.
@@ -151,3 +153,57 @@ def test_api_mentions_every_public_name():
     missing = [f"{module}.{name}" for module, names in public.items() for name in names
                if not re.search(rf"(?<!\w){re.escape(name)}(?!\w)", api)]
     assert not missing, f"docs/api.md must document every public name. Missing: {missing}"
+
+
+_PY_BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
+_SIGNATURE = re.compile(r"^([A-Za-z_][\w.]*)\((.*)\)\s*(?:->.*)?$", re.DOTALL)
+
+
+def _documented_signatures(text: str) -> list[tuple[str, str]]:
+    """``(name, parameter list)`` of every ``python`` block of api.md that is one signature."""
+    out = []
+    for block in _PY_BLOCK.findall(text):
+        match = _SIGNATURE.match(" ".join(block.split()))
+        if match:
+            out.append((match.group(1), match.group(2)))
+    return out
+
+
+def _parameters(params: str) -> list[tuple[str, str, object]]:
+    """``(name, kind, default)`` of a parameter list written as Python source."""
+    args = ast.parse(f"def _f({params}): pass").body[0].args
+    out = []
+    positional = [*args.posonlyargs, *args.args]
+    defaults = [None] * (len(positional) - len(args.defaults)) + list(args.defaults)
+    for i, (arg, default) in enumerate(zip(positional, defaults)):
+        kind = "POSITIONAL_ONLY" if i < len(args.posonlyargs) else "POSITIONAL_OR_KEYWORD"
+        out.append((arg.arg, kind, "-" if default is None else ast.literal_eval(default)))
+    if args.vararg:
+        out.append((args.vararg.arg, "VAR_POSITIONAL", "-"))
+    for arg, default in zip(args.kwonlyargs, args.kw_defaults):
+        out.append((arg.arg, "KEYWORD_ONLY", "-" if default is None else ast.literal_eval(default)))
+    if args.kwarg:
+        out.append((args.kwarg.arg, "VAR_KEYWORD", "-"))
+    return out
+
+
+def test_api_signatures_match_the_code():
+    import inspect
+
+    import envs
+    import safe_joints
+
+    documented = _documented_signatures(_text(ROOT / "docs" / "api.md"))
+    assert len(documented) >= 10, f"docs/api.md must show the signatures in python blocks. Got: {documented}"
+    wrong = []
+    for name, params in documented:
+        head, *rest = name.split(".")
+        module = safe_joints if hasattr(safe_joints, head) else envs
+        obj = getattr(module, head)
+        for attr in rest:
+            obj = getattr(obj, attr)
+        actual = [(p.name, p.kind.name, "-" if p.default is inspect.Parameter.empty else p.default)
+                  for p in inspect.signature(obj).parameters.values()]
+        if _parameters(params) != actual:
+            wrong.append(f"{name}: documented {_parameters(params)}, code {actual}")
+    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
