@@ -207,3 +207,83 @@ def test_api_signatures_match_the_code():
         if _parameters(params) != actual:
             wrong.append(f"{name}: documented {_parameters(params)}, code {actual}")
     assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
+
+
+def _call_parts(span: str) -> tuple[str, str] | None:
+    """``(name, parameter list)`` of a code span ``name(params) [-> ...]``, parentheses balanced."""
+    match = re.match(r"([A-Za-z_]\w*)\(", span)
+    if not match:
+        return None
+    depth = 0
+    for i in range(match.end() - 1, len(span)):
+        depth += {"(": 1, ")": -1}.get(span[i], 0)
+        if depth == 0:
+            rest = span[i + 1:].strip()
+            return (match.group(1), span[match.end():i]) if not rest or rest.startswith("->") else None
+    return None
+
+
+def _source_parameters(args: ast.arguments, skip_self: bool) -> list[tuple[str, str, str]]:
+    """``(name, kind, default source)`` of a function's arguments, read from its AST."""
+    positional = [*args.posonlyargs, *args.args]
+    defaults = [None] * (len(positional) - len(args.defaults)) + list(args.defaults)
+    out = [(a.arg, "positional" if i >= len(args.posonlyargs) else "positional-only",
+            "-" if d is None else ast.unparse(d)) for i, (a, d) in enumerate(zip(positional, defaults))]
+    if args.vararg:
+        out.append((args.vararg.arg, "*args", "-"))
+    out += [(a.arg, "keyword-only", "-" if d is None else ast.unparse(d))
+            for a, d in zip(args.kwonlyargs, args.kw_defaults)]
+    if args.kwarg:
+        out.append((args.kwarg.arg, "**kwargs", "-"))
+    return out[1:] if skip_self else out
+
+
+def _dataclass_parameters(node: ast.ClassDef) -> list[tuple[str, str, str]]:
+    """The ``__init__`` parameters of a dataclass: its annotated fields (``field(init=False)`` skipped)."""
+    out = []
+    for item in node.body:
+        if not (isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name)):
+            continue
+        default = "-" if item.value is None else ast.unparse(item.value)
+        factory = re.fullmatch(r"field\(default_factory=(dict|list)\)", default)
+        if "init=False" in default:
+            continue
+        if factory:
+            default = {"dict": "{}", "list": "[]"}[factory.group(1)]
+        out.append((item.target.id, "positional", default))
+    return out
+
+
+def _train_callables(module: str) -> dict[str, list[tuple[str, str, str]]]:
+    """Parameters of the top-level functions and classes of ``train/<module>.py``, from the source."""
+    out = {}
+    for node in ast.parse((ROOT / "train" / f"{module}.py").read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.FunctionDef):
+            out[node.name] = _source_parameters(node.args, skip_self=False)
+        elif isinstance(node, ast.ClassDef):
+            init = next((n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == "__init__"), None)
+            if init is not None:
+                out[node.name] = _source_parameters(init.args, skip_self=True)
+            elif any("dataclass" in ast.unparse(d) for d in node.decorator_list):
+                out[node.name] = _dataclass_parameters(node)
+    return out
+
+
+def test_train_signatures_match_the_code():
+    api = _text(ROOT / "docs" / "api.md")
+    train_part = api[api.index("\n## train\n"):]
+    sections = re.split(r"^### train\.(\w+)\n", train_part, flags=re.MULTILINE)[1:]
+    checked, wrong = 0, []
+    for module, body in zip(sections[0::2], sections[1::2]):
+        callables = _train_callables(module)
+        for span in (m.group(2) for m in _CODE_SPAN.finditer(body)):
+            parts = _call_parts(" ".join(span.split()))
+            if parts is None or parts[0] not in callables:
+                continue
+            name, params = parts
+            documented = _source_parameters(ast.parse(f"def _f({params}): pass").body[0].args, skip_self=False)
+            checked += 1
+            if documented != callables[name]:
+                wrong.append(f"train.{module}.{name}: documented {documented}, code {callables[name]}")
+    assert checked >= 20, f"docs/api.md must show train's signatures. Checked only {checked}"
+    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
