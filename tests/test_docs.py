@@ -6,8 +6,9 @@
 * every ``python -m X`` named there is an importable module and every ``python path/to/x.py`` an
   existing script;
 * every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md,
-  and every signature docs/api.md shows in a ``python`` block has the code's parameters (names,
-  kinds, defaults).
+  and every signature it shows has the code's parameters (names, kinds, defaults): the
+  ``python`` blocks against :func:`inspect.signature`, ``train``'s inline ``name(params)`` spans
+  against the source.
 
 Nothing here imports torch or Stable-Baselines3: ``train``'s ``__all__`` lists are read from the
 source with :mod:`ast`.
