@@ -30,6 +30,7 @@ EXAMPLES = """examples:
   python -m train.evaluate runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --disturbance uniform --wbar 0.5
   python -m train.evaluate runs/ArmReach-v0_none_wbar0.33_uniform_s0 --deterministic
   python -m train.evaluate runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --stress '{type: action_delay, delay: 1}'
+  python -m train.evaluate runs/ArmReach-v0_none_wbar0.33_uniform_s0 --episodes 10 --video runs/none.gif
 """
 
 
@@ -84,11 +85,12 @@ def _episode(env, model, deterministic: bool, obs: Any, reset_info: dict[str, An
 def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | None = None, wbar: float | None = None,
              disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
              deterministic: bool = False, seed: int | None = None, write: bool = True,
-             verbose: bool = True) -> dict[str, Any]:
+             verbose: bool = True, video: str | Path | None = None, video_episodes: int = 1) -> dict[str, Any]:
     """Run ``episodes`` episodes of the run's policy; returns (and writes) the summary.
 
     ``stress``: ``envs.make_stress_wrapper`` specs replacing the run's own (model mismatch, sensor
-    noise, action delay: errors no ``wbar`` covers).
+    noise, action delay: errors no ``wbar`` covers). ``video``: also render ``video_episodes`` episodes,
+    from the same first seed, to this ``.gif`` / ``.mp4`` (:func:`train.video.record_episodes`).
     """
     from stable_baselines3 import PPO
 
@@ -113,6 +115,11 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
         for _ in range(episodes):
             rows.append(_episode(env, model, deterministic, obs, info, len(names)))
             obs, info = env.reset()
+        if video is not None:
+            from .video import record_episodes
+
+            shown = record_episodes(env, lambda o: model.predict(o, deterministic=deterministic)[0], video,
+                                    episodes=video_episodes, seed=seed, label=f"{cfg.method} {kind}")
     finally:
         env.close()
     summary = _summary(rows, names)
@@ -132,6 +139,8 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
             for i, r in enumerate(rows):
                 writer.writerow([i] + [r[k] for k in fields if k in r] + r["per_joint"])
         summary["files"] = [str(run_dir / f"eval_{tag}.json"), str(run_dir / f"eval_{tag}.csv")]
+    if video is not None:
+        summary["files"] = summary.get("files", []) + [str(shown.path)]
     if verbose:
         print(report(summary))
     return summary
@@ -198,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stress wrapper spec (repeatable), e.g. '{type: action_delay, delay: 2}'")
     p.add_argument("--deterministic", action="store_true", help="mean action instead of sampling")
     p.add_argument("--seed", type=int, help="seed of the first reset (default: 1000003 + training seed)")
+    p.add_argument("--video", metavar="PATH", help="also render episodes to PATH (.gif, or .mp4 with imageio-ffmpeg)")
+    p.add_argument("--video-episodes", type=int, default=1, metavar="N", help="episodes in the video (default: 1)")
     return p
 
 
@@ -212,7 +223,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         raise ParameterError(f"--disturbance-kwargs must be a YAML mapping. Got: {args.disturbance_kwargs!r}")
     stress = [yaml.safe_load(x) for x in args.stress] if args.stress else None
     return evaluate(args.run_dir, episodes=args.episodes, disturbance=args.disturbance, wbar=args.wbar,
-                    disturbance_kwargs=kwargs, stress=stress, deterministic=args.deterministic, seed=args.seed)
+                    disturbance_kwargs=kwargs, stress=stress, deterministic=args.deterministic, seed=args.seed,
+                    video=args.video, video_episodes=args.video_episodes)
 
 
 if __name__ == "__main__":

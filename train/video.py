@@ -32,7 +32,7 @@ from envs.joint_selection import JointSelection, limits_of_selection
 from safe_joints.errors import ParameterError, SafeJointsError
 
 __all__ = ["OK_RGB", "VIOLATION_RGB", "PanelLimits", "PanelState", "RenderingError", "VideoInfo", "View",
-           "draw_panel", "gl_backend", "panel_limits", "record_episodes", "record_views", "write_video"]
+           "draw_panel", "find_monitor", "gl_backend", "panel_limits", "record_episodes", "record_views", "write_video"]
 
 #: Marker colours of a joint inside its limits and of a violating one (RGB).
 OK_RGB = (40, 110, 220)
@@ -180,9 +180,7 @@ class _Renderer:
 def panel_limits(env: Any) -> tuple[PanelLimits, JointSelection]:
     """The limits of the joints monitored by the env stack's ``SubstepViolationMonitor`` (else the
     actuated joints, with ``env.unwrapped.joint_limits.dq_max`` or no velocity limit)."""
-    layer = env
-    while layer is not None and not isinstance(layer, envs.SubstepViolationMonitor):
-        layer = getattr(layer, "env", None)
+    layer = find_monitor(env)
     if layer is not None:
         selection, dq_max = layer.selection, np.asarray(layer.dq_max, dtype=np.float64)
     else:
@@ -206,7 +204,7 @@ def draw_panel(limits: PanelLimits, state: PanelState, width: int, height: int) 
     footer = 0 if state.violations is None else font.size + 6
     if state.violations is not None:
         colour = VIOLATION_RGB if state.violations else _TEXT_RGB
-        draw.text((4, height - footer + 2), f"violations: {state.violations}", fill=colour, font=font)
+        draw.text((4, height - footer + 2), f"substep violations: {state.violations}", fill=colour, font=font)
     top, n = font.size + 6, len(limits.names)
     row = (height - top - footer) / n
     bad = violating(limits, state.q, state.dq) | state.substep_violation
@@ -216,7 +214,7 @@ def draw_panel(limits: PanelLimits, state: PanelState, width: int, height: int) 
         colour = VIOLATION_RGB if bad[j] else OK_RGB
         text = f"{limits.names[j][:6]}  q {state.q[j]:+.2f}  dq {state.dq[j]:+.1f}"
         draw.text((x0, y), text, fill=VIOLATION_RGB if bad[j] else _TEXT_RGB, font=font)
-        bar_top, bar_h = y + font.size + 2, max(4, int(row - font.size - 8))
+        bar_top, bar_h = y + font.size + 2, int(np.clip(row - font.size - 8, 4, 14))
         lo, hi = limits.q_min[j], limits.q_max[j]
         if np.isfinite(lo) and np.isfinite(hi):
             pad = _MARGIN * (hi - lo)
@@ -299,7 +297,7 @@ def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, 
         for episode in range(episodes):
             obs, done, last = [], [False] * len(views), [None] * len(views)
             seen = [np.zeros(p[0].names.__len__(), dtype=bool) for p in panels]
-            totals = [0 if _has_monitor(v.env) else None for v in views]
+            totals = [0 if find_monitor(v.env) is not None else None for v in views]
             for i, v in enumerate(views):
                 o, info = v.env.reset(seed=None if seed is None else seed + episode, options=reset_options)
                 obs.append(o)
@@ -336,12 +334,11 @@ def record_episodes(env: Any, policy: Any, path: str | Path, episodes: int = 1, 
     return record_views([View(label, env, policy)], path, episodes=episodes, seed=seed, **kwargs)
 
 
-def _has_monitor(env: Any) -> bool:
-    while env is not None:
-        if isinstance(env, envs.SubstepViolationMonitor):
-            return True
+def find_monitor(env: Any) -> Any | None:
+    """The ``envs.SubstepViolationMonitor`` in ``env``'s wrapper stack, or None."""
+    while env is not None and not isinstance(env, envs.SubstepViolationMonitor):
         env = getattr(env, "env", None)
-    return False
+    return env
 
 
 def _fold(info: dict[str, Any], seen: list[np.ndarray], totals: list[int | None], i: int) -> None:
