@@ -1,11 +1,11 @@
 """Render episodes of a Gymnasium MuJoCo env to a GIF or MP4, with the joint limits drawn beside the arm.
 
-Each frame is an offscreen MuJoCo render of the env's model (its default camera) with a panel at
-its right: per joint, a bar of the position range ``[q_min, q_max]`` with a marker at the current
-``q``, a thin bar of ``|dq| / dq_max`` below it, and the numbers. A joint is drawn red
-(:data:`VIOLATION_RGB`) when it is outside its position limits or above its velocity limit at the
-frame, or when the ``SubstepViolationMonitor`` in the env stack saw it violate at a physics substep
-since the previous frame (violations can start and end between two frames).
+Each frame is an offscreen MuJoCo render of the env's model (its default camera) with the joint
+panel of :mod:`train.video_panel` at its right. A joint is red, in the panel and as its link in
+the render (the links are grey otherwise), when it is outside its position limits or above its
+velocity limit at the frame, or when the ``SubstepViolationMonitor`` in the env stack saw it
+violate at a physics substep since the previous frame (violations can start and end between two
+frames). The panel's footer counts the monitor's violations (joint x substep) so far.
 
 Rendering needs an OpenGL backend without a window: ``MUJOCO_GL=egl`` (GPU or Mesa's EGL) or
 ``osmesa`` (software); ``glfw`` needs a display. Without ``MUJOCO_GL`` they are tried in that order
@@ -19,56 +19,30 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image
 
 import envs
 from envs.joint_selection import JointSelection, limits_of_selection
 from safe_joints.errors import ParameterError, SafeJointsError
 
-__all__ = ["OK_RGB", "VIOLATION_RGB", "PanelLimits", "PanelState", "RenderingError", "VideoInfo", "View",
-           "draw_panel", "find_monitor", "gl_backend", "panel_limits", "record_episodes", "record_views", "write_video"]
+from .video_panel import PanelLimits, PanelState, draw_panel, violating
 
-#: Marker colours of a joint inside its limits and of a violating one (RGB).
-OK_RGB = (40, 110, 220)
-VIOLATION_RGB = (220, 20, 20)
-_RANGE_RGB, _OUTSIDE_RGB, _TEXT_RGB, _BACKGROUND_RGB = (170, 200, 170), (235, 235, 235), (20, 20, 20), (255, 255, 255)
+__all__ = ["RenderingError", "ShownJoints", "VideoInfo", "View", "find_monitor", "gl_backend", "panel_limits",
+           "record_episodes", "record_views", "write_video"]
+
 # links of joints inside / outside their limits (RGBA in [0, 1]); grey so that red means a violation only
 _LINK_RGBA = {False: (0.55, 0.6, 0.68, 1.0), True: (0.86, 0.08, 0.08, 1.0)}
 _BACKENDS = ("egl", "osmesa", "glfw")  # headless first; glfw opens a (hidden) window
-_MARGIN = 0.2  # the bar shows the range widened by this fraction on each side, so overshoot is visible
-
-Policy = Callable[[Any], Any]
 
 
 class RenderingError(SafeJointsError):
     """No OpenGL backend renders offscreen here (``MUJOCO_GL``), or a video format is unavailable."""
-
-
-class PanelLimits(NamedTuple):
-    """The limits the panel draws: ``names`` (n,), ``q_min``/``q_max`` (n,) rad or m, ``dq_max`` (n,)."""
-
-    names: tuple[str, ...]
-    q_min: np.ndarray
-    q_max: np.ndarray
-    dq_max: np.ndarray
-
-
-class PanelState(NamedTuple):
-    """One frame's state: ``q``/``dq`` (n,), ``substep_violation`` (bool (n,), since the last frame),
-    ``time`` (s), ``violations`` (joint x substep count so far), ``label`` (title)."""
-
-    q: np.ndarray
-    dq: np.ndarray
-    substep_violation: np.ndarray
-    time: float
-    violations: int | None
-    label: str
 
 
 class View(NamedTuple):
@@ -128,17 +102,21 @@ class _Renderer:
     first imported (glfw when unset, which fails headless), whereas this one uses :func:`gl_backend`.
     """
 
-    def __init__(self, env: Any, width: int, height: int) -> None:
+    def __init__(self, env: Any, width: int, height: int, shadows: bool = False) -> None:
         base = env.unwrapped
         self.model, self.data = base.model, base.data
         offscreen = self.model.vis.global_
         if width > offscreen.offwidth or height > offscreen.offheight:
             raise ParameterError(f"width x height must fit the model's offscreen buffer {offscreen.offwidth} x "
-                                 f"{offscreen.offheight} (<visual><global offwidth offheight>). Got: {width} x {height}")
+                                 f"{offscreen.offheight} (<visual><global offwidth offheight>). "
+                                 f"Got: {width} x {height}")
         _, cls = gl_backend()
         self.gl = cls(width, height)
         self.gl.make_current()
         self.scene = mujoco.MjvScene(self.model, maxgeom=1000)
+        # shadows take an extra pass per light: with software OpenGL (Mesa llvmpipe) they make a frame
+        # 15-40 times slower, so they are off unless asked for
+        self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self.option = mujoco.MjvOption()
         self.camera = mujoco.MjvCamera()
         mujoco.mjv_defaultFreeCamera(self.model, self.camera)
@@ -177,7 +155,14 @@ class _Renderer:
         self.gl.free()
 
 
-def panel_limits(env: Any) -> tuple[PanelLimits, JointSelection]:
+class ShownJoints(NamedTuple):
+    """The joints a view's panel shows: ``limits`` (drawn) and ``selection`` (where their state is)."""
+
+    limits: PanelLimits
+    selection: JointSelection
+
+
+def panel_limits(env: Any) -> ShownJoints:
     """The limits of the joints monitored by the env stack's ``SubstepViolationMonitor`` (else the
     actuated joints, with ``env.unwrapped.joint_limits.dq_max`` or no velocity limit)."""
     layer = find_monitor(env)
@@ -187,54 +172,7 @@ def panel_limits(env: Any) -> tuple[PanelLimits, JointSelection]:
         selection = JointSelection.from_model(env.unwrapped.model)
         limits = limits_of_selection(env, selection)
         dq_max = np.full(selection.n, np.inf) if limits is None else np.asarray(limits.dq_max, dtype=np.float64)
-    return PanelLimits(selection.names, selection.ranges[:, 0], selection.ranges[:, 1], dq_max), selection
-
-
-def violating(limits: PanelLimits, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    """Bool ``(n,)``: joints outside ``[q_min, q_max]`` or with ``|dq| > dq_max``."""
-    return (q < limits.q_min) | (q > limits.q_max) | (np.abs(dq) > limits.dq_max)
-
-
-def draw_panel(limits: PanelLimits, state: PanelState, width: int, height: int) -> Image.Image:
-    """The joint panel (``width`` x ``height`` pixels): title, one row per joint, violation count."""
-    image = Image.new("RGB", (width, height), _BACKGROUND_RGB)
-    draw = ImageDraw.Draw(image)
-    font = ImageFont.load_default(size=max(8, min(12, height // 22)))
-    draw.text((4, 2), f"{state.label}  t = {state.time:.2f} s", fill=_TEXT_RGB, font=font)
-    footer = 0 if state.violations is None else font.size + 6
-    if state.violations is not None:
-        colour = VIOLATION_RGB if state.violations else _TEXT_RGB
-        draw.text((4, height - footer + 2), f"substep violations: {state.violations}", fill=colour, font=font)
-    top, n = font.size + 6, len(limits.names)
-    row = (height - top - footer) / n
-    bad = violating(limits, state.q, state.dq) | state.substep_violation
-    x0, x1 = 4, width - 5
-    for j in range(n):
-        y = top + j * row
-        colour = VIOLATION_RGB if bad[j] else OK_RGB
-        text = f"{limits.names[j][:6]}  q {state.q[j]:+.2f}  dq {state.dq[j]:+.1f}"
-        draw.text((x0, y), text, fill=VIOLATION_RGB if bad[j] else _TEXT_RGB, font=font)
-        bar_top, bar_h = y + font.size + 2, int(np.clip(row - font.size - 8, 4, 14))
-        lo, hi = limits.q_min[j], limits.q_max[j]
-        if np.isfinite(lo) and np.isfinite(hi):
-            pad = _MARGIN * (hi - lo)
-            scale = (x1 - x0) / (hi - lo + 2 * pad)
-
-            def px(v: float) -> float:
-                return x0 + (np.clip(v, lo - pad, hi + pad) - lo + pad) * scale
-
-            draw.rectangle((x0, bar_top, x1, bar_top + bar_h), fill=_OUTSIDE_RGB)
-            draw.rectangle((px(lo), bar_top, px(hi), bar_top + bar_h), fill=_RANGE_RGB, outline=_TEXT_RGB)
-            m = px(state.q[j])
-            draw.rectangle((m - 2, bar_top - 2, m + 2, bar_top + bar_h + 2), fill=colour)
-        if np.isfinite(limits.dq_max[j]):  # |dq| / dq_max from the left; past the end is a violation
-            speed = min(abs(state.dq[j]) / limits.dq_max[j], 1.0 + _MARGIN)
-            y_v = bar_top + bar_h + 3
-            draw.rectangle((x0, y_v, x1, y_v + 2), fill=_OUTSIDE_RGB)
-            draw.rectangle((x0, y_v, x0 + speed / (1 + _MARGIN) * (x1 - x0), y_v + 2), fill=colour)
-            tick = x0 + (x1 - x0) / (1 + _MARGIN)
-            draw.line((tick, y_v - 1, tick, y_v + 3), fill=_TEXT_RGB)
-    return image
+    return ShownJoints(PanelLimits(selection.names, selection.ranges[:, 0], selection.ranges[:, 1], dq_max), selection)
 
 
 def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Path:
@@ -271,14 +209,15 @@ def _act(policy: Any, obs: Any) -> Any:
 
 
 def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, seed: int | None = None,
-                 size: int = 240, panel_width: int | None = None, stride: int = 1,
+                 size: int = 240, panel_width: int | None = None, stride: int = 1, shadows: bool = False,
                  reset_options: dict[str, Any] | None = None) -> VideoInfo:
     """Run ``episodes`` episodes of every view in lockstep, each reset with the same seeds
     (``seed``, ``seed + 1``, ...), and write them side by side (left to right) to ``path``.
 
     ``size``: render width = height in pixels; ``panel_width``: default ``size``. A frame is taken
     after each reset and every ``stride`` steps; a view whose episode ended shows its last frame
-    until all have. Returns :class:`VideoInfo`; the envs are left open.
+    until all have. ``shadows``: render them (much slower without a GPU). ``reset_options`` go to
+    every ``env.reset``. Returns :class:`VideoInfo`; the envs are left open.
     """
     for name, value, low in (("episodes", episodes, 1), ("size", size, 16), ("stride", stride, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -290,13 +229,13 @@ def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, 
     if len(dts) != 1:
         raise ParameterError(f"views must share one control period env.dt to play in lockstep. Got: {sorted(dts)}")
     fps = 1.0 / (stride * dts.pop())
-    renderers = [_Renderer(v.env, size, size) for v in views]
+    renderers = [_Renderer(v.env, size, size, shadows) for v in views]
     panels = [panel_limits(v.env) for v in views]
     frames: list[np.ndarray] = []
     try:
         for episode in range(episodes):
             obs, done, last = [], [False] * len(views), [None] * len(views)
-            seen = [np.zeros(p[0].names.__len__(), dtype=bool) for p in panels]
+            seen = [np.zeros(p.selection.n, dtype=bool) for p in panels]
             totals = [0 if find_monitor(v.env) is not None else None for v in views]
             for i, v in enumerate(views):
                 o, info = v.env.reset(seed=None if seed is None else seed + episode, options=reset_options)
@@ -351,9 +290,9 @@ def _fold(info: dict[str, Any], seen: list[np.ndarray], totals: list[int | None]
         totals[i] += int(monitor["violations"])
 
 
-def _frame(renderer: _Renderer, panel: tuple[PanelLimits, JointSelection], view: View, seen: np.ndarray,
+def _frame(renderer: _Renderer, panel: ShownJoints, view: View, seen: np.ndarray,
            total: int | None, step: int, panel_width: int) -> np.ndarray:
-    limits, selection = panel
+    limits, selection = panel.limits, panel.selection
     data = renderer.data
     state = PanelState(q=data.qpos[selection.qpos_ids].copy(), dq=data.qvel[selection.dof_ids].copy(),
                        substep_violation=seen.copy(), time=step * float(view.env.unwrapped.dt),

@@ -9,7 +9,7 @@ projects it into its bounds. So ``none`` presses past the limits (red) and ``rob
 ``--none-run`` / ``--robust-run`` replace the scripted law with trained PPO policies (their env
 stack from ``config.json``, applied disturbance from ``--alpha``).
 
-    python -m train.video_compare                      # docs/figures/armreach_none_vs_robust.gif
+    python -m train.video_compare --shadows            # docs/figures/armreach_none_vs_robust.gif
     python -m train.video_compare --out runs/cmp.gif --episodes 2 --seed 7
     python -m train.video_compare --none-run runs/ArmReach-v0_none_wbar0.33_uniform_s0 \\
         --robust-run runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --out runs/trained.gif
@@ -31,7 +31,8 @@ from safe_joints import SafeJointsWrapper
 
 from .video import VideoInfo, View, find_monitor, record_views
 
-__all__ = ["ENV_ID", "Comparison", "compare_video", "main", "pd_acceleration_policy", "pd_torque_policy", "scripted_env"]
+__all__ = ["ENV_ID", "Comparison", "compare_video", "main", "pd_acceleration_policy", "pd_torque_policy",
+           "scripted_env"]
 
 ENV_ID = "SafeJoints/ArmReach-v0"
 
@@ -123,11 +124,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kp", type=float, default=100.0, help="PD gain, 1/s² (default: %(default)s)")
     p.add_argument("--size", type=int, default=240, help="render width = height, pixels (default: %(default)s)")
     p.add_argument("--stride", type=int, default=2, help="a frame every N control steps (default: %(default)s)")
+    p.add_argument("--shadows", action="store_true", help="render shadows (slower without a GPU)")
     p.add_argument("--none-run", help="a trained none run folder instead of the PD law")
     p.add_argument("--robust-run", help="a trained robust run folder instead of the PD law")
     args = p.parse_args(argv)
     info, violations = compare_video(args.out, episodes=args.episodes, seed=args.seed, alpha=args.alpha, kp=args.kp,
-                         none_run=args.none_run, robust_run=args.robust_run, size=args.size, stride=args.stride)
+                         none_run=args.none_run, robust_run=args.robust_run, size=args.size, stride=args.stride,
+                                     shadows=args.shadows)
     print(f"wrote {info.path}: {info.frames} frames, {info.size[0]} x {info.size[1]} px, {info.fps:g} fps, "
           f"{info.path.stat().st_size / 1e6:.2f} MB")
     for label, count in violations.items():
