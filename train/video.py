@@ -83,6 +83,9 @@ def gl_backend() -> tuple[str, type]:
             cls = importlib.import_module(f"mujoco.{name}").GLContext
             probe = cls(16, 16)
             probe.make_current()
+            # a backend without a usable context may still "make current" without error (glfw with
+            # no display only warns): MuJoCo's own render context is the test
+            mujoco.MjrContext(mujoco.MjModel.from_xml_string("<mujoco/>"), mujoco.mjtFontScale.mjFONTSCALE_100).free()
             probe.free()
         except Exception as exc:  # each backend fails its own way (ImportError, EGL/GLFW errors, ...)
             failures.append(f"{name}: {type(exc).__name__}: {exc}")
@@ -102,7 +105,8 @@ class _Renderer:
     first imported (glfw when unset, which fails headless), whereas this one uses :func:`gl_backend`.
     """
 
-    def __init__(self, env: Any, width: int, height: int, shadows: bool = False) -> None:
+    def __init__(self, env: Any, width: int, height: int, shadows: bool = False,
+                 camera: dict[str, Any] | None = None) -> None:
         base = env.unwrapped
         self.model, self.data = base.model, base.data
         offscreen = self.model.vis.global_
@@ -110,6 +114,17 @@ class _Renderer:
             raise ParameterError(f"width x height must fit the model's offscreen buffer {offscreen.offwidth} x "
                                  f"{offscreen.offheight} (<visual><global offwidth offheight>). "
                                  f"Got: {width} x {height}")
+        self.camera = mujoco.MjvCamera()
+        mujoco.mjv_defaultFreeCamera(self.model, self.camera)
+        config = dict(getattr(getattr(base, "mujoco_renderer", None), "default_cam_config", None) or {})
+        for key, value in {**config, **(camera or {})}.items():  # gymnasium's default_camera_config: MjvCamera
+            if not hasattr(self.camera, key):
+                raise ParameterError(f"camera keys must be MjvCamera attributes (distance, azimuth, elevation, "
+                                     f"lookat, ...). Got: {key!r}")
+            if isinstance(value, np.ndarray) or key == "lookat":
+                getattr(self.camera, key)[:] = value
+            else:
+                setattr(self.camera, key, value)
         _, cls = gl_backend()
         self.gl = cls(width, height)
         self.gl.make_current()
@@ -118,14 +133,6 @@ class _Renderer:
         # 15-40 times slower, so they are off unless asked for
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self.option = mujoco.MjvOption()
-        self.camera = mujoco.MjvCamera()
-        mujoco.mjv_defaultFreeCamera(self.model, self.camera)
-        config = getattr(getattr(base, "mujoco_renderer", None), "default_cam_config", None) or {}
-        for key, value in config.items():  # gymnasium's default_camera_config: MjvCamera attributes
-            if isinstance(value, np.ndarray):
-                getattr(self.camera, key)[:] = value
-            else:
-                setattr(self.camera, key, value)
         self.context = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
         self.rect = mujoco.MjrRect(0, 0, width, height)
@@ -210,14 +217,15 @@ def _act(policy: Any, obs: Any) -> Any:
 
 def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, seed: int | None = None,
                  size: int = 240, panel_width: int | None = None, stride: int = 1, shadows: bool = False,
-                 reset_options: dict[str, Any] | None = None) -> VideoInfo:
+                 camera: dict[str, Any] | None = None, reset_options: dict[str, Any] | None = None) -> VideoInfo:
     """Run ``episodes`` episodes of every view in lockstep, each reset with the same seeds
     (``seed``, ``seed + 1``, ...), and write them side by side (left to right) to ``path``.
 
     ``size``: render width = height in pixels; ``panel_width``: default ``size``. A frame is taken
     after each reset and every ``stride`` steps; a view whose episode ended shows its last frame
-    until all have. ``shadows``: render them (much slower without a GPU). ``reset_options`` go to
-    every ``env.reset``. Returns :class:`VideoInfo`; the envs are left open.
+    until all have. ``shadows``: render them (much slower without a GPU). ``camera``: ``MjvCamera``
+    attributes replacing the env's ``default_camera_config`` ones. ``reset_options`` go to every
+    ``env.reset``. Returns :class:`VideoInfo`; the envs are left open.
     """
     for name, value, low in (("episodes", episodes, 1), ("size", size, 16), ("stride", stride, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -229,7 +237,7 @@ def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, 
     if len(dts) != 1:
         raise ParameterError(f"views must share one control period env.dt to play in lockstep. Got: {sorted(dts)}")
     fps = 1.0 / (stride * dts.pop())
-    renderers = [_Renderer(v.env, size, size, shadows) for v in views]
+    renderers = [_Renderer(v.env, size, size, shadows, camera) for v in views]
     panels = [panel_limits(v.env) for v in views]
     frames: list[np.ndarray] = []
     try:

@@ -35,6 +35,8 @@ __all__ = ["ENV_ID", "Comparison", "compare_video", "main", "pd_acceleration_pol
            "scripted_env"]
 
 ENV_ID = "SafeJoints/ArmReach-v0"
+#: closer than the env's default view, so the arm fills a small frame
+CAMERA = {"distance": 1.8, "elevation": -15.0, "azimuth": 135.0, "lookat": [0.1, 0.0, 0.3]}
 
 
 class Comparison(NamedTuple):
@@ -107,7 +109,7 @@ def compare_video(path: str | Path, *, episodes: int = 1, seed: int = 1000, alph
         policy = pd_torque_policy(env, kp) if method == "none" else pd_acceleration_policy(env, kp)
         views.append(View(f"{method} (PD)", env, policy))
     try:
-        video = record_views(views, path, episodes=episodes, seed=seed, **kwargs)
+        video = record_views(views, path, episodes=episodes, seed=seed, **{"camera": CAMERA, **kwargs})
         return Comparison(video, {v.label: int(find_monitor(v.env).summary()["violations"]) for v in views})
     finally:
         for view in views:
