@@ -130,7 +130,7 @@ class _Renderer:
         self.gl.make_current()
         self.scene = mujoco.MjvScene(self.model, maxgeom=1000)
         # shadows take an extra pass per light: with software OpenGL (Mesa llvmpipe) they make a frame
-        # 15-40 times slower, so they are off unless asked for
+        # about ten times slower (docs/notes/video.md), so they are off unless asked for
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self.option = mujoco.MjvOption()
         self.context = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
