@@ -23,7 +23,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402, F401  (registers the env)
-from train.video import _Renderer, gl_backend, panel_limits  # noqa: E402
+from train.video import OffscreenRenderer, gl_backend, panel_limits  # noqa: E402
 from train.video_panel import PanelState, draw_panel  # noqa: E402
 
 
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     times: dict[str, list[float]] = {"render": [], "render, shadows": [], "panel": []}
     for _ in range(args.rounds):
         for name, shadows in (("render", False), ("render, shadows", True)):
-            renderer = _Renderer(env, args.size, args.size, shadows)
+            renderer = OffscreenRenderer(env, args.size, args.size, shadows)
             if not times["render"]:
                 from OpenGL import GL
 

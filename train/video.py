@@ -33,8 +33,8 @@ from safe_joints.errors import ParameterError, SafeJointsError
 
 from .video_panel import PanelLimits, PanelState, draw_panel, violating
 
-__all__ = ["RenderingError", "ShownJoints", "VideoInfo", "View", "find_monitor", "gl_backend", "panel_limits",
-           "record_episodes", "record_views", "write_video"]
+__all__ = ["OffscreenRenderer", "RenderingError", "ShownJoints", "VideoInfo", "View", "find_monitor", "gl_backend",
+           "panel_limits", "record_episodes", "record_views", "write_video"]
 
 # links of joints inside / outside their limits (RGBA in [0, 1]); grey so that red means a violation only
 _LINK_RGBA = {False: (0.55, 0.6, 0.68, 1.0), True: (0.86, 0.08, 0.08, 1.0)}
@@ -47,7 +47,7 @@ class RenderingError(SafeJointsError):
 
 class View(NamedTuple):
     """One env to show: ``label`` (panel title), ``env`` (a Gymnasium MuJoCo env, any wrappers), ``policy``
-    (``obs -> action``, or an object with SB3's ``predict``)."""
+    (``obs -> action``, or an object with SB3's ``predict``, then called with ``deterministic=True``)."""
 
     label: str
     env: Any
@@ -98,8 +98,9 @@ def gl_backend() -> tuple[str, type]:
         + "; ".join(failures))
 
 
-class _Renderer:
-    """Offscreen RGB renders of ``model`` through the camera ``env.unwrapped`` was configured with.
+class OffscreenRenderer:
+    """Offscreen RGB renders of ``env.unwrapped``'s model and data through its default camera
+    (``default_camera_config``, updated with ``camera``); ``close`` frees the GL context.
 
     Not ``mujoco.Renderer``: that one binds the backend chosen by ``MUJOCO_GL`` when ``mujoco`` was
     first imported (glfw when unset, which fails headless), whereas this one uses :func:`gl_backend`.
@@ -233,14 +234,18 @@ def record_views(views: Sequence[View], path: str | Path, *, episodes: int = 1, 
     if not views:
         raise ParameterError("views must hold at least one View. Got: none")
     panel_width = size if panel_width is None else panel_width
+    if isinstance(panel_width, bool) or not isinstance(panel_width, int) or panel_width < 40:
+        raise ParameterError(f"panel_width must be an integer >= 40 (pixels). Got: {panel_width!r}")
     dts = {float(v.env.unwrapped.dt) for v in views}
     if len(dts) != 1:
         raise ParameterError(f"views must share one control period env.dt to play in lockstep. Got: {sorted(dts)}")
     fps = 1.0 / (stride * dts.pop())
-    renderers = [_Renderer(v.env, size, size, shadows, camera) for v in views]
     panels = [panel_limits(v.env) for v in views]
     frames: list[np.ndarray] = []
+    renderers: list[OffscreenRenderer] = []
     try:
+        for v in views:
+            renderers.append(OffscreenRenderer(v.env, size, size, shadows, camera))
         for episode in range(episodes):
             obs, done, last = [], [False] * len(views), [None] * len(views)
             seen = [np.zeros(p.selection.n, dtype=bool) for p in panels]
@@ -298,7 +303,7 @@ def _fold(info: dict[str, Any], seen: list[np.ndarray], totals: list[int | None]
         totals[i] += int(monitor["violations"])
 
 
-def _frame(renderer: _Renderer, panel: ShownJoints, view: View, seen: np.ndarray,
+def _frame(renderer: OffscreenRenderer, panel: ShownJoints, view: View, seen: np.ndarray,
            total: int | None, step: int, panel_width: int) -> np.ndarray:
     limits, selection = panel.limits, panel.selection
     data = renderer.data
