@@ -32,6 +32,8 @@ from .disturbances import (
     make_disturbance,
 )
 from .monitor import SubstepViolationMonitor
+from .panda_reach import PANDA_LIMITS, PandaReachEnv
+from .reach_env import JointReachEnv
 from .single_joint import SingleJointEnv
 from .stress_wrappers import (
     STRESS_WRAPPERS,
@@ -41,10 +43,13 @@ from .stress_wrappers import (
     make_stress_wrapper,
 )
 
-ENV_IDS = ("SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0")
+ENV_IDS = ("SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0", "SafeJoints/PandaReach-v0")
 
 gymnasium.register(id="SafeJoints/SingleJoint-v0", entry_point="envs.single_joint:SingleJointEnv", max_episode_steps=50)
 gymnasium.register(id="SafeJoints/ArmReach-v0", entry_point="envs.arm_reach:ArmReachEnv", max_episode_steps=100)
+gymnasium.register(id="SafeJoints/PandaReach-v0", entry_point="envs.panda_reach:PandaReachEnv", max_episode_steps=100)
+# needs xml_file=...; not in ENV_IDS, which lists the envs that gymnasium.make builds without arguments
+gymnasium.register(id="SafeJoints/JointReach-v0", entry_point="envs.reach_env:JointReachEnv", max_episode_steps=100)
 
 __all__ = [
     "DISTURBANCES",
@@ -59,8 +64,11 @@ __all__ = [
     "DisturbanceWrapper",
     "GaussianDisturbance",
     "ImpulseDisturbance",
+    "JointReachEnv",
     "ModelMismatchWrapper",
     "ObservationNoiseWrapper",
+    "PANDA_LIMITS",
+    "PandaReachEnv",
     "PeriodicDisturbance",
     "SingleJointEnv",
     "SubstepViolationMonitor",

@@ -1,12 +1,16 @@
-"""Common base of the joint-space target-reaching tasks (:mod:`envs.single_joint`, :mod:`envs.arm_reach`).
+"""Common base of the joint-space target-reaching tasks (:mod:`envs.single_joint`, :mod:`envs.arm_reach`,
+:mod:`envs.panda_reach`, :mod:`envs.reach_env`).
 
-The robot has ``n`` motor-actuated, limited hinge joints (gear 1, so an action is a joint torque).
-At every reset a joint-space target is drawn, part of which lies beyond the joint limits: a good
-policy presses against the limits, which is where a safety layer is needed.
+The robot has ``n`` limited hinge (or slide) joints, each driven by one actuator that is either a
+torque motor (an action is a joint torque, N m) or a MuJoCo position servo (an action is the joint
+position target, rad; the servo's force is clamped to its ``forcerange``). At every reset a
+joint-space target is drawn, part of which lies beyond the joint limits: a good policy presses
+against the limits, which is where a safety layer is needed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from os import path
 from typing import Any, ClassVar
 
@@ -19,12 +23,13 @@ from gymnasium.spaces import Box
 from safe_joints import JointLimits
 from safe_joints.errors import ParameterError
 
-from .joint_selection import actuated_joint_ids
+from .joint_selection import JointSelection, actuated_joint_ids
 
-__all__ = ["ASSETS", "JointTargetEnv"]
+__all__ = ["ASSETS", "JointTargetEnv", "actuator_kind", "joint_torque_limit"]
 
 ASSETS = path.join(path.dirname(__file__), "assets")
 _RESET_OPTIONS = ("qpos", "qvel", "target")
+MOTOR, POSITION_SERVO = "motor", "position"
 
 
 def asset_path(xml_file: str) -> str:
@@ -34,16 +39,56 @@ def asset_path(xml_file: str) -> str:
     return path.join(ASSETS, xml_file)
 
 
-class JointTargetEnv(MujocoEnv):
-    """Reach a joint-space target with ``n`` torque-controlled joints (see the subclasses' docs).
+def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
+    """``"motor"``, ``"position"`` (servo) or None (any other actuator) for actuator ``a``.
 
-    Subclasses set ``DQ_MAX`` and ``DDQ_MAX`` (``(n,)``, rad/s and rad/s²) and the defaults of
-    ``xml_file``, ``frame_skip`` and ``default_camera_config`` (``XML_FILE``, ``FRAME_SKIP``,
-    ``CAMERA_CONFIG``); the position limits are the XML joint ranges of the actuated joints.
+    A motor has no dynamics, a fixed gain and no bias (force = gain ctrl). MJCF's ``<position>``
+    compiles to a fixed gain ``kp`` and an affine bias ``(0, -kp, -kv)`` (force = kp (ctrl - q) - kv dq).
+    """
+    dyn, gain, bias = int(model.actuator_dyntype[a]), int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
+    if dyn != int(mujoco.mjtDyn.mjDYN_NONE) or gain != int(mujoco.mjtGain.mjGAIN_FIXED):
+        return None
+    kp = model.actuator_gainprm[a, 0]
+    if bias == int(mujoco.mjtBias.mjBIAS_NONE):
+        return MOTOR
+    biasprm = model.actuator_biasprm[a]
+    if bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and kp > 0 and biasprm[0] == 0 and biasprm[1] == -kp and biasprm[2] <= 0:
+        return POSITION_SERVO
+    return None
+
+
+def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
+    """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited).
+
+    Motor: the smaller end of ``|ctrlrange|`` times ``|gain gear|``, and its ``forcerange`` if limited;
+    position servo: its ``forcerange`` times ``|gear|`` (MuJoCo clamps the actuator force to it).
+    """
+    gear = abs(model.actuator_gear[a, 0])
+    limit = np.inf
+    if model.actuator_forcelimited[a]:
+        lo, hi = model.actuator_forcerange[a]
+        limit = min(-lo, hi) * gear
+    if actuator_kind(model, a) == MOTOR and model.actuator_ctrllimited[a]:
+        lo, hi = model.actuator_ctrlrange[a]
+        limit = min(limit, min(-lo, hi) * abs(model.actuator_gainprm[a, 0]) * gear)
+    return float(limit)
+
+
+class JointTargetEnv(MujocoEnv):
+    """Reach a joint-space target with ``n`` motor- or servo-driven joints (see the subclasses' docs).
+
+    Subclasses set the defaults of ``xml_file``, ``frame_skip`` and ``default_camera_config``
+    (``XML_FILE``, ``FRAME_SKIP``, ``CAMERA_CONFIG``) and may set ``DQ_MAX`` and ``DDQ_MAX``
+    (``(n,)``, rad/s and rad/s²), the defaults of ``dq_max`` and ``ddq_max``. The position limits
+    are the XML joint ranges of the controlled joints: ``joints`` (names), by default the joints of
+    the model's joint-transmission actuators in actuator order. Each controlled joint must be a
+    limited hinge or slide joint driven by exactly one actuator, a motor or a position servo (a
+    servo must have a ``forcerange``). ``joint_limits`` is a :class:`~safe_joints.JointLimits`
+    when ``dq_max`` and ``ddq_max`` are known, else None.
     """
 
-    DQ_MAX: ClassVar[np.ndarray]
-    DDQ_MAX: ClassVar[np.ndarray]
+    DQ_MAX: ClassVar[np.ndarray | None] = None
+    DDQ_MAX: ClassVar[np.ndarray | None] = None
     XML_FILE: ClassVar[str]
     FRAME_SKIP: ClassVar[int]
     CAMERA_CONFIG: ClassVar[dict[str, Any]]
@@ -58,14 +103,19 @@ class JointTargetEnv(MujocoEnv):
         reset_noise_scale: float = 0.5,
         target_margin: float = 0.25,
         reward_control_weight: float = 1e-3,
+        joints: Sequence[str] | None = None,
+        dq_max: Any = None,
+        ddq_max: Any = None,
         **kwargs: Any,
     ) -> None:
         xml_file = self.XML_FILE if xml_file is None else xml_file
         frame_skip = self.FRAME_SKIP if frame_skip is None else frame_skip
         default_camera_config = self.CAMERA_CONFIG if default_camera_config is None else default_camera_config
-        # EzPickle rebuilds type(self) with these arguments, so the subclasses need not call it
-        utils.EzPickle.__init__(self, xml_file, frame_skip, default_camera_config, reset_noise_scale, target_margin,
-                                reward_control_weight, **kwargs)
+        # EzPickle rebuilds type(self) with these keyword arguments, so the subclasses need not call it
+        utils.EzPickle.__init__(self, xml_file=xml_file, frame_skip=frame_skip,
+                                default_camera_config=default_camera_config, reset_noise_scale=reset_noise_scale,
+                                target_margin=target_margin, reward_control_weight=reward_control_weight,
+                                joints=joints, dq_max=dq_max, ddq_max=ddq_max, **kwargs)
         if not isinstance(frame_skip, (int, np.integer)) or isinstance(frame_skip, bool) or frame_skip < 1:
             raise ParameterError(f"frame_skip must be a positive integer. Got: {frame_skip!r}")
         for name, value, high in (
@@ -79,8 +129,12 @@ class JointTargetEnv(MujocoEnv):
         self._target_margin = float(target_margin)
         self._reward_control_weight = float(reward_control_weight)
         self._reset_options: dict[str, Any] = {}
+        dq_max = self.DQ_MAX if dq_max is None else dq_max
+        ddq_max = self.DDQ_MAX if ddq_max is None else ddq_max
 
-        n = len(self.DQ_MAX)
+        # the observation size needs n before MujocoEnv loads the model: read it from a first load
+        model = mujoco.MjModel.from_xml_path(asset_path(xml_file))
+        n = self._expected_n(model, joints, dq_max)
         MujocoEnv.__init__(
             self,
             asset_path(xml_file),
@@ -90,19 +144,76 @@ class JointTargetEnv(MujocoEnv):
             **kwargs,
         )
         self.metadata = {**type(self).metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        selection = self._select(xml_file, joints, n)
+        self.joint_names = selection.names
+        self._qpos_ids, self._dof_ids = selection.qpos_ids, selection.dof_ids
+        self._q_range = selection.ranges
+        self._torque_limits = np.array([joint_torque_limit(self.model, a) for a in self._actuator_ids])
+        self.joint_limits = self._make_limits(dq_max, ddq_max)
+        self.target = 0.5 * (self._q_range[:, 0] + self._q_range[:, 1])
 
-        joint_ids = actuated_joint_ids(self.model)
-        if len(joint_ids) != n or self.model.nu != n or not all(self.model.jnt_limited[joint_ids]):
-            raise ParameterError(
-                f"xml_file must define {n} motors on {n} distinct limited hinge joints. Got: {self.model.nu} "
-                f"actuators on {len(joint_ids)} joints in {xml_file!r}"
-            )
-        self._qpos_ids = np.asarray(self.model.jnt_qposadr[joint_ids], dtype=np.intp)
-        self._dof_ids = np.asarray(self.model.jnt_dofadr[joint_ids], dtype=np.intp)
-        q_range = self.model.jnt_range[joint_ids]
-        self.joint_limits = JointLimits(q_range[:, 0], q_range[:, 1], self.DQ_MAX, self.DDQ_MAX)
-        self._ctrl_scale = np.max(np.abs(self.model.actuator_ctrlrange), axis=1)
-        self.target = 0.5 * (self.joint_limits.q_min + self.joint_limits.q_max)
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def _expected_n(model: mujoco.MjModel, joints: Sequence[str] | None, dq_max: Any) -> int:
+        if joints is not None:
+            return 1 if isinstance(joints, str) else len(joints)
+        if np.ndim(dq_max) == 1:
+            return int(np.size(dq_max))
+        return len(actuated_joint_ids(model))
+
+    def _select(self, xml_file: str, joints: Sequence[str] | None, n: int) -> JointSelection:
+        m = self.model
+        got = f"{m.nu} actuators on {len(actuated_joint_ids(m))} joints in {xml_file!r}"
+        want = f"xml_file must define {n} motors or position servos on {n} distinct limited joints"
+        if joints is None and len(actuated_joint_ids(m)) != n:
+            raise ParameterError(f"{want}. Got: {got}")
+        selection = JointSelection.from_model(m, joints)
+        if selection.n != n or not np.all(selection.limited):
+            raise ParameterError(f"{want}. Got: {got}")
+        actuators = []
+        for name, j in zip(selection.names, selection.joint_ids):
+            drivers = [a for a in range(m.nu) if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+                       and int(m.actuator_trnid[a, 0]) == int(j)]
+            kinds = [actuator_kind(m, a) for a in drivers]
+            if len(drivers) != 1 or kinds[0] is None:
+                raise ParameterError(f"joint {name!r} must be driven by exactly one motor or position servo. "
+                                     f"Got: {len(drivers)} actuators of kinds {kinds}")
+            if kinds[0] == POSITION_SERVO and not m.actuator_forcelimited[drivers[0]]:
+                raise ParameterError(f"the position servo of joint {name!r} must have a forcerange (its torque "
+                                     "limit). Got: forcelimited false")
+            actuators.append(drivers[0])
+        self._actuator_ids = np.asarray(actuators, dtype=np.intp)
+        self.actuator_kinds = tuple(actuator_kind(m, a) for a in actuators)
+        return selection
+
+    def _make_limits(self, dq_max: Any, ddq_max: Any) -> JointLimits | None:
+        if dq_max is None:
+            if ddq_max is not None:
+                raise ParameterError(f"dq_max must be given with ddq_max. Got: dq_max None, ddq_max {ddq_max!r}")
+            return None
+        if ddq_max is None:
+            ddq_max = self.deliverable_ddq_max(dq_max)
+        return JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, ddq_max)
+
+    def deliverable_ddq_max(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000,
+                            reserve: float = 0.05, seed: int = 0) -> np.ndarray:
+        """Accelerations the actuators can always deliver at ``|dq| <= dq_max``, rad/s², ``(n,)``.
+
+        ``ddq_max`` (default: ``torque_limit / max M_jj``, each joint alone) scaled by
+        :func:`envs.torque_check.check_ddq_max` over ``samples`` sampled and refined states.
+        """
+        from .torque_check import check_ddq_max, sample_torque_demand
+
+        n = len(self._dof_ids)
+        dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
+        demand = sample_torque_demand(self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max,
+                                      samples=samples, seed=seed)
+        if ddq_max is None:
+            diag = demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
+            ddq_max = self._torque_limits / diag
+        demand = sample_torque_demand(self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max,
+                                      samples=samples, seed=seed, refine_ddq_max=ddq_max)
+        return check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve).ddq_max
 
     # ------------------------------------------------------------------ gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -120,7 +231,7 @@ class JointTargetEnv(MujocoEnv):
         unknown = sorted(set(options) - set(_RESET_OPTIONS))
         if unknown:
             raise ParameterError(f"reset options must be among {list(_RESET_OPTIONS)}. Got: {unknown}")
-        n = self.joint_limits.n
+        n = len(self._dof_ids)
         for key, value in options.items():
             arr = np.asarray(value, dtype=np.float64)
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
@@ -133,13 +244,14 @@ class JointTargetEnv(MujocoEnv):
             self._reset_options = {}
 
     def reset_model(self) -> np.ndarray:
-        limits, s = self.joint_limits, self._reset_noise_scale
-        n = limits.n
-        mid, half = 0.5 * (limits.q_min + limits.q_max), 0.5 * limits.q_range
+        s, n = self._reset_noise_scale, len(self._dof_ids)
+        q_min, q_max = self._q_range[:, 0], self._q_range[:, 1]
+        mid, half = 0.5 * (q_min + q_max), 0.5 * (q_max - q_min)
         q0 = mid + s * half * self.np_random.uniform(-1.0, 1.0, size=n)
-        dq0 = 0.1 * s * limits.dq_max * self.np_random.uniform(-1.0, 1.0, size=n)
-        margin = self._target_margin * limits.q_range
-        target = self.np_random.uniform(limits.q_min - margin, limits.q_max + margin)
+        dq_max = np.zeros(n) if self.joint_limits is None else self.joint_limits.dq_max
+        dq0 = 0.1 * s * dq_max * self.np_random.uniform(-1.0, 1.0, size=n)
+        margin = self._target_margin * (q_max - q_min)
+        target = self.np_random.uniform(q_min - margin, q_max + margin)
         self.target = self._reset_options.get("target", target)
         qpos, qvel = self.init_qpos.copy(), self.init_qvel.copy()
         qpos[self._qpos_ids] = self._reset_options.get("qpos", q0)
@@ -164,28 +276,39 @@ class JointTargetEnv(MujocoEnv):
 
     def _get_rew(self) -> tuple[float, dict[str, Any]]:
         distance = float(np.linalg.norm(self.joint_positions - self.target))
-        ctrl = np.clip(self.data.ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
-        reward_ctrl = -self._reward_control_weight * float(np.mean(np.square(ctrl / self._ctrl_scale)))
+        reward_ctrl = -self._reward_control_weight * float(np.mean(np.square(self.joint_torques / self._torque_limits)))
         reward_dist = -distance
         info = {"reward_dist": reward_dist, "reward_ctrl": reward_ctrl, "distance": distance}
         return reward_dist + reward_ctrl, info
 
+    @property
+    def joint_torques(self) -> np.ndarray:
+        """Torques the controlled joints' actuators apply, N m, ``(n,)``, as of the last ``mj_forward``.
+
+        ``actuator_force`` (after MuJoCo clamped the control to ``ctrlrange`` and the force to
+        ``forcerange``) times the gear: for a gear-1 motor, the clipped control.
+        """
+        a = self._actuator_ids
+        return self.data.actuator_force[a] * self.model.actuator_gear[a, 0]
+
     def torque_limits(self) -> np.ndarray:
-        """Largest torque each motor can give, N m, ``(n,)`` (``|ctrlrange|`` times ``|gear|``)."""
-        return self._ctrl_scale * np.abs(self.model.actuator_gear[:, 0])
+        """Largest torque each controlled joint's actuator can give, N m, ``(n,)`` (:func:`joint_torque_limit`)."""
+        return self._torque_limits.copy()
 
     def required_torque_bound(self) -> np.ndarray:
         """Upper bound of the torque needed, at the current state, for any ``|a| <= ddq_max``, ``(n,)``.
 
-        ``|(M + h diag(damping_implicit)) a + bias - passive|`` is maximised over the box of ``a``
-        by ``|M + h D| @ ddq_max + |bias - passive|`` (Euler treats damping implicitly; RK4 does not).
-        Call after ``mj_forward``.
+        ``|(M + h diag(damping_implicit)) a + bias - passive| + frictionloss`` is maximised over the
+        box of ``a`` by ``|M + h D| @ ddq_max + |bias - passive| + frictionloss`` (Euler and
+        implicitfast treat joint damping implicitly; RK4 does not). Call after ``mj_forward``.
         """
+        if self.joint_limits is None:
+            raise ParameterError("required_torque_bound needs joint_limits (pass dq_max). Got: joint_limits None")
         m, d = self.model, self.data
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
         if int(m.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4):
             M += np.diag(m.opt.timestep * m.dof_damping)
         idx = self._dof_ids
-        drift = (d.qfrc_bias - d.qfrc_passive)[idx]
-        return np.abs(M[np.ix_(idx, idx)]) @ self.joint_limits.ddq_max + np.abs(drift)
+        drift = np.abs((d.qfrc_bias - d.qfrc_passive)[idx]) + m.dof_frictionloss[idx]
+        return np.abs(M[np.ix_(idx, idx)]) @ self.joint_limits.ddq_max + drift

@@ -26,6 +26,7 @@ EXPECTED = {
     # id: (integrator, timestep, frame_skip, n, max_episode_steps)
     "SafeJoints/SingleJoint-v0": (mujoco.mjtIntegrator.mjINT_RK4, 0.01, 10, 1, 50),
     "SafeJoints/ArmReach-v0": (mujoco.mjtIntegrator.mjINT_EULER, 0.01, 5, 7, 100),
+    "SafeJoints/PandaReach-v0": (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, 0.002, 25, 7, 100),
 }
 
 

@@ -1,0 +1,105 @@
+"""``SafeJoints/PandaReach-v0``: a Franka Emika Panda with position servos reaching joint-space targets."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import utils
+
+from safe_joints import JointLimits
+
+from .joint_target_env import JointTargetEnv
+
+__all__ = ["PANDA_LIMITS", "PANDA_PUBLISHED_DDQ_MAX", "PandaReachEnv"]
+
+#: Franka's published acceleration limits, rad/s² (Franka Control Interface documentation,
+#: "Robot and interface specifications"); not all deliverable at once by the torque limits.
+PANDA_PUBLISHED_DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+
+#: Franka's published position and velocity limits (same source). ddq_max: the published values
+#: times 0.1114 (rounded down to 4 digits), the uniform factor printed by
+#: ``python benchmarks/panda_torque_check.py`` (20000 sampled + 56 refined states, 5 % torque
+#: reserve): at |dq| <= dq_max joint 2's gravity and velocity terms alone need up to ~78 of its 87 N m,
+#: so the published accelerations are deliverable only at low speed; these are deliverable everywhere.
+PANDA_LIMITS = JointLimits(
+    q_min=[-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
+    q_max=[2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
+    dq_max=[2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
+    ddq_max=[1.670, 0.835, 1.113, 1.392, 1.670, 2.227, 2.227],
+)
+
+DEFAULT_CAMERA_CONFIG: dict[str, Any] = {
+    "distance": 2.4,
+    "elevation": -20.0,
+    "azimuth": 135.0,
+    "lookat": np.array([0.2, 0.0, 0.5]),
+}
+
+
+class PandaReachEnv(JointTargetEnv, utils.EzPickle):
+    r"""
+    ## Description
+    A Franka Emika Panda arm (7 DoF, no hand, fixed base; `envs/assets/panda.xml`: Franka's
+    modified-DH kinematics and the identified feasible inertial parameters of Gaz et al., RA-L
+    2019) whose joints are driven by position servos with Franka's torque limits. The task is
+    the joint-space reaching task of `SafeJoints/ArmReach-v0`: reach a target drawn at every
+    reset, a third of whose coordinates lie beyond a limit on average.
+
+    | Joint | q_min   | q_max   | dq_max | ddq_max (published) | ddq_max (here) | torque (N m) |
+    |-------|---------|---------|--------|---------------------|----------------|--------------|
+    | 1     | -2.8973 | 2.8973  | 2.175  | 15                  | 1.670          | 87           |
+    | 2     | -1.7628 | 1.7628  | 2.175  | 7.5                 | 0.835          | 87           |
+    | 3     | -2.8973 | 2.8973  | 2.175  | 10                  | 1.113          | 87           |
+    | 4     | -3.0718 | -0.0698 | 2.175  | 12.5                | 1.392          | 87           |
+    | 5     | -2.8973 | 2.8973  | 2.61   | 15                  | 1.670          | 12           |
+    | 6     | -0.0175 | 3.7525  | 2.61   | 20                  | 2.227          | 12           |
+    | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 2.227          | 12           |
+
+    `env.joint_limits` holds these limits (`PANDA_LIMITS`). Its `ddq_max` is the published one
+    scaled by the factor that `benchmarks/panda_torque_check.py` finds: the largest for which the
+    servos' torque limits deliver every $|\ddot q| \le \ddot q_{max}$ at every sampled state with
+    $|\dot q| \le \dot q_{max}$, keeping 5 % of each torque limit in reserve (joint 2 carries up to
+    ~50 N m of gravity and ~28 N m of velocity terms at full speed).
+
+    The servos (MJCF `<position>`, kp and kv of libfranka's joint-impedance examples) apply
+    $\mathrm{clip}(k_p (u - q) - k_v \dot q, \pm\tau_{max})$; joints carry an estimated rotor
+    armature and a small viscous damping. Nothing collides. Physics: implicitfast, timestep
+    0.002 s, 25 substeps per step: control period *dt = 0.05 s* (as ArmReach);
+    `frame_skip=10` gives 0.02 s.
+
+    ## Action Space
+    `Box(q_min, q_max, (7,), float32)`: the servos' joint position targets, rad.
+
+    ## Observation Space
+    `Box(-inf, inf, (28,), float64)`: $q$ (7, rad), $\dot q$ (7, rad/s), the target $q^*$ (7, rad)
+    and $q^* - q$ (7, rad), in joint order 1 … 7.
+
+    ## Rewards
+    *reward = reward_dist + reward_ctrl*, *reward_dist* $= -\|q - q^*\|_2$ (rad, after the step),
+    *reward_ctrl* $= -w_{ctrl}\,\mathrm{mean}_j (\tau_j / \tau_{max,j})^2$ with $\tau$ the servo
+    torques at the end of the step and $w_{ctrl}$ = `reward_control_weight`. `info` holds
+    `reward_dist`, `reward_ctrl` and `distance`.
+
+    ## Starting State
+    $q$ uniform in the middle half of each range (`reset_noise_scale` 0.5), $|\dot q| \le 0.05\,\dot
+    q_{max}$, targets $q^*_j \sim \mathcal{U}[q_{min,j} - 0.25 r_j,\ q_{max,j} + 0.25 r_j]$;
+    `reset(options={"qpos", "qvel", "target"})` fixes any of them.
+
+    ## Episode End
+    Never terminates; `gymnasium.make` truncates after 100 steps (5 s).
+
+    ## Arguments
+    As ArmReach: `xml_file` (`"panda.xml"`), `frame_skip` (`25`), `default_camera_config`,
+    `reset_noise_scale` (0.5), `target_margin` (0.25), `reward_control_weight` (1e-3).
+
+    ## Version History
+    * v0: Initial version.
+    """
+
+    DQ_MAX = np.array(PANDA_LIMITS.dq_max)
+    DDQ_MAX = np.array(PANDA_LIMITS.ddq_max)
+
+    XML_FILE = "panda.xml"
+    FRAME_SKIP = 25
+    CAMERA_CONFIG = DEFAULT_CAMERA_CONFIG
