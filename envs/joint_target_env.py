@@ -192,6 +192,7 @@ class JointTargetEnv(MujocoEnv):
                 raise ParameterError(f"dq_max must be given with ddq_max. Got: dq_max None, ddq_max {ddq_max!r}")
             return None
         if ddq_max is None:
+            JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, 1.0)  # validates dq_max first
             ddq_max = self.deliverable_ddq_max(dq_max)
         return JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, ddq_max)
 

@@ -1,0 +1,298 @@
+"""PandaReach-v0 and the generic JointReach-v0: published numbers, servo actuators, API, torque sufficiency.
+
+The expected numbers are written here from their sources (Franka's published limits and
+modified-DH table, Gaz et al. 2019), independent of the env code.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs  # noqa: F401  (registers the ids)
+from envs.joint_target_env import ASSETS
+from safe_joints import JointLimits, LimitsError, ParameterError
+
+PANDA_XML = os.path.join(ASSETS, "panda.xml")
+ARM_XML = os.path.join(ASSETS, "arm_reach.xml")
+PANDA_JOINTS = [f"joint{i}" for i in range(1, 8)]
+
+Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+DQ_MAX = np.array([2.175] * 4 + [2.61] * 3)
+DDQ_PUBLISHED = np.array([15, 7.5, 10, 12.5, 15, 20, 20], dtype=float)
+TAU_MAX = np.array([87.0] * 4 + [12.0] * 3)
+# Gaz et al. 2019, retrieved feasible link masses, kg
+GAZ_MASS = np.array([4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522])
+# Franka's modified-DH table: (a, d, alpha) per joint, then the flange
+DH = [(0, 0.333, 0), (0, 0, -np.pi / 2), (0, 0.316, np.pi / 2), (0.0825, 0, np.pi / 2),
+      (-0.0825, 0.384, -np.pi / 2), (0, 0, np.pi / 2), (0.088, 0, np.pi / 2)]
+FLANGE_D = 0.107
+
+BAXTER_DQ = np.array([2, 2, 2, 2, 4, 4, 4], dtype=float)
+BAXTER_DDQ = np.array([12, 2, 30, 30, 30, 30, 30], dtype=float)
+
+
+def quiet_check_env(env: gym.Env) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # unbounded observation boxes
+        check_env(env, skip_render_check=True)
+
+
+def make_generic(xml_file: str, **kwargs):
+    return gym.make("SafeJoints/JointReach-v0", xml_file=xml_file, **kwargs)
+
+
+# ---------------------------------------------------------------------------- published numbers
+def test_panda_limits_are_the_published_ones_with_reduced_accelerations():
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    lim = u.joint_limits
+    assert isinstance(lim, JointLimits) and lim.n == 7
+    assert np.array_equal(lim.q_min, Q_MIN) and np.array_equal(lim.q_max, Q_MAX)
+    assert np.array_equal(lim.dq_max, DQ_MAX)
+    # reduced, never raised, and by one common factor (benchmarks/panda_torque_check.py)
+    assert np.all(lim.ddq_max < DDQ_PUBLISHED) and np.all(lim.ddq_max > 0)
+    assert np.allclose(lim.ddq_max / DDQ_PUBLISHED, lim.ddq_max[0] / DDQ_PUBLISHED[0], rtol=2e-3)
+
+
+def test_panda_model_numbers():
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    m = u.model
+    assert int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    assert m.opt.timestep == 0.002 and u.frame_skip == 25 and u.dt == pytest.approx(0.05)
+    assert np.allclose(m.opt.gravity, [0, 0, -9.81])
+    assert np.array_equal(m.jnt_range, np.stack([Q_MIN, Q_MAX], axis=1))
+    assert np.all(m.jnt_limited)
+    assert np.allclose(m.body_mass[1:], GAZ_MASS, rtol=0, atol=1e-9)
+    assert np.all(m.dof_armature > 0) and np.all(m.dof_damping > 0) and np.all(m.dof_damping < 1)
+    assert not np.any(m.geom_contype) and not np.any(m.geom_conaffinity)
+
+
+def test_panda_actuators_are_position_servos_with_franka_torque_limits():
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    m = u.model
+    assert m.nu == 7 and u.actuator_kinds == ("position",) * 7
+    assert np.all(m.actuator_biastype == int(mujoco.mjtBias.mjBIAS_AFFINE))
+    assert np.array_equal(m.actuator_biasprm[:, 1], -m.actuator_gainprm[:, 0])  # force = kp (u - q) - kv dq
+    assert np.all(m.actuator_forcelimited) and np.all(m.actuator_ctrllimited)
+    assert np.array_equal(m.actuator_forcerange, np.stack([-TAU_MAX, TAU_MAX], axis=1))
+    assert np.array_equal(m.actuator_ctrlrange, np.stack([Q_MIN, Q_MAX], axis=1))
+    assert np.array_equal(u.torque_limits(), TAU_MAX)
+    assert np.array_equal(u.action_space.low, Q_MIN.astype(np.float32))
+    assert np.array_equal(u.action_space.high, Q_MAX.astype(np.float32))
+
+
+def _dh_flange(q: np.ndarray) -> np.ndarray:
+    """Flange position from Franka's modified-DH table: T_i = Tx(a) Rx(alpha) Rz(q_i) Tz(d)."""
+    def tx(a):
+        t = np.eye(4)
+        t[0, 3] = a
+        return t
+
+    def tz(d):
+        t = np.eye(4)
+        t[2, 3] = d
+        return t
+
+    def rx(al):
+        c, s = np.cos(al), np.sin(al)
+        return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+
+    def rz(th):
+        c, s = np.cos(th), np.sin(th)
+        return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+    t = np.eye(4)
+    for (a, d, al), qi in zip(DH, q):
+        t = t @ tx(a) @ rx(al) @ rz(qi) @ tz(d)
+    return (t @ tz(FLANGE_D))[:3, 3]
+
+
+def test_kinematics_match_the_modified_dh_table():
+    m = mujoco.MjModel.from_xml_path(PANDA_XML)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        q = rng.uniform(Q_MIN, Q_MAX)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        assert np.allclose(d.site("flange").xpos, _dh_flange(q), atol=1e-9)
+    d.qpos[:] = 0
+    mujoco.mj_kinematics(m, d)
+    assert np.allclose(d.site("flange").xpos, [0.088, 0, 0.333 + 0.316 + 0.384 - 0.107])
+
+
+# ---------------------------------------------------------------------------- torque sufficiency
+def _worst_torque_ratio(model, ddq_max, seed, samples):
+    """Worst |qfrc_inverse| / TAU_MAX over states and every vertex a in {-ddq_max, +ddq_max}^7.
+
+    mj_inverse (continuous time) gives the torque of each acceleration; the largest |tau_i| over
+    the acceleration box is at a vertex, so checking all 128 vertices is exact at each state.
+    """
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(seed)
+    vertices = np.array(np.meshgrid(*[[-1.0, 1.0]] * 7)).reshape(7, -1).T * ddq_max
+    worst = np.zeros(7)
+    for s in range(samples):
+        q = rng.uniform(Q_MIN, Q_MAX) if s % 4 else np.where(rng.random(7) < 0.5, Q_MIN, Q_MAX)
+        dq = DQ_MAX * (rng.choice([-1.0, 1.0], 7) if s % 2 else rng.uniform(-1, 1, 7))
+        data.qpos[:], data.qvel[:] = q, dq
+        data.qacc[:] = 0.0
+        mujoco.mj_inverse(model, data)
+        drift = data.qfrc_inverse.copy()  # bias - passive at zero acceleration
+        M = np.zeros((7, 7))
+        mujoco.mj_fullM(model, data, M)
+        data.qacc[:] = vertices[s % len(vertices)]
+        mujoco.mj_inverse(model, data)
+        assert np.allclose(data.qfrc_inverse, M @ data.qacc + drift, atol=1e-8)  # the linear model is exact
+        worst = np.maximum(worst, np.max(np.abs(vertices @ M.T + drift), axis=0) / TAU_MAX)
+    return worst
+
+
+def test_reduced_ddq_max_is_deliverable_and_published_is_not():
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    ratio = _worst_torque_ratio(u.model, u.joint_limits.ddq_max, seed=123, samples=3000)
+    assert np.all(ratio <= 1.0), ratio
+    assert ratio[1] > 0.8  # joint 2 is the binding one: the reduction is not far more than needed
+    published = _worst_torque_ratio(u.model, DDQ_PUBLISHED, seed=7, samples=300)
+    assert published[1] > 1.2  # joint 2 cannot deliver the published accelerations everywhere
+
+
+def test_required_torque_bound_includes_frictionloss_and_fits():
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    u.reset(seed=0)
+    mujoco.mj_forward(u.model, u.data)
+    bound = u.required_torque_bound()
+    assert bound.shape == (7,) and np.all(bound < TAU_MAX)
+
+
+# ---------------------------------------------------------------------------- API and behaviour
+GENERIC = {
+    "panda": dict(xml_file=PANDA_XML, joints=PANDA_JOINTS, dq_max=DQ_MAX, ddq_max=[1, 0.5, 1, 1, 1, 1, 1]),
+    "arm_reach": dict(xml_file=ARM_XML, dq_max=BAXTER_DQ, ddq_max=BAXTER_DDQ),
+}
+
+
+def test_check_env_panda_reach():
+    quiet_check_env(gym.make("SafeJoints/PandaReach-v0").unwrapped)
+
+
+@pytest.mark.parametrize("name", sorted(GENERIC))
+def test_check_env_generic(name):
+    env = make_generic(**GENERIC[name])
+    u = env.unwrapped
+    assert env.spec.max_episode_steps == 100
+    assert np.array_equal(u.joint_limits.dq_max, GENERIC[name]["dq_max"])
+    assert np.array_equal(u.joint_limits.ddq_max, np.asarray(GENERIC[name]["ddq_max"], dtype=float))
+    quiet_check_env(u)
+
+
+def test_generic_with_arm_reach_xml_behaves_as_arm_reach():
+    generic = make_generic(ARM_XML, dq_max=BAXTER_DQ, ddq_max=BAXTER_DDQ)
+    arm = gym.make("SafeJoints/ArmReach-v0")
+    assert generic.unwrapped.joint_limits == arm.unwrapped.joint_limits
+    assert generic.unwrapped.frame_skip == 5  # dt 0.05 s on its 0.01 s timestep
+    obs_g, _ = generic.reset(seed=4)
+    obs_a, _ = arm.reset(seed=4)
+    assert np.array_equal(obs_g, obs_a)
+    action = arm.action_space.high * 0.3
+    for _ in range(5):
+        out_g, out_a = generic.step(action), arm.step(action)
+    assert np.array_equal(out_g[0], out_a[0]) and out_g[1] == out_a[1]
+
+
+def test_generic_without_ddq_max_uses_deliverable_accelerations():
+    u = make_generic(PANDA_XML, dq_max=DQ_MAX).unwrapped
+    lim = u.joint_limits
+    assert np.array_equal(lim.q_min, Q_MIN) and np.array_equal(lim.dq_max, DQ_MAX)
+    ratio = _worst_torque_ratio(u.model, lim.ddq_max, seed=5, samples=500)
+    assert np.all(ratio <= 1.0), ratio
+
+
+def test_generic_without_dq_max_has_no_limits():
+    env = make_generic(PANDA_XML)
+    assert env.unwrapped.joint_limits is None
+    obs, _ = env.reset(seed=0)
+    assert np.all(obs[7:14] == 0.0)  # no dq_max: the start is at rest
+    with pytest.raises(ParameterError, match="required_torque_bound needs joint_limits"):
+        env.unwrapped.required_torque_bound()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({}, ParameterError, "xml_file must be the path of an MJCF file"),
+        ({"xml_file": PANDA_XML, "joints": ["joint1", "elbow"]}, ParameterError, "joints must name joints"),
+        ({"xml_file": PANDA_XML, "ddq_max": 1.0}, ParameterError, "dq_max must be given with ddq_max"),
+        ({"xml_file": PANDA_XML, "dq_max": [1.0, 2.0]}, ParameterError, "xml_file must define 2 motors or "
+                                                                         "position servos"),
+        ({"xml_file": PANDA_XML, "dq_max": -1.0}, LimitsError, "dq_max"),
+    ],
+)
+def test_generic_bad_arguments_raise(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        gym.make("SafeJoints/JointReach-v0", **kwargs)
+
+
+def test_servo_without_forcerange_is_rejected(tmp_path):
+    xml = open(PANDA_XML).read().replace('forcerange="-12 12"/>\n  </actuator>', '/>\n  </actuator>')
+    xml = xml.replace('<position ctrllimited="true" forcelimited="true"/>', '<position ctrllimited="true"/>')
+    path = tmp_path / "panda_no_forcerange.xml"
+    path.write_text(xml)
+    with pytest.raises(ParameterError, match="position servo of joint 'joint7' must have a forcerange"):
+        make_generic(str(path), dq_max=DQ_MAX)
+
+
+def test_random_rollout_stays_finite_and_in_range():
+    env = gym.make("SafeJoints/PandaReach-v0")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    u = env.unwrapped
+    for _ in range(300):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and np.isfinite(reward) and reward <= 0 and not terminated
+        assert np.all(np.abs(u.joint_torques) <= TAU_MAX + 1e-9)
+        if truncated:
+            env.reset()
+    assert u.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0
+
+
+def test_servo_action_is_a_joint_position_target():
+    env = gym.make("SafeJoints/PandaReach-v0")
+    target = np.array([0.3, -0.5, 0.2, -2.0, 0.1, 1.5, 0.4])
+    env.reset(seed=1, options={"qpos": target + 0.2, "qvel": np.zeros(7)})
+    for _ in range(60):  # 3 s
+        obs, *_ = env.step(target.astype(np.float32))
+    # steady state: |q - u| = |gravity torque| / kp, a few hundredths of a rad on the big joints
+    assert np.max(np.abs(obs[:7] - target)) < 0.08 and np.max(np.abs(obs[7:14])) < 1e-2
+
+
+def test_same_seed_same_rollout():
+    def rollout(seed):
+        env = gym.make("SafeJoints/PandaReach-v0")
+        obs, _ = env.reset(seed=seed)
+        actions = np.random.default_rng(0).uniform(env.action_space.low, env.action_space.high, (10, 7))
+        out = [obs]
+        for a in actions:
+            out.append(env.step(a.astype(np.float32))[0])
+        return np.array(out)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_reward_control_cost_uses_servo_torques():
+    env = gym.make("SafeJoints/PandaReach-v0")
+    env.reset(seed=2)
+    _, reward, _, _, info = env.step(env.action_space.high)
+    u = env.unwrapped
+    tau = u.data.actuator_force.copy()
+    assert info["reward_ctrl"] == pytest.approx(-1e-3 * np.mean((tau / TAU_MAX) ** 2))
+    assert info["reward_ctrl"] < 0
+    assert reward == pytest.approx(info["reward_dist"] + info["reward_ctrl"])
