@@ -7,15 +7,16 @@ command within the published ``ddq_max`` = (15, 7.5, 10, 12.5, 15, 20, 20) rad/s
 
     sum_j |M_ij| ddq_max_j + |bias_i - passive_i| + frictionloss_i      (N m, per joint i),
 
-(``M`` with ``h diag(damping)`` added, as implicitfast integrates the damping), to be compared with
+(``M`` with ``h (damping + kv)`` added, what implicitfast integrates implicitly), to be compared with
 the torque limits 87 N m (joints 1-4) and 12 N m (joints 5-7). Random states (uniform, range
 corners, velocity-box vertices) are followed by a local search that climbs each joint's worst
-case (:func:`envs.torque_check.sample_torque_demand`); :func:`envs.torque_check.check_ddq_max`
+case (``PandaReachEnv.torque_check``, :mod:`envs.torque_check`); :func:`envs.torque_check.check_ddq_max`
 then scales ``ddq_max`` by the largest uniform factor that fits every joint with a reserve of
-``--reserve`` of each torque limit. The result is hard-coded in ``envs/panda_reach.py``.
+``--reserve`` of each torque limit. The smallest factor over ``--seeds``, rounded down, is
+hard-coded in ``envs/panda_reach.py``; the last line rechecks those values at a fresh seed.
 
-    python benchmarks/panda_torque_check.py                      # 20000 samples, 5 % reserve
-    python benchmarks/panda_torque_check.py --samples 2000 --reserve 0.1
+    python benchmarks/panda_torque_check.py                      # seeds 0 1 2, 5 % reserve (~40 s)
+    python benchmarks/panda_torque_check.py --samples 2000 --refine-steps 300 --seeds 0   # quick
 """
 
 from __future__ import annotations
@@ -31,34 +32,39 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from envs.panda_reach import PANDA_LIMITS, PANDA_PUBLISHED_DDQ_MAX, PandaReachEnv  # noqa: E402
-from envs.torque_check import check_ddq_max, sample_torque_demand  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--samples", type=int, default=20000, help="random states (default 20000)")
+    parser.add_argument("--samples", type=int, default=20000, help="random states per seed (default 20000)")
+    parser.add_argument("--refine-starts", type=int, default=16, help="local searches per joint (default 16)")
+    parser.add_argument("--refine-steps", type=int, default=1000, help="steps per local search (default 1000)")
     parser.add_argument("--reserve", type=float, default=0.05, help="share of each torque limit kept free")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args(argv)
 
     env = PandaReachEnv()
-    tau_max = env.torque_limits()
-    demand = sample_torque_demand(env.model, env._qpos_ids, env._dof_ids, env._q_range, PANDA_LIMITS.dq_max,
-                                  samples=args.samples, seed=args.seed, refine_ddq_max=PANDA_PUBLISHED_DDQ_MAX)
-    result = check_ddq_max(demand, PANDA_PUBLISHED_DDQ_MAX, tau_max, reserve=args.reserve)
+    tau_max, dq_max = env.torque_limits(), PANDA_LIMITS.dq_max
+    kw = dict(samples=args.samples, reserve=args.reserve, refine_starts=args.refine_starts,
+              refine_steps=args.refine_steps)
     np.set_printoptions(precision=4, suppress=True)
-    print(f"states: {args.samples} random + {len(demand.drift) - args.samples} refined, seed {args.seed}, "
-          f"reserve {args.reserve:.0%}")
-    print(f"torque limits (N m):                  {tau_max}")
-    print(f"max |bias - passive| (N m):           {demand.drift.max(axis=0)}")
-    print(f"published ddq_max (rad/s^2):          {PANDA_PUBLISHED_DDQ_MAX}")
-    print(f"  worst required / limit:             {result.ratio_given}")
-    print(f"uniform factor:                       {result.factor:.4f}")
-    print(f"deliverable ddq_max (rad/s^2):        {result.ddq_max}")
-    print(f"  worst required / limit:             {result.ratio_checked}")
-    print(f"env ddq_max (PANDA_LIMITS, rad/s^2):  {PANDA_LIMITS.ddq_max}")
-    print(f"  worst required / limit:             {np.max(demand.required(PANDA_LIMITS.ddq_max), axis=0) / tau_max}")
-
+    print(f"reserve {args.reserve:.0%}; per seed {args.samples} random states + {args.refine_starts} local searches "
+          f"x {args.refine_steps} steps per joint")
+    print(f"torque limits (N m):          {tau_max}")
+    print(f"published ddq_max (rad/s^2):  {PANDA_PUBLISHED_DDQ_MAX}")
+    factors = []
+    for seed in args.seeds:
+        published = env.torque_check(dq_max, PANDA_PUBLISHED_DDQ_MAX, seed=seed, **kw)
+        factors.append(published.factor)
+        print(f"seed {seed}: max |bias - passive| (N m) {published.drift_max}")
+        print(f"        worst required / limit, published ddq_max  {published.ratio_given}")
+        print(f"        uniform factor {published.factor:.5f}, worst required / limit then {published.ratio_checked}")
+    factor = min(factors)
+    print(f"smallest factor over the seeds: {factor:.5f}")
+    print(f"deliverable ddq_max (rad/s^2): {factor * PANDA_PUBLISHED_DDQ_MAX}")
+    print(f"env ddq_max (PANDA_LIMITS):    {PANDA_LIMITS.ddq_max}")
+    used = env.torque_check(dq_max, PANDA_LIMITS.ddq_max, seed=max(args.seeds) + 1, **kw)
+    print(f"  worst required / limit at a fresh seed ({max(args.seeds) + 1}): {used.ratio_given}")
 
 if __name__ == "__main__":
     main()

@@ -24,6 +24,7 @@ from safe_joints import JointLimits
 from safe_joints.errors import ParameterError
 
 from .joint_selection import JointSelection, actuated_joint_ids
+from .torque_check import TorqueCheck, check_ddq_max, implicit_damping, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv", "actuator_kind", "joint_torque_limit"]
 
@@ -193,28 +194,31 @@ class JointTargetEnv(MujocoEnv):
             return None
         if ddq_max is None:
             JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, 1.0)  # validates dq_max first
-            ddq_max = self.deliverable_ddq_max(dq_max)
+            ddq_max = self.torque_check(dq_max).ddq_max
         return JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, ddq_max)
 
-    def deliverable_ddq_max(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000,
-                            reserve: float = 0.05, seed: int = 0) -> np.ndarray:
-        """Accelerations the actuators can always deliver at ``|dq| <= dq_max``, rad/s², ``(n,)``.
+    def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,
+                     seed: int = 0, refine_starts: int = 8, refine_steps: int = 300) -> TorqueCheck:
+        """Which accelerations the actuators can always deliver at ``|dq| <= dq_max`` (rad/s, ``(n,)``).
 
-        ``ddq_max`` (default: ``torque_limit / max M_jj``, each joint alone) scaled by
-        :func:`envs.torque_check.check_ddq_max` over ``samples`` sampled and refined states.
+        :func:`envs.torque_check.check_ddq_max` of ``ddq_max`` (rad/s², ``(n,)``; default
+        ``torque_limit / max M_jj``, each joint alone) keeping ``reserve`` of each torque limit free,
+        in two passes of :func:`envs.torque_check.sample_torque_demand`: ``samples`` random states
+        give a first reduced ``ddq_max``; the worst states of every joint at that acceleration box
+        (what decides the final factor) are then refined by local search and added.
         """
-        from .torque_check import check_ddq_max, sample_torque_demand
-
         n = len(self._dof_ids)
         dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
-        demand = sample_torque_demand(self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max,
-                                      samples=samples, seed=seed)
+        args = (self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max)
+        demand = sample_torque_demand(*args, actuator_ids=self._actuator_ids, samples=samples, seed=seed)
         if ddq_max is None:
-            diag = demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
-            ddq_max = self._torque_limits / diag
-        demand = sample_torque_demand(self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max,
-                                      samples=samples, seed=seed, refine_ddq_max=ddq_max)
-        return check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve).ddq_max
+            ddq_max = self._torque_limits / demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
+        ddq_max = np.broadcast_to(np.asarray(ddq_max, dtype=np.float64), (n,))
+        first = check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
+        demand = sample_torque_demand(*args, actuator_ids=self._actuator_ids, samples=samples, seed=seed,
+                                      refine_ddq_max=first.ddq_max, refine_starts=refine_starts,
+                                      refine_steps=refine_steps)
+        return check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
 
     # ------------------------------------------------------------------ gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -299,17 +303,18 @@ class JointTargetEnv(MujocoEnv):
     def required_torque_bound(self) -> np.ndarray:
         """Upper bound of the torque needed, at the current state, for any ``|a| <= ddq_max``, ``(n,)``.
 
-        ``|(M + h diag(damping_implicit)) a + bias - passive| + frictionloss`` is maximised over the
-        box of ``a`` by ``|M + h D| @ ddq_max + |bias - passive| + frictionloss`` (Euler and
-        implicitfast treat joint damping implicitly; RK4 does not). Call after ``mj_forward``.
+        ``|(M + diag(c)) a + bias - passive| + frictionloss`` is maximised over the box of ``a`` by
+        ``|M + diag(c)| @ ddq_max + |bias - passive| + frictionloss``, with ``c`` what the
+        integrator treats implicitly (:func:`envs.torque_check.implicit_damping`: ``h D`` under
+        Euler, plus ``h kv`` of the servos under implicitfast, nothing under RK4). Call after
+        ``mj_forward``.
         """
         if self.joint_limits is None:
             raise ParameterError("required_torque_bound needs joint_limits (pass dq_max). Got: joint_limits None")
         m, d = self.model, self.data
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
-        if int(m.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4):
-            M += np.diag(m.opt.timestep * m.dof_damping)
         idx = self._dof_ids
+        A = M[np.ix_(idx, idx)] + np.diag(implicit_damping(m, idx, self._actuator_ids))
         drift = np.abs((d.qfrc_bias - d.qfrc_passive)[idx]) + m.dof_frictionloss[idx]
-        return np.abs(M[np.ix_(idx, idx)]) @ self.joint_limits.ddq_max + drift
+        return np.abs(A) @ self.joint_limits.ddq_max + drift

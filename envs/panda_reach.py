@@ -11,22 +11,25 @@ from safe_joints import JointLimits
 
 from .joint_target_env import JointTargetEnv
 
-__all__ = ["PANDA_LIMITS", "PANDA_PUBLISHED_DDQ_MAX", "PandaReachEnv"]
+__all__ = ["PANDA_DDQ_FACTOR", "PANDA_LIMITS", "PANDA_PUBLISHED_DDQ_MAX", "PandaReachEnv"]
 
 #: Franka's published acceleration limits, rad/s² (Franka Control Interface documentation,
 #: "Robot and interface specifications"); not all deliverable at once by the torque limits.
 PANDA_PUBLISHED_DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 
-#: Franka's published position and velocity limits (same source). ddq_max: the published values
-#: times 0.1114 (rounded down to 4 digits), the uniform factor printed by
-#: ``python benchmarks/panda_torque_check.py`` (20000 sampled + 56 refined states, 5 % torque
-#: reserve): at |dq| <= dq_max joint 2's gravity and velocity terms alone need up to ~78 of its 87 N m,
-#: so the published accelerations are deliverable only at low speed; these are deliverable everywhere.
+#: Uniform factor on the published ddq_max: the smallest over seeds 0, 1, 2 printed by
+#: ``python benchmarks/panda_torque_check.py`` (0.06380; per seed 20000 random states plus local
+#: searches for every joint's worst state, 5 % of each torque limit in reserve), rounded down.
+#: At |dq| <= dq_max joint 2's gravity and velocity terms alone need up to ~79.7 of its 87 N m, so
+#: the published accelerations are deliverable only at low speed; these are deliverable everywhere.
+PANDA_DDQ_FACTOR = 0.063
+
+#: Franka's published position and velocity limits (same source) and the deliverable accelerations.
 PANDA_LIMITS = JointLimits(
     q_min=[-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
     q_max=[2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
     dq_max=[2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
-    ddq_max=[1.670, 0.835, 1.113, 1.392, 1.670, 2.227, 2.227],
+    ddq_max=PANDA_DDQ_FACTOR * PANDA_PUBLISHED_DDQ_MAX,  # 0.945 0.4725 0.63 0.7875 0.945 1.26 1.26
 )
 
 DEFAULT_CAMERA_CONFIG: dict[str, Any] = {
@@ -48,19 +51,20 @@ class PandaReachEnv(JointTargetEnv, utils.EzPickle):
 
     | Joint | q_min   | q_max   | dq_max | ddq_max (published) | ddq_max (here) | torque (N m) |
     |-------|---------|---------|--------|---------------------|----------------|--------------|
-    | 1     | -2.8973 | 2.8973  | 2.175  | 15                  | 1.670          | 87           |
-    | 2     | -1.7628 | 1.7628  | 2.175  | 7.5                 | 0.835          | 87           |
-    | 3     | -2.8973 | 2.8973  | 2.175  | 10                  | 1.113          | 87           |
-    | 4     | -3.0718 | -0.0698 | 2.175  | 12.5                | 1.392          | 87           |
-    | 5     | -2.8973 | 2.8973  | 2.61   | 15                  | 1.670          | 12           |
-    | 6     | -0.0175 | 3.7525  | 2.61   | 20                  | 2.227          | 12           |
-    | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 2.227          | 12           |
+    | 1     | -2.8973 | 2.8973  | 2.175  | 15                  | 0.945          | 87           |
+    | 2     | -1.7628 | 1.7628  | 2.175  | 7.5                 | 0.4725         | 87           |
+    | 3     | -2.8973 | 2.8973  | 2.175  | 10                  | 0.63           | 87           |
+    | 4     | -3.0718 | -0.0698 | 2.175  | 12.5                | 0.7875         | 87           |
+    | 5     | -2.8973 | 2.8973  | 2.61   | 15                  | 0.945          | 12           |
+    | 6     | -0.0175 | 3.7525  | 2.61   | 20                  | 1.26           | 12           |
+    | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 1.26           | 12           |
 
     `env.joint_limits` holds these limits (`PANDA_LIMITS`). Its `ddq_max` is the published one
-    scaled by the factor that `benchmarks/panda_torque_check.py` finds: the largest for which the
-    servos' torque limits deliver every $|\ddot q| \le \ddot q_{max}$ at every sampled state with
-    $|\dot q| \le \dot q_{max}$, keeping 5 % of each torque limit in reserve (joint 2 carries up to
-    ~50 N m of gravity and ~28 N m of velocity terms at full speed).
+    times 0.063 (`PANDA_DDQ_FACTOR`), the factor `benchmarks/panda_torque_check.py` finds: the
+    largest for which the servos' torque limits deliver every $|\ddot q| \le \ddot q_{max}$ at every
+    state it samples and searches with $|\dot q| \le \dot q_{max}$, keeping 5 % of each torque limit
+    in reserve. Joint 2 binds: at full speed its gravity (up to ~50 N m) and velocity terms leave
+    only a few of its 87 N m for accelerating.
 
     The servos (MJCF `<position>`, kp and kv of libfranka's joint-impedance examples) apply
     $\mathrm{clip}(k_p (u - q) - k_v \dot q, \pm\tau_{max})$; joints carry an estimated rotor

@@ -296,3 +296,32 @@ def test_reward_control_cost_uses_servo_torques():
     assert info["reward_ctrl"] == pytest.approx(-1e-3 * np.mean((tau / TAU_MAX) ** 2))
     assert info["reward_ctrl"] < 0
     assert reward == pytest.approx(info["reward_dist"] + info["reward_ctrl"])
+
+
+@pytest.mark.parametrize("clamped", [False, True])
+def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
+    """(M + diag(implicit_damping)) a + bias - passive = servo torque over one physics substep,
+    exactly for unclamped servos; clamped ones lose their kv term (the matrix is then an upper bound)."""
+    from envs.torque_check import implicit_damping
+
+    env = gym.make("SafeJoints/PandaReach-v0", frame_skip=1)
+    env.reset(seed=6)
+    u = env.unwrapped
+    m, d = u.model, u.data
+    d.qvel[:] = np.random.default_rng(2).uniform(-1, 1, 7)
+    mujoco.mj_forward(m, d)
+    ctrl = np.clip(d.qpos + (1.0 if clamped else 0.005), Q_MIN, Q_MAX)
+    M = np.zeros((7, 7))
+    mujoco.mj_fullM(m, d, M)
+    dq0 = d.qvel.copy()
+    env.step(ctrl)
+    # the forward pass of the substep (at the old state) gave these
+    tau, drift = d.actuator_force.copy(), (d.qfrc_bias - d.qfrc_passive).copy()
+    a = (d.qvel - dq0) / m.opt.timestep
+    kv = -m.actuator_biasprm[:, 2]
+    free = np.abs(tau) < TAU_MAX
+    assert np.all(free) if not clamped else not np.any(free)
+    exact = M + np.diag(m.opt.timestep * (m.dof_damping + kv * free))
+    assert np.allclose(exact @ a + drift, tau, atol=1e-8)
+    bound = M + np.diag(implicit_damping(m, np.arange(7), np.arange(7)))
+    assert np.all(np.diag(bound) >= np.diag(exact))
