@@ -23,14 +23,14 @@ from gymnasium.spaces import Box
 from safe_joints import JointLimits
 from safe_joints.errors import ParameterError
 
+from .actuators import POSITION_SERVO, actuator_kind, joint_torque_limit
 from .joint_selection import JointSelection, actuated_joint_ids
 from .torque_check import TorqueCheck, check_ddq_max, implicit_damping, sample_torque_demand
 
-__all__ = ["ASSETS", "JointTargetEnv", "actuator_kind", "joint_torque_limit"]
+__all__ = ["ASSETS", "JointTargetEnv"]
 
 ASSETS = path.join(path.dirname(__file__), "assets")
 _RESET_OPTIONS = ("qpos", "qvel", "target")
-MOTOR, POSITION_SERVO = "motor", "position"
 
 
 def asset_path(xml_file: str) -> str:
@@ -38,41 +38,6 @@ def asset_path(xml_file: str) -> str:
     if xml_file.startswith(("/", ".", "~")):
         return path.expanduser(xml_file)
     return path.join(ASSETS, xml_file)
-
-
-def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
-    """``"motor"``, ``"position"`` (servo) or None (any other actuator) for actuator ``a``.
-
-    A motor has no dynamics, a fixed gain and no bias (force = gain ctrl). MJCF's ``<position>``
-    compiles to a fixed gain ``kp`` and an affine bias ``(0, -kp, -kv)`` (force = kp (ctrl - q) - kv dq).
-    """
-    dyn, gain, bias = int(model.actuator_dyntype[a]), int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
-    if dyn != int(mujoco.mjtDyn.mjDYN_NONE) or gain != int(mujoco.mjtGain.mjGAIN_FIXED):
-        return None
-    kp = model.actuator_gainprm[a, 0]
-    if bias == int(mujoco.mjtBias.mjBIAS_NONE):
-        return MOTOR
-    biasprm = model.actuator_biasprm[a]
-    if bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and kp > 0 and biasprm[0] == 0 and biasprm[1] == -kp and biasprm[2] <= 0:
-        return POSITION_SERVO
-    return None
-
-
-def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
-    """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited).
-
-    Motor: the smaller end of ``|ctrlrange|`` times ``|gain gear|``, and its ``forcerange`` if limited;
-    position servo: its ``forcerange`` times ``|gear|`` (MuJoCo clamps the actuator force to it).
-    """
-    gear = abs(model.actuator_gear[a, 0])
-    limit = np.inf
-    if model.actuator_forcelimited[a]:
-        lo, hi = model.actuator_forcerange[a]
-        limit = min(-lo, hi) * gear
-    if actuator_kind(model, a) == MOTOR and model.actuator_ctrllimited[a]:
-        lo, hi = model.actuator_ctrlrange[a]
-        limit = min(limit, min(-lo, hi) * abs(model.actuator_gainprm[a, 0]) * gear)
-    return float(limit)
 
 
 class JointTargetEnv(MujocoEnv):
@@ -182,6 +147,9 @@ class JointTargetEnv(MujocoEnv):
             if kinds[0] == POSITION_SERVO and not m.actuator_forcelimited[drivers[0]]:
                 raise ParameterError(f"the position servo of joint {name!r} must have a forcerange (its torque "
                                      "limit). Got: forcelimited false")
+            if not joint_torque_limit(m, drivers[0]) > 0:
+                raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange "
+                                     f"or forcerange). Got: torque limit {joint_torque_limit(m, drivers[0])}")
             actuators.append(drivers[0])
         self._actuator_ids = np.asarray(actuators, dtype=np.intp)
         self.actuator_kinds = tuple(actuator_kind(m, a) for a in actuators)
@@ -212,6 +180,9 @@ class JointTargetEnv(MujocoEnv):
         args = (self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max)
         demand = sample_torque_demand(*args, actuator_ids=self._actuator_ids, samples=samples, seed=seed)
         if ddq_max is None:
+            if not np.all(np.isfinite(self._torque_limits)):
+                raise ParameterError("ddq_max must be given for actuators without a torque limit. Got: torque limits "
+                                     f"{self._torque_limits} N m")
             ddq_max = self._torque_limits / demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
         ddq_max = np.broadcast_to(np.asarray(ddq_max, dtype=np.float64), (n,))
         first = check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)

@@ -110,8 +110,8 @@ class _Evaluator:
 
 def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray,
                          q_range: np.ndarray, dq_max: np.ndarray, *, actuator_ids: np.ndarray | None = None,
-                         samples: int = 20000, seed: int = 0, refine_ddq_max: np.ndarray | None = None, refine_starts: int = 8,
-                         refine_steps: int = 300) -> TorqueDemand:
+                         samples: int = 20000, seed: int = 0, refine_ddq_max: np.ndarray | None = None,
+                         refine_starts: int = 8, refine_steps: int = 300) -> TorqueDemand:
     """Inverse-dynamics terms of the joints ``dof_ids`` at ``samples`` random states.
 
     Configurations: uniform in ``q_range`` (``(n, 2)``, rad) for two samples in three, a random

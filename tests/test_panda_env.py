@@ -325,3 +325,17 @@ def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
     assert np.allclose(exact @ a + drift, tau, atol=1e-8)
     bound = M + np.diag(implicit_damping(m, np.arange(7), np.arange(7)))
     assert np.all(np.diag(bound) >= np.diag(exact))
+
+
+def test_one_sided_or_unlimited_motors_are_rejected_where_they_matter(tmp_path):
+    xml = open(ARM_XML).read()
+    one_sided = tmp_path / "one_sided.xml"
+    one_sided.write_text(xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>',
+                                     '<motor name="w2_motor" joint="w2" ctrlrange="0 15"/>'))
+    with pytest.raises(ParameterError, match="the actuator of joint 'w2' must push both ways"):
+        make_generic(str(one_sided), dq_max=BAXTER_DQ, ddq_max=BAXTER_DDQ)
+    unlimited = tmp_path / "unlimited.xml"
+    unlimited.write_text(xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>',
+                                     '<motor name="w2_motor" joint="w2" ctrllimited="false"/>'))
+    with pytest.raises(ParameterError, match="ddq_max must be given for actuators without a torque limit"):
+        make_generic(str(unlimited), dq_max=BAXTER_DQ)
