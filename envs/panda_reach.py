@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium import utils
 
@@ -33,10 +34,10 @@ PANDA_LIMITS = JointLimits(
 )
 
 DEFAULT_CAMERA_CONFIG: dict[str, Any] = {
-    "distance": 2.4,
+    "distance": 1.9,
     "elevation": -20.0,
     "azimuth": 135.0,
-    "lookat": np.array([0.2, 0.0, 0.5]),
+    "lookat": np.array([0.15, 0.0, 0.45]),
 }
 
 
@@ -68,7 +69,8 @@ class PandaReachEnv(JointTargetEnv, utils.EzPickle):
 
     The servos (MJCF `<position>`, kp and kv of libfranka's joint-impedance examples) apply
     $\mathrm{clip}(k_p (u - q) - k_v \dot q, \pm\tau_{max})$; joints carry an estimated rotor
-    armature and a small viscous damping. Nothing collides. Physics: implicitfast, timestep
+    armature and a small viscous damping. Nothing collides. A red sphere (site `target`, rendering
+    only) marks where the flange would be at the target clipped to the joint range. Physics: implicitfast, timestep
     0.002 s, 25 substeps per step: control period *dt = 0.05 s* (as ArmReach);
     `frame_skip=10` gives 0.02 s.
 
@@ -107,3 +109,16 @@ class PandaReachEnv(JointTargetEnv, utils.EzPickle):
     XML_FILE = "panda.xml"
     FRAME_SKIP = 25
     CAMERA_CONFIG = DEFAULT_CAMERA_CONFIG
+
+    def reset_model(self) -> np.ndarray:
+        observation = super().reset_model()
+        self._show_target()
+        return observation
+
+    def _show_target(self) -> None:
+        """Put the rendered marker (mocap body ``target``) where the flange is at the clipped target."""
+        scratch = mujoco.MjData(self.model)
+        scratch.qpos[self._qpos_ids] = np.clip(self.target, self._q_range[:, 0], self._q_range[:, 1])
+        mujoco.mj_kinematics(self.model, scratch)
+        self.data.mocap_pos[0] = scratch.site("flange").xpos
+        mujoco.mj_kinematics(self.model, self.data)  # the site's world position, for a render before any step

@@ -69,7 +69,8 @@ def test_panda_model_numbers():
     assert np.allclose(m.opt.gravity, [0, 0, -9.81])
     assert np.array_equal(m.jnt_range, np.stack([Q_MIN, Q_MAX], axis=1))
     assert np.all(m.jnt_limited)
-    assert np.allclose(m.body_mass[1:], GAZ_MASS, rtol=0, atol=1e-9)
+    assert np.allclose([m.body(f"link{i}").mass[0] for i in range(1, 8)], GAZ_MASS, rtol=0, atol=1e-9)
+    assert m.nv == 7 and m.nmocap == 1  # the target marker adds no degree of freedom
     assert np.all(m.dof_armature > 0) and np.all(m.dof_damping > 0) and np.all(m.dof_damping < 1)
     assert not np.any(m.geom_contype) and not np.any(m.geom_conaffinity)
 
@@ -271,6 +272,17 @@ def test_servo_action_is_a_joint_position_target():
         obs, *_ = env.step(target.astype(np.float32))
     # steady state: |q - u| = |gravity torque| / kp, a few hundredths of a rad on the big joints
     assert np.max(np.abs(obs[:7] - target)) < 0.08 and np.max(np.abs(obs[7:14])) < 1e-2
+
+
+def test_target_marker_is_at_the_flange_of_the_clipped_target():
+    env = gym.make("SafeJoints/PandaReach-v0")
+    target = Q_MAX + 0.3
+    env.reset(seed=0, options={"target": target})
+    u = env.unwrapped
+    assert np.allclose(u.data.mocap_pos[0], _dh_flange(Q_MAX), atol=1e-9)
+    assert np.allclose(u.data.site("target").xpos, _dh_flange(Q_MAX), atol=1e-9)  # already placed at reset
+    env.step(env.action_space.sample())
+    assert np.allclose(u.data.site("target").xpos, _dh_flange(Q_MAX), atol=1e-9)  # it stays during the episode
 
 
 def test_same_seed_same_rollout():

@@ -86,6 +86,11 @@
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" diffuse="0.7 0.7 0.7"/>
     <geom name="floor" type="plane" pos="0 0 0" size="2 2 0.1" rgba="0.8 0.8 0.8 1"/>
+    <!-- where the flange would be at the (clipped) joint-space target: moved by PandaReachEnv at
+         every reset, for rendering only (a mocap body has no degree of freedom and no mass) -->
+    <body name="target" mocap="true" pos="0.3 0 0.6">
+      <site name="target" type="sphere" size="0.03" rgba="0.9 0.2 0.2 0.6"/>
+    </body>
     <!-- link 0: the base, frame 0 = world frame (the arm stands on the floor) -->
     <geom name="link0_geom" type="cylinder" fromto="0 0 0 0 0 0.14" size="0.09" material="dark"/>
 
