@@ -32,6 +32,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from envs.panda_reach import PANDA_LIMITS, PANDA_PUBLISHED_DDQ_MAX, PandaReachEnv  # noqa: E402
+from envs.torque_check import sample_torque_demand  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -52,6 +53,9 @@ def main(argv: list[str] | None = None) -> None:
           f"x {args.refine_steps} steps per joint")
     print(f"torque limits (N m):          {tau_max}")
     print(f"published ddq_max (rad/s^2):  {PANDA_PUBLISHED_DDQ_MAX}")
+    at_rest = sample_torque_demand(env.model, np.arange(7), np.arange(7), env.model.jnt_range, np.zeros(7),
+                                   samples=args.samples, seed=args.seeds[0])
+    print(f"at rest, max |gravity| (N m): {at_rest.drift.max(axis=0)}  ({args.samples} random configurations)")
     factors = []
     for seed in args.seeds:
         published = env.torque_check(dq_max, PANDA_PUBLISHED_DDQ_MAX, seed=seed, **kw)

@@ -2,18 +2,21 @@
   <!-- Franka Emika Panda, 7-DoF arm on a fixed base, without hand, position servos on every joint.
 
        Sources of the numbers (each is repeated at its element below):
-       [DH]   Franka Control Interface documentation, "Robot and interface specifications",
-              Denavit-Hartenberg parameters (modified / Craig convention) and joint limits:
-              frankaemika.github.io/docs/control_parameters.html
+       [DH]   Franka Control Interface documentation, "Robot and interface specifications"
+              (frankaemika.github.io/docs/control_parameters.html): Denavit-Hartenberg parameters
+              (modified / Craig convention) and the joint position, velocity, acceleration and torque
+              limits. The DH table was read as reproduced in Gaz et al.'s repository
+              (matlab/utils/Load_Franka_DH.m) and in Corke's Robotics Toolbox Panda model; they agree.
        [GAZ]  C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano, A. De Luca, "Dynamic
               Identification of the Franka Emika Panda Robot With Retrieval of Feasible Parameters
               Using Penalty-Based Optimization", IEEE RA-L 4(4), 2019: the retrieved feasible link
-              parameters (Supplementary material, Tables VIII and IX; the same numbers are in the
-              authors' repository marcocognetti/FrankaEmikaPandaDynModel,
-              matlab/ConvertDynPars2VREP/DynPars2VREP.m) and the friction model
+              parameters, read from the authors' repository marcocognetti/FrankaEmikaPandaDynModel,
+              matlab/ConvertDynPars2VREP/DynPars2VREP.m, which states that they are the values of
+              Tables VIII and IX of the paper's supplementary material (the PDF tables themselves
+              were not read); and the friction model
               tau_f = phi1 / (1 + exp(-phi2 (dq + phi3))) - phi1 / (1 + exp(-phi2 phi3))
-              (same repository, matlab/dyn_model_panda/get_FrictionTorque.m).
-       [LIBF] libfranka's joint-impedance example controllers: stiffness
+              of the same repository (matlab/dyn_model_panda/get_FrictionTorque.m).
+       [LIBF] the joint-impedance gains of libfranka's example controllers: stiffness
               {600, 600, 600, 600, 250, 150, 50} N m/rad, damping {50, 50, 50, 50, 30, 25, 15} N m s/rad.
 
        Frames. Body "linkI" is the modified-DH frame I of [DH] at q = 0, so its joint turns about
