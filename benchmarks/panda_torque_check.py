@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> None:
     at_rest = sample_torque_demand(env.model, np.arange(7), np.arange(7), env.model.jnt_range, np.zeros(7),
                                    samples=args.samples, seed=args.seeds[0])
     print(f"at rest, max |gravity| (N m): {at_rest.drift.max(axis=0)}  ({args.samples} random configurations)")
+    random_only = sample_torque_demand(env.model, np.arange(7), np.arange(7), env.model.jnt_range, dq_max,
+                                       samples=args.samples, seed=args.seeds[0])
+    print(f"random states only, max |bias - passive| (N m): {random_only.drift.max(axis=0)}  (no local search)")
     factors = []
     for seed in args.seeds:
         published = env.torque_check(dq_max, PANDA_PUBLISHED_DDQ_MAX, seed=seed, **kw)
