@@ -1,14 +1,18 @@
 """Environments, disturbances and monitors for testing joint-limit safety layers.
 
-Importing this package registers two Gymnasium environments:
+Importing this package registers four Gymnasium environments:
 
 * ``SafeJoints/SingleJoint-v0``: one hinge with the paper's single-joint limits, RK4, dt = 0.1 s
   (:class:`SingleJointEnv`);
 * ``SafeJoints/ArmReach-v0``: a 7-DoF arm with Baxter's left-arm limits, Euler, dt = 0.05 s
-  (:class:`ArmReachEnv`).
+  (:class:`ArmReachEnv`);
+* ``SafeJoints/PandaReach-v0``: a Franka Emika Panda with position servos and Franka's limits,
+  implicitfast, dt = 0.05 s (:class:`PandaReachEnv`);
+* ``SafeJoints/JointReach-v0``: the same task for any fixed-base MJCF, ``xml_file=`` required
+  (:class:`JointReachEnv`).
 
-Both expose ``env.unwrapped.joint_limits`` (a ``safe_joints.JointLimits``). The wrappers work on
-any Gymnasium MuJoCo env: :class:`DisturbanceWrapper` adds bounded joint-acceleration
+All expose ``env.unwrapped.joint_limits`` (a ``safe_joints.JointLimits``; JointReach-v0 when given
+``dq_max``). The wrappers work on any Gymnasium MuJoCo env: :class:`DisturbanceWrapper` adds bounded joint-acceleration
 disturbances (:mod:`envs.disturbances`) at every physics substep, :class:`SubstepViolationMonitor`
 counts limit violations at every physics substep, and :mod:`envs.stress_wrappers` holds unbounded
 model errors.

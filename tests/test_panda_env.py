@@ -365,3 +365,14 @@ def test_torque_check_script_quick_run_prints_a_reduction(capsys):
     line = next(x for x in out.splitlines() if x.startswith("smallest factor over the seeds:"))
     assert 0.0 < float(line.split(":")[1]) < 1.0  # the published ddq_max is not deliverable everywhere
     assert "at rest, max |gravity|" in out and "worst required / limit at a fresh seed" in out
+
+
+@pytest.mark.parametrize("make", [lambda: gym.make("SafeJoints/PandaReach-v0").unwrapped,
+                                  lambda: make_generic(ARM_XML, dq_max=BAXTER_DQ, ddq_max=BAXTER_DDQ).unwrapped])
+def test_pickle_round_trip_rebuilds_the_same_env(make):
+    import pickle
+
+    env = make()
+    clone = pickle.loads(pickle.dumps(env))
+    assert type(clone) is type(env) and clone.joint_limits == env.joint_limits
+    assert np.array_equal(clone.reset(seed=1)[0], env.reset(seed=1)[0])
