@@ -30,6 +30,19 @@ DDQ_PUBLISHED = np.array([15, 7.5, 10, 12.5, 15, 20, 20], dtype=float)
 TAU_MAX = np.array([87.0] * 4 + [12.0] * 3)
 # Gaz et al. 2019, retrieved feasible link masses, kg
 GAZ_MASS = np.array([4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522])
+# Gaz et al. 2019: centre of mass in frame I (m; link 1's height is not identifiable, 0 as in the
+# authors' repository) and inertia about it, (Ixx, Ixy, Ixz, Iyy, Iyz, Izz), kg m²
+GAZ_COM = np.array([[3.875e-03, 2.081e-03, 0], [-3.141e-03, -2.872e-02, 3.495e-03],
+                    [2.7518e-02, 3.9252e-02, -6.6502e-02], [-5.317e-02, 1.04419e-01, 2.7454e-02],
+                    [-1.1953e-02, 4.1065e-02, -3.8437e-02], [6.0149e-02, -1.4117e-02, -1.0517e-02],
+                    [1.0517e-02, -4.252e-03, 6.1597e-02]])
+GAZ_INERTIA = np.array([[7.0337e-01, -1.3900e-04, 6.7720e-03, 7.0661e-01, 1.9169e-02, 9.1170e-03],
+                        [7.9620e-03, -3.9250e-03, 1.0254e-02, 2.8110e-02, 7.0400e-04, 2.5995e-02],
+                        [3.7242e-02, -4.7610e-03, -1.1396e-02, 3.6155e-02, -1.2805e-02, 1.0830e-02],
+                        [2.5853e-02, 7.7960e-03, -1.3320e-03, 1.9552e-02, 8.6410e-03, 2.8323e-02],
+                        [3.5549e-02, -2.1170e-03, -4.0370e-03, 2.9474e-02, 2.2900e-04, 8.6270e-03],
+                        [1.9640e-03, 1.0900e-04, -1.1580e-03, 4.3540e-03, 3.4100e-04, 5.4330e-03],
+                        [1.2516e-02, -4.2800e-04, -1.1960e-03, 1.0027e-02, -7.4100e-04, 4.8150e-03]])
 # Franka's modified-DH table: (a, d, alpha) per joint, then the flange
 DH = [(0, 0.333, 0), (0, 0, -np.pi / 2), (0, 0.316, np.pi / 2), (0.0825, 0, np.pi / 2),
       (-0.0825, 0.384, -np.pi / 2), (0, 0, np.pi / 2), (0.088, 0, np.pi / 2)]
@@ -87,6 +100,20 @@ def test_panda_actuators_are_position_servos_with_franka_torque_limits():
     assert np.array_equal(u.torque_limits(), TAU_MAX)
     assert np.array_equal(u.action_space.low, Q_MIN.astype(np.float32))
     assert np.array_equal(u.action_space.high, Q_MAX.astype(np.float32))
+
+
+def test_link_inertias_are_gaz_et_al():
+    """MuJoCo stores principal inertias and their frame; rebuilding the tensor gives the published one."""
+    m = mujoco.MjModel.from_xml_path(PANDA_XML)
+    for i in range(7):
+        b = m.body(f"link{i + 1}")
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, b.iquat)
+        rot = rot.reshape(3, 3)
+        tensor = rot @ np.diag(b.inertia) @ rot.T
+        ixx, ixy, ixz, iyy, iyz, izz = GAZ_INERTIA[i]
+        assert np.allclose(tensor, [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]], rtol=0, atol=1e-8), i
+        assert np.allclose(b.ipos, GAZ_COM[i], rtol=0, atol=1e-12), i
 
 
 def _dh_flange(q: np.ndarray) -> np.ndarray:
