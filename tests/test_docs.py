@@ -1,0 +1,290 @@
+"""The documentation stays navigable and true to the code.
+
+* README.md stays short (at most 160 lines) and keeps the CI's install-and-test command verbatim;
+* every relative link in README.md and docs/*.md points to an existing file, and every ``#anchor``
+  to a heading of that file (GitHub's anchor rules);
+* every ``python -m X`` named there is an importable module and every ``python path/to/x.py`` an
+  existing script;
+* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md,
+  and every signature it shows has the code's parameters (names, kinds, defaults): the
+  ``python`` blocks against :func:`inspect.signature`, ``train``'s inline ``name(params)`` spans
+  against the source.
+
+Nothing here imports torch or Stable-Baselines3: ``train``'s ``__all__`` lists are read from the
+source with :mod:`ast`.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+PAGES = [README, *DOCS]
+MAX_README_LINES = 160
+TRAIN_MODULES = ("config", "make", "ppo", "evaluate", "compare", "callbacks", "plots", "quickstart")
+
+_FENCE = re.compile(r"^[ \t]*(```|~~~).*?^[ \t]*\1[ \t]*$", re.MULTILINE | re.DOTALL)
+_CODE_SPAN = re.compile(r"(`+)(.+?)\1", re.DOTALL)
+_LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+_HEADING = re.compile(r"^(#{1,6})[ \t]+(.+?)[ \t]*#*[ \t]*$", re.MULTILINE)
+_PYTHON_M = re.compile(r"\bpython3?\s+-m\s+([A-Za-z_](?:[\w.]*\w)?)")
+_PYTHON_SCRIPT = re.compile(r"\bpython3?\s+([\w./-]+\.py)\b")
+
+
+def _text(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def _prose(text: str) -> str:
+    """The text without fenced code blocks (their ``#`` lines are not headings, ``[..](..)`` not links)."""
+    return _FENCE.sub("", text)
+
+
+def github_anchor(heading: str) -> str:
+    """GitHub's anchor of a heading: code and link markup dropped, lower case, punctuation (``*`` too)
+    dropped, spaces to ``-``."""
+    text = _CODE_SPAN.sub(lambda m: m.group(2), heading)
+    text = re.sub(r"!?\[([^\]]*)\]\([^)]*\)", r"\1", text)  # links keep their text
+    text = text.strip().lower()
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    """Every heading anchor of a Markdown file (repeated headings get ``-1``, ``-2``, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for match in _HEADING.finditer(_prose(_text(path))):
+        slug = github_anchor(match.group(2))
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        out.add(slug if count == 0 else f"{slug}-{count}")
+    return out
+
+
+def links(path: Path) -> list[str]:
+    prose = _CODE_SPAN.sub("", _prose(_text(path)))
+    return _LINK.findall(prose)
+
+
+def _mentions(text: str) -> tuple[set[str], set[str]]:
+    modules = set(_PYTHON_M.findall(text))
+    scripts = set(_PYTHON_SCRIPT.findall(text))
+    return modules, scripts
+
+
+def _all_from_source(path: Path) -> list[str]:
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in node.targets):
+            return list(ast.literal_eval(node.value))
+    return []
+
+
+# ---------------------------------------------------------------------------------------------- tests
+def test_docs_pages_exist():
+    names = {p.name for p in DOCS}
+    assert {"results.md", "theory.md", "api.md", "training.md", "dependencies.md"} <= names, names
+
+
+def test_readme_is_short():
+    lines = _text(README).splitlines()
+    assert len(lines) <= MAX_README_LINES, f"README.md has {len(lines)} lines, at most {MAX_README_LINES}"
+
+
+def test_readme_keeps_the_ci_test_command():
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    command = [line for line in ci if line.startswith("python3 -m venv")]
+    assert len(command) == 1, ".ci/run must hold one install-and-test command line"
+    assert command[0] in _text(README).splitlines(), "README.md must show .ci/run's command verbatim"
+
+
+def test_readme_starts_with_the_quick_start():
+    headings = [m.group(2) for m in _HEADING.finditer(_prose(_text(README))) if len(m.group(1)) == 2]
+    assert headings[:1] == ["Quick start"], f"the first section must be the quick start. Got: {headings[:3]}"
+
+
+def test_anchor_rules():
+    assert github_anchor("The paper's experiments") == "the-papers-experiments"
+    assert github_anchor("`SafeJointsWrapper`") == "safejointswrapper"
+    assert github_anchor("train.safety_sweep") == "trainsafety_sweep"
+    assert github_anchor("Train one run: `train.ppo`") == "train-one-run-trainppo"
+    assert github_anchor("SAC/TD3") == "sactd3"
+    assert github_anchor("Environments x disturbances sweep") == "environments-x-disturbances-sweep"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_relative_links_resolve(page):
+    broken = []
+    for target in links(page):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto:
+            continue
+        file_part, _, anchor = target.partition("#")
+        path = (page.parent / file_part).resolve() if file_part else page
+        if not path.exists():
+            broken.append(f"{target}: no file {path.relative_to(ROOT) if ROOT in path.parents else path}")
+            continue
+        if anchor and path.suffix == ".md" and anchor not in anchors(path):
+            broken.append(f"{target}: no heading with anchor #{anchor} in {path.name}")
+    assert not broken, f"{page.name} has broken links:\n" + "\n".join(broken)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_named_commands_exist(page):
+    modules, scripts = _mentions(_text(page))
+    missing = [m for m in sorted(modules) if importlib.util.find_spec(m) is None]
+    missing += [s for s in sorted(scripts) if not (ROOT / s).is_file()]
+    assert not missing, f"{page.name} names commands that do not exist: {missing}"
+
+
+def test_api_mentions_every_public_name():
+    import envs
+    import safe_joints
+
+    api = _text(ROOT / "docs" / "api.md")
+    public = {"safe_joints": safe_joints.__all__, "envs": envs.__all__}
+    for module in TRAIN_MODULES:
+        public[f"train.{module}"] = _all_from_source(ROOT / "train" / f"{module}.py")
+    missing = [f"{module}.{name}" for module, names in public.items() for name in names
+               if not re.search(rf"(?<!\w){re.escape(name)}(?!\w)", api)]
+    assert not missing, f"docs/api.md must document every public name. Missing: {missing}"
+
+
+_PY_BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
+_SIGNATURE = re.compile(r"^([A-Za-z_][\w.]*)\((.*)\)\s*(?:->.*)?$", re.DOTALL)
+
+
+def _documented_signatures(text: str) -> list[tuple[str, str]]:
+    """``(name, parameter list)`` of every ``python`` block of api.md that is one signature."""
+    out = []
+    for block in _PY_BLOCK.findall(text):
+        match = _SIGNATURE.match(" ".join(block.split()))
+        if match:
+            out.append((match.group(1), match.group(2)))
+    return out
+
+
+def _parameters(params: str) -> list[tuple[str, str, object]]:
+    """``(name, kind, default)`` of a parameter list written as Python source."""
+    args = ast.parse(f"def _f({params}): pass").body[0].args
+    out = []
+    positional = [*args.posonlyargs, *args.args]
+    defaults = [None] * (len(positional) - len(args.defaults)) + list(args.defaults)
+    for i, (arg, default) in enumerate(zip(positional, defaults)):
+        kind = "POSITIONAL_ONLY" if i < len(args.posonlyargs) else "POSITIONAL_OR_KEYWORD"
+        out.append((arg.arg, kind, "-" if default is None else ast.literal_eval(default)))
+    if args.vararg:
+        out.append((args.vararg.arg, "VAR_POSITIONAL", "-"))
+    for arg, default in zip(args.kwonlyargs, args.kw_defaults):
+        out.append((arg.arg, "KEYWORD_ONLY", "-" if default is None else ast.literal_eval(default)))
+    if args.kwarg:
+        out.append((args.kwarg.arg, "VAR_KEYWORD", "-"))
+    return out
+
+
+def test_api_signatures_match_the_code():
+    import inspect
+
+    import envs
+    import safe_joints
+
+    documented = _documented_signatures(_text(ROOT / "docs" / "api.md"))
+    assert len(documented) >= 10, f"docs/api.md must show the signatures in python blocks. Got: {documented}"
+    wrong = []
+    for name, params in documented:
+        head, *rest = name.split(".")
+        module = safe_joints if hasattr(safe_joints, head) else envs
+        obj = getattr(module, head)
+        for attr in rest:
+            obj = getattr(obj, attr)
+        actual = [(p.name, p.kind.name, "-" if p.default is inspect.Parameter.empty else p.default)
+                  for p in inspect.signature(obj).parameters.values()]
+        if _parameters(params) != actual:
+            wrong.append(f"{name}: documented {_parameters(params)}, code {actual}")
+    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
+
+
+def _call_parts(span: str) -> tuple[str, str] | None:
+    """``(name, parameter list)`` of a code span ``name(params) [-> ...]``, parentheses balanced."""
+    match = re.match(r"([A-Za-z_]\w*)\(", span)
+    if not match:
+        return None
+    depth = 0
+    for i in range(match.end() - 1, len(span)):
+        depth += {"(": 1, ")": -1}.get(span[i], 0)
+        if depth == 0:
+            rest = span[i + 1:].strip()
+            return (match.group(1), span[match.end():i]) if not rest or rest.startswith("->") else None
+    return None
+
+
+def _source_parameters(args: ast.arguments, skip_self: bool) -> list[tuple[str, str, str]]:
+    """``(name, kind, default source)`` of a function's arguments, read from its AST."""
+    positional = [*args.posonlyargs, *args.args]
+    defaults = [None] * (len(positional) - len(args.defaults)) + list(args.defaults)
+    out = [(a.arg, "positional" if i >= len(args.posonlyargs) else "positional-only",
+            "-" if d is None else ast.unparse(d)) for i, (a, d) in enumerate(zip(positional, defaults))]
+    if args.vararg:
+        out.append((args.vararg.arg, "*args", "-"))
+    out += [(a.arg, "keyword-only", "-" if d is None else ast.unparse(d))
+            for a, d in zip(args.kwonlyargs, args.kw_defaults)]
+    if args.kwarg:
+        out.append((args.kwarg.arg, "**kwargs", "-"))
+    return out[1:] if skip_self else out
+
+
+def _dataclass_parameters(node: ast.ClassDef) -> list[tuple[str, str, str]]:
+    """The ``__init__`` parameters of a dataclass: its annotated fields (``field(init=False)`` skipped)."""
+    out = []
+    for item in node.body:
+        if not (isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name)):
+            continue
+        default = "-" if item.value is None else ast.unparse(item.value)
+        factory = re.fullmatch(r"field\(default_factory=(dict|list)\)", default)
+        if "init=False" in default:
+            continue
+        if factory:
+            default = {"dict": "{}", "list": "[]"}[factory.group(1)]
+        out.append((item.target.id, "positional", default))
+    return out
+
+
+def _train_callables(module: str) -> dict[str, list[tuple[str, str, str]]]:
+    """Parameters of the top-level functions and classes of ``train/<module>.py``, from the source."""
+    out = {}
+    for node in ast.parse((ROOT / "train" / f"{module}.py").read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.FunctionDef):
+            out[node.name] = _source_parameters(node.args, skip_self=False)
+        elif isinstance(node, ast.ClassDef):
+            init = next((n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == "__init__"), None)
+            if init is not None:
+                out[node.name] = _source_parameters(init.args, skip_self=True)
+            elif any("dataclass" in ast.unparse(d) for d in node.decorator_list):
+                out[node.name] = _dataclass_parameters(node)
+    return out
+
+
+def test_train_signatures_match_the_code():
+    api = _text(ROOT / "docs" / "api.md")
+    train_part = api[api.index("\n## train\n"):]
+    sections = re.split(r"^### train\.(\w+)\n", train_part, flags=re.MULTILINE)[1:]
+    checked, wrong = 0, []
+    for module, body in zip(sections[0::2], sections[1::2]):
+        callables = _train_callables(module)
+        for span in (m.group(2) for m in _CODE_SPAN.finditer(body)):
+            parts = _call_parts(" ".join(span.split()))
+            if parts is None or parts[0] not in callables:
+                continue
+            name, params = parts
+            documented = _source_parameters(ast.parse(f"def _f({params}): pass").body[0].args, skip_self=False)
+            checked += 1
+            if documented != callables[name]:
+                wrong.append(f"train.{module}.{name}: documented {documented}, code {callables[name]}")
+    assert checked >= 20, f"docs/api.md must show train's signatures. Checked only {checked}"
+    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
