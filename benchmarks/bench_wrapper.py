@@ -9,9 +9,9 @@ raw/wrapped (ABBA order, so a drift of the machine's load biases neither); the t
 median µs per step of each and their ratio. Only ``env.step`` is timed (resets at episode ends are
 excluded from both).
 
-Target: wrapped/raw <= 1.30 on Pusher-v5 in acceleration mode (the compiled substep loop); the
-native mode and Reacher-v5 (RK4: Python hook called from MuJoCo's control callback) are printed for
-information. ``--check`` exits with status 1 when the target is missed.
+Target: wrapped/raw <= 1.30 on Pusher-v5 and SafeJoints/PandaReach-v0 (position servos, implicitfast)
+in acceleration mode (the compiled substep loop); the native mode and Reacher-v5 (RK4: compiled
+stage callback) are printed for information. ``--check`` exits with status 1 when the target is missed.
 
     python benchmarks/bench_wrapper.py            # 7 x 2000 steps per case
     python benchmarks/bench_wrapper.py --check    # same, exit 1 on FAIL
@@ -25,17 +25,23 @@ import shlex
 import sys
 import time
 import warnings
+from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package (SafeJoints/ ids)
 
-from safe_joints import SafeJointsWrapper
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402, F401  (registers SafeJoints/PandaReach-v0)
+from safe_joints import SafeJointsWrapper  # noqa: E402
 
 TARGET = 1.30
 CASES = [  # (env id, dq_max, action mode, judged against the target)
     ("Pusher-v5", 1.0, "acceleration", True),
     ("Pusher-v5", 1.0, "native", False),
     ("Reacher-v5", 5.0, "acceleration", False),
+    ("SafeJoints/PandaReach-v0", None, "acceleration", True),  # position servos; dq_max from the env
+    ("SafeJoints/PandaReach-v0", None, "native", False),
 ]
 
 
@@ -54,7 +60,7 @@ def _timed_block(env, actions: np.ndarray, seed: int) -> float:
     return total + time.perf_counter() - start
 
 
-def bench_case(env_id: str, dq_max: float, mode: str, reps: int, steps: int, warmup: int, seed: int = 0):
+def bench_case(env_id: str, dq_max: float | None, mode: str, reps: int, steps: int, warmup: int, seed: int = 0):
     """``(raw µs/step, wrapped µs/step)`` medians over ``reps`` interleaved blocks."""
     raw = gym.make(env_id)
     wrapped = SafeJointsWrapper(gym.make(env_id), dq_max=dq_max, action=mode)
@@ -91,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"# command: python {shlex.join(['benchmarks/bench_wrapper.py', *(sys.argv[1:] if argv is None else argv)])}")
     print(f"# {reps} interleaved blocks x {steps} steps per variant after {warmup} warm-up steps; medians of "
-          f"µs per env.step; target wrapped/raw <= {TARGET:.2f} on Pusher-v5 acceleration")
-    print(f"{'env':<11} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7}  verdict")
+          f"µs per env.step; target wrapped/raw <= {TARGET:.2f} on the acceleration-mode cases marked PASS/FAIL")
+    print(f"{'env':<24} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7}  verdict")
     failed = False
     spreads = []
     for env_id, dq_max, mode, judged in CASES:
@@ -100,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         ratio = wrapped_us / raw_us
         verdict = ("PASS" if ratio <= TARGET else "FAIL") if judged else "info"
         failed |= verdict == "FAIL"
-        print(f"{env_id:<11} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x  {verdict}", flush=True)
+        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x  {verdict}", flush=True)
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
                        f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs")
     print("# block spread (min-max):")

@@ -5,8 +5,9 @@ Every count comes from an independent recount: a :class:`safe_joints.SubstepHook
 ``dq_max`` given here (it never reads the wrapper's ``info`` for counting).
 
 (a) random policy: ``--steps`` steps of uniformly random actions on Pusher-v5 (dq_max 1 rad/s) and
-    Reacher-v5 (dq_max 5 rad/s), through the wrapper (actions in its Box(-1, 1)) and unwrapped (raw
-    random torques over the ctrlrange).
+    Reacher-v5 (dq_max 5 rad/s) (or ``--envs``, e.g. SafeJoints/PandaReach-v0, position servos),
+    through the wrapper (actions in its Box(-1, 1), or with ``--action native`` the env's controls:
+    torques, servo targets) and unwrapped (raw random controls over the ctrlrange).
 (b) disturbance: the same random policy with an external joint-acceleration disturbance
     ``|w| <= wbar`` applied at every substep by ``envs.DisturbanceWrapper`` (uniform random, and
     adversarial ``w = wbar sign(dq)``), wrapper methods robust / viability / naive with the same wbar
@@ -33,6 +34,7 @@ Violations are always counted against the nominal limits.
     python benchmarks/wrapper_safety.py                # 100000 steps per row
     python benchmarks/wrapper_safety.py --quick        # 500 steps per row (smoke run)
     python benchmarks/wrapper_safety.py --steps 20000 --frac 0.5 --envs Pusher-v5,SafeJoints/ArmReach-v0
+    python benchmarks/wrapper_safety.py --envs SafeJoints/PandaReach-v0 --action native   # position servos
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ DISTURBANCES = ("uniform", "adversarial")
 
 
 class Recount(SubstepHook):
-    """Per-substep check of the actuated joints against ``jnt_range`` and ``dq_max``.
+    """Per-substep check of the joints driven by joint-transmission actuators against ``jnt_range`` and ``dq_max``.
 
     After each step: ``pos``/``vel`` (any joint out in position / velocity at some substep),
     ``bad_substeps`` (substeps with any joint out), ``pos_over``/``vel_over`` (largest overshoot,
@@ -75,7 +77,7 @@ class Recount(SubstepHook):
     def __init__(self, env: gym.Env, dq_max: np.ndarray) -> None:
         loop = SubstepLoop.attach(env)
         m = loop.model
-        joints = np.array([int(m.actuator_trnid[a, 0]) for a in range(m.nu)])
+        joints = np.array(envs.joint_selection.actuated_joint_ids(m))  # joint-transmission actuators' joints
         self.qadr, self.dadr = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
         self.lo, self.hi = m.jnt_range[joints, 0], m.jnt_range[joints, 1]
         self.limited = m.jnt_limited[joints].astype(bool)
@@ -138,10 +140,12 @@ def _limits_dq_max(env_id: str) -> np.ndarray | float:
 
 
 def run(env_id: str, steps: int, seed: int, progress: Progress, *, wrapped: bool = True, method: str = "robust",
-        disturbance: str | None = None, frac: float = 0.9, margins: str = "exploration") -> dict:
-    """One row: ``steps`` random steps; counts from :class:`Recount`."""
+        disturbance: str | None = None, frac: float = 0.9, margins: str = "exploration",
+        action: str = "acceleration") -> dict:
+    """One row: ``steps`` random steps (uniform over the action space: the wrapper's Box(-1, 1) in
+    acceleration mode, the env's controls in native mode and unwrapped); counts from :class:`Recount`."""
     dq_max = _limits_dq_max(env_id)
-    kwargs = _wrapper_kwargs(env_id, margins)
+    kwargs = dict(_wrapper_kwargs(env_id, margins), action=action)
     wbar = None
     env = gym.make(env_id)
     if disturbance is not None:
@@ -200,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frac", type=float, default=0.9, help="wbar as a fraction of max_wbar (default 0.9)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--envs", default="Pusher-v5,Reacher-v5", help="comma-separated env ids")
+    parser.add_argument("--action", choices=("acceleration", "native"), default="acceleration",
+                        help="the wrapper's action mode (default acceleration)")
     parser.add_argument("--margins", choices=MARGIN_CHOICES, default="exploration",
                         help="Pusher-v5's position/velocity margins (default exploration: distal joints only)")
     args = parser.parse_args(argv)
@@ -213,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
           f"jnt_range and dq_max {({e: load_config(e).wrapper.get('dq_max', 'env joint_limits') for e in env_ids})}")
     margins = args.margins
     shown = {e: {k: v for k, v in _wrapper_kwargs(e, margins).items() if k in MARGIN_KEYS} or "none" for e in env_ids}
-    print(f"# wrapper margins (--margins {margins}): {shown}")
+    print(f"# wrapper margins (--margins {margins}): {shown}; action mode {args.action}")
     print(f"# gymnasium {gym.__version__}, mujoco {mujoco.__version__}")
     rows_b = [(e, d, m) for e in env_ids for d in DISTURBANCES for m in METHODS]
     progress = Progress(steps * (2 * len(env_ids) + len(rows_b)))
@@ -226,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     for env_id in env_ids:
         for variant in ("wrapped", "unwrapped"):
             wrapped = variant == "wrapped"
-            r = run(env_id, steps, args.seed, progress, wrapped=wrapped, margins=margins)
+            r = run(env_id, steps, args.seed, progress, wrapped=wrapped, margins=margins, action=args.action)
             if wrapped:
                 wrapped_rows[env_id] = r
             after_sat, saturated = (r["after_sat"], _pct(r["saturated"], r["steps"])) if wrapped else ("-", "-")
@@ -247,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'max q over':>10} {'max dq over':>11} {'after sat.':>10} {'saturated':>10}")
     for env_id, dist, method in rows_b:
         r = run(env_id, steps, args.seed, progress, method=method, disturbance=dist, frac=args.frac,
-                margins=margins)
+                margins=margins, action=args.action)
         print(f"{env_id:<22} {dist:<12} {method:<10} {r['steps']:>7} {r['bad_substeps']:>12} "
               f"{_pct(r['bad_steps'], r['steps']):>10} {_over(r['pos_over']):>10} {_over(r['vel_over']):>11} "
               f"{r['after_sat']:>10} {_pct(r['saturated'], r['steps']):>10}", flush=True)
