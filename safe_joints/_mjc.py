@@ -34,26 +34,29 @@ from ._mjlib import (
     mj_fwdActuation,
     mj_fwdConstraint,
     mj_invConstraint,
+    mj_mulM,
     mj_step1,
     mj_step2,
 )
 
+_INLINE = dict(_JIT, inline="always")
+
 __all__ = ["OFFSETS", "controlled_substeps", "island_of", "native_accel", "substep_controls"]
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _write_controls(mp, dp, c, constrained):
     """``ctrl[acts]`` = the controls whose joint torque is :func:`~safe_joints._trees.controlled_torque`
     for ``a = c.work[3]`` (through :func:`~safe_joints.actuators.control_for_torque`, so servos get
     the target that gives that torque at the current state); whether any saturated."""
     n = c.dofs.shape[0]
-    tau = np.empty(n)
+    tau = c.work[1]  # scratch (no allocation in the per-substep path)
     controlled_torque(mp, dp, c, constrained, tau)
+    am = c.actuators
     saturated = False
     for i in range(n):
         dof = c.dofs[i]
-        u, clipped = control_for_torque(c.actuators, i, tau[i], c.qpos[c.qadr[i]], c.qvel[dof],
-                                        c.qfrc_gravcomp[dof])
+        u, clipped = control_for_torque(am, i, tau[i], c.qpos[c.qadr[i]], c.qvel[dof], c.qfrc_gravcomp[dof])
         c.ctrl[c.acts[i]] = u
         saturated |= clipped
     return saturated
@@ -72,7 +75,7 @@ def _forward_without_applied(mp, dp, c):
     c.qfrc_applied[:] = work[2, :]
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _in_island(island, dofs, isl):
     for d in dofs:
         if island[d] == isl:
@@ -81,7 +84,40 @@ def _in_island(island, dofs, isl):
 
 
 @njit(**_JIT)
+def _free_controls(mp, dp, c):
+    """:func:`substep_controls` without tree dofs and constraints: ``tau = (M + diag(implicit)) a +
+    bias - passive`` on G, inverted per actuator. It calls no compiled function with ``c`` (numba
+    then takes a reference to every array of ``c`` on entry, ~0.5 µs: more than this whole path)."""
+    mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
+    am = c.actuators
+    saturated = False
+    for i in range(c.dofs.shape[0]):
+        g = c.dofs[i]
+        tau = c.force[g] + c.implicit[g] * c.accel[g] + c.bias[g] - c.passive[g]
+        u, clipped = control_for_torque(am, i, tau, c.qpos[c.qadr[i]], c.qvel[g], c.qfrc_gravcomp[g])
+        c.ctrl[c.acts[i]] = u
+        c.ctrl_sum[i] += u
+        saturated |= clipped
+    return saturated
+
+
+@njit(**_INLINE)
 def substep_controls(mp, dp, c, island):
+    """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``
+    (see :func:`_controls`); the common case, no tree dofs and no constraint on G, takes
+    :func:`_free_controls`. Returns whether any control saturated."""
+    if c.tree.shape[0] == 0:
+        free = True
+        for g in c.dofs:
+            if island[g] >= 0:
+                free = False
+        if free:
+            return _free_controls(mp, dp, c)
+    return _controls(mp, dp, c, island)
+
+
+@njit(**_JIT)
+def _controls(mp, dp, c, island):
     """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``.
 
     ``mp``/``dp``: addresses of mjModel/mjData after the position and velocity stages; ``c``: a
@@ -106,18 +142,18 @@ def substep_controls(mp, dp, c, island):
     n, nc = dofs.shape[0], c.tree.shape[0]
     constrained = False
     coupled = False
-    for group in (dofs, c.tree):
-        for d in group:
-            isl = island[d]
-            if isl >= 0:
-                constrained = True
-                if _in_island(island, c.others, isl):
-                    coupled = True
+    for i in range(n + nc):
+        isl = island[dofs[i]] if i < n else island[c.tree[i - n]]
+        if isl >= 0:
+            constrained = True
+            if _in_island(island, c.others, isl):
+                coupled = True
     if nc > 0 or constrained:
         fill_mass(mp, dp, c)
     if nc > 0:
         mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (the controlled ones act on G only)
-    tree_accel(c, False)
+    if nc > 0 or constrained:
+        tree_accel(c, False)
     saturated = _write_controls(mp, dp, c, False)
     if constrained:
         for r in range(2 if coupled else 1):

@@ -130,6 +130,18 @@ def _address(a: np.ndarray) -> int:
     return int(a.ctypes.data)
 
 
+def _array_addresses(arrays: ControlArrays) -> np.ndarray:
+    """The addresses of every ``ControlArrays`` field and of its ``ActuatorModel``'s fields, in
+    ``CONTEXT`` order from ``_ARRAYS`` on."""
+    slots = np.zeros(CONTEXT.shape[0] - _ARRAYS, dtype=np.int64)
+    for k, a in enumerate(arrays):
+        if isinstance(a, np.ndarray):
+            slots[k] = _address(a)
+    for k, a in enumerate(arrays.actuators):
+        slots[_ACTUATORS - _ARRAYS + k] = _address(a)
+    return slots
+
+
 def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tuple | None, controller: Any,
              n_frames: int) -> None:
     """``n_frames`` RK4 substeps with the compiled stage callback doing ``force`` / ``controller``'s work;
@@ -150,11 +162,11 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
         ctx[_FLAGS] |= _FORCE
     if controller is not None:
         arrays = controller.arrays
-        for k, a in enumerate(arrays):
-            if isinstance(a, np.ndarray):
-                ctx[_ARRAYS + k] = _address(a)
-        for k, a in enumerate(arrays.actuators):
-            ctx[_ACTUATORS + k] = _address(a)
+        # the controller's arrays never move: their addresses are computed once (ctypes.data ~1 µs each)
+        slots = controller.__dict__.get("_rk4_addresses")
+        if slots is None or slots[0] is not arrays:
+            slots = controller._rk4_addresses = (arrays, _array_addresses(arrays))
+        ctx[_ARRAYS:] = slots[1]
         ctx[_N], ctx[_N_OTHERS], ctx[_N_TREE] = arrays.dofs.shape[0], arrays.others.shape[0], arrays.tree.shape[0]
         ctx[_APPLIES] = controller._applies
         keep.append(arrays)

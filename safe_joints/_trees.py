@@ -22,6 +22,8 @@ from numba import njit
 from ._mjlib import _JIT, mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
 from ._step_kernels import solve_small
 
+_INLINE = dict(_JIT, inline="always")
+
 
 @njit(**_JIT)
 def fill_mass(mp, dp, c):
@@ -34,10 +36,11 @@ def tree_accel(c, constrained):
     """``c.work[3]``: ``a_G = c.accel[G]`` and the ``a_C`` the trees' own forces give with it (zero
     elsewhere); ``constrained``: include ``qfrc_constraint`` in ``r_C``. Needs ``c.mass`` and
     ``qfrc_actuator`` of the substep when C is not empty. Returns False if ``Mt_CC`` is singular."""
-    a = c.work[3]
-    a[:] = 0.0
+    w = c.work
+    for v in range(w.shape[1]):
+        w[3, v] = 0.0
     for g in c.dofs:
-        a[g] = c.accel[g]
+        w[3, g] = c.accel[g]
     nc = c.tree.shape[0]
     if nc == 0:
         return True
@@ -49,7 +52,7 @@ def tree_accel(c, constrained):
         if constrained:
             r[i] += c.qfrc_constraint[ci]
         for g in c.dofs:
-            r[i] -= c.mass[ci, g] * a[g]
+            r[i] -= c.mass[ci, g] * w[3, g]
         for j in range(nc):
             S[i, j] = c.mass[ci, c.tree[j]]
         S[i, i] += c.implicit[ci]
@@ -57,30 +60,42 @@ def tree_accel(c, constrained):
     if x is None:
         return False
     for i in range(nc):
-        a[c.tree[i]] = x[i]
+        w[3, c.tree[i]] = x[i]
     return True
 
 
 @njit(**_JIT)
+def _tree_force(c):
+    """``c.force[G] = (M a)_G`` for ``a = c.work[3]`` on G and C (dense, from ``c.mass``)."""
+    w = c.work
+    for g in c.dofs:
+        s = 0.0
+        for h in c.dofs:
+            s += c.mass[g, h] * w[3, h]
+        for h in c.tree:
+            s += c.mass[g, h] * w[3, h]
+        c.force[g] = s
+
+
+@njit(**_INLINE)
 def controlled_torque(mp, dp, c, constrained, tau):
-    """``tau`` (``(n,)``) = ``(Mt a)_G + bias_G - passive_G [- qfrc_constraint_G]`` for ``a = c.work[3]``:
-    the joint torque the controlled actuators must produce."""
-    a = c.work[3]
+    """``tau[:n]`` = ``(Mt a)_G + bias_G - passive_G [- qfrc_constraint_G]``: the joint torque the
+    controlled actuators must produce, for ``a = c.work[3]`` (from :func:`tree_accel`), or, with no
+    tree dofs, ``a = c.accel`` (``c.work[3]`` unused). ``tau``: a scratch row (``c.work[1]``): an
+    allocation here would cost more than the arithmetic."""
     if c.tree.shape[0] == 0:
         mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
+        for i in range(c.dofs.shape[0]):
+            g = c.dofs[i]
+            tau[i] = c.force[g] + c.implicit[g] * c.accel[g] + c.bias[g] - c.passive[g]
     else:
-        for g in c.dofs:
-            s = 0.0
-            for h in c.dofs:
-                s += c.mass[g, h] * a[h]
-            for h in c.tree:
-                s += c.mass[g, h] * a[h]
-            c.force[g] = s
-    for i in range(c.dofs.shape[0]):
-        g = c.dofs[i]
-        tau[i] = c.force[g] + c.implicit[g] * a[g] + c.bias[g] - c.passive[g]
-        if constrained:
-            tau[i] -= c.qfrc_constraint[g]
+        _tree_force(c)
+        for i in range(c.dofs.shape[0]):
+            g = c.dofs[i]
+            tau[i] = c.force[g] + c.implicit[g] * c.work[3, g] + c.bias[g] - c.passive[g]
+    if constrained:
+        for i in range(c.dofs.shape[0]):
+            tau[i] -= c.qfrc_constraint[c.dofs[i]]
 
 
 @njit(**_JIT)
@@ -115,17 +130,17 @@ def continuous_qacc(mp, dp, c):
     """``c.qacc`` on G and C = the continuous-time acceleration the constraint solver sees for the
     realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 (implicit a)`` (the
     other trees keep their ``qacc``)."""
-    work, a = c.work, c.work[3]
+    work = c.work
     work[0, :] = 0.0
     for g in c.dofs:
-        work[0, g] = c.implicit[g] * a[g]
+        work[0, g] = c.implicit[g] * work[3, g]
     for h in c.tree:
-        work[0, h] = c.implicit[h] * a[h]
+        work[0, h] = c.implicit[h] * work[3, h]
     mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
     for g in c.dofs:
-        c.qacc[g] = a[g] + work[1, g]
+        c.qacc[g] = work[3, g] + work[1, g]
     for h in c.tree:
-        c.qacc[h] = a[h] + work[1, h]
+        c.qacc[h] = work[3, h] + work[1, h]
 
 
 NEWTON_STEPS = 8  # Newton steps of converge_tree

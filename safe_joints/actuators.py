@@ -39,6 +39,7 @@ __all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_di
            "torque_interval", "control_for_torque"]
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+_INLINE = dict(_JIT, inline="always")  # the force law is inlined into the kernels (no tuple passing per call)
 
 
 class ActuatorModel(NamedTuple):
@@ -263,18 +264,18 @@ def check_diagonal(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.nda
 
 
 # ---------------------------------------------------------------- the force law (compiled)
-@njit(**_JIT)
+@njit(**_INLINE)
 def _clamp(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _clamp_interval(lo, hi, r_lo, r_hi):
     """The image of ``[lo, hi]`` under ``clip(., r_lo, r_hi)``."""
     return _clamp(lo, r_lo, r_hi), _clamp(hi, r_lo, r_hi)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def joint_torque(am, i, ctrl, q, dq, gravcomp):
     """``qfrc_actuator`` at joint ``i`` for the control ``ctrl`` at joint state ``(q, dq)``.
 
@@ -287,7 +288,7 @@ def joint_torque(am, i, ctrl, q, dq, gravcomp):
     return _clamp(tau, am.torque_low[i], am.torque_high[i])
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def force_is_clamped(am, i, ctrl, q, dq):
     """Whether ``forcerange`` clamps actuator ``i``'s force (then implicitfast drops its velocity term)."""
     c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
@@ -295,7 +296,7 @@ def force_is_clamped(am, i, ctrl, q, dq):
     return force <= am.force_low[i] or force >= am.force_high[i]
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def torque_interval(am, i, q, dq, gravcomp):
     """``(low, high)``: the ``qfrc_actuator`` joint ``i``'s actuator can produce at ``(q, dq)``.
 
@@ -315,7 +316,7 @@ def torque_interval(am, i, q, dq, gravcomp):
     return _clamp_interval(lo, hi, am.torque_low[i], am.torque_high[i])
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def control_for_torque(am, i, tau, q, dq, gravcomp):
     """``(ctrl, saturated)``: the control whose :func:`joint_torque` at ``(q, dq)`` is ``tau``.
 
