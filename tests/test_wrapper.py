@@ -512,7 +512,9 @@ def test_bench_wrapper_quick_prints_the_table():
     row = re.compile(r"^(\S+)\s+(\S+)\s+(\d+(\.\d+)?)\s+(\d+(\.\d+)?)\s+(\d+\.\d+)x\s+(PASS|FAIL|info)\s*$", re.M)
     rows = row.findall(out)
     assert [(r[0], r[1]) for r in rows] == [("Pusher-v5", "acceleration"), ("Pusher-v5", "native"),
-                                            ("Reacher-v5", "acceleration")]
+                                            ("Reacher-v5", "acceleration"),
+                                            ("SafeJoints/PandaReach-v0", "acceleration"),
+                                            ("SafeJoints/PandaReach-v0", "native")]
 
 
 def test_wrapper_safety_quick_prints_the_tables():
