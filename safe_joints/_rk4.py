@@ -162,10 +162,11 @@ def simulate(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, force: tu
         ctx[_FLAGS] |= _FORCE
     if controller is not None:
         arrays = controller.arrays
-        # the controller's arrays never move: their addresses are computed once (ctypes.data ~1 µs each)
+        # the controller's arrays do not move: their addresses are computed once (ctypes.data costs
+        # ~1 µs per array) and checked on the first one (a copied controller has new arrays)
         slots = controller.__dict__.get("_rk4_addresses")
-        if slots is None or slots[0] is not arrays:
-            slots = controller._rk4_addresses = (arrays, _array_addresses(arrays))
+        if slots is None or slots[0] != _address(arrays.accel):
+            slots = controller._rk4_addresses = (_address(arrays.accel), _array_addresses(arrays))
         ctx[_ARRAYS:] = slots[1]
         ctx[_N], ctx[_N_OTHERS], ctx[_N_TREE] = arrays.dofs.shape[0], arrays.others.shape[0], arrays.tree.shape[0]
         ctx[_APPLIES] = controller._applies

@@ -56,8 +56,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                   limits at any substep, else 0.0), ``violations`` (joint ×
                                   substep count), ``intervention`` (``‖a - a_cmd‖₂ / ‖ddq_max‖₂``),
                                   ``acc_bounds`` (``(lower, upper)``, rad/s²), ``acceleration``
-                                  (the projected command, rad/s²), ``saturated`` (a control hit its
-                                  range), ``recovering`` (some joint was outside the kernel).
+                                  (the projected command, rad/s²), ``saturated`` (an actuator
+                                  could not produce the torque the command needs: control
+                                  or force range), ``recovering`` (some joint was outside the kernel).
     ``info`` added by ``reset``   ``reset_viable`` (the initial state is in the robust kernel).
     ============================  ===============================================================
 
