@@ -210,3 +210,36 @@ def test_pass_through_actuators_are_found():
     m = model(arm_xml(child=FINGERS, tendons=GRASP_TENDON, extra_actuators=GRASP_MOTOR))
     sel = select_joints(m)
     assert sel.names == ("shoulder", "elbow") and sel.pass_through.tolist() == [2]
+
+
+# ------------------------------ estimate_ddq_max from any supported actuator
+def _estimate(actuator, joint=""):
+    from safe_joints import estimate_ddq_max
+
+    xml = arm_xml(integrator="Euler", joint=joint).replace(ACTUATORS["position"].format(j="shoulder"),
+                                                           actuator.format(j="shoulder"))
+    xml = xml.replace(ACTUATORS["position"].format(j="elbow"), actuator.format(j="elbow"))
+    return estimate_ddq_max(model(xml), dq_max=2.0)
+
+
+def test_estimate_ddq_max_is_the_same_for_equal_torque_ranges():
+    """The estimate depends on what the actuator can deliver, not on its type: a stiff position servo
+    whose forcerange binds everywhere in the joint range, a motor with that ctrlrange, and a motor
+    with a wider ctrlrange but that actuatorfrcrange on the joint give the same ddq_max."""
+    motor = _estimate('<motor name="a_{j}" joint="{j}" ctrlrange="-20 20"/>')
+    servo = _estimate('<position name="a_{j}" joint="{j}" kp="100000" ctrlrange="-10 10" forcerange="-20 20"/>')
+    joint_limited = _estimate('<motor name="a_{j}" joint="{j}" ctrlrange="-50 50"/>', joint='actuatorfrcrange="-20 20"')
+    np.testing.assert_allclose(servo, motor, rtol=1e-12)
+    np.testing.assert_allclose(joint_limited, motor, rtol=1e-12)
+    half = _estimate('<motor name="a_{j}" joint="{j}" gear="0.5" ctrlrange="-20 20"/>')
+    assert np.all(half < motor)  # half the torque: a smaller estimate
+
+
+def test_estimate_ddq_max_needs_a_torque_limit():
+    from safe_joints import estimate_ddq_max
+
+    xml = arm_xml(actuator="motor").replace('ctrlrange="-15 15"', 'ctrllimited="false"')
+    with pytest.raises(UnsupportedEnvError, match=r"actuators must have a finite, two-sided torque range \(control "
+                                                  r"range, forcerange or actuatorfrcrange\) to estimate ddq_max\. "
+                                                  r"Got: tau_max \[inf inf\]"):
+        estimate_ddq_max(model(xml))
