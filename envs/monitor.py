@@ -106,7 +106,10 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if dq_max is None:
             limits = limits_of_selection(env, self.selection)
             return np.full(n, np.inf) if limits is None else np.array(limits.dq_max, dtype=np.float64)
-        arr = np.asarray(dq_max, dtype=np.float64)
+        try:
+            arr = np.asarray(dq_max, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"dq_max must be positive, a scalar or shape ({n},). Got: {dq_max!r}") from exc
         if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n) or np.any(~(arr > 0)):
             raise ParameterError(f"dq_max must be positive, a scalar or shape ({n},). Got: {dq_max!r}")
         return np.broadcast_to(arr, (n,)).copy()

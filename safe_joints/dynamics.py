@@ -82,8 +82,9 @@ def _ancestors(model: mujoco.MjModel, dof: int) -> set[int]:
     return out
 
 
-def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = None) -> JointSelection:
-    """The actuated hinge/slide joints of ``model`` (or the subset ``joints``, names or ids).
+def select_joints(model: mujoco.MjModel,
+                  joints: Sequence[str | int] | str | int | None = None) -> JointSelection:
+    """The actuated hinge/slide joints of ``model`` (or the subset ``joints``: names or ids, or one of them).
 
     Raises :class:`~safe_joints.UnsupportedEnvError` for actuators that are not motors on a joint,
     actuated free/ball joints, joints with several actuators, unselected dofs in the kinematic chain
@@ -105,6 +106,10 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = No
         by_joint[j] = a
     if not by_joint:
         raise UnsupportedEnvError("env must have actuated hinge or slide joints. Got: no actuator")
+    if isinstance(joints, (str, int, np.integer)):  # one joint, not a sequence of characters
+        joints = [joints]
+    if joints is not None and len(joints) == 0:
+        raise ParameterError(f"joints must name at least one joint. Got: {list(joints)!r}")
     if joints is None:
         chosen = list(by_joint)
     else:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ._checks import as_per_joint
 from .dynamics import JointSelection, estimate_ddq_max
-from .errors import LimitsError, ParameterError
+from .errors import DisturbanceTooLargeError, LimitsError, ParameterError
 from .limits import JointLimits
 
 __all__ = ["resolve_joint_limits"]
@@ -58,6 +58,8 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
         LimitsError: ``dq_max`` missing with no env limits, non-finite or non-positive limits, or
             a malformed ``joint_limits`` on the env.
         ParameterError: a wrong shape, or ``velocity_margin >= dq_max``.
+        DisturbanceTooLargeError: ``ddq_max`` is to be estimated but ``dt wbar >= dq_max - velocity_margin``
+            leaves no positive acceleration under the velocity cap.
     """
     sel, n = selection, selection.n
     provided = _provided(env, sel)
@@ -80,8 +82,17 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
     if ddq_max is None and provided is not None:
         ddq_max = provided.ddq_max
     if ddq_max is None:
+        wbar = np.broadcast_to(np.asarray(wbar, dtype=np.float64), (n,))
+        room = dq_max - velocity_margin  # the velocity limit the bounds enforce
+        bad = np.flatnonzero(dt * wbar >= room)
+        if bad.size:  # no ddq_max > 0 satisfies dt (ddq_max (1 + alpha) + wbar) <= room
+            j = int(bad[0])
+            raise DisturbanceTooLargeError(
+                f"wbar must be below (dq_max - velocity_margin) / dt = {room[j] / dt:.6g} rad/s² for joint "
+                f"{sel.names[j]!r} (an estimated ddq_max is capped so that dq_max - velocity_margin >= "
+                f"dt (ddq_max + wbar)). Got: {wbar[j]:.6g}")
         estimate = estimate_ddq_max(env.unwrapped.model, sel, dq_max=dq_max)
-        cap = (dq_max - velocity_margin - dt * np.asarray(wbar, dtype=np.float64)) / (dt * (1.0 + alpha))
+        cap = (room - dt * wbar) / (dt * (1.0 + alpha))
         ddq_max = np.minimum(estimate, cap)
     ddq_max = as_per_joint("ddq_max", ddq_max, n)
     span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))

@@ -87,6 +87,12 @@ class JointLimits:
                 f"q_min must be below q_max. Got: q_min = {raw['q_min'][j]}, q_max = {raw['q_max'][j]} "
                 f"at joint {j}"
             )
+        with np.errstate(over="ignore"):  # the bounds use q_max - q_min: it must not overflow to inf
+            width = raw["q_max"] - raw["q_min"]
+        bad = np.flatnonzero(~np.isfinite(width))
+        if bad.size:
+            j = int(bad[0])
+            raise LimitsError(f"q_max - q_min must be finite. Got: {width[j]} at joint {j}")
         for name, arr in raw.items():
             object.__setattr__(self, name, _frozen(arr))
 
