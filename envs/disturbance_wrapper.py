@@ -27,6 +27,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from safe_joints._copying import RebuiltOnCopy, StaleHook
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .disturbances import Disturbance, make_disturbance
@@ -48,6 +49,9 @@ class _DisturbanceHook(SubstepHook):
         self.force = np.zeros(owner.loop.model.nv)
         self.added = np.zeros(owner.loop.model.nv)
         self.samples: list[np.ndarray] = []
+
+    def __reduce__(self) -> tuple:  # copied with its loop: stale, the rebuilt wrapper attaches its own
+        return (StaleHook, ())
 
     def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:
@@ -84,7 +88,7 @@ class _DisturbanceHook(SubstepHook):
         self.added[:] = 0.0
 
 
-class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Adds a bounded joint-acceleration disturbance to a MuJoCo env at every physics substep.
 
     Args:
@@ -97,7 +101,8 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     ``info`` gains ``"disturbance"``: the ``w`` of each substep of the step, rad/s², shape
     ``(frame_skip, n)``, and ``"disturbance_bound"``: the bound, ``(n,)``. Samples are drawn from
-    ``env.unwrapped.np_random``, so ``reset(seed=s)`` reproduces them.
+    ``env.unwrapped.np_random``, so ``reset(seed=s)`` reproduces them. A copy (``copy.deepcopy``,
+    pickling) is a wrapper built anew with the same arguments around the copied env.
 
     Raises:
         ParameterError: bad disturbance spec or joint names; ``alpha`` without known limits.

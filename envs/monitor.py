@@ -15,6 +15,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from safe_joints._copying import RebuiltOnCopy, StaleHook
 from safe_joints.errors import ParameterError
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
@@ -35,6 +36,9 @@ class _ViolationCounter(SubstepHook):
         self._q = np.zeros((16, n))
         self._dq = np.zeros((16, n))
         self.clear()
+
+    def __reduce__(self) -> tuple:  # copied with its loop: stale, the rebuilt monitor attaches its own
+        return (StaleHook, ())
 
     def clear(self) -> None:
         self.substeps = 0
@@ -61,7 +65,7 @@ class _ViolationCounter(SubstepHook):
                 float(position_overshoot.max()), float(velocity_overshoot.max()))
 
 
-class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Counts, at every physics substep, joints outside their nominal position or velocity limits.
 
     Args:
@@ -80,6 +84,9 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``max_velocity_overshoot``); :meth:`summary` returns them as a dict, :meth:`reset_totals` zeroes them.
     Substeps simulated inside an inner wrapper's ``reset`` are counted too (``info["monitor"]`` of
     ``reset``, and in ``steps_with_violation``).
+
+    A copy (``copy.deepcopy``, pickling) is a monitor built anew around the copied env, with the
+    running totals of the original.
     """
 
     def __init__(
@@ -117,6 +124,16 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def joint_names(self) -> tuple[str, ...]:
         return self.selection.names
+
+    _TOTALS = ("total_violations", "total_violating_substeps", "total_substeps", "total_steps",
+               "steps_with_violation", "per_joint_total", "max_position_overshoot", "max_velocity_overshoot")
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._TOTALS}
+
+    def _restore_extra_state(self, extra: dict[str, Any]) -> None:
+        for name, value in extra.items():
+            setattr(self, name, value)
 
     def reset_totals(self) -> None:
         """Zero the running totals."""

@@ -10,6 +10,7 @@ import numpy as np
 
 from . import _kernel
 from ._checks import as_nonnegative, as_wbar
+from ._copying import RebuiltOnCopy
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
@@ -27,7 +28,7 @@ _RESETS = ("recover", "raise")
 _TOL = 1e-9  # slack when counting violations (rad, rad/s)
 
 
-class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Projects joint accelerations into robustly viable bounds so joints stay inside their limits.
 
     At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
@@ -84,7 +85,13 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     such impacts room: the guarantee holds for the narrowed limits, so an impact must push a joint
     farther than the margin to reach a nominal limit; how much room a model needs is measured, not
     proven.
+
+    ``copy.deepcopy`` and pickling (``cloudpickle`` included) give a protected copy: a wrapper built
+    anew with the same arguments around the copied inner env (Gymnasium rebuilds its MuJoCo envs from
+    their constructor arguments, so the copy of such an env starts from its initial state: reset it).
     """
+
+    _stale_hook_types = (AccelerationController,)  # one per loop: a copied one is stale
 
     def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
                  ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",

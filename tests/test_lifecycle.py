@@ -8,16 +8,25 @@ the ``dq_max`` of the test; it shares nothing with the wrapper's own counting.
 
 from __future__ import annotations
 
+import copy
 import re
 
+import cloudpickle
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
-
-from safe_joints import JointLimits, LimitsError, ParameterError, SafeJointsWrapper, SubstepHook, SubstepLoop, acc_bounds
-from safe_joints.errors import DisturbanceTooLargeError
 from test_wrapper_errors import _hinge_env
+
+from safe_joints import (
+    JointLimits,
+    LimitsError,
+    ParameterError,
+    SafeJointsWrapper,
+    SubstepHook,
+    SubstepLoop,
+    acc_bounds,
+)
+from safe_joints.errors import DisturbanceTooLargeError
 
 REACHER_DQ_MAX = 5.0
 
@@ -62,3 +71,97 @@ def test_monitor_rejects_a_non_numeric_dq_max():
 
     with pytest.raises(ParameterError, match=esc("dq_max must be positive, a scalar or shape (2,). Got: 'a'")):
         SubstepViolationMonitor(gym.make("Reacher-v5"), dq_max="a")
+
+
+# ------------------------------ an independent recorder
+class Recorder(SubstepHook):
+    """Counts, after every substep, actuated joints outside ``jnt_range`` (limited ones) or ``|dq| > dq_max``,
+    and keeps the velocities of the last env step's substeps (``dq``, ``(K, n)``)."""
+
+    def __init__(self, env: gym.Env, dq_max: float, tol: float = 1e-9) -> None:
+        u = env.unwrapped
+        m = u.model
+        joints = np.array([int(m.actuator_trnid[a, 0]) for a in range(m.nu)])
+        self.qadr, self.dadr = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
+        self.lo = np.where(m.jnt_limited[joints] > 0, m.jnt_range[joints, 0], -np.inf)
+        self.hi = np.where(m.jnt_limited[joints] > 0, m.jnt_range[joints, 1], np.inf)
+        self.dq_max, self.tol = dq_max, tol
+        self.violating_substeps, self.substeps, self.dq = 0, 0, []
+        self.data = u.data
+        SubstepLoop.attach(env).add(self)
+
+    def begin_step(self) -> np.ndarray:
+        self.dq = []
+        return self.data.qvel[self.dadr].copy()
+
+    def end_substep(self, model, data, substep):
+        q, dq = data.qpos[self.qadr], data.qvel[self.dadr]
+        out = (q < self.lo - self.tol) | (q > self.hi + self.tol) | (np.abs(dq) > self.dq_max + self.tol)
+        self.violating_substeps += int(out.any())
+        self.substeps += 1
+        self.dq.append(dq.copy())
+
+
+def rollout(env: gym.Env, recorder: Recorder, steps: int, seed: int) -> tuple[int, float]:
+    """Random actions for ``steps`` steps; returns ``(sum of info["violations"], largest |realised - commanded|
+    acceleration)`` where the realised one is the recorder's per-substep velocity change over h (rad/s²)."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    h = env.unwrapped.model.opt.timestep
+    reported, worst = 0, 0.0
+    for _ in range(steps):
+        dq0 = recorder.begin_step()
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        reported += info["violations"]
+        if not info["saturated"]:
+            dq = np.vstack([dq0, *recorder.dq])
+            applied = info["acceleration"] + info.get("disturbance", 0.0)  # the test's own disturbance adds up
+            worst = max(worst, float(np.abs(np.diff(dq, axis=0) / h - applied).max()))
+        if terminated or truncated:
+            env.reset()
+    return reported, worst
+
+
+# ------------------------------ copies and pickles
+COPIES = {"deepcopy": copy.deepcopy, "cloudpickle": lambda env: cloudpickle.loads(cloudpickle.dumps(env))}
+
+
+@pytest.mark.parametrize("action", ["acceleration", "native"])
+@pytest.mark.parametrize("how", sorted(COPIES))
+def test_a_copy_is_protected(how, action):
+    """A copy (and a pickle round trip) of a wrapped Reacher-v5 keeps 0 violations and realises its actions;
+    so does the original afterwards."""
+    env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX, action=action)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    twin = COPIES[how](env)
+    for wrapped in (twin, env):
+        recorder = Recorder(wrapped, REACHER_DQ_MAX)
+        reported, worst = rollout(wrapped, recorder, 300, seed=1)
+        assert recorder.substeps == 300 * wrapped.unwrapped.frame_skip
+        assert (recorder.violating_substeps, reported) == (0, 0)
+        assert worst < 1e-6
+
+
+@pytest.mark.parametrize("how", sorted(COPIES))
+def test_a_copy_of_a_stack_keeps_its_disturbance_and_monitor(how, tmp_path):
+    """Monitor, disturbance and wrapper on one env (a Gymnasium env, and an env that is copied by value):
+    the copy's disturbance is applied, its monitor counts every substep, and no joint leaves its limits."""
+    from envs import DisturbanceWrapper, SubstepViolationMonitor
+
+    for inner, dq_max in ((gym.make("Reacher-v5"), REACHER_DQ_MAX), (_hinge_env(tmp_path), 1.0)):
+        monitored = SubstepViolationMonitor(inner, dq_max=dq_max)
+        env = SafeJointsWrapper(DisturbanceWrapper(monitored, {"type": "uniform", "wbar": 0.5}), dq_max=dq_max,
+                                wbar=0.5)
+        twin = COPIES[how](env)
+        assert len(SubstepLoop.attach(twin).hooks) == 3
+        recorder = Recorder(twin, dq_max)
+        reported, worst = rollout(twin, recorder, 200, seed=2)
+        monitor = twin.env.env
+        assert isinstance(monitor, SubstepViolationMonitor)
+        assert monitor.total_substeps == recorder.substeps == 200 * twin.unwrapped.frame_skip
+        assert (recorder.violating_substeps, monitor.total_violations, reported) == (0, 0, 0)
+        assert worst < 1e-6
+        twin.reset(seed=3)
+        _, _, _, _, info = twin.step(twin.action_space.sample())
+        assert np.abs(info["disturbance"]).max() > 0

@@ -1,0 +1,63 @@
+"""Copies and pickles of wrappers that attach substep hooks (private).
+
+A wrapper that puts a :class:`~safe_joints.substeps.SubstepHook` on an env's
+:class:`~safe_joints.substeps.SubstepLoop` holds references to that env's ``MjModel``/``MjData``.
+``copy.deepcopy`` and pickling copy the wrapped env by other means: Gymnasium's MuJoCo envs are
+``EzPickle`` and are rebuilt from their constructor arguments (a new model, data and no loop), other
+envs are copied attribute by attribute (a copy of the loop and of its hooks comes along). Either way a
+plain copy of the wrapper's attributes would keep acting on copies of the *old* model and data while
+the copied env steps unprotected.
+
+:class:`RebuiltOnCopy` makes the copy a wrapper built anew, from the recorded constructor arguments
+(``gym.utils.RecordConstructorArgs``), around the copied inner env, so it attaches fresh hooks to the
+copied env's own loop. Hooks copied along with a copied loop are stale: hooks that know how (see
+:class:`StaleHook`) turn into placeholders when copied, and every rebuilt wrapper removes the
+placeholders and the stale copies of its own kind of hook before attaching its own.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .substeps import SubstepHook
+
+__all__ = ["RebuiltOnCopy", "StaleHook"]
+
+
+class StaleHook(SubstepHook):
+    """What a hook becomes in a copy of its loop: it does nothing, and a rebuilt wrapper removes it.
+
+    A hook class opts in with ``def __reduce__(self): return (StaleHook, ())``.
+    """
+
+
+class RebuiltOnCopy:
+    """Mixin for ``gym.Wrapper`` + ``RecordConstructorArgs`` subclasses that attach substep hooks.
+
+    The pickled state is the inner env and the constructor's keyword arguments; unpickling (and
+    ``copy.deepcopy``) calls ``__init__`` again on the copied inner env. A subclass lists in
+    ``_stale_hook_types`` the hook classes of which only one can be attached per loop (a copied one of
+    those is stale too), and may keep more state with :meth:`_extra_state` / :meth:`_restore_extra_state`.
+    """
+
+    _stale_hook_types: tuple[type, ...] = ()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"env": self.env, "kwargs": dict(self._saved_kwargs), "extra": self._extra_state()}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        env = state["env"]
+        loop = getattr(env, "unwrapped", env).__dict__.get("_safe_joints_substep_loop")
+        if loop is not None:
+            for hook in list(loop.hooks):
+                if isinstance(hook, (StaleHook, *self._stale_hook_types)):
+                    loop.remove(hook)
+        self.__init__(env, **state["kwargs"])
+        self._restore_extra_state(state["extra"])
+
+    def _extra_state(self) -> dict[str, Any]:
+        """State beyond the constructor arguments that a copy keeps (default: none)."""
+        return {}
+
+    def _restore_extra_state(self, extra: dict[str, Any]) -> None:
+        """Apply :meth:`_extra_state`'s output to the rebuilt wrapper."""
