@@ -73,6 +73,11 @@ class _DisturbanceHook(SubstepHook):
         data.qfrc_applied += self.force - self.added  # replace this hook's previous contribution
         self.added[:] = self.force
 
+    def disturbance_bound(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(dof ids (n,), bound (n,) rad/s²)``: the largest ``|w|`` this hook adds on each dof (read by
+        ``SafeJointsWrapper`` to warn when it exceeds its ``wbar``)."""
+        return self.owner.selection.dof_ids, self.owner.bound
+
     def compiled_stage(self) -> tuple:
         return ("force", self.w_full, self.force, self.added) if self.active else ()
 

@@ -15,6 +15,9 @@ __all__ = [
     "DisturbanceTooLargeError",
     "UnsupportedEnvError",
     "ActionError",
+    "ModelChangedError",
+    "LifecycleError",
+    "DisturbanceBoundWarning",
 ]
 
 
@@ -44,3 +47,15 @@ class UnsupportedEnvError(SafeJointsError):
 
 class ActionError(SafeJointsError):
     """An action passed to the wrapper has the wrong shape or holds NaN/inf."""
+
+
+class ModelChangedError(SafeJointsError):
+    """The env's model changed after the wrapper read it (mid-episode): call ``reset`` to re-read it."""
+
+
+class LifecycleError(SafeJointsError):
+    """The wrapper was used after ``close()``."""
+
+
+class DisturbanceBoundWarning(UserWarning):
+    """A disturbance attached to the same env can exceed the ``wbar`` the bounds are robust to."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -15,7 +16,7 @@ from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
 from .env_limits import resolve_joint_limits
-from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
+from .errors import ActionError, DisturbanceBoundWarning, DisturbanceTooLargeError, LimitsError, ParameterError
 from .limits import JointLimits
 from .substeps import SubstepLoop
 from .viability import is_viable, max_wbar
@@ -141,6 +142,8 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
+        self._warned: set[tuple] = set()
+        self._check_disturbances()
 
     # ------------------------------------------------------------------ setup
     def _limits_for_bounds(self) -> JointLimits:
@@ -157,6 +160,26 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
             raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed h*dq_max + "
                               f"2*position_margin = {2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
         return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
+
+    def _check_disturbances(self) -> None:
+        """Warn (:class:`DisturbanceBoundWarning`, once per joint and value) when the disturbance hooks on
+        the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
+        add up to more than ``wbar`` on a controlled joint."""
+        total = np.zeros(self.loop.model.nv)
+        for hook in self.loop.hooks:
+            probe = getattr(hook, "disturbance_bound", None)
+            if probe is not None:
+                dofs, bound = probe()
+                np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
+        applied = total[self.selection.dof_adr]
+        for j in np.flatnonzero(applied > self.wbar * (1 + 1e-12)):
+            key = (int(j), float(applied[j]), float(self.wbar[j]))
+            if key not in self._warned:
+                self._warned.add(key)
+                warnings.warn(DisturbanceBoundWarning(
+                    f"the disturbance attached to the same env must be at most wbar = {self.wbar[j]:.6g} rad/s² for "
+                    f"the guarantee to hold on joint {self.selection.names[j]!r}. Got: a bound of {applied[j]:.6g} "
+                    "rad/s²"), stacklevel=3)
 
     # ------------------------------------------------------------------ state and bounds
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -182,6 +205,7 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self.controller.active = False
         obs, info = self.env.reset(seed=seed, options=options)
+        self._check_disturbances()
         q, dq = self.joint_state()
         viable = bool(is_viable(self._bounds_state(q, dq), dq, self.bound_limits,
                                 self.wbar if self.method == "robust" else 0.0, tol=_TOL))

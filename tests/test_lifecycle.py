@@ -26,7 +26,7 @@ from safe_joints import (
     SubstepLoop,
     acc_bounds,
 )
-from safe_joints.errors import DisturbanceTooLargeError
+from safe_joints.errors import DisturbanceBoundWarning, DisturbanceTooLargeError
 
 REACHER_DQ_MAX = 5.0
 
@@ -165,3 +165,32 @@ def test_a_copy_of_a_stack_keeps_its_disturbance_and_monitor(how, tmp_path):
         twin.reset(seed=3)
         _, _, _, _, info = twin.step(twin.action_space.sample())
         assert np.abs(info["disturbance"]).max() > 0
+
+
+# ------------------------------ a disturbance larger than wbar
+@pytest.mark.parametrize("order", ["disturbance_inside", "disturbance_outside"])
+def test_a_disturbance_beyond_wbar_warns(order):
+    from envs import DisturbanceWrapper
+
+    spec = {"type": "uniform", "wbar": [2.0, 0.5]}
+    message = esc("the disturbance attached to the same env must be at most wbar = 1 rad/s² for the guarantee to "
+                  "hold on joint 'joint0'. Got: a bound of 2 rad/s²")
+    with pytest.warns(DisturbanceBoundWarning, match=message):
+        if order == "disturbance_inside":
+            env = SafeJointsWrapper(DisturbanceWrapper(gym.make("Reacher-v5"), spec), dq_max=REACHER_DQ_MAX, wbar=1.0)
+        else:
+            env = DisturbanceWrapper(SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX, wbar=1.0), spec)
+        env.reset(seed=0)
+
+
+def test_a_disturbance_within_wbar_does_not_warn():
+    import warnings
+
+    from envs import DisturbanceWrapper
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DisturbanceBoundWarning)
+        env = SafeJointsWrapper(DisturbanceWrapper(gym.make("Reacher-v5"), {"type": "uniform", "wbar": 1.0}),
+                                dq_max=REACHER_DQ_MAX, wbar=1.0)
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
