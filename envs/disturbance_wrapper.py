@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from safe_joints._copying import RebuiltOnCopy, StaleHook
+from safe_joints.errors import LifecycleError
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .disturbances import Disturbance, make_disturbance
@@ -131,6 +132,7 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
         self.disturbance.configure(self.selection.n, self._ddq_max)
         self._hook = _DisturbanceHook(self)
         self.loop.add(self._hook)
+        self._closed = False
 
     @property
     def bound(self) -> np.ndarray:
@@ -142,6 +144,7 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
         return self.selection.names
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._check_open("reset")
         obs, info = self.env.reset(seed=seed, options=options)
         self.disturbance.reset(self.unwrapped.np_random, self.selection.n, self._ddq_max)
         info = dict(info)
@@ -149,6 +152,7 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._check_open("step")
         hook = self._hook
         hook.start_step()
         try:
@@ -163,4 +167,10 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
 
     def close(self) -> None:
         self.loop.remove(self._hook)
+        self._closed = True
         super().close()
+
+    def _check_open(self, call: str) -> None:
+        if self._closed:
+            raise LifecycleError(f"{call}() must not be called after close() (its substep hook is detached: wrap "
+                                 "the env again). Got: a closed DisturbanceWrapper")

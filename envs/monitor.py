@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from safe_joints._copying import RebuiltOnCopy, StaleHook
-from safe_joints.errors import ParameterError
+from safe_joints.errors import LifecycleError, ParameterError
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .joint_selection import JointSelection, limits_of_selection
@@ -106,6 +106,7 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
         self.dq_max = self._velocity_limits(env, dq_max)
         self._counter = _ViolationCounter(self.selection, self.dq_max, float(tolerance))
         self.loop.add(self._counter)
+        self._closed = False
         self.reset_totals()
 
     def _velocity_limits(self, env: gym.Env, dq_max: Any) -> np.ndarray:
@@ -160,6 +161,7 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._check_open("reset")
         self._counter.clear()
         obs, info = self.env.reset(seed=seed, options=options)
         if self._counter.substeps:  # an inner wrapper simulated during its reset: count those too
@@ -168,6 +170,7 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._check_open("step")
         self._counter.clear()
         obs, reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
@@ -199,4 +202,10 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
 
     def close(self) -> None:
         self.loop.remove(self._counter)
+        self._closed = True
         super().close()
+
+    def _check_open(self, call: str) -> None:
+        if self._closed:
+            raise LifecycleError(f"{call}() must not be called after close() (its substep hook is detached: wrap "
+                                 "the env again). Got: a closed SubstepViolationMonitor")

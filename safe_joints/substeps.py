@@ -125,14 +125,34 @@ class SubstepLoop:
         self.compiled_rk4 = True  # False: RK4 stages always call the hooks from Python
         unwrapped._step_mujoco_simulation = self._simulate
 
+    def refresh(self) -> None:
+        """Follow the env after it replaced its ``MjModel``/``MjData`` or changed ``opt.integrator``: the
+        hooks get the new objects from the next substep on (they must suit the new model's sizes).
+
+        Raises :class:`~safe_joints.UnsupportedEnvError` for an unsupported integrator.
+        """
+        model = self.env.model
+        code = int(model.opt.integrator)
+        if code not in _SUPPORTED:
+            raise UnsupportedEnvError(
+                f"integrator must be Euler, implicitfast or RK4. Got: {mujoco.mjtIntegrator(code).name}"
+            )
+        self.model, self.data = model, self.env.data
+        self.integrator = _SUPPORTED[code]
+        self.semi_implicit = self.integrator != "RK4"
+        self._damping_key = None
+        self._damping = np.zeros(model.nv)
+
     @classmethod
     def attach(cls, env: Any) -> SubstepLoop:
         """The loop of ``env`` (any wrapper around a MuJoCo env), installing it on first use."""
         unwrapped = _mujoco_env(env)
         loop = unwrapped.__dict__.get("_safe_joints_substep_loop")
-        if loop is None or loop.model is not unwrapped.model:
+        if loop is None:
             loop = cls(unwrapped)
             unwrapped._safe_joints_substep_loop = loop
+        elif loop.model is not unwrapped.model or loop.data is not unwrapped.data:
+            loop.refresh()  # the env replaced its model or data: one loop per env, following it
         return loop
 
     # ------------------------------------------------------------------ properties

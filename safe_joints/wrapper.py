@@ -13,11 +13,20 @@ from . import _bounds_kernel, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._copying import RebuiltOnCopy
+from ._model_watch import ModelWatch
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
 from .env_limits import resolve_joint_limits
-from .errors import ActionError, DisturbanceBoundWarning, DisturbanceTooLargeError, LimitsError, ParameterError
+from .errors import (
+    ActionError,
+    DisturbanceBoundWarning,
+    DisturbanceTooLargeError,
+    LifecycleError,
+    LimitsError,
+    ModelChangedError,
+    ParameterError,
+)
 from .limits import JointLimits
 from .substeps import SubstepLoop
 from .viability import is_viable, max_wbar
@@ -110,22 +119,36 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
             if value not in allowed:
                 raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
         self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
+        self._options = dict(wbar=wbar, dq_max=dq_max, ddq_max=ddq_max, joints=joints,
+                             position_margin=position_margin, velocity_margin=velocity_margin)
         self.loop = SubstepLoop.attach(env)
         if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
             raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
                                  "controls). Got: a second SafeJointsWrapper on the same env")
-        model = self.loop.model
-        self.selection = sel = select_joints(model, joints)
+        self.controller: AccelerationController | None = None
+        self._closed = False
+        self._watch = ModelWatch(self.loop.env)
+        self._build()
+        self._warned: set[tuple] = set()
+        self._check_disturbances()
+
+    # ------------------------------------------------------------------ setup
+    def _build(self) -> None:
+        """Read from the env's model everything the bounds and the controller depend on (at construction,
+        and at ``reset`` when :class:`~safe_joints._model_watch.ModelWatch` saw it change)."""
+        o, loop, env = self._options, self.loop, self.env
+        model = loop.model
+        self.selection = sel = select_joints(model, o["joints"])
         n = sel.n
-        self.wbar = as_wbar(wbar, n).copy()
-        self.position_margin = as_nonnegative("position_margin", position_margin, n).copy()
-        self.velocity_margin = as_nonnegative("velocity_margin", velocity_margin, n).copy()
-        self.dt = self.loop.dt
-        self.joint_limits = resolve_joint_limits(env, sel, dq_max=dq_max, ddq_max=ddq_max, dt=self.dt,
+        self.wbar = as_wbar(o["wbar"], n).copy()
+        self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
+        self.velocity_margin = as_nonnegative("velocity_margin", o["velocity_margin"], n).copy()
+        self.dt = loop.dt
+        self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
-        self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
+        self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
         self.bound_limits = self._limits_for_bounds()
-        if method == "robust" and self.wbar.any():
+        if self.method == "robust" and self.wbar.any():
             cap = max_wbar(self.bound_limits, self.dt)
             bad = np.flatnonzero(self.wbar > cap * (1 + 1e-12))
             if bad.size:
@@ -133,21 +156,29 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
                 raise DisturbanceTooLargeError(
                     f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
                     f"narrowed by h*dq_max/2 and the margins, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
-        self._packed = _packed_limits(self.bound_limits, self.dt, method)
+        self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
         self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
-                                           half_h=self._half_h, method=_METHOD_CODES[method],
-                                           scale=projection == "scale")
-        self.controller = AccelerationController(self.loop, sel)
-        self.loop.add(self.controller)
-        if action == "acceleration":
+                                           half_h=self._half_h, method=_METHOD_CODES[self.method],
+                                           scale=self.projection == "scale")
+        controller = AccelerationController(loop, sel)
+        if self.controller in loop.hooks:  # a rebuild: the new controller takes the old one's place
+            loop.hooks[loop.hooks.index(self.controller)] = controller
+        else:
+            loop.add(controller)
+        self.controller = controller
+        if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
-        self._warned: set[tuple] = set()
-        self._check_disturbances()
+        self._watch.snapshot()
 
-    # ------------------------------------------------------------------ setup
+    def _follow_model(self) -> None:
+        """Rebuild when the model changed since the last build (domain randomisation between episodes)."""
+        if self._watch.reset_change() is not None:
+            self.loop.refresh()
+            self._build()
+
     def _limits_for_bounds(self) -> JointLimits:
         lim, sel = self.joint_limits, self.selection
         dq_max = lim.dq_max - self.velocity_margin
@@ -205,8 +236,11 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._check_open("reset")
         self.controller.active = False
+        self._follow_model()  # changed before this reset (the inner reset may simulate)
         obs, info = self.env.reset(seed=seed, options=options)
+        self._follow_model()  # changed by an inner wrapper's reset
         self._check_disturbances()
         q, dq = self.joint_state()
         viable = bool(is_viable(self._bounds_state(q, dq), dq, self.bound_limits,
@@ -241,7 +275,16 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
                               f"matrix at q = {self.joint_state()[0]}")
         return self._unit
 
+    def _check_open(self, call: str) -> None:
+        if self._closed:
+            raise LifecycleError(f"{call}() must not be called after close() (the wrapper's controller is detached: "
+                                 "wrap the env again). Got: a closed SafeJointsWrapper")
+
     def step(self, action: Any):
+        self._check_open("step")
+        if (change := self._watch.step_change()) is not None:
+            raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
+                                    f"it). Got: {change}")
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
         if self.action_mode == "acceleration":
@@ -276,5 +319,14 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
 
     def close(self):
         self.loop.remove(self.controller)
+        self._closed = True
         return super().close()
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {"closed": self._closed}
+
+    def _restore_extra_state(self, extra: dict[str, Any]) -> None:
+        if extra.get("closed"):  # a copy of a closed wrapper is closed too
+            self.loop.remove(self.controller)
+            self._closed = True
 

@@ -13,6 +13,7 @@ import re
 
 import cloudpickle
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from test_wrapper_errors import _hinge_env
@@ -26,7 +27,7 @@ from safe_joints import (
     SubstepLoop,
     acc_bounds,
 )
-from safe_joints.errors import DisturbanceBoundWarning, DisturbanceTooLargeError
+from safe_joints.errors import DisturbanceBoundWarning, DisturbanceTooLargeError, LifecycleError, ModelChangedError
 
 REACHER_DQ_MAX = 5.0
 
@@ -194,3 +195,134 @@ def test_a_disturbance_within_wbar_does_not_warn():
                                 dq_max=REACHER_DQ_MAX, wbar=1.0)
         env.reset(seed=0)
         env.step(env.action_space.sample())
+
+
+# ------------------------------ a model changed after wrapping
+def _wrapped_reacher(**kwargs) -> SafeJointsWrapper:
+    return SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX, **kwargs)
+
+
+def _scale_timestep(env, factor):
+    env.unwrapped.model.opt.timestep *= factor
+
+
+def _set_frame_skip(env, value):
+    env.unwrapped.frame_skip = value
+
+
+def _scale_gear(env, factor):
+    env.unwrapped.model.actuator_gear[:, 0] *= factor
+
+
+def _scale_damping(env, factor):
+    env.unwrapped.model.dof_damping[:] = factor * np.maximum(env.unwrapped.model.dof_damping, 0.1)
+
+
+def _replace_model_and_data(env, _):
+    u = env.unwrapped
+    u.model = mujoco.MjModel.from_xml_path(u.fullpath)
+    u.data = mujoco.MjData(u.model)
+
+
+def _replace_data(env, _):
+    u = env.unwrapped
+    u.data = mujoco.MjData(u.model)
+
+
+CHANGES = {
+    "timestep": (_scale_timestep, 4.0, "opt.timestep"),
+    "frame_skip": (_set_frame_skip, 5, "frame_skip"),
+    "gear": (_scale_gear, 0.5, "actuator_gear"),
+    "damping": (_scale_damping, 20.0, "dof_damping"),
+    "model_and_data": (_replace_model_and_data, None, "env.unwrapped.model"),
+    "data": (_replace_data, None, "env.unwrapped.data"),
+}
+
+
+@pytest.mark.parametrize("action", ["acceleration", "native"])
+@pytest.mark.parametrize("change", sorted(CHANGES))
+def test_a_model_changed_before_reset_is_read_at_reset(change, action, tmp_path):
+    """Domain randomisation: the model changed between episodes; after reset the wrapper uses the new
+    timestep, frame_skip, gear, damping or model/data objects: 0 violations, accelerations realised.
+
+    Reacher-v5 (RK4), except for the damping: under RK4 it is a passive force read at every stage, under
+    Euler (the one-hinge env) the integrator treats it implicitly and the controller compensates it."""
+    if change == "damping":
+        env, dq_max = SafeJointsWrapper(_hinge_env(tmp_path, attrs='range="-1 1" damping="0.05"'), dq_max=1.0,
+                                        action=action), 1.0
+    else:
+        env, dq_max = _wrapped_reacher(action=action), REACHER_DQ_MAX
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    apply, value, _ = CHANGES[change]
+    apply(env, value)
+    recorder = Recorder(env, dq_max)
+    reported, worst = rollout(env, recorder, 300, seed=1)
+    u = env.unwrapped
+    assert env.dt == pytest.approx(u.model.opt.timestep * u.frame_skip)
+    assert recorder.substeps == 300 * u.frame_skip
+    assert (recorder.violating_substeps, reported) == (0, 0)
+    assert worst < 1e-6
+
+
+@pytest.mark.parametrize("change", sorted(set(CHANGES) - {"gear", "damping"}))  # arrays: compared at reset only
+def test_a_model_changed_mid_episode_raises(change):
+    env = _wrapped_reacher()
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    apply, value, what = CHANGES[change]
+    apply(env, value)
+    with pytest.raises(ModelChangedError, match=r"the env's model must not change during an episode \(call reset"
+                                                 rf"\(\) to re-read it\)\. Got: {re.escape(what)}"):
+        env.step(env.action_space.sample())
+    env.reset(seed=1)
+    env.step(env.action_space.sample())  # fine again after reset
+
+
+def test_masses_randomised_at_reset_need_no_rebuild():
+    """Masses are read by the inverse dynamics at every substep: the accelerations stay realised."""
+    env = _wrapped_reacher()
+    env.reset(seed=0)
+    env.unwrapped.model.body_mass[1:] *= 1.5
+    recorder = Recorder(env, REACHER_DQ_MAX)
+    reported, worst = rollout(env, recorder, 200, seed=1)
+    assert (recorder.violating_substeps, reported) == (0, 0)
+    assert worst < 1e-6
+
+
+# ------------------------------ use after close
+def test_step_and_reset_after_close_raise():
+    env = _wrapped_reacher()
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(LifecycleError, match=esc("step() must not be called after close() (the wrapper's "
+                                                 "controller is detached: wrap the env again). Got: a closed "
+                                                 "SafeJointsWrapper")):
+        env.step(env.action_space.sample())
+    with pytest.raises(LifecycleError, match=esc("reset() must not be called after close()")):
+        env.reset()
+    env.close()  # closing twice is harmless
+
+
+def test_a_copy_of_a_closed_wrapper_is_closed():
+    env = _wrapped_reacher()
+    env.close()
+    with pytest.raises(LifecycleError, match=esc("step() must not be called after close()")):
+        copy.deepcopy(env).step(env.action_space.sample())
+
+
+@pytest.mark.parametrize("kind", ["monitor", "disturbance"])
+def test_monitor_and_disturbance_after_close_raise(kind):
+    from envs import DisturbanceWrapper, SubstepViolationMonitor
+
+    if kind == "monitor":
+        env, name = SubstepViolationMonitor(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX), "SubstepViolationMonitor"
+    else:
+        env, name = DisturbanceWrapper(gym.make("Reacher-v5"), {"type": "uniform", "wbar": 1.0}), "DisturbanceWrapper"
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(LifecycleError, match=esc(f"step() must not be called after close() (its substep hook is "
+                                                 f"detached: wrap the env again). Got: a closed {name}")):
+        env.step(env.action_space.sample())
+    with pytest.raises(LifecycleError, match=esc("reset() must not be called after close()")):
+        env.reset()
