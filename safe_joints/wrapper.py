@@ -97,6 +97,17 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
     farther than the margin to reach a nominal limit; how much room a model needs is measured, not
     proven.
 
+    Domain randomisation: ``reset`` re-reads the model when what the bounds and the controller are built
+    from changed since the last build (``opt.timestep``, ``frame_skip``, the integrator and disable flags,
+    actuator types, gear, gains, control and force ranges, joint ranges, dof damping,
+    ``env.unwrapped.joint_limits``, or a replaced ``env.unwrapped.model``/``data``): the joint selection,
+    limits (an estimated ``ddq_max`` is estimated again), bounds and controller are rebuilt, so change
+    the model before or inside ``reset``. Masses, inertias and armature need no rebuild (the inverse
+    dynamics reads the mass matrix at every substep). During an episode ``step`` checks the model and
+    data objects and those scalars and raises :class:`~safe_joints.ModelChangedError` when one changed;
+    array fields changed mid-episode are only seen at the next ``reset``. After ``close()``, ``step``
+    and ``reset`` raise :class:`~safe_joints.LifecycleError`.
+
     ``copy.deepcopy`` and pickling (``cloudpickle`` included) give a protected copy: a wrapper built
     anew with the same arguments around the copied inner env (Gymnasium rebuilds its MuJoCo envs from
     their constructor arguments, so the copy of such an env starts from its initial state: reset it).
@@ -195,7 +206,7 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
         return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
 
     def _check_disturbances(self) -> None:
-        """Warn (:class:`DisturbanceBoundWarning`, once per joint and value) when the disturbance hooks on
+        """Warn (:class:`DisturbanceBoundWarning`, once per set of values) when the disturbance hooks on
         the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
         add up to more than ``wbar`` on a controlled joint."""
         total = np.zeros(self.loop.model.nv)
@@ -205,14 +216,15 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
                 dofs, bound = probe()
                 np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
         applied = total[self.selection.dof_adr]
-        for j in np.flatnonzero(applied > self.wbar * (1 + 1e-12)):
-            key = (int(j), float(applied[j]), float(self.wbar[j]))
-            if key not in self._warned:
-                self._warned.add(key)
-                warnings.warn(DisturbanceBoundWarning(
-                    f"the disturbance attached to the same env must be at most wbar = {self.wbar[j]:.6g} rad/s² for "
-                    f"the guarantee to hold on joint {self.selection.names[j]!r}. Got: a bound of {applied[j]:.6g} "
-                    "rad/s²"), stacklevel=3)
+        bad = np.flatnonzero(applied > self.wbar * (1 + 1e-12))
+        key = tuple((int(j), float(applied[j]), float(self.wbar[j])) for j in bad)
+        if key and key not in self._warned:
+            self._warned.add(key)
+            got = ", ".join(f"joint {self.selection.names[j]!r}: {applied[j]:.6g} > {self.wbar[j]:.6g} rad/s²"
+                            for j in bad)
+            warnings.warn(DisturbanceBoundWarning(
+                "the disturbance attached to the same env must be at most wbar for the guarantee to hold. Got: "
+                f"{got}"), stacklevel=3)
 
     # ------------------------------------------------------------------ state and bounds
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:

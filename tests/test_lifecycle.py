@@ -19,15 +19,18 @@ import pytest
 from test_wrapper_errors import _hinge_env
 
 from safe_joints import (
+    DisturbanceBoundWarning,
+    DisturbanceTooLargeError,
     JointLimits,
+    LifecycleError,
     LimitsError,
+    ModelChangedError,
     ParameterError,
     SafeJointsWrapper,
     SubstepHook,
     SubstepLoop,
     acc_bounds,
 )
-from safe_joints.errors import DisturbanceBoundWarning, DisturbanceTooLargeError, LifecycleError, ModelChangedError
 
 REACHER_DQ_MAX = 5.0
 
@@ -174,8 +177,8 @@ def test_a_disturbance_beyond_wbar_warns(order):
     from envs import DisturbanceWrapper
 
     spec = {"type": "uniform", "wbar": [2.0, 0.5]}
-    message = esc("the disturbance attached to the same env must be at most wbar = 1 rad/s² for the guarantee to "
-                  "hold on joint 'joint0'. Got: a bound of 2 rad/s²")
+    message = esc("the disturbance attached to the same env must be at most wbar for the guarantee to hold. Got: "
+                  "joint 'joint0': 2 > 1 rad/s²") + "$"
     with pytest.warns(DisturbanceBoundWarning, match=message):
         if order == "disturbance_inside":
             env = SafeJointsWrapper(DisturbanceWrapper(gym.make("Reacher-v5"), spec), dq_max=REACHER_DQ_MAX, wbar=1.0)
