@@ -27,8 +27,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints._copying import RebuiltOnCopy, StaleHook
-from safe_joints.errors import LifecycleError
+from safe_joints._hooked import HookedWrapper, StaleHook
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .disturbances import Disturbance, make_disturbance
@@ -94,7 +93,7 @@ class _DisturbanceHook(SubstepHook):
         self.added[:] = 0.0
 
 
-class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
+class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Adds a bounded joint-acceleration disturbance to a MuJoCo env at every physics substep.
 
     Args:
@@ -132,7 +131,6 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
         self.disturbance.configure(self.selection.n, self._ddq_max)
         self._hook = _DisturbanceHook(self)
         self.loop.add(self._hook)
-        self._closed = False
 
     @property
     def bound(self) -> np.ndarray:
@@ -165,12 +163,9 @@ class DisturbanceWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructor
         info["disturbance_bound"] = self.bound.copy()
         return obs, reward, terminated, truncated, info
 
-    def close(self) -> None:
+    def _detach(self) -> None:
         self.loop.remove(self._hook)
-        self._closed = True
-        super().close()
 
-    def _check_open(self, call: str) -> None:
-        if self._closed:
-            raise LifecycleError(f"{call}() must not be called after close() (its substep hook is detached: wrap "
-                                 "the env again). Got: a closed DisturbanceWrapper")
+    def close(self) -> None:
+        self._close_hooks()
+        super().close()

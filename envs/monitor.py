@@ -15,8 +15,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints._copying import RebuiltOnCopy, StaleHook
-from safe_joints.errors import LifecycleError, ParameterError
+from safe_joints._hooked import HookedWrapper, StaleHook
+from safe_joints.errors import ParameterError
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .joint_selection import JointSelection, limits_of_selection
@@ -65,7 +65,7 @@ class _ViolationCounter(SubstepHook):
                 float(position_overshoot.max()), float(velocity_overshoot.max()))
 
 
-class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Counts, at every physics substep, joints outside their nominal position or velocity limits.
 
     Args:
@@ -106,7 +106,6 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
         self.dq_max = self._velocity_limits(env, dq_max)
         self._counter = _ViolationCounter(self.selection, self.dq_max, float(tolerance))
         self.loop.add(self._counter)
-        self._closed = False
         self.reset_totals()
 
     def _velocity_limits(self, env: gym.Env, dq_max: Any) -> np.ndarray:
@@ -200,12 +199,9 @@ class SubstepViolationMonitor(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstr
         counter.clear()
         return step_info
 
-    def close(self) -> None:
+    def _detach(self) -> None:
         self.loop.remove(self._counter)
-        self._closed = True
-        super().close()
 
-    def _check_open(self, call: str) -> None:
-        if self._closed:
-            raise LifecycleError(f"{call}() must not be called after close() (its substep hook is detached: wrap "
-                                 "the env again). Got: a closed SubstepViolationMonitor")
+    def close(self) -> None:
+        self._close_hooks()
+        super().close()

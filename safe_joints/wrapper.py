@@ -12,7 +12,7 @@ import numpy as np
 from . import _bounds_kernel, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
-from ._copying import RebuiltOnCopy
+from ._hooked import HookedWrapper
 from ._model_watch import ModelWatch
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
@@ -22,8 +22,7 @@ from .errors import (
     ActionError,
     DisturbanceBoundWarning,
     DisturbanceTooLargeError,
-    LifecycleError,
-    LimitsError,
+        LimitsError,
     ModelChangedError,
     ParameterError,
 )
@@ -39,7 +38,7 @@ _RESETS = ("recover", "raise")
 _TOL = 1e-9  # slack when counting violations (rad, rad/s)
 
 
-class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Projects joint accelerations into robustly viable bounds so joints stay inside their limits.
 
     At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
@@ -137,7 +136,6 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
             raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
                                  "controls). Got: a second SafeJointsWrapper on the same env")
         self.controller: AccelerationController | None = None
-        self._closed = False
         self._watch = ModelWatch(self.loop.env)
         self._build()
         self._warned: set[tuple] = set()
@@ -287,11 +285,6 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
                               f"matrix at q = {self.joint_state()[0]}")
         return self._unit
 
-    def _check_open(self, call: str) -> None:
-        if self._closed:
-            raise LifecycleError(f"{call}() must not be called after close() (the wrapper's controller is detached: "
-                                 "wrap the env again). Got: a closed SafeJointsWrapper")
-
     def step(self, action: Any):
         self._check_open("step")
         if (change := self._watch.step_change()) is not None:
@@ -329,16 +322,9 @@ class SafeJointsWrapper(RebuiltOnCopy, gym.Wrapper, gym.utils.RecordConstructorA
         q, dq = self.joint_state()
         raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
 
-    def close(self):
+    def _detach(self) -> None:
         self.loop.remove(self.controller)
-        self._closed = True
+
+    def close(self):
+        self._close_hooks()
         return super().close()
-
-    def _extra_state(self) -> dict[str, Any]:
-        return {"closed": self._closed}
-
-    def _restore_extra_state(self, extra: dict[str, Any]) -> None:
-        if extra.get("closed"):  # a copy of a closed wrapper is closed too
-            self.loop.remove(self.controller)
-            self._closed = True
-

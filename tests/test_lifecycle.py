@@ -298,9 +298,8 @@ def test_step_and_reset_after_close_raise():
     env = _wrapped_reacher()
     env.reset(seed=0)
     env.close()
-    with pytest.raises(LifecycleError, match=esc("step() must not be called after close() (the wrapper's "
-                                                 "controller is detached: wrap the env again). Got: a closed "
-                                                 "SafeJointsWrapper")):
+    with pytest.raises(LifecycleError, match=esc("step() must not be called after close() (its substep hook is "
+                                                 "detached: wrap the env again). Got: a closed SafeJointsWrapper")):
         env.step(env.action_space.sample())
     with pytest.raises(LifecycleError, match=esc("reset() must not be called after close()")):
         env.reset()
