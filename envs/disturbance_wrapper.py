@@ -12,7 +12,15 @@ implicitly, zero under RK4). Under RK4 ``f`` is recomputed at each of the four s
 the disturbance is an acceleration, not a force, throughout the substep. Whatever the env itself
 put in ``qfrc_applied`` is kept: the force is added to the value found at the step's start, which
 is restored after the step; within the step each hook replaces only its own contribution, so
-several disturbance wrappers add up. Contacts and joint-limit constraints act on top, unbounded.
+several disturbance wrappers add up.
+
+Under a constraint (contact, joint limit) the force is no longer an acceleration change of exactly
+``w``: MuJoCo's soft constraints respond to it. Their forward dynamics is a proximal map of a convex
+cost, nonexpansive in the ``M``-norm, so joint ``j``'s acceleration changes by at most
+``sqrt((M^-1)_jj) ||w_full||_M`` (``M`` with the implicit damping), which can exceed ``|w_j|``: a
+contact passes part of the other joints' disturbance to joint ``j``. A ``SafeJointsWrapper`` with
+``wbar`` equal to this disturbance's bound is then not covered there
+(``benchmarks/pusher_residual.py`` measures it on Pusher-v5).
 
 The wrapper attaches a hook to :class:`safe_joints.substeps.SubstepLoop`, so it composes with
 ``safe_joints.SafeJointsWrapper`` (which attaches its own hook to the same loop) in either order.
