@@ -22,7 +22,7 @@ from .errors import (
     ActionError,
     DisturbanceBoundWarning,
     DisturbanceTooLargeError,
-        LimitsError,
+    LimitsError,
     ModelChangedError,
     ParameterError,
 )
