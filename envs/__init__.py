@@ -1,14 +1,18 @@
 """Environments, disturbances and monitors for testing joint-limit safety layers.
 
-Importing this package registers two Gymnasium environments:
+Importing this package registers four Gymnasium environments:
 
 * ``SafeJoints/SingleJoint-v0``: one hinge with the paper's single-joint limits, RK4, dt = 0.1 s
   (:class:`SingleJointEnv`);
 * ``SafeJoints/ArmReach-v0``: a 7-DoF arm with Baxter's left-arm limits, Euler, dt = 0.05 s
-  (:class:`ArmReachEnv`).
+  (:class:`ArmReachEnv`);
+* ``SafeJoints/PandaReach-v0``: a Franka Emika Panda with position servos and Franka's limits,
+  implicitfast, dt = 0.05 s (:class:`PandaReachEnv`);
+* ``SafeJoints/JointReach-v0``: the same task for any fixed-base MJCF, ``xml_file=`` required
+  (:class:`JointReachEnv`).
 
-Both expose ``env.unwrapped.joint_limits`` (a ``safe_joints.JointLimits``). The wrappers work on
-any Gymnasium MuJoCo env: :class:`DisturbanceWrapper` adds bounded joint-acceleration
+All expose ``env.unwrapped.joint_limits`` (a ``safe_joints.JointLimits``; JointReach-v0 when given
+``dq_max``). The wrappers work on any Gymnasium MuJoCo env: :class:`DisturbanceWrapper` adds bounded joint-acceleration
 disturbances (:mod:`envs.disturbances`) at every physics substep, :class:`SubstepViolationMonitor`
 counts limit violations at every physics substep, and :mod:`envs.stress_wrappers` holds unbounded
 model errors.
@@ -32,6 +36,8 @@ from .disturbances import (
     make_disturbance,
 )
 from .monitor import SubstepViolationMonitor
+from .panda_reach import PANDA_LIMITS, PandaReachEnv
+from .reach_env import JointReachEnv
 from .single_joint import SingleJointEnv
 from .stress_wrappers import (
     STRESS_WRAPPERS,
@@ -41,10 +47,13 @@ from .stress_wrappers import (
     make_stress_wrapper,
 )
 
-ENV_IDS = ("SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0")
+ENV_IDS = ("SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0", "SafeJoints/PandaReach-v0")
 
 gymnasium.register(id="SafeJoints/SingleJoint-v0", entry_point="envs.single_joint:SingleJointEnv", max_episode_steps=50)
 gymnasium.register(id="SafeJoints/ArmReach-v0", entry_point="envs.arm_reach:ArmReachEnv", max_episode_steps=100)
+gymnasium.register(id="SafeJoints/PandaReach-v0", entry_point="envs.panda_reach:PandaReachEnv", max_episode_steps=100)
+# needs xml_file=...; not in ENV_IDS, which lists the envs that gymnasium.make builds without arguments
+gymnasium.register(id="SafeJoints/JointReach-v0", entry_point="envs.reach_env:JointReachEnv", max_episode_steps=100)
 
 __all__ = [
     "DISTURBANCES",
@@ -59,8 +68,11 @@ __all__ = [
     "DisturbanceWrapper",
     "GaussianDisturbance",
     "ImpulseDisturbance",
+    "JointReachEnv",
     "ModelMismatchWrapper",
     "ObservationNoiseWrapper",
+    "PANDA_LIMITS",
+    "PandaReachEnv",
     "PeriodicDisturbance",
     "SingleJointEnv",
     "SubstepViolationMonitor",
