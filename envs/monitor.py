@@ -15,6 +15,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from safe_joints._hooked import HookedWrapper, StaleHook
 from safe_joints.errors import ParameterError
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
@@ -35,6 +36,9 @@ class _ViolationCounter(SubstepHook):
         self._q = np.zeros((16, n))
         self._dq = np.zeros((16, n))
         self.clear()
+
+    def __reduce__(self) -> tuple:  # copied with its loop: stale, the rebuilt monitor attaches its own
+        return (StaleHook, ())
 
     def clear(self) -> None:
         self.substeps = 0
@@ -61,7 +65,7 @@ class _ViolationCounter(SubstepHook):
                 float(position_overshoot.max()), float(velocity_overshoot.max()))
 
 
-class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Counts, at every physics substep, joints outside their nominal position or velocity limits.
 
     Args:
@@ -80,6 +84,9 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``max_velocity_overshoot``); :meth:`summary` returns them as a dict, :meth:`reset_totals` zeroes them.
     Substeps simulated inside an inner wrapper's ``reset`` are counted too (``info["monitor"]`` of
     ``reset``, and in ``steps_with_violation``).
+
+    A copy (``copy.deepcopy``, pickling) is a monitor built anew around the copied env, with the
+    running totals of the original.
     """
 
     def __init__(
@@ -106,7 +113,10 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if dq_max is None:
             limits = limits_of_selection(env, self.selection)
             return np.full(n, np.inf) if limits is None else np.array(limits.dq_max, dtype=np.float64)
-        arr = np.asarray(dq_max, dtype=np.float64)
+        try:
+            arr = np.asarray(dq_max, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"dq_max must be positive, a scalar or shape ({n},). Got: {dq_max!r}") from exc
         if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n) or np.any(~(arr > 0)):
             raise ParameterError(f"dq_max must be positive, a scalar or shape ({n},). Got: {dq_max!r}")
         return np.broadcast_to(arr, (n,)).copy()
@@ -114,6 +124,16 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def joint_names(self) -> tuple[str, ...]:
         return self.selection.names
+
+    _TOTALS = ("total_violations", "total_violating_substeps", "total_substeps", "total_steps",
+               "steps_with_violation", "per_joint_total", "max_position_overshoot", "max_velocity_overshoot")
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._TOTALS}
+
+    def _restore_extra_state(self, extra: dict[str, Any]) -> None:
+        for name, value in extra.items():
+            setattr(self, name, value)
 
     def reset_totals(self) -> None:
         """Zero the running totals."""
@@ -140,6 +160,7 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._check_open("reset")
         self._counter.clear()
         obs, info = self.env.reset(seed=seed, options=options)
         if self._counter.substeps:  # an inner wrapper simulated during its reset: count those too
@@ -148,6 +169,7 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._check_open("step")
         self._counter.clear()
         obs, reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
@@ -177,6 +199,9 @@ class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):
         counter.clear()
         return step_info
 
-    def close(self) -> None:
+    def _detach(self) -> None:
         self.loop.remove(self._counter)
+
+    def close(self) -> None:
+        self._close_hooks()
         super().close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -11,11 +12,20 @@ import numpy as np
 from . import _bounds_kernel, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
+from ._hooked import HookedWrapper
+from ._model_watch import ModelWatch
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
 from .env_limits import resolve_joint_limits
-from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
+from .errors import (
+    ActionError,
+    DisturbanceBoundWarning,
+    DisturbanceTooLargeError,
+    LimitsError,
+    ModelChangedError,
+    ParameterError,
+)
 from .limits import JointLimits
 from .substeps import SubstepLoop
 from .viability import is_viable, max_wbar
@@ -28,7 +38,7 @@ _RESETS = ("recover", "raise")
 _TOL = 1e-9  # slack when counting violations (rad, rad/s)
 
 
-class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Projects joint accelerations into robustly viable bounds so joints stay inside their limits.
 
     At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
@@ -85,7 +95,24 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     such impacts room: the guarantee holds for the narrowed limits, so an impact must push a joint
     farther than the margin to reach a nominal limit; how much room a model needs is measured, not
     proven.
+
+    Domain randomisation: ``reset`` re-reads the model when what the bounds and the controller are built
+    from changed since the last build (``opt.timestep``, ``frame_skip``, the integrator and disable flags,
+    actuator types, gear, gains, control and force ranges, joint ranges, dof damping,
+    ``env.unwrapped.joint_limits``, or a replaced ``env.unwrapped.model``/``data``): the joint selection,
+    limits (an estimated ``ddq_max`` is estimated again), bounds and controller are rebuilt, so change
+    the model before or inside ``reset``. Masses, inertias and armature need no rebuild (the inverse
+    dynamics reads the mass matrix at every substep). During an episode ``step`` checks the model and
+    data objects and those scalars and raises :class:`~safe_joints.ModelChangedError` when one changed;
+    array fields changed mid-episode are only seen at the next ``reset``. After ``close()``, ``step``
+    and ``reset`` raise :class:`~safe_joints.LifecycleError`.
+
+    ``copy.deepcopy`` and pickling (``cloudpickle`` included) give a protected copy: a wrapper built
+    anew with the same arguments around the copied inner env (Gymnasium rebuilds its MuJoCo envs from
+    their constructor arguments, so the copy of such an env starts from its initial state: reset it).
     """
+
+    _stale_hook_types = (AccelerationController,)  # one per loop: a copied one is stale
 
     def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
                  ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",
@@ -102,22 +129,35 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             if value not in allowed:
                 raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
         self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
+        self._options = dict(wbar=wbar, dq_max=dq_max, ddq_max=ddq_max, joints=joints,
+                             position_margin=position_margin, velocity_margin=velocity_margin)
         self.loop = SubstepLoop.attach(env)
         if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
             raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
                                  "controls). Got: a second SafeJointsWrapper on the same env")
-        model = self.loop.model
-        self.selection = sel = select_joints(model, joints)
+        self.controller: AccelerationController | None = None
+        self._watch = ModelWatch(self.loop.env)
+        self._build()
+        self._warned: set[tuple] = set()
+        self._check_disturbances()
+
+    # ------------------------------------------------------------------ setup
+    def _build(self) -> None:
+        """Read from the env's model everything the bounds and the controller depend on (at construction,
+        and at ``reset`` when :class:`~safe_joints._model_watch.ModelWatch` saw it change)."""
+        o, loop, env = self._options, self.loop, self.env
+        model = loop.model
+        self.selection = sel = select_joints(model, o["joints"])
         n = sel.n
-        self.wbar = as_wbar(wbar, n).copy()
-        self.position_margin = as_nonnegative("position_margin", position_margin, n).copy()
-        self.velocity_margin = as_nonnegative("velocity_margin", velocity_margin, n).copy()
-        self.dt = self.loop.dt
-        self.joint_limits = resolve_joint_limits(env, sel, dq_max=dq_max, ddq_max=ddq_max, dt=self.dt,
+        self.wbar = as_wbar(o["wbar"], n).copy()
+        self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
+        self.velocity_margin = as_nonnegative("velocity_margin", o["velocity_margin"], n).copy()
+        self.dt = loop.dt
+        self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
-        self._half_h = 0.5 * self.loop.timestep if self.loop.semi_implicit else 0.0
+        self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
         self.bound_limits = self._limits_for_bounds()
-        if method == "robust" and self.wbar.any():
+        if self.method == "robust" and self.wbar.any():
             cap = max_wbar(self.bound_limits, self.dt)
             bad = np.flatnonzero(self.wbar > cap * (1 + 1e-12))
             if bad.size:
@@ -125,19 +165,29 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise DisturbanceTooLargeError(
                     f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
                     f"narrowed by h*dq_max/2 and the margins, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
-        self._packed = _packed_limits(self.bound_limits, self.dt, method)
+        self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
         self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
-                                           half_h=self._half_h, method=_METHOD_CODES[method],
-                                           scale=projection == "scale")
-        self.controller = AccelerationController(self.loop, sel)
-        self.loop.add(self.controller)
-        if action == "acceleration":
+                                           half_h=self._half_h, method=_METHOD_CODES[self.method],
+                                           scale=self.projection == "scale")
+        controller = AccelerationController(loop, sel)
+        if self.controller in loop.hooks:  # a rebuild: the new controller takes the old one's place
+            loop.hooks[loop.hooks.index(self.controller)] = controller
+        else:
+            loop.add(controller)
+        self.controller = controller
+        if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
+        self._watch.snapshot()
 
-    # ------------------------------------------------------------------ setup
+    def _follow_model(self) -> None:
+        """Rebuild when the model changed since the last build (domain randomisation between episodes)."""
+        if self._watch.reset_change() is not None:
+            self.loop.refresh()
+            self._build()
+
     def _limits_for_bounds(self) -> JointLimits:
         lim, sel = self.joint_limits, self.selection
         dq_max = lim.dq_max - self.velocity_margin
@@ -152,6 +202,27 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed h*dq_max + "
                               f"2*position_margin = {2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
         return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
+
+    def _check_disturbances(self) -> None:
+        """Warn (:class:`DisturbanceBoundWarning`, once per set of values) when the disturbance hooks on
+        the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
+        add up to more than ``wbar`` on a controlled joint."""
+        total = np.zeros(self.loop.model.nv)
+        for hook in self.loop.hooks:
+            probe = getattr(hook, "disturbance_bound", None)
+            if probe is not None:
+                dofs, bound = probe()
+                np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
+        applied = total[self.selection.dof_adr]
+        bad = np.flatnonzero(applied > self.wbar * (1 + 1e-12))
+        key = tuple((int(j), float(applied[j]), float(self.wbar[j])) for j in bad)
+        if key and key not in self._warned:
+            self._warned.add(key)
+            got = ", ".join(f"joint {self.selection.names[j]!r}: {applied[j]:.6g} > {self.wbar[j]:.6g} rad/s²"
+                            for j in bad)
+            warnings.warn(DisturbanceBoundWarning(
+                "the disturbance attached to the same env must be at most wbar for the guarantee to hold. Got: "
+                f"{got}"), stacklevel=3)
 
     # ------------------------------------------------------------------ state and bounds
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -175,8 +246,12 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._check_open("reset")
         self.controller.active = False
+        self._follow_model()  # changed before this reset (the inner reset may simulate)
         obs, info = self.env.reset(seed=seed, options=options)
+        self._follow_model()  # changed by an inner wrapper's reset
+        self._check_disturbances()
         q, dq = self.joint_state()
         viable = bool(is_viable(self._bounds_state(q, dq), dq, self.bound_limits,
                                 self.wbar if self.method == "robust" else 0.0, tol=_TOL))
@@ -211,6 +286,10 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._unit
 
     def step(self, action: Any):
+        self._check_open("step")
+        if (change := self._watch.step_change()) is not None:
+            raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
+                                    f"it). Got: {change}")
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
         if self.action_mode == "acceleration":
@@ -243,7 +322,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         q, dq = self.joint_state()
         raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
 
-    def close(self):
+    def _detach(self) -> None:
         self.loop.remove(self.controller)
-        return super().close()
 
+    def close(self):
+        self._close_hooks()
+        return super().close()
