@@ -4,7 +4,8 @@ Unlike :mod:`envs.disturbances` (accelerations with ``|w| <= wbar``, which the r
 account for), these model errors that no ``wbar`` covers, for honest "what if the model is wrong"
 numbers:
 
-* :class:`ModelMismatchWrapper` scales body masses and inertias, or motor gears, of the robot;
+* :class:`ModelMismatchWrapper` simulates link masses, damping or armature the model does not know,
+  or motor gears off by a factor;
 * :class:`ObservationNoiseWrapper` adds Gaussian noise to observations;
 * :class:`ActionDelayWrapper` delays actions by ``k`` steps.
 
@@ -14,6 +15,7 @@ numbers:
 
 from __future__ import annotations
 
+import copy
 import inspect
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -23,6 +25,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from safe_joints import SubstepHook, SubstepLoop
 from safe_joints.errors import ParameterError, UnsupportedEnvError
 
 __all__ = [
@@ -34,25 +37,87 @@ __all__ = [
 ]
 
 
+class _TrueDynamicsForce(SubstepHook):
+    """Adds to ``qfrc_applied`` the force that makes the nominal simulation move like the true model.
+
+    At every substep (every RK4 stage), after the other hooks have set the controls and their
+    applied forces, the true model's copy is brought to the same state, controls and applied
+    forces; its smooth force ``F_t = actuator + applied + passive_t - bias_t`` gives the true
+    acceleration ``a_t = (M_t + diag(h d_t))⁻¹ F_t`` (``h d``: the damping the integrator treats
+    implicitly, zero under RK4). The nominal simulation would integrate ``(M_n + diag(h d_n))⁻¹
+    F_n``; adding ``f = (M_n + diag(h d_n)) a_t - F_n`` makes it integrate ``a_t`` instead. Exact
+    without constraints; with an active contact or joint limit the constraint solver still sees
+    the nominal inertia (an approximation).
+    """
+
+    def __init__(self, loop: SubstepLoop, true_model: mujoco.MjModel, true_implicit_damping: np.ndarray) -> None:
+        self.loop = loop
+        self.true_model = true_model
+        self.true_data = mujoco.MjData(true_model)
+        nv = true_model.nv
+        self._true_damping = true_implicit_damping
+        self._added = np.zeros(nv)
+        self._force = np.zeros(nv)
+        self._mass = np.zeros((nv, nv))
+        self.active = True
+
+    def reset(self) -> None:
+        self._added[:] = 0.0
+
+    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        data.qfrc_applied -= self._added  # the previous stage's contribution
+        self._added[:] = 0.0
+        if not self.active:
+            return
+        mt, dt_ = self.true_model, self.true_data
+        dt_.time = data.time
+        dt_.qpos[:], dt_.qvel[:], dt_.act[:], dt_.ctrl[:] = data.qpos, data.qvel, data.act, data.ctrl
+        dt_.qfrc_applied[:], dt_.xfrc_applied[:] = data.qfrc_applied, data.xfrc_applied
+        mujoco.mj_fwdPosition(mt, dt_)
+        mujoco.mj_fwdVelocity(mt, dt_)
+        mujoco.mj_fwdActuation(mt, dt_)
+        mujoco.mj_fwdAcceleration(mt, dt_)  # qfrc_smooth = actuator + applied + passive - bias (true model)
+        true_force = dt_.qfrc_smooth
+        mujoco.mj_fullM(mt, dt_, self._mass)
+        self._mass[np.diag_indices_from(self._mass)] += self._true_damping
+        true_accel = np.linalg.solve(self._mass, true_force)
+        # The same force in the nominal model: actuator, applied and xfrc terms are shared (same
+        # kinematics and gears), only passive and bias forces differ. The nominal ones are current
+        # (computed by mj_step1 / the RK4 stage before the hooks run).
+        nominal_force = true_force - dt_.qfrc_passive + dt_.qfrc_bias + data.qfrc_passive - data.qfrc_bias
+        self.loop.accel_to_force(true_accel, self._force)  # (M_n + diag(h d_n)) a_t
+        self._added[:] = self._force - nominal_force
+        data.qfrc_applied += self._added
+
+
 class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Scales body masses and inertias, and motor gears, of the simulated robot (restored on close).
+    """Simulates a robot whose link masses, damping or armature differ from the model everyone reads.
 
-    The change is made in the live ``MjModel``; derived constants are recomputed with
-    ``mj_setConst``. What it stresses is anything fixed from the nominal model beforehand:
+    The live ``MjModel`` (what a safety layer, a controller or a policy reads: ``data.qM``,
+    ``qfrc_bias``, ``dof_damping``) stays *nominal*. The truth lives in a copy,
+    :attr:`true_model`, with ``body_mass`` and ``body_inertia`` scaled by ``mass_scale`` (of
+    ``bodies``), ``dof_damping`` by ``damping_scale`` and ``dof_armature`` by ``armature_scale``.
+    At every physics substep (every RK4 stage) a substep hook adds to ``qfrc_applied`` the force
+    that makes the simulation integrate the true model's acceleration for the controls and forces
+    of that substep (:class:`_TrueDynamicsForce`: exact in free motion; the constraint solver of an
+    active contact or joint limit still sees the nominal inertia). So the mismatch is an error
+    nobody reading the model knows about, whichever wrapper order is used; the hook moves itself
+    behind every other hook at each step so it sees their controls and forces.
 
-    * ``mass_scale``: a controller that computes inverse dynamics from the live model (``data.M``,
-      ``qfrc_bias``) sees the true masses, so for it the mismatch shows only through torque
-      saturation; torque limits sized for nominal masses, or a policy tuned on them, are
-      stressed. Gravity compensation (``gravcomp``) scales with the masses, so it stays exact.
-    * ``gear_scale``: motors stronger (> 1) or weaker (< 1) than believed. A controller that reads
-      the gears when it is built (``safe_joints.SafeJointsWrapper`` does) must be built *before*
-      this wrapper, i.e. wrapped by it, to be fooled: its torques are then off by the factor.
+    ``gear_scale`` scales every actuator's ``gear`` in the *live* model instead (motors stronger
+    (> 1) or weaker (< 1) than believed). A controller that reads the gears when it is built
+    (``safe_joints.SafeJointsWrapper`` does) must be built *before* this wrapper, i.e. wrapped by
+    it, to be fooled: its torques are then off by the factor.
 
     Args:
         env: a Gymnasium MuJoCo env.
-        mass_scale: factor ``> 0`` for ``body_mass`` and ``body_inertia``.
+        mass_scale: factor ``> 0`` for ``body_mass`` and ``body_inertia`` of the true model.
         bodies: names of the scaled bodies; default every body but the world.
-        gear_scale: factor ``> 0`` for every actuator's ``gear``.
+        gear_scale: factor ``> 0`` for every actuator's ``gear`` (live model).
+        damping_scale: factor ``> 0`` for every dof's ``damping`` in the true model.
+        armature_scale: factor ``> 0`` for every dof's ``armature`` in the true model.
+
+    Restored on :meth:`close` (the gears; the hook is removed).
     """
 
     def __init__(
@@ -62,11 +127,16 @@ class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         *,
         bodies: Sequence[str] | None = None,
         gear_scale: float = 1.0,
+        damping_scale: float = 1.0,
+        armature_scale: float = 1.0,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, mass_scale=mass_scale, bodies=bodies, gear_scale=gear_scale)
+        gym.utils.RecordConstructorArgs.__init__(self, mass_scale=mass_scale, bodies=bodies, gear_scale=gear_scale,
+                                                 damping_scale=damping_scale, armature_scale=armature_scale)
         gym.Wrapper.__init__(self, env)
-        for name, value in (("mass_scale", mass_scale), ("gear_scale", gear_scale)):
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+        scales = (("mass_scale", mass_scale), ("gear_scale", gear_scale), ("damping_scale", damping_scale),
+                  ("armature_scale", armature_scale))
+        for name, value in scales:
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ParameterError(f"{name} must be a positive number. Got: {value!r}")
         model = getattr(self.unwrapped, "model", None)
         if not isinstance(model, mujoco.MjModel):
@@ -79,26 +149,47 @@ class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 missing = [b for b, i in zip(bodies, ids, strict=True) if i < 0]
                 raise ParameterError(f"bodies must name bodies of the model. Got: unknown {missing}")
         self.mass_scale, self.gear_scale = float(mass_scale), float(gear_scale)
+        self.damping_scale, self.armature_scale = float(damping_scale), float(armature_scale)
         self._model = model
-        self._ids = ids
-        self._mass = model.body_mass[ids].copy()
-        self._inertia = model.body_inertia[ids].copy()
         self._gear = model.actuator_gear.copy()
-        model.body_mass[ids] = self._mass * self.mass_scale
-        model.body_inertia[ids] = self._inertia * self.mass_scale
         model.actuator_gear[:] = self._gear * self.gear_scale
-        self._set_const()
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+        self.true_model = true = copy.deepcopy(model)  # after the gears: both models share them
+        true.body_mass[ids] *= self.mass_scale
+        true.body_inertia[ids] *= self.mass_scale
+        true.dof_damping[:] *= self.damping_scale
+        true.dof_armature[:] *= self.armature_scale
+        mujoco.mj_setConst(true, mujoco.MjData(true))
+        self.loop = SubstepLoop.attach(env)
+        # The damping the integrator treats implicitly scales with the damping (zero under RK4 or
+        # when disabled): the loop's rule applied to the true damping.
+        true_implicit = self.loop.implicit_damping * self.damping_scale
+        self._hook = _TrueDynamicsForce(self.loop, true, true_implicit)
+        self._hook.active = (self.mass_scale, self.damping_scale, self.armature_scale) != (1.0, 1.0, 1.0)
+        if self._hook.active:
+            self.loop.add(self._hook)
         self._restored = False
 
-    def _set_const(self) -> None:
-        mujoco.mj_setConst(self._model, mujoco.MjData(self._model))
+    def _hook_last(self) -> None:
+        hooks = self.loop.hooks
+        if self._hook.active and hooks and hooks[-1] is not self._hook:
+            self.loop.remove(self._hook)
+            self.loop.add(self._hook)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._hook_last()
+        self._hook.reset()
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._hook_last()
+        return self.env.step(action)
 
     def close(self) -> None:
         if not self._restored:
-            self._model.body_mass[self._ids] = self._mass
-            self._model.body_inertia[self._ids] = self._inertia
+            self.loop.remove(self._hook)
             self._model.actuator_gear[:] = self._gear
-            self._set_const()
+            mujoco.mj_setConst(self._model, mujoco.MjData(self._model))
             self._restored = True
         super().close()
 
@@ -184,7 +275,8 @@ STRESS_WRAPPERS: dict[str, type[gym.Wrapper]] = {
 def make_stress_wrapper(env: gym.Env, spec: str | Mapping[str, Any], /, **params: Any) -> gym.Wrapper:
     """Wrap ``env`` in the stress wrapper named by ``spec`` (a name or ``{"type": name, **params}``).
 
-    Names: ``"model_mismatch"`` (``mass_scale``, ``bodies``, ``gear_scale``), ``"sensor_noise"`` (``sigma``),
+    Names: ``"model_mismatch"`` (``mass_scale``, ``bodies``, ``gear_scale``, ``damping_scale``,
+    ``armature_scale``), ``"sensor_noise"`` (``sigma``),
     ``"action_delay"`` (``delay``, ``initial_action``).
 
     Raises:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -11,18 +12,41 @@ from envs import make_stress_wrapper
 from safe_joints import ParameterError
 
 
-def test_model_mismatch_scales_and_restores():
-    env = gym.make("SafeJoints/ArmReach-v0")
+def _scaled_env(env_id, mass, damping):
+    """The test's own "true" robot: a fresh env whose live model is scaled directly."""
+    env = gym.make(env_id)
     m = env.unwrapped.model
-    mass, inertia, invweight = m.body_mass.copy(), m.body_inertia.copy(), m.dof_invweight0.copy()
-    wrapped = make_stress_wrapper(env, {"type": "model_mismatch", "mass_scale": 1.5})
-    assert np.allclose(m.body_mass[1:], 1.5 * mass[1:]) and np.allclose(m.body_inertia[1:], 1.5 * inertia[1:])
-    assert not np.allclose(m.dof_invweight0, invweight)
-    wrapped.reset(seed=0)
-    wrapped.step(wrapped.action_space.sample())
-    wrapped.close()
+    m.body_mass[1:] *= mass
+    m.body_inertia[1:] *= mass
+    m.dof_damping[:] *= damping
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    return env
+
+
+@pytest.mark.parametrize("env_id", ["SafeJoints/ArmReach-v0", "Reacher-v5"])
+def test_model_mismatch_moves_like_the_true_model_but_leaves_the_live_model_nominal(env_id):
+    env = gym.make(env_id)
+    m = env.unwrapped.model
+    mass, inertia, damping = m.body_mass.copy(), m.body_inertia.copy(), m.dof_damping.copy()
+    wrapped = make_stress_wrapper(env, {"type": "model_mismatch", "mass_scale": 1.5, "damping_scale": 0.7})
     assert np.array_equal(m.body_mass, mass) and np.array_equal(m.body_inertia, inertia)
-    assert np.allclose(m.dof_invweight0, invweight)
+    assert np.array_equal(m.dof_damping, damping)
+    assert np.allclose(wrapped.true_model.body_mass[1:], 1.5 * mass[1:])
+    true_env, nominal_env = _scaled_env(env_id, 1.5, 0.7), gym.make(env_id)
+    rng = np.random.default_rng(0)
+    for e in (wrapped, true_env, nominal_env):
+        e.reset(seed=3)
+    for _ in range(20):
+        # small torques: free motion (no joint limit reached), where the correction is exact
+        u = 0.1 * rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+        for e in (wrapped, true_env, nominal_env):
+            e.step(u)
+    got, true, nominal = (e.unwrapped.data.qvel.copy() for e in (wrapped, true_env, nominal_env))
+    assert np.abs(true - nominal).max() > 1e-3  # the mismatch matters
+    assert true_env.unwrapped.data.nefc == 0
+    assert np.allclose(got, true, atol=1e-12, rtol=1e-10)
+    wrapped.close()
+    assert not env.unwrapped._safe_joints_substep_loop.hooks
 
 
 def test_gear_mismatch_scales_the_motor_torque():
@@ -74,6 +98,8 @@ def test_action_delay_shifts_actions():
         ({"type": "action_delay", "delay": -1}, "delay must be an integer >= 0"),
         ({"type": "model_mismatch", "mass_scale": 0.0}, "mass_scale must be a positive number"),
         ({"type": "model_mismatch", "gear_scale": -1.0}, "gear_scale must be a positive number"),
+        ({"type": "model_mismatch", "damping_scale": 0.0}, "damping_scale must be a positive number"),
+        ({"type": "model_mismatch", "armature_scale": True}, "armature_scale must be a positive number"),
         ({"type": "model_mismatch", "mass_scale": 2.0, "bodies": ["nope"]}, "bodies must name bodies"),
         ({"type": "sensor_noise", "sigma": [1.0, 2.0]}, "sigma must be a scalar or broadcast"),
     ],
