@@ -5,6 +5,7 @@ Discrete-Time Acceleration Control of Robot Manipulators" (2022), and a Gymnasiu
 applies it to joint-space MuJoCo environments.
 """
 
+from .calibrate import WbarCalibration, calibrate_wbar
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
 from .dynamics import estimate_ddq_max, select_joints
 from .env_limits import resolve_joint_limits
@@ -40,8 +41,10 @@ __all__ = [
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
+    "WbarCalibration",
     "acc_bounds",
     "acc_bounds_with_active",
+    "calibrate_wbar",
     "check_dt",
     "estimate_ddq_max",
     "is_viable",
