@@ -214,3 +214,58 @@ def test_policy_is_used():
 
     cal = calibrate_wbar(gym.make(ARM), steps=20, policy=policy)
     assert len(seen) == 20 and cal.steps == 20
+
+
+def test_cli_writes_json_and_training_takes_it(tmp_path, capsys):
+    from train import calibrate as cli
+    from train.make import make_env, prepare
+    from train.ppo import build_parser, config_from_args
+
+    out = tmp_path / "calibration.json"
+    assert cli.main(["--env", ARM, "--stress", "mismatch=0.2", "--steps", "150", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "recommended" in printed and "max_wbar" in printed and f"wrote {out}" in printed
+    wbar = cli.wbar_from_calibration(out)
+    cal = WbarCalibration.from_json(out)
+    assert list(wbar) == list(cal.joints) and cal.steps == 150 and cal.max_abs_w.min() > 0
+    args = build_parser().parse_args(["--env", ARM, "--disturbance", "none", "--wbar-from", str(out),
+                                      "--out", str(tmp_path), "--n-envs", "1"])
+    cfg = prepare(config_from_args(args))
+    assert cfg.wrapper_wbar == wbar and np.allclose(cfg.limits["wbar"], cal.recommended_wbar)
+    env = make_env(cfg, sb3_monitor=False)
+    safety = env
+    while not isinstance(safety, SafeJointsWrapper):
+        safety = safety.env
+    assert np.allclose(safety.wbar, cal.recommended_wbar)
+    env.close()
+
+
+def test_cli_errors(tmp_path, capsys):
+    from train import calibrate as cli
+
+    with pytest.raises(ParameterError, match=r"--stress must be NAME=X .* or a YAML mapping\. Got: 'mismatch'"):
+        cli.parse_stress("mismatch")
+    with pytest.raises(ParameterError, match=r"--stress mismatch= must be a number\. Got: 'mismatch=big'"):
+        cli.parse_stress("mismatch=big")
+    assert cli.parse_stress("{type: action_delay, delay: 2}") == {"type": "action_delay", "delay": 2}
+    assert cli.main(["--env", ARM, "--steps", "0", "--out", str(tmp_path / "x.json")]) == 2
+    assert "steps must be a positive integer" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    env = gym.make(ARM)
+    Push(env, np.where(np.arange(7) == 1, 0.6, 0.0))
+    calibrate_wbar(env, steps=200).save(bad)
+    with pytest.raises(ParameterError, match=r"--wbar-from must name an admissible calibration\. Got: .*joint 's1'"):
+        cli.wbar_from_calibration(bad)
+
+
+def test_wrapper_wbar_setting_errors():
+    from train.config import load_config
+    from train.make import resolve_limits
+
+    with pytest.raises(ParameterError, match=r"wrapper_wbar must map joint names to finite wbar >= 0 \(rad/s²\)\. "
+                                             r"Got: \{'s0': -1.0\}"):
+        load_config(ARM, {"wrapper_wbar": {"s0": -1.0}})
+    cfg = load_config(ARM, {"wrapper_wbar": {"s0": 1.0}})
+    with pytest.raises(ParameterError, match=r"wrapper_wbar must give every controlled joint .*Got: no value for "
+                                             r"\['s1', 'e0', 'e1', 'w0', 'w1', 'w2'\]"):
+        resolve_limits(cfg)

@@ -69,6 +69,9 @@ class TrainConfig:
         stress: specs of ``envs.make_stress_wrapper`` applied on top of the safety wrapper.
         torch_threads: ``torch.set_num_threads`` of the training process.
         limits: resolved nominal limits and disturbance bounds (filled in by ``train.make``).
+        wrapper_wbar: absolute per-joint ``wbar`` of the robust wrapper, rad/s², ``{joint name:
+            value}`` (``--wbar-from calibration.json``); replaces ``wbar * ddq_max`` for the wrapper
+            only (the applied disturbance keeps ``wbar``).
     """
 
     env_id: str = "SafeJoints/ArmReach-v0"
@@ -93,6 +96,7 @@ class TrainConfig:
     stress: list[Any] = field(default_factory=list)
     torch_threads: int = 1
     limits: dict[str, Any] | None = None
+    wrapper_wbar: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ derived
     @property
@@ -164,8 +168,19 @@ class TrainConfig:
         if self.run_name is not None and (not isinstance(self.run_name, str) or "/" in self.run_name
                                           or self.run_name in ("", ".", "..")):
             raise ParameterError(f"run_name must be a plain folder name. Got: {self.run_name!r}")
+        if self.wrapper_wbar is not None:
+            self.wrapper_wbar = _check_wrapper_wbar(self.wrapper_wbar)
         _check_ppo(self.ppo)
         return self
+
+
+def _check_wrapper_wbar(value: Any) -> dict[str, float]:
+    bad = not isinstance(value, dict) or not all(
+        isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < float("inf")
+        for k, v in value.items())
+    if bad or not value:
+        raise ParameterError(f"wrapper_wbar must map joint names to finite wbar >= 0 (rad/s²). Got: {value!r}")
+    return {k: float(v) for k, v in value.items()}
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:

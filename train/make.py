@@ -54,7 +54,7 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
     ``ddq_max`` from ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an env without
     limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from :func:`safe_joints.estimate_ddq_max`,
     capped so that ``dq_max - velocity_margin >= dt (1 + alpha) ddq_max``. ``wbar`` (rad/s²) is
-    ``alpha * ddq_max``, ``alpha = cfg.wbar``.
+    ``alpha * ddq_max``, ``alpha = cfg.wbar``, or ``cfg.wrapper_wbar`` (``--wbar-from``) when given.
     """
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
     try:
@@ -65,9 +65,11 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
         sel = select_joints(model, cfg.wrapper.get("joints"))
         dt = float(unwrapped.dt)
         try:
+            absolute = _wrapper_wbar(cfg, sel.names)
             limits = resolve_joint_limits(env, sel, dq_max=cfg.wrapper.get("dq_max"),
                                           ddq_max=cfg.wrapper.get("ddq_max"), dt=dt,
-                                          velocity_margin=cfg.wrapper.get("velocity_margin", 0.0), alpha=cfg.wbar)
+                                          velocity_margin=cfg.wrapper.get("velocity_margin", 0.0), alpha=cfg.wbar,
+                                          wbar=0.0 if absolute is None else absolute)
         except SafeJointsError as exc:  # name the setting to change
             where = f"train/configs/{cfg.env_id.split('/')[-1]}.yaml or --wrapper KEY=VALUE"
             raise ParameterError(f"wrapper.{exc} (settings: {where}, env {cfg.env_id!r})") from exc
@@ -82,8 +84,19 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
         "dq_max": dq_max.tolist(),
         "ddq_max": ddq_max.tolist(),
         "alpha": cfg.wbar,
-        "wbar": (cfg.wbar * ddq_max).tolist(),
+        "wbar": (cfg.wbar * ddq_max if absolute is None else absolute).tolist(),
     }
+
+
+def _wrapper_wbar(cfg: TrainConfig, joints: tuple[str, ...]) -> np.ndarray | None:
+    """``cfg.wrapper_wbar`` (``--wbar-from``) as an ``(n,)`` array in ``joints`` order, or None."""
+    if cfg.wrapper_wbar is None:
+        return None
+    missing = [j for j in joints if j not in cfg.wrapper_wbar]
+    if missing:
+        raise ParameterError(f"wrapper_wbar must give every controlled joint {list(joints)}. Got: no value for "
+                             f"{missing} (joints {sorted(cfg.wrapper_wbar)})")
+    return np.array([cfg.wrapper_wbar[j] for j in joints])
 
 
 def prepare(cfg: TrainConfig) -> TrainConfig:

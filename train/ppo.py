@@ -21,6 +21,7 @@ from typing import Any
 
 from safe_joints.errors import ParameterError, SafeJointsError
 
+from .calibrate import wbar_from_calibration
 from .config import TrainConfig, load_config, parse_assignments
 from .make import EnvWrapper, make_vec, prepare
 
@@ -44,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", help="none | naive | viability | robust (default: robust)")
     p.add_argument("--wbar", type=float,
                    help="disturbance bound as a fraction of each joint's ddq_max, in [0, 1) (default: 0.33)")
+    p.add_argument("--wbar-from", metavar="JSON", help="the robust wrapper's absolute per-joint wbar: recommended_wbar "
+                   "of a python -m train.calibrate result (the applied disturbance keeps --wbar)")
     p.add_argument("--disturbance", help="uniform | worst_case | adversarial | impulse | periodic | gaussian | "
                                          "constant | none (default: uniform)")
     p.add_argument("--disturbance-kwargs", metavar="YAML", type=_yaml_mapping,
@@ -89,6 +92,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         "ppo": parse_assignments(args.ppo, "--ppo") or None,
         "wrapper": parse_assignments(args.wrapper, "--wrapper") or None,
         "env_kwargs": parse_assignments(args.env_kwargs, "--env-kwargs") or None,
+        "wrapper_wbar": wbar_from_calibration(args.wbar_from) if args.wbar_from else None,
     }
     return load_config(args.env, overrides, config_file=args.config)
 
