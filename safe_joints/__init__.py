@@ -5,8 +5,8 @@ Discrete-Time Acceleration Control of Robot Manipulators" (2022), and a Gymnasiu
 applies it to joint-space MuJoCo environments.
 """
 
-from .calibrate import WbarCalibration, calibrate_wbar
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
+from .calibrate import WbarCalibration, calibrate_wbar
 from .dynamics import estimate_ddq_max, select_joints
 from .env_limits import resolve_joint_limits
 from .errors import (

@@ -25,8 +25,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .admissible import limits_admitting
 from .errors import DisturbanceTooLargeError, ParameterError
-from .limits import JointLimits
 from .substeps import SubstepHook
 from .viability import max_wbar as _max_wbar
 from .wrapper import SafeJointsWrapper
@@ -116,7 +116,7 @@ class WbarCalibration:
         """A plain-text table, one row per joint."""
         head = ["joint", "max |w|", *(f"q{100 * level:g}" for level in self.quantile_levels), "recommended",
                 "max_wbar", "admissible", "excl. max |w|"]
-        rows = [[name, f"{self.max_abs_w[j]:.4g}", *(f"{self.quantiles[i, j]:.4g}" for i in range(len(self.quantile_levels))),
+        rows = [[name, f"{self.max_abs_w[j]:.4g}", *(f"{q:.4g}" for q in self.quantiles[:, j]),
                  f"{self.recommended_wbar[j]:.4g}", f"{self.max_wbar[j]:.4g}", "yes" if self.admissible[j] else "NO",
                  f"{self.excluded_max_abs_w[j]:.4g}"] for j, name in enumerate(self.joints)]
         widths = [max(len(r[c]) for r in [head, *rows]) for c in range(len(head))]
@@ -148,10 +148,11 @@ class WbarCalibration:
         try:
             arrays = {name: np.array([np.nan if x is None else x for x in data[name]], dtype=np.float64)
                       for name in _ARRAYS}
+            levels = tuple(float(x) for x in data["quantile_levels"])
             return cls(joints=tuple(data["joints"]), dt=float(data["dt"]), timestep=float(data["timestep"]),
                        integrator=str(data["integrator"]), steps=int(data["steps"]), substeps=int(data["substeps"]),
-                       margin=float(data["margin"]), quantile_levels=tuple(float(x) for x in data["quantile_levels"]),
-                       quantiles=np.array(data["quantiles"], dtype=np.float64).reshape(len(data["quantile_levels"]), -1),
+                       margin=float(data["margin"]), quantile_levels=levels,
+                       quantiles=np.array(data["quantiles"], dtype=np.float64).reshape(len(levels), -1),
                        admissible=np.array(data["admissible"], dtype=bool), excluded=int(data["excluded"]), **arrays)
         except (KeyError, TypeError, ValueError) as exc:
             raise ParameterError(f"calibration data must be a dict written by WbarCalibration.to_dict. Got: "
@@ -210,45 +211,9 @@ def _check_args(steps: Any, margin: Any, seed: Any, policy: Any, wrapper_kwargs:
                              f"Got: {wrapper_kwargs['method']!r}")
 
 
-def _wbar_fixes(bound: JointLimits, nominal: JointLimits, limited: np.ndarray, dt: float, half_h: float,
-                velocity_margin: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Per joint: the ``ddq_max`` interval and the ``dq_max`` / range that give ``max_wbar >= w``.
-
-    ``max_wbar = ddq min(alpha_1, 1/3, alpha_3)`` (:func:`~safe_joints.max_wbar`), so ``w`` is
-    admissible iff ``ddq >= 3 w``, ``ddq <= dq_b / dt - w`` (alpha_3) and ``dt² ddq² + (w dt² -
-    R) ddq + w R <= 0`` (alpha_1), ``R``, ``dq_b`` the narrowed range and velocity limit.
-    """
-    ddq, dq_b, t2 = bound.ddq_max, bound.dq_max, dt * dt
-    rng = np.where(limited, bound.q_range, np.inf)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        b = rng - w * t2
-        disc = b * b - 4.0 * t2 * w * rng
-        root = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        r_low = np.where(limited, (b - root) / (2 * t2), w)  # unlimited: alpha_1 = 1
-        r_high = np.where(limited, (b + root) / (2 * t2), np.inf)
-        low = np.maximum(np.maximum(3.0 * w, r_low), 0.0)
-        high = np.minimum(r_high, dq_b / dt - w)
-        empty = ~(low <= high)
-        low, high = np.where(empty, np.nan, low), np.where(empty, np.nan, high)
-        third_ok = ddq >= 3.0 * w * (1 - 1e-12)
-        alpha_3_ok = dq_b / dt - ddq >= w * (1 - 1e-12)
-        # dq_max: alpha_3 needs dq_b >= dt (ddq + w); under Euler a larger dq_max narrows the range by h/2 per rad/s
-        dq_b_needed = np.maximum(dt * (ddq + w), dq_b)
-        rng_then = rng - 2.0 * half_h * (dq_b_needed - dq_b)
-        alpha_1_then = (rng_then - t2 * ddq) / (rng_then + t2 * ddq)
-        dq_ok = third_ok & (ddq * alpha_1_then >= w * (1 - 1e-12))
-        dq_needed = np.where(dq_ok, dq_b_needed + velocity_margin, np.nan)
-        # range: alpha_1 needs R >= dt² ddq (ddq + w) / (ddq - w); the nominal range adds the narrowing
-        rng_needed = t2 * ddq * (ddq + w) / (ddq - w)
-        narrowing = nominal.q_range - bound.q_range
-        q_ok = limited & third_ok & alpha_3_ok & (ddq > w)
-        q_needed = np.where(q_ok, np.maximum(rng_needed, rng) + narrowing, np.nan)
-    return low, high, dq_needed, q_needed
-
-
-def calibrate_wbar(env: gym.Env, *, steps: int = 10_000, policy: Callable[[Any], Any] | None = None, seed: int | None = 0,
-                   margin: float = 1.25, quantiles: tuple[float, ...] = QUANTILES, strict: bool = False,
-                   **wrapper_kwargs: Any) -> WbarCalibration:
+def calibrate_wbar(env: gym.Env, *, steps: int = 10_000, policy: Callable[[Any], Any] | None = None,
+                   seed: int | None = 0, margin: float = 1.25, quantiles: tuple[float, ...] = QUANTILES,
+                   strict: bool = False, **wrapper_kwargs: Any) -> WbarCalibration:
     """Measure the disturbance the robust wrapper meets on ``env`` and recommend a ``wbar``.
 
     Args:
@@ -313,14 +278,15 @@ def calibrate_wbar(env: gym.Env, *, steps: int = 10_000, policy: Callable[[Any],
     cap = _max_wbar(check.bound_limits, check.dt)
     admissible = recommended <= cap * (1 + 1e-12)
     half_h = 0.5 * h if loop.semi_implicit else 0.0
-    fixes = _wbar_fixes(check.bound_limits, check.joint_limits, np.asarray(sel.limited, dtype=bool), check.dt, half_h,
-                        check.velocity_margin, recommended)
+    fixes = limits_admitting(check.bound_limits, check.joint_limits, np.asarray(sel.limited, dtype=bool), check.dt,
+                             half_h, check.velocity_margin, recommended)
     result = WbarCalibration(
         joints=tuple(sel.names), dt=float(loop.dt), timestep=float(h), integrator=loop.integrator, steps=int(steps),
         substeps=int(len(good)), margin=float(margin), max_abs_w=max_abs_w, quantile_levels=levels, quantiles=quant,
         recommended_wbar=recommended, max_wbar=cap, admissible=admissible, excluded=int(len(bad)),
         excluded_max_abs_w=bad.max(axis=0) if len(bad) else np.zeros(n), probe_wbar=wrapper.wbar.copy(),
-        ddq_max_low=fixes[0], ddq_max_high=fixes[1], dq_max_needed=fixes[2], q_range_needed=fixes[3])
+        ddq_max_low=fixes.ddq_max_low, ddq_max_high=fixes.ddq_max_high, dq_max_needed=fixes.dq_max_needed,
+        q_range_needed=fixes.q_range_needed)
     if strict:
         result.check()
     return result

@@ -23,7 +23,7 @@ from safe_joints import (
     calibrate_wbar,
     max_wbar,
 )
-from safe_joints.calibrate import _wbar_fixes
+from safe_joints.admissible import limits_admitting
 
 ARM = "SafeJoints/ArmReach-v0"
 ARM_DDQ = np.array([12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0])
@@ -152,7 +152,7 @@ def test_fixes_match_max_wbar_on_random_limits():
         dq = rng.uniform(dt * ddq * 1.01, 6.0)
         lim = JointLimits(-rng_ / 2, rng_ / 2, dq, ddq)
         w = rng.uniform(0, 0.5) * ddq
-        low, high, dq_need, q_need = _wbar_fixes(lim, lim, np.array([True]), dt, 0.0, np.zeros(1), w)
+        low, high, dq_need, q_need = limits_admitting(lim, lim, np.array([True]), dt, 0.0, np.zeros(1), w)
         if np.isfinite(low[0]):
             checked += 1
             for x in (low, high, 0.5 * (low + high)):

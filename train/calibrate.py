@@ -72,8 +72,8 @@ def parse_stress(item: str) -> dict[str, Any]:
             raise ParameterError(f"--stress {name.strip()}= must be a number. Got: {item!r}") from exc
     try:
         spec = yaml.safe_load(item)
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"--stress must be NAME=X ({sorted(_SHORTHANDS)}) or a YAML mapping. Got: {item!r}") from exc
+    except yaml.YAMLError:
+        spec = None
     if not isinstance(spec, dict):
         raise ParameterError(f"--stress must be NAME=X ({sorted(_SHORTHANDS)}) or a YAML mapping. Got: {item!r}")
     return spec
