@@ -10,7 +10,8 @@ the factor ``1 ± mismatch`` (:class:`envs.ModelMismatchWrapper`: the wrapper re
 model). ``wbar`` is calibrated with random probing; then ``steps`` env steps of a random and an
 adversarial policy (full acceleration toward a limit chosen at random per joint, re-chosen every
 25 steps, as in ``train.safety_sweep``) run with ``wbar = 0`` and with the calibrated ``wbar``;
-the independent :class:`envs.SubstepViolationMonitor` counts the violating substeps.
+the independent :class:`envs.SubstepViolationMonitor` counts the violating substeps. For
+comparison the largest ``|w|`` of a calibration probed by the adversarial policy is printed too.
 
 Usage::
 
@@ -116,12 +117,19 @@ def violations(scale: float, wbar: np.ndarray, policy: str, steps: int, seed: in
             "saturated": saturated}
 
 
-def mismatch(scale: float, cal_steps: int, steps: int, seed: int) -> list[str]:
+def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violations: bool = False) -> list[str]:
     t0 = time.perf_counter()
     cal = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed)
     lines = [f"ArmReach-v0, true link masses and damping x {scale:g} (nominal model read by the wrapper), "
              f"calibrated with {cal_steps} random steps ({time.perf_counter() - t0:.0f} s)", cal.table()]
     lines += cal.problems()
+    adversarial = _policy_actions("adversarial", np.random.default_rng(seed + 3), len(cal.joints))
+    probe = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed, policy=lambda obs: next(adversarial))
+    lines.append("max |w| with adversarial probing instead: "
+                 f"{np.round(probe.max_abs_w, 3).tolist()} (x {np.round(probe.max_abs_w / cal.max_abs_w, 3).tolist()} "
+                 "of the random probe's)")
+    if skip_violations:
+        return lines
     wbar = np.minimum(cal.recommended_wbar, cal.max_wbar)
     if not cal.all_admissible:
         lines.append("(not admissible: running with wbar capped at max_wbar)")
@@ -144,14 +152,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mismatch", type=float, nargs="*", default=[0.2],
                    help="relative mass and damping errors; each is run as 1+x and 1-x (default: 0.2)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--skip-injected", action="store_true")
+    p.add_argument("--skip-injected", action="store_true", help="only the model-mismatch part")
+    p.add_argument("--skip-violations", action="store_true", help="calibrations only, no violation runs")
     args = p.parse_args(argv)
     if not args.skip_injected:
         for env_id in ENVS:
             print("\n".join(injected(env_id, args.cal_steps, args.seed)), "\n", flush=True)
     for x in args.mismatch:
         for scale in (1.0 + x, 1.0 - x):
-            print("\n".join(mismatch(scale, args.cal_steps, args.steps, args.seed)), "\n", flush=True)
+            lines = mismatch(scale, args.cal_steps, args.steps, args.seed, args.skip_violations)
+            print("\n".join(lines), "\n", flush=True)
 
 
 if __name__ == "__main__":
