@@ -9,14 +9,16 @@ Part 2 (mismatch): ``SafeJoints/ArmReach-v0`` whose true link masses and joint d
 the factor ``1 ± mismatch`` (:class:`envs.ModelMismatchWrapper`: the wrapper reads the nominal
 model). ``wbar`` is calibrated with random probing; then ``steps`` env steps of a random and an
 adversarial policy (full acceleration toward a limit chosen at random per joint, re-chosen every
-25 steps, as in ``train.safety_sweep``) run with ``wbar = 0`` and with the calibrated ``wbar``;
+25 steps, as in ``train.safety_sweep``) run with ``wbar = 0`` and with the calibrated ``wbar``
+(``--probe adversarial``: calibrated with the adversarial policy; ``--ddq-max``: other limits);
 the independent :class:`envs.SubstepViolationMonitor` counts the violating substeps. For
-comparison the largest ``|w|`` of a calibration probed by the adversarial policy is printed too.
+comparison the largest ``|w|`` of a calibration probed by the other policy is printed too.
 
 Usage::
 
     python benchmarks/calibration_check.py                      # 100,000 steps per run
     python benchmarks/calibration_check.py --steps 5000 --cal-steps 2000   # a quick look
+    python benchmarks/calibration_check.py --skip-injected --probe adversarial --ddq-max 16 2 30 30 30 30 30
 """
 
 from __future__ import annotations
@@ -97,8 +99,8 @@ def mismatch_env(scale: float) -> gym.Env:
     return envs.ModelMismatchWrapper(gym.make("SafeJoints/ArmReach-v0"), mass_scale=scale, damping_scale=scale)
 
 
-def violations(scale: float, wbar: np.ndarray, policy: str, steps: int, seed: int) -> dict:
-    env = SafeJointsWrapper(mismatch_env(scale), wbar=wbar)
+def violations(scale: float, wbar: np.ndarray, policy: str, steps: int, seed: int, **wrapper_kwargs) -> dict:
+    env = SafeJointsWrapper(mismatch_env(scale), wbar=wbar, **wrapper_kwargs)
     limits = env.joint_limits
     monitor = envs.SubstepViolationMonitor(env, dq_max=limits.dq_max)
     rng = np.random.default_rng(seed)
@@ -117,17 +119,27 @@ def violations(scale: float, wbar: np.ndarray, policy: str, steps: int, seed: in
             "saturated": saturated}
 
 
-def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violations: bool = False) -> list[str]:
+def _probe_policy(name: str, seed: int):
+    if name == "random":
+        return None  # calibrate_wbar's own uniform random actions
+    actions = _policy_actions(name, np.random.default_rng(seed + 3), 7)
+    return lambda obs: next(actions)
+
+
+def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violations: bool = False,
+             probe: str = "random", **wrapper_kwargs) -> list[str]:
     t0 = time.perf_counter()
-    cal = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed)
+    cal = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed, policy=_probe_policy(probe, seed),
+                         **wrapper_kwargs)
     lines = [f"ArmReach-v0, true link masses and damping x {scale:g} (nominal model read by the wrapper), "
-             f"calibrated with {cal_steps} random steps ({time.perf_counter() - t0:.0f} s)", cal.table()]
+             f"{wrapper_kwargs or 'nominal limits'}, calibrated with {cal_steps} {probe} steps "
+             f"({time.perf_counter() - t0:.0f} s)", cal.table()]
     lines += cal.problems()
-    adversarial = _policy_actions("adversarial", np.random.default_rng(seed + 3), len(cal.joints))
-    probe = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed, policy=lambda obs: next(adversarial))
-    lines.append("max |w| with adversarial probing instead: "
-                 f"{np.round(probe.max_abs_w, 3).tolist()} (x {np.round(probe.max_abs_w / cal.max_abs_w, 3).tolist()} "
-                 "of the random probe's)")
+    other = "adversarial" if probe == "random" else "random"
+    alt = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed, policy=_probe_policy(other, seed),
+                         **wrapper_kwargs)
+    lines.append(f"max |w| with {other} probing instead: {np.round(alt.max_abs_w, 3).tolist()} "
+                 f"(x {np.round(alt.max_abs_w / cal.max_abs_w, 3).tolist()} of the {probe} probe's)")
     if skip_violations:
         return lines
     wbar = np.minimum(cal.recommended_wbar, cal.max_wbar)
@@ -139,7 +151,7 @@ def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violation
     for policy in ("random", "adversarial"):
         for name, w in (("0", np.zeros_like(wbar)), ("calibrated", wbar)):
             t1 = time.perf_counter()
-            r = violations(scale, w, policy, steps, seed + 7)
+            r = violations(scale, w, policy, steps, seed + 7, **wrapper_kwargs)
             lines.append(f"{policy:<12}{name:<12}{steps:>8}{r['violating']:>20}{r['pos']:>15.3g}{r['vel']:>15.3g}"
                          f"{r['saturated']:>17}   ({time.perf_counter() - t1:.0f} s)")
     return lines
@@ -154,13 +166,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--skip-injected", action="store_true", help="only the model-mismatch part")
     p.add_argument("--skip-violations", action="store_true", help="calibrations only, no violation runs")
+    p.add_argument("--probe", choices=("random", "adversarial"), default="random",
+                   help="policy of the calibration (default: random)")
+    p.add_argument("--ddq-max", type=float, nargs=7, metavar="DDQ",
+                   help="ArmReach ddq_max per joint, rad/s² (default: the env's)")
     args = p.parse_args(argv)
     if not args.skip_injected:
         for env_id in ENVS:
             print("\n".join(injected(env_id, args.cal_steps, args.seed)), "\n", flush=True)
     for x in args.mismatch:
         for scale in (1.0 + x, 1.0 - x):
-            lines = mismatch(scale, args.cal_steps, args.steps, args.seed, args.skip_violations)
+            extra = {} if args.ddq_max is None else {"ddq_max": np.array(args.ddq_max)}
+            lines = mismatch(scale, args.cal_steps, args.steps, args.seed, args.skip_violations, args.probe, **extra)
             print("\n".join(lines), "\n", flush=True)
 
 
