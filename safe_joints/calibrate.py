@@ -60,7 +60,9 @@ class WbarCalibration:
             recommended_wbar`` with the other limits unchanged (NaN: none does).
         dq_max_needed: the smallest ``dq_max``, rad/s, that does so with ``ddq_max`` and the range
             unchanged; q_range_needed: the smallest position range ``q_max - q_min``, rad (NaN:
-            changing it alone does not help, or the joint is unlimited).
+            changing it alone does not help, or the joint is unlimited). These hold the measured
+            ``|w|`` fixed: a disturbance that grows with the commanded acceleration (a model
+            mismatch) changes with ``ddq_max``, so calibrate again after changing it.
     """
 
     joints: tuple[str, ...]
@@ -83,6 +85,10 @@ class WbarCalibration:
     ddq_max_high: np.ndarray
     dq_max_needed: np.ndarray
     q_range_needed: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in (*_ARRAYS, "quantiles", "admissible"):
+            getattr(self, name).setflags(write=False)
 
     @property
     def all_admissible(self) -> bool:
