@@ -32,6 +32,7 @@ from .limits import JointLimits
 from .viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
+    from .calibrate import WbarCalibration, calibrate_wbar
     from .dynamics import estimate_ddq_max, select_joints
     from .env_limits import resolve_joint_limits
     from .substeps import SubstepHook, SubstepLoop
@@ -41,6 +42,8 @@ __version__ = "0.1.0"
 
 # Public names of the MuJoCo side -> the module that defines them (imported on first access).
 _LAZY = {
+    "WbarCalibration": "calibrate",
+    "calibrate_wbar": "calibrate",
     "estimate_ddq_max": "dynamics",
     "select_joints": "dynamics",
     "resolve_joint_limits": "env_limits",
@@ -82,8 +85,10 @@ __all__ = [
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
+    "WbarCalibration",
     "acc_bounds",
     "acc_bounds_with_active",
+    "calibrate_wbar",
     "check_dt",
     "estimate_ddq_max",
     "is_viable",
