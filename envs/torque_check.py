@@ -15,6 +15,28 @@ terms at sampled states, :func:`check_ddq_max` scales ``ddq_max`` until every ro
 integrates velocity-dependent forces implicitly, so that ``A`` maps the acceleration of one physics
 substep to the actuator torque exactly (checked for motors under Euler and servos under
 implicitfast in ``tests/test_envs.py`` and ``tests/test_panda_env.py``).
+
+**Which states.** :func:`check_ddq_max` over the whole box ``|dq| <= dq_max`` is sufficient but
+pessimistic: the safety wrapper never lets a joint run at full speed near the limit it moves
+toward. It keeps every joint in the robust viability kernel of its limits (``docs/theory.md``,
+``safe_joints.is_viable``), ``|dq_j| <= dq_max_j`` and ``dq_j <= sqrt(2 A_j (q_max_j - q_j))``,
+``-dq_j <= sqrt(2 A_j (q_j - q_min_j))`` with ``A = ddq_max - wbar``. That set grows with ``A``,
+so the *kernel of ddq_max* (``A = ddq_max``, :func:`kernel_velocity_caps`) contains it for every
+disturbance bound ``wbar``, and it also contains every state inside a control step: from a state
+at time ``tau`` of the step the joint could still follow ``a + wbar`` (``>= -ddq_max``) to the
+step's end and brake there with ``ddq_max - wbar`` (both no harder than ``ddq_max``) and stop
+inside the limits, so braking with ``ddq_max`` from ``tau`` stops inside them too. (Under Euler
+and implicitfast the wrapper keeps ``(q - h dq / 2, dq)`` in the kernel of limits narrowed by
+``h dq_max / 2``, a subset of this set in ``q``; ``position_margin``/``velocity_margin`` shrink it
+further.) By induction from a reset inside the set, the state never leaves it if the torques
+deliver every ``|a| <= ddq_max`` everywhere in it; the disturbance is not an actuator torque
+(``envs`` applies it as ``qfrc_applied``) and needs none. So the torque check may be restricted to
+that set, which depends on ``ddq_max`` itself: :func:`kernel_ddq_factor` finds by bisection the
+largest ``t`` for which ``t ddq_max`` passes on the states of the kernel of ``t ddq_max``
+(monotone: a larger ``t`` needs more torque at faster states). Caveat: a state *outside* the
+kernel (a reset or ``qvel`` chosen outside it, an impact, a constraint the torque could not
+cancel) is not covered: the wrapper's full-braking recovery may then need more torque than the
+servos have.
 """
 
 from __future__ import annotations
@@ -26,7 +48,8 @@ import numpy as np
 
 from safe_joints.errors import ParameterError
 
-__all__ = ["TorqueCheck", "TorqueDemand", "check_ddq_max", "implicit_damping", "sample_torque_demand"]
+__all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "implicit_damping", "kernel_ddq_factor",
+           "kernel_velocity_caps", "sample_torque_demand"]
 
 
 def implicit_damping(model: mujoco.MjModel, dof_ids: np.ndarray, actuator_ids: np.ndarray | None = None) -> np.ndarray:
@@ -49,6 +72,20 @@ def implicit_damping(model: mujoco.MjModel, dof_ids: np.ndarray, actuator_ids: n
         # biasprm[2] = -kv for MJCF <position>/<velocity>; the force's dq-derivative in joint space
         damping += np.where(affine, -model.actuator_biasprm[acts, 2], 0.0) * model.actuator_gear[acts, 0] ** 2
     return model.opt.timestep * damping
+
+
+def kernel_velocity_caps(q: np.ndarray, q_range: np.ndarray, dq_max: np.ndarray,
+                         ddq_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The viability kernel's speed caps at positions ``q`` (rad, ``(..., n)``), rad/s.
+
+    Returns ``(toward_min, toward_max)``: the kernel of ``ddq_max`` (rad/s², ``(n,)``) holds
+    ``-toward_min <= dq <= toward_max`` with ``toward_max = min(dq_max, sqrt(2 ddq_max (q_max - q)))``
+    and ``toward_min = min(dq_max, sqrt(2 ddq_max (q - q_min)))`` (``q_range`` ``(n, 2)``, rad).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    toward_min = np.sqrt(2.0 * ddq_max * np.maximum(q - q_range[:, 0], 0.0))
+    toward_max = np.sqrt(2.0 * ddq_max * np.maximum(q_range[:, 1] - q, 0.0))
+    return np.minimum(dq_max, toward_min), np.minimum(dq_max, toward_max)
 
 
 class TorqueDemand(NamedTuple):
@@ -111,35 +148,48 @@ class _Evaluator:
 def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray,
                          q_range: np.ndarray, dq_max: np.ndarray, *, actuator_ids: np.ndarray | None = None,
                          samples: int = 20000, seed: int = 0, refine_ddq_max: np.ndarray | None = None,
-                         refine_starts: int = 8, refine_steps: int = 300) -> TorqueDemand:
+                         refine_starts: int = 8, refine_steps: int = 300,
+                         kernel_ddq_max: np.ndarray | None = None) -> TorqueDemand:
     """Inverse-dynamics terms of the joints ``dof_ids`` at ``samples`` random states.
 
     Configurations: uniform in ``q_range`` (``(n, 2)``, rad) for two samples in three, a random
-    corner of the range for the third; velocities: a random vertex of ``|dq| <= dq_max`` (rad/s,
-    ``(n,)``) for every other sample (the centripetal and Coriolis terms are largest there),
-    uniform in the box otherwise. The other dofs of the model stay at ``qpos0`` and rest.
-    ``actuator_ids`` (the actuator of each joint) adds the servos' implicit damping to ``A``.
+    corner of the range for the third. Velocities ``dq_j = s_j cap_j`` with ``s`` a random vertex
+    of ``[-1, 1]^n`` for every other sample (the centripetal and Coriolis terms are largest there),
+    uniform in it otherwise, and ``cap_j`` = ``dq_max_j`` (rad/s, ``(n,)``): the box ``|dq| <=
+    dq_max``; with ``kernel_ddq_max`` (rad/s², ``(n,)``), the kernel's speed cap toward the limit
+    ``dq_j`` points to (:func:`kernel_velocity_caps`): the states of the viability kernel of those
+    accelerations. The other dofs of the model stay at ``qpos0`` and rest. ``actuator_ids`` (the
+    actuator of each joint) adds the servos' implicit damping to ``A``.
 
     With ``refine_ddq_max`` (rad/s², ``(n,)``), each row's worst states are sought further: from the
     ``refine_starts`` samples with the largest required torque of row ``i`` at that acceleration
     box, a random local search of ``refine_steps`` steps (Gaussian moves of ``q``, 0.2 rad shrinking
-    to 0.01 rad, kept in the range; each velocity sign flipped with probability ``1/n``; an
-    improvement is kept) climbs that torque; the final state of every search is appended to the
-    samples. Random samples alone miss the worst states of a 7-DoF arm by several percent of the
-    torque limit.
+    to 0.01 rad, kept in the range; each ``s_j`` flipped with probability ``1/n``, and in the
+    kernel also moved by a Gaussian step, 0.2 shrinking to 0.01, kept in ``[-1, 1]``, so that the
+    velocity stays in the kernel at the new ``q``; an improvement is kept) climbs that torque; the
+    final state of every search is appended to the samples. Random samples alone miss the worst
+    states of a 7-DoF arm by several percent of the torque limit.
     """
     qpos_ids, dof_ids = np.asarray(qpos_ids, dtype=np.intp), np.asarray(dof_ids, dtype=np.intp)
     q_range, dq_max = np.asarray(q_range, dtype=np.float64), np.asarray(dq_max, dtype=np.float64)
     n = len(dof_ids)
     rng = np.random.default_rng(seed)
     evaluate = _Evaluator(model, qpos_ids, dof_ids, actuator_ids)
+    kernel = None if kernel_ddq_max is None else np.asarray(kernel_ddq_max, dtype=np.float64)
+
+    def velocity(q: np.ndarray, s: np.ndarray) -> np.ndarray:
+        if kernel is None:
+            return dq_max * s
+        toward_min, toward_max = kernel_velocity_caps(q, q_range, dq_max, kernel)
+        return s * np.where(s >= 0.0, toward_max, toward_min)
+
     states, mats, drifts = [], [], []
-    for s in range(samples):
+    for k in range(samples):
         corner = np.where(rng.random(n) < 0.5, q_range[:, 0], q_range[:, 1])
-        q = corner if s % 3 == 2 else rng.uniform(q_range[:, 0], q_range[:, 1])
-        dq = dq_max * (rng.choice([-1.0, 1.0], n) if s % 2 else rng.uniform(-1.0, 1.0, n))
-        a, b = evaluate(q, dq)
-        states.append((q, dq))
+        q = corner if k % 3 == 2 else rng.uniform(q_range[:, 0], q_range[:, 1])
+        s = rng.choice([-1.0, 1.0], n) if k % 2 else rng.uniform(-1.0, 1.0, n)
+        a, b = evaluate(q, velocity(q, s))
+        states.append((q, s))
         mats.append(a)
         drifts.append(b)
     demand = TorqueDemand(np.array(mats), np.array(drifts))
@@ -148,18 +198,20 @@ def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: n
     ddq = np.asarray(refine_ddq_max, dtype=np.float64)
     required = demand.required(ddq)
     for i in range(n):
-        for s in np.argsort(required[:, i])[-refine_starts:]:
-            q, dq = states[s]
-            best = required[s, i]
-            a_best, b_best = mats[s], drifts[s]
+        for k0 in np.argsort(required[:, i])[-refine_starts:]:
+            q, s = states[k0]
+            best = required[k0, i]
+            a_best, b_best = mats[k0], drifts[k0]
             for k in range(refine_steps):
                 sigma = 0.2 * 0.05 ** (k / max(1, refine_steps - 1))
                 q2 = np.clip(q + rng.normal(0.0, sigma, n), q_range[:, 0], q_range[:, 1])
-                dq2 = np.where(rng.random(n) < 1.0 / n, -dq, dq)
-                a, b = evaluate(q2, dq2)
+                s2 = np.where(rng.random(n) < 1.0 / n, -s, s)
+                if kernel is not None:
+                    s2 = np.clip(s2 + rng.normal(0.0, sigma, n), -1.0, 1.0)
+                a, b = evaluate(q2, velocity(q2, s2))
                 value = a[i] @ ddq + b[i]
                 if value > best:
-                    q, dq, best, a_best, b_best = q2, dq2, value, a, b
+                    q, s, best, a_best, b_best = q2, s2, value, a, b
             mats.append(a_best)
             drifts.append(b_best)
     return TorqueDemand(np.array(mats), np.array(drifts))
@@ -198,3 +250,68 @@ def check_ddq_max(demand: TorqueDemand, ddq_max: np.ndarray, tau_max: np.ndarray
     reduced = factor * ddq_max
     ratio_checked = np.max(demand.required(reduced), axis=0) / tau_max
     return TorqueCheck(reduced, ratio_given, ratio_checked, factor, demand.drift.max(axis=0), len(demand.drift))
+
+
+class KernelFactor(NamedTuple):
+    """Result of :func:`kernel_ddq_factor`.
+
+    Attributes:
+        factor: the largest ``t`` found for which ``t ddq_max`` passes on its kernel's states.
+        failing: the smallest ``t`` found that fails (``1.0`` untested when ``factor`` is 1).
+        check: :func:`check_ddq_max` of ``factor ddq_max`` on the states of its kernel.
+        evaluations: number of sampled-and-searched state sets (one per tested ``t``).
+    """
+
+    factor: float
+    failing: float
+    check: TorqueCheck
+    evaluations: int
+
+
+def kernel_ddq_factor(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray, q_range: np.ndarray,
+                      dq_max: np.ndarray, ddq_max: np.ndarray, tau_max: np.ndarray, *,
+                      actuator_ids: np.ndarray | None = None, reserve: float = 0.05, samples: int = 20000,
+                      seed: int = 0, refine_starts: int = 8, refine_steps: int = 300,
+                      tol: float = 0.01) -> KernelFactor:
+    """Largest ``t`` in ``(0, 1]`` whose ``t ddq_max`` the torques deliver on the kernel of ``t ddq_max``.
+
+    ``t`` passes when, at the states :func:`sample_torque_demand` samples and searches (seed
+    ``seed`` for every ``t``, so neighbouring ``t`` see nearly the same states) with velocities in
+    the viability kernel of ``t ddq_max`` and the search aimed at that acceleration box, every row's
+    required torque is within ``(1 - reserve) tau_max`` (N m, ``(n,)``). Bisection on ``t``
+    (``t = 1`` tested first) until the bracket is narrower than ``tol`` times its upper end.
+    ``ddq_max`` rad/s², ``(n,)``; the other arguments as in :func:`sample_torque_demand`.
+
+    Raises:
+        ParameterError: ``tol`` outside ``(0, 1)``, or no ``t`` down to ``tol`` passes.
+    """
+    if not 0.0 < tol < 1.0:
+        raise ParameterError(f"tol must be in (0, 1). Got: {tol!r}")
+    ddq_max, tau_max = np.asarray(ddq_max, dtype=np.float64), np.asarray(tau_max, dtype=np.float64)
+    if not 0.0 <= reserve < 1.0:
+        raise ParameterError(f"reserve must be in [0, 1). Got: {reserve!r}")
+    cap = (1.0 - reserve) * tau_max
+
+    def passes(t: float) -> tuple[bool, TorqueDemand]:
+        demand = sample_torque_demand(model, qpos_ids, dof_ids, q_range, dq_max, actuator_ids=actuator_ids,
+                                      samples=samples, seed=seed, refine_ddq_max=t * ddq_max,
+                                      refine_starts=refine_starts, refine_steps=refine_steps,
+                                      kernel_ddq_max=t * ddq_max)
+        return bool(np.all(demand.required(t * ddq_max) <= cap)), demand
+
+    low, high, evaluations, best = 0.0, 1.0, 1, None
+    ok, demand = passes(1.0)
+    if ok:
+        return KernelFactor(1.0, 1.0, check_ddq_max(demand, ddq_max, tau_max, reserve=reserve), evaluations)
+    while high - low > tol * high and high > tol:  # the second: nothing passed down to t = tol
+        mid = 0.5 * (low + high)
+        ok, demand = passes(mid)
+        evaluations += 1
+        if ok:
+            low, best = mid, demand
+        else:
+            high = mid
+    if best is None:
+        raise ParameterError(f"ddq_max must be deliverable on its kernel for some factor above {high:.3g}. "
+                             f"Got: ddq_max {ddq_max} rad/s², tau_max {tau_max} N m (reserve {reserve})")
+    return KernelFactor(low, high, check_ddq_max(best, low * ddq_max, tau_max, reserve=reserve), evaluations)

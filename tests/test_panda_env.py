@@ -17,7 +17,7 @@ from gymnasium.utils.env_checker import check_env
 
 import envs  # noqa: F401  (registers the ids)
 from envs.joint_target_env import ASSETS
-from safe_joints import JointLimits, LimitsError, ParameterError
+from safe_joints import JointLimits, LimitsError, ParameterError, is_viable
 
 PANDA_XML = os.path.join(ASSETS, "panda.xml")
 ARM_XML = os.path.join(ASSETS, "arm_reach.xml")
@@ -157,19 +157,48 @@ def test_kinematics_match_the_modified_dh_table():
 
 
 # ---------------------------------------------------------------------------- torque sufficiency
-def _worst_torque_ratio(model, ddq_max, seed, samples):
+def _kernel_state(rng, ddq_max, k):
+    """A random state of the viability kernel of (Q_MIN, Q_MAX, DQ_MAX, ddq_max), written here.
+
+    Per joint the speed toward q_max is at most min(DQ_MAX, sqrt(2 ddq_max (Q_MAX - q))) and
+    toward q_min min(DQ_MAX, sqrt(2 ddq_max (q - Q_MIN))). Every other state takes its velocities
+    at those caps (a random side per joint), the others uniform between them; every fourth
+    configuration lies within 0.3 rad of a random limit of every joint.
+    """
+    if k % 4:
+        q = rng.uniform(Q_MIN, Q_MAX)
+    else:
+        near = rng.uniform(0.0, 0.3, 7)
+        q = np.where(rng.random(7) < 0.5, Q_MIN + near, Q_MAX - near)
+    up = np.minimum(DQ_MAX, np.sqrt(2.0 * ddq_max * (Q_MAX - q)))
+    down = np.minimum(DQ_MAX, np.sqrt(2.0 * ddq_max * (q - Q_MIN)))
+    if k % 2:
+        dq = np.where(rng.random(7) < 0.5, up, -down)
+    else:
+        dq = rng.uniform(-down, up)
+    return q, dq
+
+
+def _worst_torque_ratio(model, ddq_max, seed, samples, kernel=True):
     """Worst |qfrc_inverse| / TAU_MAX over states and every vertex a in {-ddq_max, +ddq_max}^7.
 
-    mj_inverse (continuous time) gives the torque of each acceleration; the largest |tau_i| over
-    the acceleration box is at a vertex, so checking all 128 vertices is exact at each state.
+    States: the viability kernel of the limits with this ddq_max (``kernel=True``, the states the
+    safety wrapper can reach) or the whole box |dq| <= DQ_MAX. mj_inverse (continuous time) gives
+    the torque of each acceleration; the largest |tau_i| over the acceleration box is at a vertex,
+    so checking all 128 vertices is exact at each state.
     """
     data = mujoco.MjData(model)
     rng = np.random.default_rng(seed)
     vertices = np.array(np.meshgrid(*[[-1.0, 1.0]] * 7)).reshape(7, -1).T * ddq_max
+    limits = JointLimits(Q_MIN, Q_MAX, DQ_MAX, ddq_max)
     worst = np.zeros(7)
     for s in range(samples):
-        q = rng.uniform(Q_MIN, Q_MAX) if s % 4 else np.where(rng.random(7) < 0.5, Q_MIN, Q_MAX)
-        dq = DQ_MAX * (rng.choice([-1.0, 1.0], 7) if s % 2 else rng.uniform(-1, 1, 7))
+        if kernel:
+            q, dq = _kernel_state(rng, ddq_max, s)
+            assert is_viable(q, dq, limits, tol=1e-9)  # the library's kernel agrees with the test's
+        else:
+            q = rng.uniform(Q_MIN, Q_MAX) if s % 4 else np.where(rng.random(7) < 0.5, Q_MIN, Q_MAX)
+            dq = DQ_MAX * (rng.choice([-1.0, 1.0], 7) if s % 2 else rng.uniform(-1, 1, 7))
         data.qpos[:], data.qvel[:] = q, dq
         data.qacc[:] = 0.0
         mujoco.mj_inverse(model, data)
@@ -183,13 +212,45 @@ def _worst_torque_ratio(model, ddq_max, seed, samples):
     return worst
 
 
-def test_reduced_ddq_max_is_deliverable_and_published_is_not():
+def test_reduced_ddq_max_is_deliverable_on_its_kernel_and_published_is_not():
     u = gym.make("SafeJoints/PandaReach-v0").unwrapped
     ratio = _worst_torque_ratio(u.model, u.joint_limits.ddq_max, seed=123, samples=3000)
     assert np.all(ratio <= 1.0), ratio
     assert ratio[1] > 0.8  # joint 2 is the binding one: the reduction is not far more than needed
-    published = _worst_torque_ratio(u.model, DDQ_PUBLISHED, seed=7, samples=300)
-    assert published[1] > 1.2  # joint 2 cannot deliver the published accelerations everywhere
+    published = _worst_torque_ratio(u.model, DDQ_PUBLISHED, seed=7, samples=600)
+    assert published[1] > 1.1  # joint 2 cannot deliver the published accelerations on their kernel
+    on_box = _worst_torque_ratio(u.model, DDQ_PUBLISHED, seed=7, samples=300, kernel=False)
+    assert on_box[1] > 1.2  # nor on the whole velocity box
+
+
+def test_kernel_velocity_caps_are_the_kernel_boundary():
+    from envs.torque_check import kernel_velocity_caps
+
+    ddq = np.array([1.0, 0.5, 1.0, 1.0, 1.0, 1.5, 1.5])
+    limits = JointLimits(Q_MIN, Q_MAX, DQ_MAX, ddq)
+    q = np.random.default_rng(3).uniform(Q_MIN, Q_MAX, (200, 7))
+    toward_min, toward_max = kernel_velocity_caps(q, np.stack([Q_MIN, Q_MAX], axis=1), DQ_MAX, ddq)
+    assert np.all(is_viable(q, toward_max, limits, tol=1e-9)) and np.all(is_viable(q, -toward_min, limits, tol=1e-9))
+    for j in range(7):  # 1e-6 rad/s faster toward either limit leaves the kernel
+        bump = np.zeros(7)
+        bump[j] = 1e-6
+        assert not np.any(is_viable(q, toward_max + bump, limits))
+        assert not np.any(is_viable(q, -toward_min - bump, limits))
+
+
+def test_kernel_ddq_factor_bisects_to_a_passing_factor():
+    from envs.torque_check import kernel_ddq_factor
+
+    u = gym.make("SafeJoints/PandaReach-v0").unwrapped
+    joints = np.arange(7)
+    args = (u.model, joints, joints, u.model.jnt_range, DQ_MAX, DDQ_PUBLISHED, TAU_MAX)
+    found = kernel_ddq_factor(*args, actuator_ids=joints, samples=200, refine_starts=1, refine_steps=30, tol=0.05)
+    assert 0.0 < found.factor < found.failing <= 1.0 and found.failing - found.factor <= 0.05 * found.failing
+    assert np.all(found.check.ratio_given <= 0.95) and found.check.factor == 1.0
+    with pytest.raises(ParameterError, match=r"tol must be in \(0, 1\). Got: 0"):
+        kernel_ddq_factor(*args, tol=0)
+    with pytest.raises(ParameterError, match=r"reserve must be in \[0, 1\). Got: 1.0"):
+        kernel_ddq_factor(*args, reserve=1.0)
 
 
 def test_required_torque_bound_includes_frictionloss_and_fits():
@@ -239,8 +300,8 @@ def test_generic_without_ddq_max_uses_deliverable_accelerations():
     u = make_generic(PANDA_XML, dq_max=DQ_MAX).unwrapped
     lim = u.joint_limits
     assert np.array_equal(lim.q_min, Q_MIN) and np.array_equal(lim.dq_max, DQ_MAX)
-    ratio = _worst_torque_ratio(u.model, lim.ddq_max, seed=5, samples=500)
-    assert np.all(ratio <= 1.0), ratio
+    ratio = _worst_torque_ratio(u.model, lim.ddq_max, seed=5, samples=500, kernel=False)
+    assert np.all(ratio <= 1.0), ratio  # checked on the whole velocity box, as torque_check samples it
 
 
 def test_generic_without_dq_max_has_no_limits():
@@ -391,7 +452,8 @@ def test_torque_check_script_quick_run_prints_a_reduction(capsys):
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("smallest factor over the seeds:"))
     assert 0.0 < float(line.split(":")[1]) < 1.0  # the published ddq_max is not deliverable everywhere
-    assert "at rest, max |gravity|" in out and "worst required / limit at a fresh seed" in out
+    assert "at rest, max |gravity|" in out and "worst required / limit on its kernel at a fresh seed" in out
+    assert "box: smallest factor over the seeds:" in out
 
 
 @pytest.mark.parametrize("make", [lambda: gym.make("SafeJoints/PandaReach-v0").unwrapped,
