@@ -19,18 +19,20 @@ __all__ = ["PANDA_DDQ_FACTOR", "PANDA_LIMITS", "PANDA_PUBLISHED_DDQ_MAX", "Panda
 PANDA_PUBLISHED_DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 
 #: Uniform factor on the published ddq_max: the smallest over seeds 0, 1, 2 printed by
-#: ``python benchmarks/panda_torque_check.py`` (0.06380; per seed 20000 random states plus local
-#: searches for every joint's worst state, 5 % of each torque limit in reserve), rounded down.
-#: At |dq| <= dq_max joint 2's gravity and velocity terms alone need up to ~79.7 of its 87 N m, so
-#: the published accelerations are deliverable only at low speed; these are deliverable everywhere.
-PANDA_DDQ_FACTOR = 0.063
+#: ``python benchmarks/panda_torque_check.py`` ("smallest factor over the seeds: 0.14844"; seeds
+#: 0.14844, 0.16211, 0.16699; per seed 20000 random states plus local searches for every joint's
+#: worst state, 5 % of each torque limit in reserve), rounded down. The states checked are those of
+#: the viability kernel of the scaled limits, the only ones the safety wrapper lets the arm reach
+#: (docstring of ``envs.torque_check``); on the whole box |dq| <= dq_max the same script finds
+#: 0.06380, since there joint 2's gravity and velocity terms alone need up to ~79.6 of its 87 N m.
+PANDA_DDQ_FACTOR = 0.14
 
 #: Franka's published position and velocity limits (same source) and the deliverable accelerations.
 PANDA_LIMITS = JointLimits(
     q_min=[-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
     q_max=[2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
     dq_max=[2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
-    ddq_max=PANDA_DDQ_FACTOR * PANDA_PUBLISHED_DDQ_MAX,  # 0.945 0.4725 0.63 0.7875 0.945 1.26 1.26
+    ddq_max=PANDA_DDQ_FACTOR * PANDA_PUBLISHED_DDQ_MAX,  # 2.1 1.05 1.4 1.75 2.1 2.8 2.8
 )
 
 DEFAULT_CAMERA_CONFIG: dict[str, Any] = {
@@ -52,20 +54,24 @@ class PandaReachEnv(JointTargetEnv, utils.EzPickle):
 
     | Joint | q_min   | q_max   | dq_max | ddq_max (published) | ddq_max (here) | torque (N m) |
     |-------|---------|---------|--------|---------------------|----------------|--------------|
-    | 1     | -2.8973 | 2.8973  | 2.175  | 15                  | 0.945          | 87           |
-    | 2     | -1.7628 | 1.7628  | 2.175  | 7.5                 | 0.4725         | 87           |
-    | 3     | -2.8973 | 2.8973  | 2.175  | 10                  | 0.63           | 87           |
-    | 4     | -3.0718 | -0.0698 | 2.175  | 12.5                | 0.7875         | 87           |
-    | 5     | -2.8973 | 2.8973  | 2.61   | 15                  | 0.945          | 12           |
-    | 6     | -0.0175 | 3.7525  | 2.61   | 20                  | 1.26           | 12           |
-    | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 1.26           | 12           |
+    | 1     | -2.8973 | 2.8973  | 2.175  | 15                  | 2.1            | 87           |
+    | 2     | -1.7628 | 1.7628  | 2.175  | 7.5                 | 1.05           | 87           |
+    | 3     | -2.8973 | 2.8973  | 2.175  | 10                  | 1.4            | 87           |
+    | 4     | -3.0718 | -0.0698 | 2.175  | 12.5                | 1.75           | 87           |
+    | 5     | -2.8973 | 2.8973  | 2.61   | 15                  | 2.1            | 12           |
+    | 6     | -0.0175 | 3.7525  | 2.61   | 20                  | 2.8            | 12           |
+    | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 2.8            | 12           |
 
     `env.joint_limits` holds these limits (`PANDA_LIMITS`). Its `ddq_max` is the published one
-    times 0.063 (`PANDA_DDQ_FACTOR`), the factor `benchmarks/panda_torque_check.py` finds: the
+    times 0.14 (`PANDA_DDQ_FACTOR`), the factor `benchmarks/panda_torque_check.py` finds: the
     largest for which the servos' torque limits deliver every $|\ddot q| \le \ddot q_{max}$ at every
-    state it samples and searches with $|\dot q| \le \dot q_{max}$, keeping 5 % of each torque limit
-    in reserve. Joint 2 binds: at full speed its gravity (up to ~50 N m) and velocity terms leave
-    only a few of its 87 N m for accelerating.
+    state it samples and searches in the viability kernel of these limits ($|\dot q_j| \le
+    \min(\dot q_{max,j}, \sqrt{2 \ddot q_{max,j} d_j})$, $d_j$ the distance to the limit joint $j$
+    moves toward: the states a safety wrapper with these limits can reach), keeping 5 % of each
+    torque limit in reserve. Joint 2 binds: at the kernel's worst states its gravity (up to ~50 N m)
+    and velocity terms still need ~76 of its 87 N m (~80 on the whole box $|\dot q| \le \dot
+    q_{max}$, where the factor would be 0.063). States outside that kernel (a `qvel` reset
+    option far from rest) are not covered.
 
     The servos (MJCF `<position>`, kp and kv of libfranka's joint-impedance examples) apply
     $\mathrm{clip}(k_p (u - q) - k_v \dot q, \pm\tau_{max})$; joints carry an estimated rotor
