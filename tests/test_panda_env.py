@@ -251,6 +251,9 @@ def test_kernel_ddq_factor_bisects_to_a_passing_factor():
         kernel_ddq_factor(*args, tol=0)
     with pytest.raises(ParameterError, match=r"reserve must be in \[0, 1\). Got: 1.0"):
         kernel_ddq_factor(*args, reserve=1.0)
+    weak = (*args[:-1], np.full(7, 1.0))  # 1 N m: gravity alone exceeds it, no factor passes
+    with pytest.raises(ParameterError, match="ddq_max must be deliverable on its kernel for some factor above 0.5"):
+        kernel_ddq_factor(*weak, samples=50, refine_starts=1, refine_steps=5, tol=0.5)
 
 
 def test_required_torque_bound_includes_frictionloss_and_fits():
