@@ -164,7 +164,8 @@ class JointTargetEnv(MujocoEnv):
             JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, 1.0)  # validates dq_max first
             # What the torques deliver, capped so that the velocity limit admits the largest robust
             # disturbance (max_wbar's alpha_3 >= 1/3 needs dq_max >= dt (ddq_max + ddq_max / 3)).
-            ddq_max = np.minimum(self.torque_check(dq_max).ddq_max, 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt)
+            velocity_cap = 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt
+            ddq_max = np.minimum(self.torque_check(dq_max).ddq_max, velocity_cap)
         return JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, ddq_max)
 
     def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,

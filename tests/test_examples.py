@@ -28,10 +28,10 @@ def test_train_sac_explores_without_violations(capsys):
 
 
 def test_evaluate_sb3_model_guards_a_raw_policy(capsys, tmp_path):
+    import gymnasium as gym
     from stable_baselines3 import PPO
 
     import envs  # noqa: F401
-    import gymnasium as gym
 
     model = PPO("MlpPolicy", gym.make("SafeJoints/ArmReach-v0"), n_steps=64, batch_size=32, seed=0, verbose=0)
     model.learn(total_timesteps=64)
