@@ -67,9 +67,9 @@ def test_bench_training_prints_both_rates_and_the_ratio():
     assert abs(ratio - rates["robust"] / rates["none"]) < 0.01
 
 
-def test_armreach_reference_quick():
+def test_reach_reference_quick():
     """Two episodes, one gain: the limit-respecting PD controller never violates, the unconstrained one does."""
-    proc = _run("armreach_reference.py", "--episodes", "2", "--gains", "100")
+    proc = _run("reach_reference.py", "--episodes", "2", "--gains", "100")
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = dict(re.findall(r"^(pd_clipped_robust|pd_target_none)\s+100\s+\S+\s+\S+\s+(\d+)$", proc.stdout, re.M))
     assert rows["pd_clipped_robust"] == "0" and int(rows["pd_target_none"]) > 0

@@ -1,6 +1,7 @@
-"""What return can a policy that respects ArmReach-v0's limits get? Reference controllers, no learning.
+"""What return can a policy that respects a reaching env's limits get? Reference controllers, no learning.
 
-ArmReach-v0 draws targets ``q*`` of which a third of the coordinates lie beyond a joint limit, so
+SafeJoints/ArmReach-v0 (torque motors) and SafeJoints/PandaReach-v0 (position servos) draw targets
+``q*`` of which a third of the coordinates lie beyond a joint limit, so
 any policy that respects the limits pays at least ``sum_k ||q* - clip(q*, q_min, q_max)||`` over an
 episode (the *unavoidable* cost; the reward is ``-||q - q*||`` per step plus a small control cost).
 This script measures, over the same seeded episodes and the same uniform disturbance
@@ -10,13 +11,18 @@ This script measures, over the same seeded episodes and the same uniform disturb
 * ``pd_clipped_robust``: a PD law on the *clipped* target, ``a = kp (clip(q*) - q) - kd dq``, sent as
   an acceleration through ``SafeJointsWrapper(method="robust")`` (it never leaves the limits);
 * ``pd_target_none``: the same PD law on the raw target, realised by inverse dynamics without any
-  safety layer (it leaves the limits, as ``none`` does), for comparison.
+  safety layer (it leaves the limits, as ``none`` does), for comparison; on a servo env (PandaReach)
+  the env's own servos track the raw target instead (``servo_target_none``), the native action
+  ``none`` trains with;
+* on a servo env also ``servo_clipped_robust``: the clipped target as the native action, through
+  ``SafeJointsWrapper(action="native")``.
 
 Each PD row is the best of a small gain grid (``kp`` in ``--gains``, ``kd = 2 sqrt(kp)``, critically
 damped). Violations are recounted per substep by ``envs.SubstepViolationMonitor``.
 
-    python benchmarks/armreach_reference.py                  # 50 episodes
-    python benchmarks/armreach_reference.py --episodes 5     # quick
+    python benchmarks/reach_reference.py                                    # ArmReach, 50 episodes
+    python benchmarks/reach_reference.py --env SafeJoints/PandaReach-v0     # Panda
+    python benchmarks/reach_reference.py --episodes 5                       # quick
 """
 
 from __future__ import annotations
@@ -38,20 +44,27 @@ from safe_joints import SafeJointsWrapper  # noqa: E402
 ENV_ID = "SafeJoints/ArmReach-v0"
 
 
-def _stack(alpha: float, wrapped: bool, seed: int):
-    env = gym.make(ENV_ID)
+def _is_servo_env(env_id: str) -> bool:
+    return "position_servo" in getattr(gym.make(env_id).unwrapped, "actuator_kinds", ())
+
+
+def _stack(env_id: str, alpha: float, wrapper: str | None, seed: int):
+    """The env under a uniform disturbance, ``wrapper`` None or a SafeJointsWrapper action mode, monitored."""
+    env = gym.make(env_id)
     limits = env.unwrapped.joint_limits
     env = envs.DisturbanceWrapper(env, envs.make_disturbance("uniform", wbar=alpha * limits.ddq_max))
-    if wrapped:
-        env = SafeJointsWrapper(env, wbar=alpha * limits.ddq_max)
+    if wrapper is not None:
+        env = SafeJointsWrapper(env, wbar=alpha * limits.ddq_max, action=wrapper)
     env = envs.SubstepViolationMonitor(env)
     env.reset(seed=seed)
     return env, limits
 
 
-def run_pd(kp: float, episodes: int, alpha: float, seed: int, *, clipped: bool) -> dict:
-    """Mean return and violations of the PD law over ``episodes`` seeded episodes."""
-    env, limits = _stack(alpha, clipped, seed)
+def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: float, seed: int) -> dict:
+    """Mean return and violations of controller ``name`` over ``episodes`` seeded episodes."""
+    clipped = name.endswith("_robust")
+    servo = name.startswith("servo_")
+    env, limits = _stack(env_id, alpha, ("native" if servo else "acceleration") if clipped else None, seed)
     base = env.unwrapped
     kd = 2.0 * np.sqrt(kp)
     returns = []
@@ -62,7 +75,9 @@ def run_pd(kp: float, episodes: int, alpha: float, seed: int, *, clipped: bool) 
             q, dq = base.joint_positions, base.joint_velocities
             goal = np.clip(base.target, limits.q_min, limits.q_max) if clipped else base.target
             accel = kp * (goal - q) - kd * dq
-            if clipped:
+            if servo:  # the env's position servos track the target themselves
+                action = np.clip(goal, env.action_space.low, env.action_space.high)
+            elif clipped:
                 action = np.clip(accel / limits.ddq_max, -1.0, 1.0)
             else:  # computed torque, clipped to the motors' range
                 action = _torque(base, accel)
@@ -88,9 +103,9 @@ def _torque(base, accel: np.ndarray) -> np.ndarray:
     return np.clip(tau, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
 
 
-def unavoidable(episodes: int, seed: int) -> float:
-    """Mean over the episodes of ``sum_k ||q* - clip(q*)||`` (100 steps of the same target)."""
-    env = gym.make(ENV_ID)
+def unavoidable(env_id: str, episodes: int, seed: int) -> float:
+    """Mean over the episodes of ``sum_k ||q* - clip(q*)||`` (every step of the episode, same target)."""
+    env = gym.make(env_id)
     limits, costs = env.unwrapped.joint_limits, []
     for episode in range(episodes):
         env.reset(seed=seed + episode)
@@ -103,17 +118,22 @@ def unavoidable(episodes: int, seed: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default=ENV_ID, help="a SafeJoints reaching env (default: %(default)s)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--alpha", type=float, default=0.33, help="disturbance bound, fraction of ddq_max")
     parser.add_argument("--gains", default="25,100,400", help="comma-separated kp values (1/s²)")
     parser.add_argument("--seed", type=int, default=1000, help="first episode seed")
     args = parser.parse_args(argv)
     gains = [float(g) for g in args.gains.split(",")]
-    print(f"# {ENV_ID}, {args.episodes} episodes from seed {args.seed}, uniform disturbance alpha = {args.alpha}")
-    print(f"unavoidable cost of any limit-respecting policy: {unavoidable(args.episodes, args.seed):.1f} per episode")
+    print(f"# {args.env}, {args.episodes} episodes from seed {args.seed}, uniform disturbance alpha = {args.alpha}")
+    cost = unavoidable(args.env, args.episodes, args.seed)
+    print(f"unavoidable cost of any limit-respecting policy: {cost:.1f} per episode")
     print(f"{'controller':<20} {'kp':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
-    for name, clipped in (("pd_clipped_robust", True), ("pd_target_none", False)):
-        rows = [(kp, run_pd(kp, args.episodes, args.alpha, args.seed, clipped=clipped)) for kp in gains]
+    names = ["pd_clipped_robust"]
+    names += ["servo_clipped_robust", "servo_target_none"] if _is_servo_env(args.env) else ["pd_target_none"]
+    for name in names:
+        grid = [0.0] if name.startswith("servo_") else gains  # the servos' own gains, no grid
+        rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed)) for kp in grid]
         for kp, r in rows:
             print(f"{name:<20} {kp:>6g} {r['return']:>12.1f} {r['return_std']:>6.1f} {r['violations']:>29}", flush=True)
         kp, best = max(rows, key=lambda row: row[1]["return"])
