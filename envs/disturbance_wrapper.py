@@ -12,7 +12,15 @@ implicitly, zero under RK4). Under RK4 ``f`` is recomputed at each of the four s
 the disturbance is an acceleration, not a force, throughout the substep. Whatever the env itself
 put in ``qfrc_applied`` is kept: the force is added to the value found at the step's start, which
 is restored after the step; within the step each hook replaces only its own contribution, so
-several disturbance wrappers add up. Contacts and joint-limit constraints act on top, unbounded.
+several disturbance wrappers add up.
+
+Under a constraint (contact, joint limit) the force is no longer an acceleration change of exactly
+``w``: MuJoCo's soft constraints respond to it. Their forward dynamics is a proximal map of a convex
+cost, nonexpansive in the ``M``-norm, so joint ``j``'s acceleration changes by at most
+``sqrt((M^-1)_jj) ||w_full||_M`` (``M`` with the implicit damping), which can exceed ``|w_j|``: a
+contact passes part of the other joints' disturbance to joint ``j``. A ``SafeJointsWrapper`` with
+``wbar`` equal to this disturbance's bound is then not covered there
+(``benchmarks/pusher_residual.py`` measures it on Pusher-v5).
 
 The wrapper attaches a hook to :class:`safe_joints.substeps.SubstepLoop`, so it composes with
 ``safe_joints.SafeJointsWrapper`` (which attaches its own hook to the same loop) in either order.
@@ -27,6 +35,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from safe_joints._hooked import HookedWrapper, StaleHook
 from safe_joints.substeps import SubstepHook, SubstepLoop
 
 from .disturbances import Disturbance, make_disturbance
@@ -49,6 +58,9 @@ class _DisturbanceHook(SubstepHook):
         self.added = np.zeros(owner.loop.model.nv)
         self.samples: list[np.ndarray] = []
 
+    def __reduce__(self) -> tuple:  # copied with its loop: stale, the rebuilt wrapper attaches its own
+        return (StaleHook, ())
+
     def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:
             return
@@ -69,6 +81,11 @@ class _DisturbanceHook(SubstepHook):
         data.qfrc_applied += self.force - self.added  # replace this hook's previous contribution
         self.added[:] = self.force
 
+    def disturbance_bound(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(dof ids (n,), bound (n,) rad/s²)``: the largest ``|w|`` this hook adds on each dof (read by
+        ``SafeJointsWrapper`` to warn when it exceeds its ``wbar``)."""
+        return self.owner.selection.dof_ids, self.owner.bound
+
     def compiled_stage(self) -> tuple:
         return ("force", self.w_full, self.force, self.added) if self.active else ()
 
@@ -84,7 +101,7 @@ class _DisturbanceHook(SubstepHook):
         self.added[:] = 0.0
 
 
-class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Adds a bounded joint-acceleration disturbance to a MuJoCo env at every physics substep.
 
     Args:
@@ -97,7 +114,8 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     ``info`` gains ``"disturbance"``: the ``w`` of each substep of the step, rad/s², shape
     ``(frame_skip, n)``, and ``"disturbance_bound"``: the bound, ``(n,)``. Samples are drawn from
-    ``env.unwrapped.np_random``, so ``reset(seed=s)`` reproduces them.
+    ``env.unwrapped.np_random``, so ``reset(seed=s)`` reproduces them. A copy (``copy.deepcopy``,
+    pickling) is a wrapper built anew with the same arguments around the copied env.
 
     Raises:
         ParameterError: bad disturbance spec or joint names; ``alpha`` without known limits.
@@ -132,6 +150,7 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.selection.names
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        self._check_open("reset")
         obs, info = self.env.reset(seed=seed, options=options)
         self.disturbance.reset(self.unwrapped.np_random, self.selection.n, self._ddq_max)
         info = dict(info)
@@ -139,6 +158,7 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self._check_open("step")
         hook = self._hook
         hook.start_step()
         try:
@@ -151,6 +171,9 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["disturbance_bound"] = self.bound.copy()
         return obs, reward, terminated, truncated, info
 
-    def close(self) -> None:
+    def _detach(self) -> None:
         self.loop.remove(self._hook)
+
+    def close(self) -> None:
+        self._close_hooks()
         super().close()

@@ -18,8 +18,11 @@ from typing import TYPE_CHECKING, Any
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
 from .errors import (
     ActionError,
+    DisturbanceBoundWarning,
     DisturbanceTooLargeError,
+    LifecycleError,
     LimitsError,
+    ModelChangedError,
     ParameterError,
     SafeJointsError,
     StateError,
@@ -29,6 +32,7 @@ from .limits import JointLimits
 from .viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
+    from .calibrate import WbarCalibration, calibrate_wbar
     from .dynamics import estimate_ddq_max, select_joints
     from .env_limits import resolve_joint_limits
     from .substeps import SubstepHook, SubstepLoop
@@ -38,6 +42,8 @@ __version__ = "0.1.0"
 
 # Public names of the MuJoCo side -> the module that defines them (imported on first access).
 _LAZY = {
+    "WbarCalibration": "calibrate",
+    "calibrate_wbar": "calibrate",
     "estimate_ddq_max": "dynamics",
     "select_joints": "dynamics",
     "resolve_joint_limits": "env_limits",
@@ -66,9 +72,12 @@ __all__ = [
     "ActiveConstraints",
     "ActionError",
     "Constraint",
+    "DisturbanceBoundWarning",
     "DisturbanceTooLargeError",
     "JointLimits",
+    "LifecycleError",
     "LimitsError",
+    "ModelChangedError",
     "ParameterError",
     "SafeJointsError",
     "SafeJointsWrapper",
@@ -76,8 +85,10 @@ __all__ = [
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
+    "WbarCalibration",
     "acc_bounds",
     "acc_bounds_with_active",
+    "calibrate_wbar",
     "check_dt",
     "estimate_ddq_max",
     "is_viable",

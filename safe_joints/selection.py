@@ -85,7 +85,12 @@ def _joint_actuators(model: mujoco.MjModel, default: bool) -> dict[int, list[int
     return by_joint
 
 
-def _chosen(model: mujoco.MjModel, joints: Sequence[str | int] | None, by_joint: dict[int, list[int]]) -> list[int]:
+def _chosen(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | None,
+            by_joint: dict[int, list[int]]) -> list[int]:
+    if isinstance(joints, (str, int, np.integer)):  # one joint, not a sequence of characters
+        joints = [joints]
+    if joints is not None and len(joints) == 0:
+        raise ParameterError(f"joints must name at least one joint. Got: {list(joints)!r}")
     if joints is None:
         if not by_joint:
             if model.nu == 0:
@@ -128,9 +133,9 @@ def _moments(model: mujoco.MjModel, rng: np.random.Generator) -> np.ndarray:
     return touched.astype(np.float64)
 
 
-def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | None = None) -> JointSelection:
+def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | None = None) -> JointSelection:
     """The controlled hinge/slide joints of ``model`` (default: all driven by a joint-transmission
-    actuator; or the subset ``joints``, names or ids) and what else moves with them.
+    actuator; or the subset ``joints``: names or ids, or one of them) and what else moves with them.
 
     Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator of a controlled joint that
     :func:`~safe_joints.actuators.check_controllable` refuses, a controlled joint with several
