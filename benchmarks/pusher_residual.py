@@ -134,7 +134,7 @@ class Probe(SubstepHook):
         # the contraction bound of a disturbance passed through convex soft constraints, per controlled joint:
         # sqrt((M^-1)_jj) ||w||_M with M the inertia plus the implicit damping the integrator adds
         mujoco.mj_fullM(model, data, self._mass)
-        self._mass += np.diag(self.loop.implicit_damping)
+        self._mass += np.diag(self.loop.implicit_diagonal)
         w_full = self.disturbance_hook.w_full
         norm = float(np.sqrt(max(w_full @ self._mass @ w_full, 0.0)))
         self._contraction = np.sqrt(np.diag(np.linalg.inv(self._mass))[self.dofs]) * norm
@@ -149,10 +149,10 @@ class Probe(SubstepHook):
         if len(self.traces) < self.trace:  # on a copy of the data: the controller's controls, then 30 rounds
             copy = mujoco.MjData(model)
             mujoco.mj_copyData(copy, model, data)
-            self.traces.append(refine(model, copy, self.loop.implicit_damping, self.dofs, self.acts, self.gain,
+            self.traces.append(refine(model, copy, self.loop.implicit_diagonal, self.dofs, self.acts, self.gain,
                                       self.commanded, 30))
         if self.refinements:
-            refine(model, data, self.loop.implicit_damping, self.dofs, self.acts, self.gain, self.commanded,
+            refine(model, data, self.loop.implicit_diagonal, self.dofs, self.acts, self.gain, self.commanded,
                    self.refinements)
 
     def end_substep(self, model, data, substep):

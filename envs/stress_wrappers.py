@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 
 from safe_joints import SubstepHook, SubstepLoop
+from safe_joints.actuators import implicit_diagonal
 from safe_joints.errors import ParameterError, UnsupportedEnvError
 
 __all__ = [
@@ -161,9 +162,9 @@ class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         true.dof_armature[:] *= self.armature_scale
         mujoco.mj_setConst(true, mujoco.MjData(true))
         self.loop = SubstepLoop.attach(env)
-        # The damping the integrator treats implicitly scales with the damping (zero under RK4 or
-        # when disabled): the loop's rule applied to the true damping.
-        true_implicit = self.loop.implicit_damping * self.damping_scale
+        # What the integrator treats implicitly in the true model (its damping, servo kv; zero under
+        # RK4 or when disabled): the library's rule applied to the true model.
+        true_implicit = implicit_diagonal(true)
         self._hook = _TrueDynamicsForce(self.loop, true, true_implicit)
         self._hook.active = (self.mass_scale, self.damping_scale, self.armature_scale) != (1.0, 1.0, 1.0)
         if self._hook.active:
