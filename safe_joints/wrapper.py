@@ -303,9 +303,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if not np.isfinite(unit).all():
             raise ActionError(f"action must be finite. Got: {unit}")
         sel = self.selection
+        ranged = np.isfinite(sel.pass_low) & np.isfinite(sel.pass_high)
         u = np.clip(unit, -1.0, 1.0)
-        mapped = sel.pass_low + 0.5 * (u + 1.0) * (sel.pass_high - sel.pass_low)
-        self._ctrl[sel.pass_through] = np.where(np.isfinite(sel.pass_low) & np.isfinite(sel.pass_high), mapped, unit)
+        low, high = np.where(ranged, sel.pass_low, -1.0), np.where(ranged, sel.pass_high, 1.0)
+        self._ctrl[sel.pass_through] = np.where(ranged, low + 0.5 * (u + 1.0) * (high - low), unit)
 
     def step(self, action: Any):
         self._check_open("step")
