@@ -15,16 +15,6 @@ import numpy as np
 from numba import carray, njit
 
 from ._impact import keep_accelerations_in_bounds
-from ._step_kernels import solve_small
-from ._trees import (
-    _tree_block,
-    continuous_qacc,
-    controlled_torque,
-    fill_mass,
-    converge_tree,
-    tree_accel,
-)
-from .actuators import control_for_torque, force_is_clamped, joint_torque
 from ._mjlib import (
     _JIT,
     OFFSETS,
@@ -38,6 +28,16 @@ from ._mjlib import (
     mj_step1,
     mj_step2,
 )
+from ._step_kernels import solve_small
+from ._trees import (
+    _tree_block,
+    continuous_qacc,
+    controlled_torque,
+    converge_tree,
+    fill_mass,
+    tree_accel,
+)
+from .actuators import control_for_torque, force_is_clamped, joint_torque
 
 _INLINE = dict(_JIT, inline="always")
 

@@ -27,10 +27,10 @@ from numba import carray, cfunc, njit, types
 
 from . import _mjc, _mjlib
 from ._arrays import ControlArrays
-from .actuators import ActuatorModel
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
+from .actuators import ActuatorModel
 
 # Slots of CONTEXT: a header of sizes and flags, the disturbance force's arrays, then the address of
 # every ControlArrays field in field order (the nested ActuatorModel's fields after them).

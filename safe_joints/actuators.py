@@ -248,14 +248,16 @@ def check_diagonal(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.nda
             if model.tendon_damping[t] > 0 and np.any(jac[t, tree_dofs] != 0):
                 raise UnsupportedEnvError(
                     f"tendons on the controlled joints' trees must have no damping under implicitfast (not diagonal). "
-                    f"Got: tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r} with damping {model.tendon_damping[t]}")
+                    f"Got: tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r} with damping "
+                    f"{model.tendon_damping[t]}")
     joint_acts = set(_joint_actuators(model))
     for a in range(model.nu):
         if a in joint_acts or not np.any(moments[a, tree_dofs] != 0):
             continue
-        velocity = ((model.actuator_biastype[a] == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_biasprm[a, 2])
-                    or (model.actuator_gaintype[a] == int(mujoco.mjtGain.mjGAIN_AFFINE) and model.actuator_gainprm[a, 2])
-                    or model.actuator_gaintype[a] == int(mujoco.mjtGain.mjGAIN_MUSCLE))
+        gain, bias = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
+        velocity = ((bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_biasprm[a, 2])
+                    or (gain == int(mujoco.mjtGain.mjGAIN_AFFINE) and model.actuator_gainprm[a, 2])
+                    or gain == int(mujoco.mjtGain.mjGAIN_MUSCLE))
         if velocity:
             raise UnsupportedEnvError(
                 f"actuators on the controlled joints' trees whose force depends on velocity must have a joint "

@@ -80,8 +80,9 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
         if i == 0:
             tau_max = np.minimum(-interval[:, 0], interval[:, 1])
             if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
-                raise UnsupportedEnvError("actuators must have a finite, two-sided torque range (control range, "
-                                          f"forcerange or actuatorfrcrange) to estimate ddq_max. Got: tau_max {tau_max}")
+                raise UnsupportedEnvError(
+                    "actuators must have a finite, two-sided torque range (control range, forcerange or "
+                    f"actuatorfrcrange) to estimate ddq_max. Got: tau_max {tau_max}")
         spare = np.minimum(interval[:, 1] - load, load - interval[:, 0])
         if np.any(spare <= 0):
             j = int(np.argmin(spare))
