@@ -198,16 +198,30 @@ _LOGGED = {
 
 
 class SafetyCheckpointCallback(CheckpointCallback):
-    """SB3's ``CheckpointCallback`` that also stores the safety totals (``safety_<steps>_steps.json``)."""
+    """SB3's ``CheckpointCallback`` that also stores the safety totals (``rl_model_safety_<steps>_steps.json``).
 
-    def __init__(self, save_freq: int, save_path: str | Path, safety: SafetyCallback) -> None:
-        super().__init__(save_freq=save_freq, save_path=str(save_path), name_prefix="rl_model")
+    With ``save_replay_buffer`` (off-policy algorithms) SB3 also writes the replay buffer
+    (``rl_model_replay_buffer_<steps>_steps.pkl``); only the newest is kept, as a buffer is as large as
+    the transitions it holds and a run resumes from its newest checkpoint.
+    """
+
+    def __init__(self, save_freq: int, save_path: str | Path, safety: SafetyCallback,
+                 save_replay_buffer: bool = False) -> None:
+        super().__init__(save_freq=save_freq, save_path=str(save_path), name_prefix="rl_model",
+                         save_replay_buffer=save_replay_buffer)
         self.safety = safety
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.save_freq == 0:
+        saving = self.n_calls % self.save_freq == 0
+        if saving:
             self.safety.write(self._checkpoint_path("safety_", extension="json"))
-        return super()._on_step()
+        result = super()._on_step()
+        if saving and self.save_replay_buffer:
+            newest = Path(self._checkpoint_path("replay_buffer_", extension="pkl"))
+            for old in Path(self.save_path).glob("rl_model_replay_buffer_*_steps.pkl"):
+                if old != newest:
+                    old.unlink()
+        return result
 
 
 class ResumableCSVOutputFormat(CSVOutputFormat):

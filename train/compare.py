@@ -1,9 +1,9 @@
 """Compare safety methods: train methods × seeds in parallel, evaluate every run, tabulate and plot.
 
-Each job trains one run with :func:`train.ppo.train` (in its own process: a spawn-started
-``ProcessPoolExecutor`` by default, or Ray tasks with ``--backend ray``), then evaluates it under
-the training disturbance and under ``worst_case`` (``--eval-disturbances``). A finished run of the
-same name is reused (not retrained), an unfinished one resumed, so an interrupted comparison can
+Each job trains one run of ``--algo`` (PPO, SAC or TD3) with :func:`train.run.train` (in its own
+process: a spawn-started ``ProcessPoolExecutor`` by default, or Ray tasks with ``--backend ray``),
+then evaluates it under the training disturbance and under ``worst_case`` (``--eval-disturbances``).
+A finished run of the same name is reused (not retrained), an unfinished one resumed, so an interrupted comparison can
 be restarted with the same command. Written into ``--out``: the run folders,
 ``summary.{csv,json,md}`` (per method: mean over seeds; per seed), ``return.png`` and
 ``violations.png``.
@@ -30,6 +30,8 @@ import numpy as np
 
 from safe_joints.errors import ParameterError
 
+from .algos import ALGOS
+from .cli import add_algo_kwargs, add_wbar_fraction, algo_kwargs
 from .config import METHODS, TrainConfig, load_config, parse_assignments
 from .evaluate import _cell, format_table
 
@@ -37,7 +39,9 @@ __all__ = ["aggregate", "build_parser", "main", "run_grid", "run_job"]
 
 EXAMPLES = """examples:
   python -m train.compare --env SafeJoints/ArmReach-v0 --methods none,naive,viability,robust --seeds 0,1,2 \\
-      --timesteps 300000 --disturbance uniform --wbar 0.33 --jobs 2 --out runs/compare_armreach
+      --timesteps 300000 --disturbance uniform --wbar-fraction 0.33 --jobs 2 --out runs/compare_armreach
+  python -m train.compare --algo sac --methods none,robust --seeds 0,1,2 --timesteps 100000 --jobs 1 \\
+      --out runs/compare_armreach_sac
   python -m train.compare --out runs/compare_armreach --skip-train      # re-evaluate and re-plot
   python -m train.compare --backend ray --ray-address auto --seeds 0,1,2,3,4 --out /shared/compare
 """
@@ -47,7 +51,7 @@ def run_job(cfg_dict: dict[str, Any], eval_disturbances: list[str], eval_episode
             overwrite: bool = False) -> dict[str, Any]:
     """Train (unless ``skip_train``, or already done) and evaluate one run; a JSON-ready result."""
     from .evaluate import evaluate
-    from .ppo import train
+    from .run import train
 
     cfg = TrainConfig.from_dict(cfg_dict)
     run_dir = cfg.run_dir
@@ -64,7 +68,7 @@ def run_job(cfg_dict: dict[str, Any], eval_disturbances: list[str], eval_episode
         raise ParameterError(f"run must be trained before --skip-train can evaluate it. Got: no {safety_path}")
     stored = TrainConfig.from_run(run_dir)
     evals = {d: evaluate(run_dir, episodes=eval_episodes, disturbance=d, verbose=False) for d in eval_disturbances}
-    return {"run_dir": str(run_dir), "method": stored.method, "seed": stored.seed,
+    return {"run_dir": str(run_dir), "algo": stored.algo, "method": stored.method, "seed": stored.seed,
             "safety": json.loads(safety_path.read_text()), "evals": evals, "seconds": time.perf_counter() - started}
 
 
@@ -124,7 +128,8 @@ def run_grid(configs: list[TrainConfig], *, eval_disturbances: list[str], eval_e
 
 def _row(result: dict[str, Any], disturbances: list[str]) -> dict[str, Any]:
     s = result["safety"]
-    row = {"method": result["method"], "seed": result["seed"], "final_return": s.get("final_return"),
+    row = {"algo": result.get("algo", "ppo"), "method": result["method"], "seed": result["seed"],
+           "final_return": s.get("final_return"),
            "train_violations": s["cumulative_violations"], "train_cost_rate": s["cost_rate"],
            "train_episodes_with_violation": s["episodes_with_violation"], "env_steps": s["env_steps"],
            "steps_per_s": s["env_steps_per_s"]}
@@ -143,9 +148,10 @@ def aggregate(results: list[dict[str, Any]], disturbances: list[str]) -> tuple[l
     per_method = []
     for method in sorted({r["method"] for r in per_seed}, key=_order):
         rows = [r for r in per_seed if r["method"] == method]
-        agg: dict[str, Any] = {"method": method, "seeds": len(rows)}
+        agg: dict[str, Any] = {"algo": "+".join(sorted({r["algo"] for r in rows})), "method": method,
+                               "seeds": len(rows)}
         for key in rows[0]:
-            if key in ("method", "seed"):
+            if key in ("algo", "method", "seed"):
                 continue
             values = np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
             agg[key] = float(np.nanmean(values)) if np.isfinite(values).any() else None
@@ -169,13 +175,13 @@ def _table(rows: list[dict[str, Any]], disturbances: list[str], per_seed: bool, 
             return r[key]
         return f"{_cell(r[key])} ± {_cell(std)}"
 
-    headers = ["method", "seed" if per_seed else "seeds", "final return", "train violations", "train cost rate"]
+    headers = ["algo", "method", "seed" if per_seed else "seeds", "final return", "train violations", "train cost rate"]
     headers += [f"eval fail rate ({d})" for d in disturbances] + [f"eval return ({d})" for d in disturbances]
     headers += ["env steps/s"] + ([] if per_seed else ["vs none"])
     table = []
     for r in rows:
-        line = [r["method"], r["seed"] if per_seed else r["seeds"], pm(r, "final_return"), pm(r, "train_violations"),
-                r["train_cost_rate"]]
+        line = [r["algo"], r["method"], r["seed"] if per_seed else r["seeds"], pm(r, "final_return"),
+                pm(r, "train_violations"), r["train_cost_rate"]]
         line += [r[f"eval_failure_rate_{d}"] for d in disturbances] + [r[f"eval_return_{d}"] for d in disturbances]
         ratio = r.get("throughput_vs_none")
         line += [round(r["steps_per_s"])] + ([] if per_seed else [f"{ratio:.2f}x" if ratio else "-"])
@@ -200,12 +206,13 @@ def write_report(out: Path, results: list[dict[str, Any]], disturbances: list[st
                 writer = csv.DictWriter(f, fieldnames=list(rows[0]))
                 writer.writeheader()
                 writer.writerows(rows)
-    text = (f"Per method (mean over seeds; final return = mean of the last ppo.stats_window_size (default 100) "
+    text = (f"Per method (mean over seeds; final return = mean of the last {settings['algo']}.stats_window_size "
+            f"(default 100) "
             f"training episodes; eval fail rate = fraction of evaluation episodes with a violation)\n"
             f"{_table(per_method, disturbances, False)}\n\n"
             f"Per seed\n{_table(per_seed, disturbances, True)}")
     listed = "\n".join(f"- {k}: {v}" for k, v in settings.items())
-    md = (f"# {settings['env']}: {', '.join(settings['methods'])}\n\n{listed}\n\n"
+    md = (f"# {settings['env']}, {settings['algo']}: {', '.join(settings['methods'])}\n\n{listed}\n\n"
           f"## Per method\n\n{_table(per_method, disturbances, False, True)}\n\n"
           f"## Per seed\n\n{_table(per_seed, disturbances, True, True)}\n")
     (out / "summary.md").write_text(md)
@@ -218,14 +225,15 @@ def write_report(out: Path, results: list[dict[str, Any]], disturbances: list[st
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.compare", description=__doc__, epilog=EXAMPLES,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", default="ppo", help=f"{' | '.join(ALGOS)} (default: %(default)s)")
     p.add_argument("--env", default="SafeJoints/ArmReach-v0", help="Gymnasium id (default: %(default)s)")
     p.add_argument("--methods", default="none,naive,viability,robust", help="comma-separated (default: %(default)s)")
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: %(default)s)")
     p.add_argument("--timesteps", type=int, help="env steps per run (default: from the env's YAML config)")
     p.add_argument("--disturbance", default="uniform", help="training disturbance (default: %(default)s)")
-    p.add_argument("--wbar", type=float, default=0.33, help="disturbance bound, fraction of ddq_max (default: 0.33)")
+    add_wbar_fraction(p, "disturbance bound, fraction of ddq_max (default: 0.33)", default=0.33)
     p.add_argument("--n-envs", type=int, help="envs per run (default: from the YAML config)")
-    p.add_argument("--ppo", action="append", metavar="KEY=VALUE", help="PPO keyword argument (repeatable)")
+    add_algo_kwargs(p)
     p.add_argument("--wrapper", action="append", metavar="KEY=VALUE", help="SafeJointsWrapper keyword argument")
     p.add_argument("--action", help="wrapper action mode of the safe methods: acceleration | native")
     p.add_argument("--eval-disturbances", help="comma-separated (default: the training one and worst_case)")
@@ -256,23 +264,24 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.jobs < 1:
         raise ParameterError(f"jobs must be an integer >= 1. Got: {args.jobs!r}")
     methods, seeds = _split(args.methods, "methods"), _split(args.seeds, "seeds", int)
-    overrides = {"wbar": args.wbar, "disturbance": args.disturbance, "timesteps": args.timesteps,
-                 "n_envs": args.n_envs, "out": args.out, "action": args.action,
-                 "ppo": parse_assignments(args.ppo, "--ppo") or None,
-                 "wrapper": parse_assignments(args.wrapper, "--wrapper") or None}
+    overrides = {"algo": args.algo, "wbar_fraction": args.wbar_fraction, "disturbance": args.disturbance,
+                 "timesteps": args.timesteps, "n_envs": args.n_envs, "out": args.out, "action": args.action,
+                 "wrapper": parse_assignments(args.wrapper, "--wrapper") or None, **algo_kwargs(args)}
     configs = [load_config(args.env, {**overrides, "method": m, "seed": s}) for m in methods for s in seeds]
     disturbances = _split(args.eval_disturbances, "eval-disturbances") if args.eval_disturbances else \
         list(dict.fromkeys([args.disturbance, "worst_case"]))
     steps = "existing" if args.skip_train else f"{configs[0].timesteps} steps each,"
     workers = f"{args.jobs} parallel jobs" if args.backend == "process" else "Ray tasks"
-    print(f"{'evaluating' if args.skip_train else 'training'} {len(configs)} runs ({', '.join(methods)} × seeds "
+    print(f"{'evaluating' if args.skip_train else 'training'} {len(configs)} {args.algo} runs ({', '.join(methods)} "
+          f"× seeds "
           f"{seeds}) of {args.env}, {steps} {workers} -> {args.out}", flush=True)
     results = run_grid(configs, eval_disturbances=disturbances, eval_episodes=args.eval_episodes, jobs=args.jobs,
                        backend=args.backend, ray_address=args.ray_address, skip_train=args.skip_train,
                        overwrite=args.overwrite)
     trained = sorted({r["safety"]["env_steps"] for r in results if "error" not in r})
-    settings = {"env": args.env, "methods": methods, "seeds": seeds, "env_steps": trained,
-                "disturbance": args.disturbance, "wbar": args.wbar, "eval_disturbances": disturbances,
+    settings = {"env": args.env, "algo": args.algo, "methods": methods, "seeds": seeds, "env_steps": trained,
+                "disturbance": args.disturbance, "wbar_fraction": args.wbar_fraction,
+                "eval_disturbances": disturbances,
                 "eval_episodes": args.eval_episodes, "backend": args.backend}
     print(write_report(Path(args.out), results, disturbances, settings))
     failed = [r for r in results if "error" in r]
@@ -282,6 +291,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    from .ppo import cli
+    from .cli import cli
 
     sys.exit(cli(main))

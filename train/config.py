@@ -3,11 +3,12 @@
 Precedence (later wins): :class:`TrainConfig` defaults < ``train/configs/default.yaml`` <
 ``train/configs/<env name>.yaml`` (the env id without its namespace, e.g. ``ArmReach-v0.yaml``
 for ``SafeJoints/ArmReach-v0``) < an optional ``--config`` file < command-line flags. Dict
-settings (``ppo``, ``wrapper``, ``env_kwargs``) are merged key by key.
+settings (the algorithm sections ``ppo``/``sac``/``td3``, ``wrapper``, ``env_kwargs``) are merged key by key.
 
-``wbar`` is the disturbance bound as a *fraction* of each joint's acceleration limit (the
+``wbar_fraction`` is the disturbance bound as a *fraction* of each joint's acceleration limit (the
 paper's ``alpha``): the disturbance applied to the simulation and the bound the robust wrapper
-is designed for are both ``wbar * ddq_max`` (rad/s², per joint).
+is designed for are both ``wbar = wbar_fraction * ddq_max`` (rad/s², per joint; ``wbar`` is always
+absolute, as in ``safe_joints``).
 """
 
 from __future__ import annotations
@@ -22,12 +23,15 @@ import yaml
 
 from safe_joints.errors import ParameterError
 
+from .algos import ALGOS, check_section, get_algo, section_n_envs
+
 __all__ = [
     "ACTIONS",
     "CONFIG_DIR",
     "METHODS",
     "VEC_KINDS",
     "TrainConfig",
+    "check_wbar_fraction",
     "load_config",
     "parse_assignments",
     "run_name",
@@ -39,7 +43,7 @@ ACTIONS = ("acceleration", "native")
 PROJECTIONS = ("clip", "scale")
 WRAPPER_KEYS = ("dq_max", "ddq_max", "joints", "unviable_reset", "position_margin", "velocity_margin")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-_DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", "ppo")
+_DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", *ALGOS)
 
 
 @dataclass
@@ -48,21 +52,24 @@ class TrainConfig:
 
     Attributes:
         env_id: Gymnasium id (``SafeJoints/...`` or any MuJoCo id such as ``Pusher-v5``).
+        algo: ``ppo``, ``sac`` or ``td3`` (:data:`train.algos.ALGOS`).
         method: ``none`` (the env as is, native actions), ``naive``, ``viability`` or ``robust``
             (``safe_joints.SafeJointsWrapper`` with that method).
-        wbar: disturbance bound as a fraction of ``ddq_max`` (``alpha``, in ``[0, 1)``).
+        wbar_fraction: disturbance bound as a fraction of ``ddq_max`` (``alpha``, in ``[0, 1)``).
         disturbance: ``envs`` disturbance type (``uniform``, ``worst_case``, ...) or ``none``.
         disturbance_kwargs: extra parameters of the disturbance model (e.g. ``probability``).
         action: wrapper action mode, ``acceleration`` or ``native`` (ignored for ``none``).
         projection: wrapper projection, ``clip`` or ``scale``.
         timesteps: total env steps of the run (kept across ``--resume``).
-        n_envs: parallel environments; vec: ``dummy`` or ``subproc``.
+        n_envs: parallel environments (None: the algorithm section's ``n_envs``, else its default);
+            vec: ``dummy`` or ``subproc``.
         seed: seed of the policy and the environments (env ``i`` gets ``seed + i``).
         out: folder holding run folders; run_name: folder name (default from :func:`run_name`).
         env_kwargs: keyword arguments of ``gymnasium.make``.
         wrapper: extra ``SafeJointsWrapper`` keyword arguments (``dq_max``, ``ddq_max``, ``joints``,
             ``unviable_reset``); ``dq_max``/``ddq_max``/``joints`` also define the monitored limits.
-        ppo: keyword arguments of ``stable_baselines3.PPO``.
+        ppo, sac, td3: keyword arguments of ``stable_baselines3.PPO`` / ``SAC`` / ``TD3`` (plus
+            ``n_envs`` and, off-policy, ``action_noise``: :mod:`train.algos`); only ``algo``'s is used.
         policy: SB3 policy name.
         checkpoint_every: env steps between checkpoints.
         rescale_action: present a native ``Box`` action space as ``[-1, 1]`` to the agent.
@@ -72,14 +79,15 @@ class TrainConfig:
     """
 
     env_id: str = "SafeJoints/ArmReach-v0"
+    algo: str = "ppo"
     method: str = "robust"
-    wbar: float = 0.33
+    wbar_fraction: float = 0.33
     disturbance: str = "uniform"
     disturbance_kwargs: dict[str, Any] = field(default_factory=dict)
     action: str = "acceleration"
     projection: str = "clip"
     timesteps: int = 300_000
-    n_envs: int = 4
+    n_envs: int | None = None
     seed: int = 0
     vec: str = "dummy"
     out: str = "runs"
@@ -87,6 +95,8 @@ class TrainConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     wrapper: dict[str, Any] = field(default_factory=dict)
     ppo: dict[str, Any] = field(default_factory=dict)
+    sac: dict[str, Any] = field(default_factory=dict)
+    td3: dict[str, Any] = field(default_factory=dict)
     policy: str = "MlpPolicy"
     checkpoint_every: int = 50_000
     rescale_action: bool = True
@@ -98,6 +108,11 @@ class TrainConfig:
     @property
     def name(self) -> str:
         return self.run_name or run_name(self)
+
+    @property
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The section of ``algo`` (``ppo``, ``sac`` or ``td3``)."""
+        return getattr(self, self.algo)
 
     @property
     def run_dir(self) -> Path:
@@ -117,7 +132,7 @@ class TrainConfig:
         path = Path(run_dir) / "config.json"
         if not path.is_file():
             raise ParameterError(f"run directory must contain config.json. Got: {str(run_dir)!r}")
-        return cls.from_dict(json.loads(path.read_text()), source=str(path))
+        return cls.from_dict(_upgrade_run_config(json.loads(path.read_text())), source=str(path))
 
     def save(self, run_dir: str | Path | None = None) -> Path:
         path = Path(run_dir or self.run_dir) / "config.json"
@@ -131,6 +146,7 @@ class TrainConfig:
     # ------------------------------------------------------------------ validation
     def validated(self) -> TrainConfig:
         """Check every option; raise :class:`ParameterError` ``"X must ... Got: ..."``. Returns self."""
+        get_algo(self.algo)
         _choice("method", self.method, METHODS)
         _choice("vec", self.vec, VEC_KINDS)
         _choice("action", self.action, ACTIONS)
@@ -139,32 +155,33 @@ class TrainConfig:
             raise ParameterError(f"env_id must be a Gymnasium environment id. Got: {self.env_id!r}")
         if not isinstance(self.disturbance, str) or not self.disturbance:
             raise ParameterError(f"disturbance must be a disturbance type name. Got: {self.disturbance!r}")
-        if isinstance(self.wbar, bool) or not isinstance(self.wbar, (int, float)) or not 0.0 <= self.wbar < 1.0:
-            raise ParameterError(
-                f"wbar must be a fraction of ddq_max in [0, 1) (the paper's alpha, e.g. 0.33). Got: {self.wbar!r}")
-        self.wbar = float(self.wbar)
+        check_wbar_fraction(self.wbar_fraction)
+        self.wbar_fraction = float(self.wbar_fraction)
+        for name in _DICT_FIELDS:
+            if not isinstance(getattr(self, name), dict):
+                raise ParameterError(f"{name} must be a mapping of keyword arguments. Got: {getattr(self, name)!r}")
+        for name in ALGOS:
+            check_section(name, getattr(self, name))
+        if self.n_envs is None:
+            self.n_envs = section_n_envs(self.algo, self.algo_kwargs)
         for name, low in (("timesteps", 1), ("n_envs", 1), ("checkpoint_every", 1), ("torch_threads", 1),
                           ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ParameterError(f"{name} must be an integer >= {low}. Got: {value!r}")
-        for name in _DICT_FIELDS:
-            if not isinstance(getattr(self, name), dict):
-                raise ParameterError(f"{name} must be a mapping of keyword arguments. Got: {getattr(self, name)!r}")
         unknown = sorted(set(self.wrapper) - set(WRAPPER_KEYS))
         if unknown:
-            raise ParameterError(f"wrapper keys must be among {list(WRAPPER_KEYS)} (method, wbar, action and "
+            raise ParameterError(f"wrapper keys must be among {list(WRAPPER_KEYS)} (method, wbar_fraction, action and "
                                  f"projection are settings of their own). Got: unknown key {unknown[0]!r}")
         clash = sorted({"wbar", "alpha"} & set(self.disturbance_kwargs))
         if clash:
-            raise ParameterError(f"disturbance_kwargs must not set the bound (wbar is a setting of its own, a fraction "
-                                 f"of ddq_max). Got: {clash[0]!r}")
+            raise ParameterError(f"disturbance_kwargs must not set the bound (wbar_fraction is a setting of its own, "
+                                 f"a fraction of ddq_max). Got: {clash[0]!r}")
         if not isinstance(self.stress, list):
             raise ParameterError(f"stress must be a list of stress-wrapper specs. Got: {self.stress!r}")
         if self.run_name is not None and (not isinstance(self.run_name, str) or "/" in self.run_name
                                           or self.run_name in ("", ".", "..")):
             raise ParameterError(f"run_name must be a plain folder name. Got: {self.run_name!r}")
-        _check_ppo(self.ppo)
         return self
 
 
@@ -173,37 +190,42 @@ def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
         raise ParameterError(f"{name} must be one of {list(allowed)}. Got: {value!r}")
 
 
+def check_wbar_fraction(value: Any, name: str = "wbar_fraction") -> None:
+    """Raise :class:`ParameterError` unless ``value`` is a fraction of ``ddq_max`` in ``[0, 1)``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+        raise ParameterError(f"{name} must be a fraction of ddq_max in [0, 1) (the paper's alpha, e.g. 0.33; the "
+                             f"disturbance bound is wbar = {name} * ddq_max rad/s^2). Got: {value!r}")
+
+
+def _upgrade_run_config(data: Any) -> Any:
+    """A ``config.json`` written before ``algo`` existed: PPO, and its ``wbar`` was the fraction."""
+    if isinstance(data, dict) and "algo" not in data and "wbar" in data and "wbar_fraction" not in data:
+        data = {**data, "algo": "ppo", "wbar_fraction": data["wbar"]}
+        del data["wbar"]
+        if isinstance(data.get("limits"), dict) and "alpha" in data["limits"]:
+            data["limits"] = {**data["limits"], "wbar_fraction": data["limits"]["alpha"]}
+            del data["limits"]["alpha"]
+    return data
+
+
 def _check_keys(data: Any, source: str) -> None:
     if not isinstance(data, dict):
         raise ParameterError(f"{source} must hold a mapping of settings. Got: {type(data).__name__}")
+    if "wbar" in data:
+        raise ParameterError(f"{source} must give the disturbance bound as wbar_fraction (a fraction of ddq_max; "
+                             f"wbar is the absolute bound in rad/s^2). Got: wbar: {data['wbar']!r}")
     known = [f.name for f in dataclasses.fields(TrainConfig)]
     unknown = sorted(set(data) - set(known))
     if unknown:
         raise ParameterError(f"{source} keys must be among {known}. Got: unknown key {unknown[0]!r}")
 
 
-def _check_ppo(ppo: dict[str, Any]) -> None:
-    import inspect
-
-    from stable_baselines3 import PPO
-
-    accepted = set(inspect.signature(PPO.__init__).parameters) - {"self", "policy", "env", "seed", "device",
-                                                                   "verbose", "tensorboard_log", "_init_setup_model"}
-    unknown = sorted(set(ppo) - accepted)
-    if unknown:
-        raise ParameterError(f"ppo keys must be keyword arguments of stable_baselines3.PPO {sorted(accepted)}. "
-                             f"Got: unknown key {unknown[0]!r}")
-    for key in ("n_steps", "batch_size", "n_epochs"):
-        value = ppo.get(key, 1)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ParameterError(f"ppo.{key} must be an integer >= 1. Got: {value!r}")
-
-
 def run_name(cfg: TrainConfig) -> str:
-    """``<env>_<method>_wbar<alpha>_<disturbance>_s<seed>``, e.g. ``ArmReach-v0_robust_wbar0.33_uniform_s0``."""
+    """``<env>_<algo>_<method>_wbarfrac<wbar_fraction>_<disturbance>_s<seed>``, e.g.
+    ``ArmReach-v0_sac_robust_wbarfrac0.33_uniform_s0``."""
     env = cfg.env_id.split("/")[-1]
     action = "_native" if cfg.method != "none" and cfg.action == "native" else ""
-    return f"{env}_{cfg.method}{action}_wbar{cfg.wbar:g}_{cfg.disturbance}_s{cfg.seed}"
+    return f"{env}_{cfg.algo}_{cfg.method}{action}_wbarfrac{cfg.wbar_fraction:g}_{cfg.disturbance}_s{cfg.seed}"
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:

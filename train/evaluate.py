@@ -1,11 +1,12 @@
 """Evaluate a trained run: violation statistics and returns of its policy.
 
-The env is rebuilt from the run's ``config.json``; ``--disturbance`` / ``--wbar`` replace only the
-*applied* disturbance (the safety wrapper keeps the ``wbar`` it was trained with, as a deployed
-system would), so an evaluation can probe disturbances beyond the design bound. ``--wbar`` is a
-fraction of each joint's ``ddq_max``.
+The env is rebuilt from the run's ``config.json`` and the policy loaded with the run's algorithm
+(PPO, SAC or TD3); ``--disturbance`` / ``--wbar-fraction`` replace only the *applied* disturbance (the
+safety wrapper keeps the ``wbar`` it was trained with, as a deployed system would), so an evaluation
+can probe disturbances beyond the design bound. ``--wbar-fraction`` is a fraction of each joint's
+``ddq_max``.
 
-Writes ``eval_<disturbance>[_wbar<w>][_stress][_det].json`` (summary and settings) and ``.csv`` (one row per
+Writes ``eval_<disturbance>[_wbarfrac<f>][_stress][_det].json`` (summary and settings) and ``.csv`` (one row per
 episode) into the run folder, and prints a table.
 """
 
@@ -20,16 +21,18 @@ from typing import Any
 
 import numpy as np
 
+from .algos import load_model
+from .cli import add_wbar_fraction
 from .config import TrainConfig
 from .make import make_env
 
 __all__ = ["evaluate", "format_table", "main"]
 
 EXAMPLES = """examples:
-  python -m train.evaluate runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --episodes 100 --disturbance worst_case
-  python -m train.evaluate runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --disturbance uniform --wbar 0.5
-  python -m train.evaluate runs/ArmReach-v0_none_wbar0.33_uniform_s0 --deterministic
-  python -m train.evaluate runs/ArmReach-v0_robust_wbar0.33_uniform_s0 --stress '{type: action_delay, delay: 1}'
+  python -m train.evaluate runs/ArmReach-v0_ppo_robust_wbarfrac0.33_uniform_s0 --episodes 100 --disturbance worst_case
+  python -m train.evaluate runs/ArmReach-v0_sac_robust_wbarfrac0.33_uniform_s0 --disturbance uniform --wbar-fraction 0.5
+  python -m train.evaluate runs/ArmReach-v0_sac_none_wbarfrac0.33_uniform_s0 --deterministic
+  python -m train.evaluate runs/ArmReach-v0_ppo_robust_wbarfrac0.33_uniform_s0 --stress '{type: action_delay, delay: 1}'
 """
 
 
@@ -81,7 +84,8 @@ def _episode(env, model, deterministic: bool, obs: Any, reset_info: dict[str, An
             return stats
 
 
-def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | None = None, wbar: float | None = None,
+def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | None = None,
+             wbar_fraction: float | None = None,
              disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
              deterministic: bool = False, seed: int | None = None, write: bool = True,
              verbose: bool = True) -> dict[str, Any]:
@@ -90,8 +94,6 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
     ``stress``: ``envs.make_stress_wrapper`` specs replacing the run's own (model mismatch, sensor
     noise, action delay: errors no ``wbar`` covers).
     """
-    from stable_baselines3 import PPO
-
     from safe_joints.errors import ParameterError
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -101,10 +103,10 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
     if not (run_dir / "model.zip").is_file():
         raise ParameterError(f"run directory must contain model.zip (train it first). Got: {str(run_dir)!r}")
     kind = cfg.disturbance if disturbance is None else disturbance
-    alpha = cfg.wbar if wbar is None else wbar
-    env = make_env(cfg, disturbance=kind, alpha=alpha, disturbance_kwargs=disturbance_kwargs, stress=stress,
-                   sb3_monitor=False)
-    model = PPO.load(run_dir / "model.zip", device="cpu")
+    fraction = cfg.wbar_fraction if wbar_fraction is None else wbar_fraction
+    env = make_env(cfg, disturbance=kind, wbar_fraction=fraction, disturbance_kwargs=disturbance_kwargs,
+                   stress=stress, sb3_monitor=False)
+    model = load_model(cfg.algo, run_dir / "model.zip")
     names = cfg.limits["joints"]
     seed = 1_000_003 + cfg.seed if seed is None else seed
     rows = []
@@ -116,12 +118,14 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
     finally:
         env.close()
     summary = _summary(rows, names)
-    summary["settings"] = {"run_dir": str(run_dir), "env_id": cfg.env_id, "method": cfg.method,
-                           "train_wbar": cfg.wbar, "train_disturbance": cfg.disturbance, "disturbance": kind,
-                           "wbar": alpha, "disturbance_kwargs": disturbance_kwargs or {},
+    summary["settings"] = {"run_dir": str(run_dir), "env_id": cfg.env_id, "algo": cfg.algo,
+                           "method": cfg.method,
+                           "train_wbar_fraction": cfg.wbar_fraction, "train_disturbance": cfg.disturbance,
+                           "disturbance": kind, "wbar_fraction": fraction,
+                           "disturbance_kwargs": disturbance_kwargs or {},
                            "stress": cfg.stress if stress is None else stress,
                            "deterministic": deterministic, "episodes": episodes, "seed": seed}
-    tag = kind + ("" if alpha == cfg.wbar else f"_wbar{alpha:g}") + ("_stress" if stress else "") + \
+    tag = kind + ("" if fraction == cfg.wbar_fraction else f"_wbarfrac{fraction:g}") + ("_stress" if stress else "") + \
         ("_det" if deterministic else "")
     if write:
         (run_dir / f"eval_{tag}.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -164,9 +168,9 @@ def _summary(rows: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
 def report(summary: dict[str, Any]) -> str:
     """The summary as a printable table (and the per-joint counts)."""
     s, cfg = summary, summary["settings"]
-    head = (f"{cfg['run_dir']}: method {cfg['method']} (trained with {cfg['train_disturbance']}, wbar "
-            f"{cfg['train_wbar']:g}*ddq_max), evaluated under {cfg['disturbance']} disturbance, wbar "
-            f"{cfg['wbar']:g}*ddq_max, {s['episodes']} episodes, "
+    head = (f"{cfg['run_dir']}: {cfg['algo']}, method {cfg['method']} (trained with {cfg['train_disturbance']}, "
+            f"wbar {cfg['train_wbar_fraction']:g}*ddq_max), evaluated under {cfg['disturbance']} disturbance, wbar "
+            f"{cfg['wbar_fraction']:g}*ddq_max, {s['episodes']} episodes, "
             f"{'deterministic' if cfg['deterministic'] else 'stochastic'} policy"
             + (f", stress {cfg['stress']}" if cfg.get("stress") else ""))
     rows = [
@@ -189,10 +193,10 @@ def report(summary: dict[str, Any]) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m train.evaluate", description=__doc__, epilog=EXAMPLES,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", help="a run folder written by train.ppo")
+    p.add_argument("run_dir", help="a run folder written by train.run (or train.ppo)")
     p.add_argument("--episodes", type=int, default=100, help="episodes (default: %(default)s)")
     p.add_argument("--disturbance", help="applied disturbance type (default: the training one)")
-    p.add_argument("--wbar", type=float, help="applied disturbance bound, fraction of ddq_max (default: training)")
+    add_wbar_fraction(p, "applied disturbance bound, fraction of ddq_max (default: the training one)")
     p.add_argument("--disturbance-kwargs", metavar="YAML", help="extra disturbance parameters, a YAML mapping")
     p.add_argument("--stress", metavar="YAML", action="append",
                    help="stress wrapper spec (repeatable), e.g. '{type: action_delay, delay: 2}'")
@@ -211,11 +215,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if kwargs is not None and not isinstance(kwargs, dict):
         raise ParameterError(f"--disturbance-kwargs must be a YAML mapping. Got: {args.disturbance_kwargs!r}")
     stress = [yaml.safe_load(x) for x in args.stress] if args.stress else None
-    return evaluate(args.run_dir, episodes=args.episodes, disturbance=args.disturbance, wbar=args.wbar,
+    return evaluate(args.run_dir, episodes=args.episodes, disturbance=args.disturbance,
+                    wbar_fraction=args.wbar_fraction,
                     disturbance_kwargs=kwargs, stress=stress, deterministic=args.deterministic, seed=args.seed)
 
 
 if __name__ == "__main__":
-    from .ppo import cli
+    from .cli import cli
 
     sys.exit(cli(main))

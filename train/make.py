@@ -29,7 +29,7 @@ import envs
 from safe_joints import SafeJointsWrapper, resolve_joint_limits, select_joints
 from safe_joints.errors import ParameterError, SafeJointsError, UnsupportedEnvError
 
-from .config import TrainConfig
+from .config import TrainConfig, check_wbar_fraction
 
 __all__ = ["disturbance_spec", "make_env", "make_vec", "prepare", "resolve_limits"]
 
@@ -54,7 +54,7 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
     ``ddq_max`` from ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an env without
     limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from :func:`safe_joints.estimate_ddq_max`,
     capped so that ``dq_max - velocity_margin >= dt (1 + alpha) ddq_max``. ``wbar`` (rad/s²) is
-    ``alpha * ddq_max``, ``alpha = cfg.wbar``.
+    ``alpha * ddq_max``, ``alpha = cfg.wbar_fraction`` (the paper's name for it).
     """
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
     try:
@@ -67,7 +67,8 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
         try:
             limits = resolve_joint_limits(env, sel, dq_max=cfg.wrapper.get("dq_max"),
                                           ddq_max=cfg.wrapper.get("ddq_max"), dt=dt,
-                                          velocity_margin=cfg.wrapper.get("velocity_margin", 0.0), alpha=cfg.wbar)
+                                          velocity_margin=cfg.wrapper.get("velocity_margin", 0.0),
+                                          alpha=cfg.wbar_fraction)
         except SafeJointsError as exc:  # name the setting to change
             where = f"train/configs/{cfg.env_id.split('/')[-1]}.yaml or --wrapper KEY=VALUE"
             raise ParameterError(f"wrapper.{exc} (settings: {where}, env {cfg.env_id!r})") from exc
@@ -81,8 +82,8 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
         "q_range": ranges,
         "dq_max": dq_max.tolist(),
         "ddq_max": ddq_max.tolist(),
-        "alpha": cfg.wbar,
-        "wbar": (cfg.wbar * ddq_max).tolist(),
+        "wbar_fraction": cfg.wbar_fraction,
+        "wbar": (cfg.wbar_fraction * ddq_max).tolist(),
     }
 
 
@@ -95,24 +96,23 @@ def prepare(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def disturbance_spec(cfg: TrainConfig, kind: str | None = None, alpha: float | None = None,
+def disturbance_spec(cfg: TrainConfig, kind: str | None = None, wbar_fraction: float | None = None,
                      kwargs: dict[str, Any] | None = None) -> dict[str, Any] | None:
-    """The ``envs.make_disturbance`` spec of ``cfg`` (or of ``kind`` / ``alpha``), None for ``none``.
+    """The ``envs.make_disturbance`` spec of ``cfg`` (or of ``kind`` / ``wbar_fraction``), None for ``none``.
 
-    The bound is ``alpha * ddq_max`` (rad/s²); a ``constant`` disturbance without ``value``
+    The bound is ``wbar = wbar_fraction * ddq_max`` (rad/s²); a ``constant`` disturbance without ``value``
     pushes every joint by ``+bound``.
     """
     kind = cfg.disturbance if kind is None else kind
     _check_disturbance(kind)
     if kind == "none":
         return None
-    if alpha is None:
-        alpha = cfg.wbar
-    elif isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0.0 <= alpha < 1.0:
-        raise ParameterError(f"wbar must be a fraction of ddq_max in [0, 1). Got: {alpha!r}")
+    if wbar_fraction is None:
+        wbar_fraction = cfg.wbar_fraction
+    check_wbar_fraction(wbar_fraction)
     extra = dict(cfg.disturbance_kwargs) if kind == cfg.disturbance else {}
     extra.update(kwargs or {})
-    bound = (float(alpha) * np.asarray(_limits(cfg)["ddq_max"])).tolist()
+    bound = (float(wbar_fraction) * np.asarray(_limits(cfg)["ddq_max"])).tolist()
     if kind == "constant":
         extra.setdefault("value", bound)
     return {"type": kind, "wbar": bound, **extra}
@@ -124,15 +124,15 @@ def _limits(cfg: TrainConfig) -> dict[str, Any]:
     return cfg.limits
 
 
-def make_env(cfg: TrainConfig, *, disturbance: str | None = None, alpha: float | None = None,
+def make_env(cfg: TrainConfig, *, disturbance: str | None = None, wbar_fraction: float | None = None,
              disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
              extra_wrapper: EnvWrapper | None = None, sb3_monitor: bool = True) -> gym.Env:
-    """One env of ``cfg``'s stack (module docstring); ``disturbance``/``alpha`` replace the applied
+    """One env of ``cfg``'s stack (module docstring); ``disturbance``/``wbar_fraction`` replace the applied
     disturbance only (the safety wrapper keeps the ``wbar`` it was trained with)."""
     lim = _limits(cfg)
     joints = cfg.wrapper.get("joints")
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
-    spec = disturbance_spec(cfg, disturbance, alpha, disturbance_kwargs)
+    spec = disturbance_spec(cfg, disturbance, wbar_fraction, disturbance_kwargs)
     if spec is not None:
         env = envs.DisturbanceWrapper(env, spec, joints=joints)
     if cfg.method != "none":
