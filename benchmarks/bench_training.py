@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as out:
         def train(method: str, steps: int, seed: int) -> float:
             extra = ["--action", args.action] if method == "robust" else []
-            summary = ppo.main(["--env", args.env, "--method", method, "--wbar", "0.33", "--disturbance", "uniform",
+            summary = ppo.main(["--env", args.env, "--method", method, "--wbar-fraction", "0.33",
+                                "--disturbance", "uniform",
                                 "--timesteps", str(steps), "--seed", str(seed), "--out", out,
                                 "--no-progress", "--quiet", "--overwrite", *extra])
             return summary["env_steps_per_s"]

@@ -59,7 +59,7 @@ def test_training_resolves_the_limits_the_wrapper_would_with_the_same_disturbanc
     """Training gives the disturbance as ``alpha`` (a fraction of ``ddq_max``); with the resulting
     absolute ``wbar = alpha ddq_max`` the wrapper's own resolution finds the same ``ddq_max``
     (where the cap binds, ``(dq_max - margin) / dt - alpha d = d`` for ``d = (dq_max - margin) / ((1 + alpha) dt)``)."""
-    cfg = load_config("Pusher-v5", {"method": "robust", "wbar": 0.2})
+    cfg = load_config("Pusher-v5", {"method": "robust", "wbar_fraction": 0.2})
     resolved = {k: np.asarray(v) for k, v in train.make.resolve_limits(cfg).items()
                 if k in ("dq_max", "ddq_max", "wbar")}
     kwargs = {k: v for k, v in cfg.wrapper.items() if k != "ddq_max"}

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import train.ppo
+import train.run
 from safe_joints import SafeJointsWrapper
 from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
 from train import compare, evaluate
@@ -52,8 +53,8 @@ def clear_recount() -> None:
 
 @pytest.fixture
 def recount(monkeypatch):
-    """Every env that train.ppo builds gets a Recount wrapper."""
-    monkeypatch.setattr(train.ppo, "make_vec", lambda cfg, extra_wrapper=None: make_vec(cfg, extra_wrapper=Recount))
+    """Every env that train.run (and so train.ppo) builds gets a Recount wrapper."""
+    monkeypatch.setattr(train.run, "make_vec", lambda cfg, extra_wrapper=None: make_vec(cfg, extra_wrapper=Recount))
     clear_recount()
     return RECOUNT
 
@@ -161,14 +162,15 @@ def test_evaluate_writes_json_csv_and_prints_the_table(tmp_path, capsys):
     assert data["return_mean"] == pytest.approx(np.mean([float(e["return"]) for e in episodes]))
     assert data["violations"] == summary["violations"] == 0 and data["failure_rate"] == 0.0
     assert data["per_joint"] == {"hinge": 0}
-    evaluate.main([str(run_dir), "--episodes", "1", "--disturbance", "uniform", "--wbar", "0.2", "--deterministic"])
-    assert (run_dir / "eval_uniform_wbar0.2_det.json").is_file()
-    assert (run_dir / "eval_uniform_wbar0.2_det.csv").is_file()
+    evaluate.main([str(run_dir), "--episodes", "1", "--disturbance", "uniform", "--wbar-fraction", "0.2",
+                   "--deterministic"])
+    assert (run_dir / "eval_uniform_wbarfrac0.2_det.json").is_file()
+    assert (run_dir / "eval_uniform_wbarfrac0.2_det.csv").is_file()
 
 
 def test_evaluation_under_a_larger_disturbance_keeps_the_trained_wrapper_bound(tmp_path):
     cfg = prepare(load_config(ENV, {"method": "robust", "out": str(tmp_path)}))
-    env = make_env(cfg, disturbance="worst_case", alpha=0.6)
+    env = make_env(cfg, disturbance="worst_case", wbar_fraction=0.6)
     wrapper = env.get_wrapper_attr("wbar")
     disturbance_bound = env.get_wrapper_attr("bound")
     assert wrapper == pytest.approx([3.3]) and disturbance_bound == pytest.approx([6.0])
@@ -191,7 +193,7 @@ def test_compare_runs_a_2x1_grid_and_reports(tmp_path, capsys):
     assert by_method["robust"]["eval_failure_rate_worst_case"] == 0.0
     for name in ("summary.csv", "summary_per_seed.csv", "summary.md", "return.png", "violations.png"):
         assert (out / name).stat().st_size > 0
-    stamp = out / "SingleJoint-v0_none_wbar0.33_uniform_s0" / "model.zip"
+    stamp = out / "SingleJoint-v0_ppo_none_wbarfrac0.33_uniform_s0" / "model.zip"
     before = stamp.stat().st_mtime_ns
     again = compare.main(args + ["--skip-train", "--jobs", "1"])  # re-evaluate and re-plot only
     assert again["failed"] == 0 and stamp.stat().st_mtime_ns == before
@@ -214,7 +216,7 @@ def test_compare_ray_backend(tmp_path, monkeypatch):
 
 
 def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
-    cfg = prepare(load_config("Pusher-v5", {"method": "robust", "action": "native", "wbar": 0.2}))
+    cfg = prepare(load_config("Pusher-v5", {"method": "robust", "action": "native", "wbar_fraction": 0.2}))
     assert cfg.limits["dq_max"] == [1.0] * 7
     assert cfg.limits["wbar"] == pytest.approx((0.2 * np.asarray(cfg.limits["ddq_max"])).tolist())
     env = make_env(cfg)
@@ -247,7 +249,14 @@ def test_an_env_without_limits_needs_dq_max_in_the_settings():
 
 @pytest.mark.parametrize(("overrides", "message"), [
     ({"method": "safe"}, r"method must be one of \['none', 'naive', 'viability', 'robust'\]\. Got: 'safe'"),
-    ({"wbar": 1.5}, r"wbar must be a fraction of ddq_max in \[0, 1\).*Got: 1\.5"),
+    ({"wbar_fraction": 1.5}, r"wbar_fraction must be a fraction of ddq_max in \[0, 1\).*Got: 1\.5"),
+    ({"wbar": 0.33}, r"settings must give the disturbance bound as wbar_fraction .*Got: wbar: 0\.33"),
+    ({"algo": "dqn"}, r"algo must be one of \['ppo', 'sac', 'td3'\]\. Got: 'dqn'"),
+    ({"sac": {"learning_start": 10}}, r"sac keys must be keyword arguments of stable_baselines3\.SAC.*Got: unknown "
+                                      r"key 'learning_start'"),
+    ({"td3": {"action_noise": {"type": "normal"}}}, r"td3\.action_noise must be \{type: normal \| "
+                                                    r"ornstein_uhlenbeck, sigma: <float > 0>\}\. Got: "),
+    ({"sac": {"n_envs": 0}}, r"sac\.n_envs must be an integer >= 1\. Got: 0"),
     ({"n_envs": 0}, r"n_envs must be an integer >= 1\. Got: 0"),
     ({"vec": "threads"}, r"vec must be one of \['dummy', 'subproc'\]\. Got: 'threads'"),
     ({"wrapper": {"method": "naive"}}, r"wrapper keys must be among .*Got: unknown key 'method'"),
@@ -270,7 +279,7 @@ def test_bad_config_files_and_run_folders_raise_parameter_error(tmp_path, capsys
     with pytest.raises(UnsupportedEnvError, match=r"kinematic chain of a selected joint must be selected .*'hinge'"):
         resolve_limits(load_config("InvertedPendulum-v5"))
     with pytest.raises(DisturbanceTooLargeError, match=r"wbar must be at most"):
-        prepare(load_config(ENV, {"wbar": 0.34}))
+        prepare(load_config(ENV, {"wbar_fraction": 0.34}))
     with pytest.raises(ParameterError, match=r"--resume must name an existing run .*Got: "):
         train.ppo.main(["--env", ENV, "--out", str(tmp_path), "--resume", "--no-progress"])
     with pytest.raises(ParameterError, match=r"run directory must contain config\.json\. Got: "):
@@ -279,6 +288,12 @@ def test_bad_config_files_and_run_folders_raise_parameter_error(tmp_path, capsys
         train.ppo.main(["--env", ENV, "--ppo", "n_steps"])
     assert train.ppo.cli(train.ppo.main, ["--env", ENV, "--method", "safe", "--out", str(tmp_path)]) == 2
     assert "error: method must be one of" in capsys.readouterr().err
+    # the fraction has its own name: the old --wbar (read as rad/s^2 elsewhere) is refused, not guessed
+    for entry in (train.ppo.main, train.run.main, compare.main):
+        with pytest.raises(ParameterError, match=r"--wbar must be given as --wbar-fraction \(a fraction of ddq_max; "
+                                                 r"wbar is the absolute bound in rad/s\^2 in safe_joints\)\. Got: "
+                                                 r"--wbar 0\.33"):
+            entry(["--env", ENV, "--wbar", "0.33", "--out", str(tmp_path)])
 
 
 def test_an_existing_run_is_not_overwritten_by_accident(tmp_path):

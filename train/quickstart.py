@@ -10,7 +10,7 @@ joint-limit violations during training and evaluation, throughput. A few minutes
 This is a short version of::
 
     python -m train.compare --env SafeJoints/ArmReach-v0 --methods none,robust --seeds 0 \\
-        --timesteps 30000 --disturbance uniform --wbar 0.33 --jobs 2 --out runs/quickstart
+        --timesteps 30000 --disturbance uniform --wbar-fraction 0.33 --jobs 2 --out runs/quickstart
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"{args.timesteps} env steps each, then evaluation under the uniform and the worst-case disturbance.\n")
     result = compare.main([
         "--env", "SafeJoints/ArmReach-v0", "--methods", "none,robust", "--seeds", str(args.seed),
-        "--timesteps", str(args.timesteps), "--disturbance", "uniform", "--wbar", "0.33",
+        "--timesteps", str(args.timesteps), "--disturbance", "uniform", "--wbar-fraction", "0.33",
         "--jobs", str(args.jobs), "--eval-episodes", str(args.eval_episodes), "--out", args.out,
     ])
     print(f"\nRuns, TensorBoard logs and figures are in {args.out}/ (tensorboard --logdir {args.out}). "
@@ -49,6 +49,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    from .ppo import cli
+    from .cli import cli
 
     sys.exit(cli(main))

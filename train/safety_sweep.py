@@ -1,7 +1,7 @@
 """Safety sweep: every env × bounded disturbance × policy × method, violations counted per substep.
 
 For each registered env (and optionally Pusher-v5), each bounded disturbance model with bound
-``wbar = alpha * ddq_max`` and each policy (uniform random, or adversarial: full acceleration
+``wbar = wbar_fraction * ddq_max`` (rad/s²) and each policy (uniform random, or adversarial: full acceleration
 toward a limit chosen at random, re-chosen every few steps), ``steps`` env steps run through
 ``SafeJointsWrapper(method=..., wbar=wbar)``; an independent :class:`envs.SubstepViolationMonitor`
 counts the physics substeps with a joint outside its nominal position or velocity limits.
@@ -27,6 +27,7 @@ import numpy as np
 import envs
 from safe_joints import SafeJointsWrapper
 
+from .cli import add_wbar_fraction
 from .config import load_config
 
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
@@ -34,8 +35,8 @@ POLICIES = ("random", "adversarial")
 METHODS = ("robust", "viability")
 
 
-def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
-    wbar = alpha * limits.ddq_max
+def _disturbance(name: str, wbar_fraction: float, limits) -> envs.Disturbance:
+    wbar = wbar_fraction * limits.ddq_max
     if name == "constant":
         return envs.make_disturbance("constant", value=wbar)
     if name == "gaussian":
@@ -43,7 +44,7 @@ def _disturbance(name: str, alpha: float, limits) -> envs.Disturbance:
     return envs.make_disturbance(name, wbar=wbar)
 
 
-def make_env(env_id: str, disturbance: str, method: str, alpha: float):
+def make_env(env_id: str, disturbance: str, method: str, wbar_fraction: float):
     """``gym.make`` → DisturbanceWrapper → SafeJointsWrapper → SubstepViolationMonitor.
 
     The wrapper gets the ``wrapper`` settings of ``train/configs/<env>.yaml`` (Pusher-v5: ``dq_max``
@@ -54,14 +55,16 @@ def make_env(env_id: str, disturbance: str, method: str, alpha: float):
     limits = probe.joint_limits
     probe.close()
     env = gym.make(env_id)
-    env = envs.DisturbanceWrapper(env, _disturbance(disturbance, alpha, limits))
-    env = SafeJointsWrapper(env, method=method, wbar=alpha * limits.ddq_max, **kwargs)
+    env = envs.DisturbanceWrapper(env, _disturbance(disturbance, wbar_fraction, limits))
+    env = SafeJointsWrapper(env, method=method, wbar=wbar_fraction * limits.ddq_max, **kwargs)
     return envs.SubstepViolationMonitor(env, dq_max=limits.dq_max)
 
 
-def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int, alpha: float, seed: int) -> dict:
-    """Run one cell of the sweep; returns its counts (independent monitor) and timing."""
-    env = make_env(env_id, disturbance, method, alpha)
+def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int, wbar_fraction: float,
+             seed: int) -> dict:
+    """Run one cell of the sweep (disturbance bound ``wbar_fraction * ddq_max``); returns its counts
+    (independent monitor) and timing."""
+    env = make_env(env_id, disturbance, method, wbar_fraction)
     rng = np.random.default_rng(seed)
     n = env.action_space.shape[0]
     env.reset(seed=seed)
@@ -117,15 +120,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policies", default=",".join(POLICIES))
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per cell (default 1e6)")
-    parser.add_argument("--alpha", type=float, default=0.33, help="wbar as a fraction of ddq_max (default 0.33)")
+    add_wbar_fraction(parser, "disturbance bound as a fraction of ddq_max (default 0.33)", default=0.33)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
     parser.add_argument("--out", type=Path, default=Path("runs/safety_sweep.json"))
     args = parser.parse_args(argv)
     grid = list(itertools.product(args.envs.split(","), args.disturbances.split(","), args.policies.split(","),
                                   args.methods.split(",")))
-    print(f"{len(grid)} cells × {args.steps} steps, alpha = {args.alpha}, {args.jobs} processes", flush=True)
-    jobs = [(e, d, p, m, args.steps, args.alpha, args.seed) for e, d, p, m in grid]
+    print(f"{len(grid)} cells × {args.steps} steps, wbar = {args.wbar_fraction} ddq_max, {args.jobs} processes",
+          flush=True)
+    jobs = [(e, d, p, m, args.steps, args.wbar_fraction, args.seed) for e, d, p, m in grid]
     rows, start = [], time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for row in pool.map(_run, jobs):
