@@ -20,6 +20,7 @@ from safe_joints.errors import ParameterError
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_vec
+from train.throughput import steady_steps_per_s
 
 ENV = "SafeJoints/SingleJoint-v0"
 
@@ -147,3 +148,12 @@ def test_a_run_folder_from_before_algo_existed_loads_as_ppo(tmp_path):
     cfg = TrainConfig.from_run(tmp_path)
     assert cfg.algo == "ppo" and cfg.wbar_fraction == 0.33
     assert cfg.limits == {"joints": ["hinge"], "wbar_fraction": 0.33}
+
+
+def test_steady_throughput_leaves_out_the_first_row_of_every_segment(tmp_path):
+    rows = [(100, 30), (200, 31), (300, 33),  # first segment: 200 steps in 3 s after its first row
+            (400, 20), (600, 22)]  # resumed (time restarts): 200 steps in 2 s
+    (tmp_path / "progress.csv").write_text("time/total_timesteps,time/time_elapsed\n" +
+                                           "".join(f"{s},{t}\n" for s, t in rows))
+    assert steady_steps_per_s(tmp_path) == pytest.approx(400 / 5)
+    assert steady_steps_per_s(tmp_path / "missing") is None

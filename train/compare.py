@@ -34,6 +34,7 @@ from .algos import ALGOS
 from .cli import add_algo_kwargs, add_wbar_fraction, algo_kwargs
 from .config import METHODS, TrainConfig, load_config, parse_assignments
 from .evaluate import _cell, format_table
+from .throughput import steady_steps_per_s
 
 __all__ = ["aggregate", "build_parser", "main", "run_grid", "run_job"]
 
@@ -132,7 +133,7 @@ def _row(result: dict[str, Any], disturbances: list[str]) -> dict[str, Any]:
            "final_return": s.get("final_return"),
            "train_violations": s["cumulative_violations"], "train_cost_rate": s["cost_rate"],
            "train_episodes_with_violation": s["episodes_with_violation"], "env_steps": s["env_steps"],
-           "steps_per_s": s["env_steps_per_s"]}
+           "steps_per_s": s["env_steps_per_s"], "steady_steps_per_s": steady_steps_per_s(result["run_dir"])}
     for d in disturbances:
         e = result["evals"][d]
         row[f"eval_return_{d}"] = e["return_mean"]
@@ -177,14 +178,16 @@ def _table(rows: list[dict[str, Any]], disturbances: list[str], per_seed: bool, 
 
     headers = ["algo", "method", "seed" if per_seed else "seeds", "final return", "train violations", "train cost rate"]
     headers += [f"eval fail rate ({d})" for d in disturbances] + [f"eval return ({d})" for d in disturbances]
-    headers += ["env steps/s"] + ([] if per_seed else ["vs none"])
+    headers += ["env steps/s", "steady env steps/s"] + ([] if per_seed else ["vs none"])
     table = []
     for r in rows:
         line = [r["algo"], r["method"], r["seed"] if per_seed else r["seeds"], pm(r, "final_return"),
                 pm(r, "train_violations"), r["train_cost_rate"]]
         line += [r[f"eval_failure_rate_{d}"] for d in disturbances] + [r[f"eval_return_{d}"] for d in disturbances]
         ratio = r.get("throughput_vs_none")
-        line += [round(r["steps_per_s"])] + ([] if per_seed else [f"{ratio:.2f}x" if ratio else "-"])
+        steady = r["steady_steps_per_s"]
+        line += [round(r["steps_per_s"]), None if steady is None else round(steady)]
+        line += [] if per_seed else [f"{ratio:.2f}x" if ratio else "-"]
         table.append(["-" if v is None else v for v in line])
     return format_table(headers, table, markdown=markdown)
 
@@ -207,8 +210,9 @@ def write_report(out: Path, results: list[dict[str, Any]], disturbances: list[st
                 writer.writeheader()
                 writer.writerows(rows)
     text = (f"Per method (mean over seeds; final return = mean of the last {settings['algo']}.stats_window_size "
-            f"(default 100) "
-            f"training episodes; eval fail rate = fraction of evaluation episodes with a violation)\n"
+            f"(default 100) training episodes; eval fail rate = fraction of evaluation episodes with a "
+            f"violation; env steps/s = over the whole training; steady = after each training segment's first "
+            f"logged row, i.e. without start-up and numba compilation; vs none: env steps/s ratio)\n"
             f"{_table(per_method, disturbances, False)}\n\n"
             f"Per seed\n{_table(per_seed, disturbances, True)}")
     listed = "\n".join(f"- {k}: {v}" for k, v in settings.items())
