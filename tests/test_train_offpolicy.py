@@ -156,4 +156,5 @@ def test_steady_throughput_leaves_out_the_first_row_of_every_segment(tmp_path):
     (tmp_path / "progress.csv").write_text("time/total_timesteps,time/time_elapsed\n" +
                                            "".join(f"{s},{t}\n" for s, t in rows))
     assert steady_steps_per_s(tmp_path) == pytest.approx(400 / 5)
+    assert steady_steps_per_s(tmp_path, until=400) == pytest.approx(200 / 3)
     assert steady_steps_per_s(tmp_path / "missing") is None

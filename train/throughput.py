@@ -15,9 +15,10 @@ from pathlib import Path
 __all__ = ["steady_steps_per_s"]
 
 
-def steady_steps_per_s(run_dir: str | Path) -> float | None:
+def steady_steps_per_s(run_dir: str | Path, until: int | None = None) -> float | None:
     """Env steps per second (wall clock, env + policy + updates) after the first logged row of every
-    training segment; None when no segment has two rows or the elapsed time is 0.
+    training segment, over the rows up to ``until`` env steps (None: all); None when no segment has
+    two rows or the elapsed time is 0.
 
     SB3 logs ``time/time_elapsed`` in whole seconds, so segments shorter than a minute are coarse.
     """
@@ -27,6 +28,7 @@ def steady_steps_per_s(run_dir: str | Path) -> float | None:
     with open(path, newline="") as f:
         rows = [(float(r["time/total_timesteps"]), float(r["time/time_elapsed"])) for r in csv.DictReader(f)
                 if r.get("time/total_timesteps") and r.get("time/time_elapsed")]
+    rows = [r for r in rows if until is None or r[0] <= until]
     steps = seconds = 0.0
     for (s0, t0), (s1, t1) in zip(rows, rows[1:]):
         if t1 >= t0 and s1 > s0:  # same segment (time_elapsed restarts at a resume)
