@@ -185,6 +185,10 @@ class TrainConfig:
         return self
 
 
+# every algorithm of train/algos.py has its settings section here (one field per algorithm, same name)
+assert set(ALGOS) <= {f.name for f in dataclasses.fields(TrainConfig)}, "TrainConfig lacks an algorithm section"
+
+
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ParameterError(f"{name} must be one of {list(allowed)}. Got: {value!r}")
