@@ -18,7 +18,7 @@ import pytest
 import train.ppo
 import train.run
 from safe_joints import SafeJointsWrapper
-from safe_joints.errors import DisturbanceTooLargeError, ParameterError, UnsupportedEnvError
+from safe_joints.errors import DisturbanceTooLargeError, ParameterError
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_env, make_vec, prepare, resolve_limits
@@ -275,9 +275,9 @@ def test_bad_config_files_and_run_folders_raise_parameter_error(tmp_path, capsys
         load_config(ENV, config_file=bad)
     with pytest.raises(ParameterError, match=r"disturbance must be one of .*Got: 'gust'"):
         prepare(load_config(ENV, {"disturbance": "gust"}))
-    # the cart of InvertedPendulum carries a passive pole: its acceleration cannot be commanded alone
-    with pytest.raises(UnsupportedEnvError, match=r"kinematic chain of a selected joint must be selected .*'hinge'"):
-        resolve_limits(load_config("InvertedPendulum-v5"))
+    # the cart of InvertedPendulum carries a passive pole: a tree dof the inverse dynamics accounts for,
+    # so the env is supported once its velocity limit is given
+    assert resolve_limits(load_config("InvertedPendulum-v5").replace(wrapper={"dq_max": 5.0}))["dq_max"] == [5.0]
     with pytest.raises(DisturbanceTooLargeError, match=r"wbar must be at most"):
         prepare(load_config(ENV, {"wbar_fraction": 0.34}))
     with pytest.raises(ParameterError, match=r"--resume must name an existing run .*Got: "):
