@@ -219,7 +219,7 @@ def test_policy_is_used():
 def test_cli_writes_json_and_training_takes_it(tmp_path, capsys):
     from train import calibrate as cli
     from train.make import make_env, prepare
-    from train.ppo import build_parser, config_from_args
+    from train.run import build_parser, config_from_args
 
     out = tmp_path / "calibration.json"
     assert cli.main(["--env", ARM, "--stress", "mismatch=0.2", "--steps", "150", "--out", str(out)]) == 0
@@ -228,7 +228,7 @@ def test_cli_writes_json_and_training_takes_it(tmp_path, capsys):
     wbar = cli.wbar_from_calibration(out)
     cal = WbarCalibration.from_json(out)
     assert list(wbar) == list(cal.joints) and cal.steps == 150 and cal.max_abs_w.min() > 0
-    args = build_parser().parse_args(["--env", ARM, "--disturbance", "none", "--wbar-from", str(out),
+    args = build_parser("ppo").parse_args(["--env", ARM, "--disturbance", "none", "--wbar-from", str(out),
                                       "--out", str(tmp_path), "--n-envs", "1"])
     cfg = prepare(config_from_args(args))
     assert cfg.wrapper_wbar == wbar and np.allclose(cfg.limits["wbar"], cal.recommended_wbar)

@@ -82,7 +82,7 @@ def parse_stress(item: str) -> dict[str, Any]:
 def build_env(env_id: str, *, disturbance: str = "none", fraction: float = 0.0, stress: list[dict] | None = None,
               wrapper: dict[str, Any] | None = None, env_kwargs: dict[str, Any] | None = None):
     """``(env, wrapper kwargs)``: the env as training builds it, without the safety wrapper."""
-    cfg = load_config(env_id, {"disturbance": disturbance, "wbar": fraction, "wrapper": wrapper or None,
+    cfg = load_config(env_id, {"disturbance": disturbance, "wbar_fraction": fraction, "wrapper": wrapper or None,
                                "env_kwargs": env_kwargs or None})
     cfg = cfg.replace(limits=resolve_limits(cfg))
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
