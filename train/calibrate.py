@@ -4,7 +4,7 @@ The env is built as training builds it (``gymnasium.make`` with the env's YAML s
 optional bounded ``envs`` disturbance, then the stress wrappers), probed with uniform random
 actions through ``safe_joints.SafeJointsWrapper(method="robust", wbar=0)`` by
 :func:`safe_joints.calibrate_wbar`, and the result is printed as a table and written as JSON. Train
-with it: ``python -m train.ppo ... --wbar-from calibration.json``.
+with it: ``python -m train.run ... --wbar-from calibration.json``.
 
 ``--stress`` takes ``envs.make_stress_wrapper`` specs as YAML (``'{type: model_mismatch,
 mass_scale: 1.2}'``) or a shorthand: ``mismatch=X`` (true link masses and joint damping ×
@@ -38,7 +38,9 @@ __all__ = ["build_env", "main", "parse_stress", "wbar_from_calibration"]
 EXAMPLES = """examples:
   python -m train.calibrate --env SafeJoints/ArmReach-v0 --stress mismatch=0.2 --steps 10000 --out calibration.json
   python -m train.calibrate --env Reacher-v5 --disturbance uniform --disturbance-fraction 0.2 --out reacher.json
-  python -m train.ppo --env SafeJoints/ArmReach-v0 --stress ... --wbar-from calibration.json
+  python -m train.run --algo ppo --env SafeJoints/ArmReach-v0 --config mismatch.yaml --wbar-from calibration.json
+    (mismatch.yaml: "stress: [{type: model_mismatch, mass_scale: 1.2, damping_scale: 1.2}]"; train.run
+    takes stress wrappers from a settings file)
 """
 
 _SHORTHANDS = {
