@@ -27,9 +27,10 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints.substeps import SubstepHook, SubstepLoop
+from safe_joints._arrays import AccelForce
+from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
 
-from .disturbances import Disturbance, make_disturbance
+from .disturbances import Disturbance, compiled_draws, draw_step, make_disturbance, sample_substep
 from .joint_selection import JointSelection, limits_of_selection
 
 __all__ = ["DisturbanceWrapper"]
@@ -47,7 +48,9 @@ class _DisturbanceHook(SubstepHook):
         self.w_full = np.zeros(owner.loop.model.nv)
         self.force = np.zeros(owner.loop.model.nv)
         self.added = np.zeros(owner.loop.model.nv)
-        self.samples: list[np.ndarray] = []
+        self.samples: list[np.ndarray] | np.ndarray = []
+        self._work: CompiledWork | None = None
+        self._work_key: tuple = ()
 
     def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:
@@ -69,8 +72,28 @@ class _DisturbanceHook(SubstepHook):
         data.qfrc_applied += self.force - self.added  # replace this hook's previous contribution
         self.added[:] = self.force
 
-    def compiled_stage(self) -> tuple:
-        return ("force", self.w_full, self.force, self.added) if self.active else ()
+    def compiled_work(self, n_frames: int) -> CompiledWork | None:
+        """The force at every stage and, when the disturbance model allows it, the sampling compiled
+        from numbers drawn before the step (:func:`~envs.disturbances.draw_step`)."""
+        if not self.active:
+            return _NOTHING
+        owner = self.owner
+        key = (owner.disturbance, n_frames)
+        if key != self._work_key:
+            sel = owner.selection
+            draws = compiled_draws(owner.disturbance, sel.qpos_ids, sel.dof_ids, sel.ranges, n_frames)
+            force = AccelForce(self.w_full, self.force, self.added)
+            self._work_key = key
+            self._work = (CompiledWork(force=force) if draws is None  # sampled from Python at each substep
+                          else CompiledWork(force=force, sample=sample_substep, draws=draws))
+        return self._work
+
+    def begin_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
+        self.base = data.qfrc_applied.copy()
+        draw_step(self.owner.disturbance, self.owner.unwrapped.np_random, self._work.draws)
+
+    def end_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
+        self.samples = self._work.draws.samples.copy()
 
     def start_step(self) -> None:
         self.active, self.base = True, None
@@ -82,6 +105,9 @@ class _DisturbanceHook(SubstepHook):
             data.qfrc_applied[:] = self.base
         self.active, self.base = False, None
         self.added[:] = 0.0
+
+
+_NOTHING = CompiledWork()
 
 
 class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from safe_joints.errors import ParameterError
 
@@ -35,10 +36,39 @@ __all__ = [
     "ZeroDisturbance",
     "make_disturbance",
     "position_ranges",
+    "SubstepDraws",
+    "compiled_draws",
+    "draw_step",
+    "sample_substep",
 ]
 
 
-class ZeroDisturbance(Disturbance):
+class _Drawn(Disturbance):
+    """A model whose samples do not depend on the state, so a whole env step's samples can be drawn
+    at once (:meth:`_block`); one substep's sample is a block of one row (the same random stream)."""
+
+    def _block(self, rng: np.random.Generator, k: int) -> np.ndarray:
+        """``(k, n)`` samples for ``k`` consecutive substeps, rad/s² (before clipping to the bound)."""
+        raise NotImplementedError
+
+    def _sample(self, rng, q, dq, limits, t):
+        return self._block(rng, 1)[0]
+
+
+@njit(cache=True)
+def _toward_limits(q, dq, lo, hi, bound, out):
+    """``out = bound * direction``: the sign of ``dq``, or at rest the side of the nearer position limit
+    (+1 on a tie and for unlimited joints); all ``(n,)``."""
+    for j in range(q.shape[0]):
+        if dq[j] > 0:
+            out[j] = bound[j]
+        elif dq[j] < 0:
+            out[j] = -bound[j]
+        else:
+            out[j] = -bound[j] if q[j] - lo[j] < hi[j] - q[j] else bound[j]
+
+
+class ZeroDisturbance(_Drawn):
     """No disturbance: ``w = 0`` (a baseline with the same wrapper stack)."""
 
     name = "none"
@@ -47,20 +77,20 @@ class ZeroDisturbance(Disturbance):
     def __init__(self) -> None:
         super().__init__()
 
-    def _sample(self, rng, q, dq, limits, t):
-        return np.zeros_like(q)
+    def _block(self, rng, k):
+        return np.zeros((k, self.n))
 
 
-class UniformDisturbance(Disturbance):
+class UniformDisturbance(_Drawn):
     """Independent ``w_j ~ U[-wbar_j, wbar_j]`` at every substep (the paper's experiment (a))."""
 
     name = "uniform"
 
-    def _sample(self, rng, q, dq, limits, t):
-        return rng.uniform(-1.0, 1.0, size=self.n) * self.bound
+    def _block(self, rng, k):
+        return rng.uniform(-1.0, 1.0, size=(k, self.n)) * self.bound
 
 
-class ConstantDisturbance(Disturbance):
+class ConstantDisturbance(_Drawn):
     """A fixed vector ``w = value`` (rad/s²). The bound is ``wbar``/``alpha`` if given, else ``|value|``.
 
     Raises :class:`ParameterError` at configuration when ``|value|`` exceeds the bound.
@@ -86,11 +116,11 @@ class ConstantDisturbance(Disturbance):
                 raise ParameterError(f"value must satisfy |value| <= wbar. Got: value={value}, wbar={self._bound}")
         self._value = value
 
-    def _sample(self, rng, q, dq, limits, t):
-        return self._value.copy()
+    def _block(self, rng, k):
+        return np.tile(self._value, (k, 1))
 
 
-class WorstCaseDisturbance(Disturbance):
+class WorstCaseDisturbance(_Drawn):
     """``w = sign * wbar`` on every joint (the paper's worst case, experiment (b), ``sign = +1``)."""
 
     name = "worst_case"
@@ -101,8 +131,8 @@ class WorstCaseDisturbance(Disturbance):
             raise ParameterError(f"sign must be +1 or -1. Got: {sign!r}")
         self.sign = sign
 
-    def _sample(self, rng, q, dq, limits, t):
-        return self.sign * self.bound
+    def _block(self, rng, k):
+        return np.tile(self.sign * self.bound, (k, 1))
 
 
 class AdversarialDisturbance(Disturbance):
@@ -116,12 +146,12 @@ class AdversarialDisturbance(Disturbance):
 
     def _sample(self, rng, q, dq, limits, t):
         lo, hi = position_ranges(limits, self.n)
-        at_rest = np.where(q - lo < hi - q, -1.0, 1.0)
-        direction = np.where(dq > 0, 1.0, np.where(dq < 0, -1.0, at_rest))
-        return direction * self.bound
+        out = np.empty(self.n)
+        _toward_limits(q, dq, lo, hi, self.bound, out)
+        return out
 
 
-class ImpulseDisturbance(Disturbance):
+class ImpulseDisturbance(_Drawn):
     """Occasional kicks: each joint, each substep, ``±wbar`` (fair sign) with ``probability``, else 0."""
 
     name = "impulse"
@@ -132,9 +162,10 @@ class ImpulseDisturbance(Disturbance):
             raise ParameterError(f"probability must be a number in [0, 1]. Got: {probability!r}")
         self.probability = probability
 
-    def _sample(self, rng, q, dq, limits, t):
-        kick = rng.random(self.n) < self.probability
-        sign = np.where(rng.random(self.n) < 0.5, -1.0, 1.0)
+    def _block(self, rng, k):
+        u = rng.random((k, 2, self.n))  # per substep: n kick draws, then n sign draws
+        kick = u[:, 0] < self.probability
+        sign = np.where(u[:, 1] < 0.5, -1.0, 1.0)
         return np.where(kick, sign * self.bound, 0.0)
 
 
@@ -167,7 +198,7 @@ class PeriodicDisturbance(Disturbance):
         return self.bound * np.sin(2.0 * np.pi * self.frequency * t + self._phase)
 
 
-class GaussianDisturbance(Disturbance):
+class GaussianDisturbance(_Drawn):
     """``w ~ N(0, sigma²)`` per joint and substep, clipped to ``±wbar``.
 
     Args:
@@ -183,8 +214,8 @@ class GaussianDisturbance(Disturbance):
     def _check(self, n):
         self._sigma = 0.5 * self.bound if self.sigma is None else per_joint("sigma", self.sigma, n)
 
-    def _sample(self, rng, q, dq, limits, t):
-        return rng.normal(0.0, 1.0, size=self.n) * self._sigma
+    def _block(self, rng, k):
+        return rng.normal(0.0, 1.0, size=(k, self.n)) * self._sigma
 
 
 DISTURBANCES: dict[str, type[Disturbance]] = {
@@ -232,3 +263,65 @@ def make_disturbance(spec: str | Mapping[str, Any] | Disturbance = "none", /, **
         return cls(**params)
     except TypeError as exc:
         raise ParameterError(f"{spec} disturbance keys must include the required of {accepted}. Got: {exc}") from exc
+
+
+class SubstepDraws(NamedTuple):
+    """A disturbance's samples for one env step of ``K`` substeps, for the compiled substep loop
+    (:class:`safe_joints.substeps.CompiledWork`): drawn in Python before the step from the env's
+    ``np_random`` (:func:`draw_step`), consumed by :func:`sample_substep` at each substep's start."""
+
+    block: np.ndarray  # (K, n) samples of a state-independent model, rad/s² (unused when toward_limits)
+    toward_limits: bool  # True: w = bound * direction to the limit the joint moves to (adversarial)
+    bound: np.ndarray  # (n,) |w| <= bound, rad/s²
+    lo: np.ndarray  # (n,) position range of the joints (±inf when unlimited)
+    hi: np.ndarray  # (n,)
+    qadr: np.ndarray  # (n,) intp, qpos addresses
+    dofs: np.ndarray  # (n,) intp, dof addresses
+    q: np.ndarray  # (n,) scratch: the joints' state at the substep's start
+    dq: np.ndarray  # (n,) scratch
+    w: np.ndarray  # (n,) scratch
+    samples: np.ndarray  # (K, n) the samples used, rad/s²
+
+
+def compiled_draws(disturbance: Disturbance, qpos_ids: np.ndarray, dof_ids: np.ndarray, ranges: np.ndarray,
+                   n_substeps: int) -> SubstepDraws | None:
+    """Buffers to run ``disturbance`` compiled for steps of ``n_substeps`` substeps, or None when it
+    cannot be (its samples depend on time, or a subclass overrides the sampling)."""
+    cls = type(disturbance)
+    if cls.sample is not Disturbance.sample:
+        return None
+    toward = cls._sample is AdversarialDisturbance._sample
+    if not toward and not (isinstance(disturbance, _Drawn) and cls._sample is _Drawn._sample):
+        return None
+    n = len(dof_ids)
+    lo, hi = position_ranges(ranges, n)
+    return SubstepDraws(np.zeros((n_substeps, n)), toward, disturbance.bound.copy(), lo.copy(), hi.copy(),
+                        np.asarray(qpos_ids, np.intp), np.asarray(dof_ids, np.intp), np.zeros(n), np.zeros(n),
+                        np.zeros(n), np.zeros((n_substeps, n)))
+
+
+def draw_step(disturbance: Disturbance, rng: np.random.Generator, draws: SubstepDraws) -> None:
+    """Draw the coming step's samples into ``draws`` (the same numbers, in the same order, as one
+    :meth:`~Disturbance.sample` call per substep would draw)."""
+    draws.bound[:] = disturbance.bound
+    if not draws.toward_limits:
+        draws.block[:] = disturbance._block(rng, draws.block.shape[0])
+
+
+@njit(cache=True)
+def sample_substep(draws, k, qpos, qvel, time, accel):
+    """The sample of substep ``k``: into ``draws.samples[k]`` and ``accel[dofs]`` (``(nv,)``), clipped to the bound."""
+    n = draws.dofs.shape[0]
+    w = draws.w
+    if draws.toward_limits:
+        for j in range(n):
+            draws.q[j] = qpos[draws.qadr[j]]
+            draws.dq[j] = qvel[draws.dofs[j]]
+        _toward_limits(draws.q, draws.dq, draws.lo, draws.hi, draws.bound, w)
+    else:
+        for j in range(n):
+            w[j] = draws.block[k, j]
+    for j in range(n):
+        x = min(max(w[j], -draws.bound[j]), draws.bound[j])
+        draws.samples[k, j] = x
+        accel[draws.dofs[j]] = x

@@ -14,51 +14,92 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+from numba import njit
 
+from safe_joints._arrays import StateLog
 from safe_joints.errors import ParameterError
-from safe_joints.substeps import SubstepHook, SubstepLoop
+from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
 
 from .joint_selection import JointSelection, limits_of_selection
 
 __all__ = ["SubstepViolationMonitor"]
 
 
+@njit(cache=True)
+def _count(q, dq, lo, hi, dq_max, tolerance, per_joint):
+    """Violations among the ``(k, n)`` recorded states: ``per_joint`` (``(n,)`` int64) receives the
+    substeps each joint violated; returns ``(violating_substeps, max_position_overshoot,
+    max_velocity_overshoot)``. A joint without a range has ``lo, hi = -inf, inf`` (overshoot 0)."""
+    k, n = q.shape
+    violating = 0
+    max_position = 0.0
+    max_velocity = 0.0
+    for j in range(n):
+        per_joint[j] = 0
+    for r in range(k):
+        any_joint = False
+        for j in range(n):
+            position = max(max(q[r, j] - hi[j], lo[j] - q[r, j]), 0.0)
+            velocity = max(abs(dq[r, j]) - dq_max[j], 0.0)
+            max_position = max(max_position, position)
+            max_velocity = max(max_velocity, velocity)
+            if position > tolerance or velocity > tolerance:
+                per_joint[j] += 1
+                any_joint = True
+        violating += any_joint
+    return violating, max_position, max_velocity
+
+
 class _ViolationCounter(SubstepHook):
     """Records the end state of every substep; :meth:`evaluate` counts the violations among them."""
 
     def __init__(self, selection: JointSelection, dq_max: np.ndarray, tolerance: float) -> None:
-        self.qpos_ids, self.dof_ids = selection.qpos_ids, selection.dof_ids
-        self.lo, self.hi = selection.ranges[:, 0], selection.ranges[:, 1]
+        self.qpos_ids = np.asarray(selection.qpos_ids, dtype=np.intp)
+        self.dof_ids = np.asarray(selection.dof_ids, dtype=np.intp)
+        self.lo, self.hi = selection.ranges[:, 0].copy(), selection.ranges[:, 1].copy()
         self.dq_max = dq_max
         self.tolerance = tolerance
-        n = len(self.dof_ids)
-        self._q = np.zeros((16, n))
-        self._dq = np.zeros((16, n))
+        self._row = np.zeros(1, dtype=np.int64)  # substeps recorded since clear()
+        self._grow(16)
         self.clear()
 
+    def _grow(self, rows: int) -> None:
+        n = len(self.dof_ids)
+        q, dq = np.zeros((rows, n)), np.zeros((rows, n))
+        if hasattr(self, "_q"):
+            q[: self._q.shape[0]], dq[: self._q.shape[0]] = self._q, self._dq
+        self._q, self._dq = q, dq
+        self._work = CompiledWork(log=StateLog(self.qpos_ids, self.dof_ids, self._q, self._dq, self._row))
+
+    @property
+    def substeps(self) -> int:
+        return int(self._row[0])
+
     def clear(self) -> None:
-        self.substeps = 0
+        self._row[0] = 0
+
+    def compiled_work(self, n_frames: int) -> CompiledWork:
+        """The state after each substep, recorded by the compiled loop."""
+        if self.substeps + n_frames > self._q.shape[0]:
+            self._grow(2 * (self.substeps + n_frames))
+        return self._work
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         k = self.substeps
         if k == self._q.shape[0]:  # more substeps than expected (an inner reset simulated): grow
-            self._q = np.concatenate([self._q, np.zeros_like(self._q)])
-            self._dq = np.concatenate([self._dq, np.zeros_like(self._dq)])
+            self._grow(2 * k)
         self._q[k] = data.qpos[self.qpos_ids]
         self._dq[k] = data.qvel[self.dof_ids]
-        self.substeps = k + 1
+        self._row[0] = k + 1
 
     def evaluate(self) -> tuple[np.ndarray, int, float, float]:
         """``(per_joint, violating_substeps, max_position_overshoot, max_velocity_overshoot)`` of
         the substeps recorded since :meth:`clear`."""
-        q, dq = self._q[: self.substeps], self._dq[: self.substeps]
-        if not self.substeps:
-            return np.zeros(len(self.dof_ids), dtype=np.int64), 0, 0.0, 0.0
-        position_overshoot = np.maximum(np.maximum(q - self.hi, self.lo - q), 0.0)  # 0 for ±inf ranges
-        velocity_overshoot = np.maximum(np.abs(dq) - self.dq_max, 0.0)
-        violating = (position_overshoot > self.tolerance) | (velocity_overshoot > self.tolerance)
-        return (violating.sum(axis=0).astype(np.int64), int(violating.any(axis=1).sum()),
-                float(position_overshoot.max()), float(velocity_overshoot.max()))
+        per_joint = np.zeros(len(self.dof_ids), dtype=np.int64)
+        k = self.substeps
+        violating, max_position, max_velocity = _count(self._q[:k], self._dq[:k], self.lo, self.hi, self.dq_max,
+                                                       self.tolerance, per_joint)
+        return per_joint, int(violating), float(max_position), float(max_velocity)
 
 
 class SubstepViolationMonitor(gym.Wrapper, gym.utils.RecordConstructorArgs):

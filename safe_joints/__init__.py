@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
 from .errors import (
     ActionError,
+    ConcurrentStepError,
     DisturbanceTooLargeError,
     LimitsError,
     ParameterError,
@@ -65,6 +66,7 @@ __all__ = [
     "AccBounds",
     "ActiveConstraints",
     "ActionError",
+    "ConcurrentStepError",
     "Constraint",
     "DisturbanceTooLargeError",
     "JointLimits",

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ControlArrays", "ProjectionSetup"]
+__all__ = ["AccelForce", "ControlArrays", "ProjectionSetup", "StateLog"]
 
 
 class ControlArrays(NamedTuple):
@@ -55,3 +55,26 @@ class ProjectionSetup(NamedTuple):
     half_h: float  # h/2 under Euler/implicitfast (bounds for p = q - h dq / 2), 0 under RK4
     method: int  # method code of safe_joints._bounds_kernel
     scale: bool  # True: map [-1, 1] affinely onto [lower, upper]; False: clip
+
+
+class AccelForce(NamedTuple):
+    """A change of the joint accelerations realised as a generalised force, for a model with ``nv`` dofs.
+
+    At every stage the force ``f = (M(q) + diag(damping)) accel`` replaces, in ``data.qfrc_applied``,
+    the one added at the previous stage (``qfrc_applied += f - added; added = f``), so the
+    accelerations change by ``accel`` at every stage state, whatever else writes ``qfrc_applied``.
+    """
+
+    accel: np.ndarray  # (nv,) acceleration change, rad/s² (e.g. a disturbance w on the disturbed dofs, 0 elsewhere)
+    force: np.ndarray  # (nv,) scratch: the force of the current stage, N·m
+    added: np.ndarray  # (nv,) the force currently added to qfrc_applied by this term, N·m (0 at the step's start)
+
+
+class StateLog(NamedTuple):
+    """Where a compiled substep loop records joint states after every substep of a step."""
+
+    qadr: np.ndarray  # (n,) intp, qpos addresses of the logged joints
+    dofs: np.ndarray  # (n,) intp, their dof addresses
+    q: np.ndarray  # (rows, n) positions, one row per logged substep
+    dq: np.ndarray  # (rows, n) velocities
+    row: np.ndarray  # (1,) int64, the next row to write; the loop advances it by one per substep

@@ -45,6 +45,13 @@ mj_invConstraint = _function("mj_invConstraint", 2)
 mj_fwdActuation = _function("mj_fwdActuation", 2)
 mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
 mj_fwdConstraint = _function("mj_fwdConstraint", 2)
+mj_step = _function("mj_step", 2)
+mj_fwdPosition = _function("mj_fwdPosition", 2)
+mj_fwdVelocity = _function("mj_fwdVelocity", 2)
+mj_fullM = _function("mj_fullM", 3)  # MuJoCo 4: mj_fullM(m, d, dst)
+
+# MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset).
+CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
 
 # No on-disk cache: functions that call MuJoCo through ctypes cannot be cached by numba.
 _JIT = dict(cache=False, nogil=True, error_model="numpy")
@@ -67,8 +74,8 @@ def _int32_pointer(typingctx, addr):
     return types.CPointer(types.int32)(types.intp), codegen
 
 
-def _find_offsets() -> tuple[int, int, int] | None:
-    """Byte offsets in ``mjData`` of ``nefc``, ``nisland`` and the ``dof_island`` pointer.
+def _find_offsets() -> tuple[int, int, int, int] | None:
+    """Byte offsets in ``mjData`` of ``nefc``, ``nisland``, the ``dof_island`` pointer and ``time``.
 
     The compiled loop reads them to see, inside a substep, whether a controlled dof is in a
     constraint island. They are found on a probe model with a contact by searching the struct for
@@ -109,7 +116,7 @@ def _find_offsets() -> tuple[int, int, int] | None:
         ptr_hits = np.flatnonzero(tail == np.uint64(data.dof_island.ctypes.data))
         if len(ptr_hits) != 1:
             return None
-        return nefc_off, nisland_off, time_off + 8 * int(ptr_hits[0])
+        return nefc_off, nisland_off, time_off + 8 * int(ptr_hits[0]), time_off
     except Exception:  # pragma: no cover - any surprise means: use the Python path
         return None
 
@@ -139,3 +146,23 @@ def i32_pointer(typingctx, addr):
     def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], ir.IntType(32).as_pointer())
     return types.CPointer(types.int32)(types.int64), codegen
+
+
+@intrinsic
+def call_control(typingctx, fn, mp, dp):
+    """Call the C function ``void fn(const mjModel*, mjData*)`` at address ``fn`` (an mjcb_control)."""
+    def codegen(context, builder, signature, args):
+        ptr = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [ptr, ptr])
+        target = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(target, [builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)])
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64, types.int64), codegen
+
+
+@intrinsic
+def load_f64(typingctx, addr):
+    """The float64 stored at address ``addr`` (an int64)."""
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+    return types.float64(types.int64), codegen

@@ -8,11 +8,12 @@ import numpy as np
 from . import _mjc
 from ._arrays import ControlArrays
 from .dynamics import JointSelection
-from .substeps import SubstepHook, SubstepLoop
+from .substeps import CompiledWork, SubstepHook, SubstepLoop
 
 __all__ = ["AccelerationController"]
 
 _NO_CTRL = np.zeros(0)
+_NOTHING = CompiledWork()
 
 
 class AccelerationController(SubstepHook):
@@ -27,7 +28,8 @@ class AccelerationController(SubstepHook):
     positions and velocities after integration (``q_log``, ``dq_log``: ``(frame_skip, n)``) and
     whether a control hit its range (``saturated``), and it writes the mean control applied over
     the step into the array given to :meth:`command` (so the env's control cost sees it).
-    When it is the only hook of an Euler/implicitfast env, the whole step runs compiled.
+    Its work is described as data (:meth:`compiled_work`), so the whole step runs compiled
+    whenever the other hooks' work is described too (:mod:`safe_joints._stages`).
     """
 
     def __init__(self, loop: SubstepLoop, selection: JointSelection) -> None:
@@ -52,9 +54,10 @@ class AccelerationController(SubstepHook):
         self.saturated = False
         self.active = False
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
-        self._no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
+        self.no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
         self._one_island = np.zeros(model.nv, np.int32)
-        self._offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
+        self.offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
+        self._work: CompiledWork | None = None
 
     def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -70,13 +73,15 @@ class AccelerationController(SubstepHook):
             c.accel[c.dofs] = accel
             np.multiply(c.damping, accel, out=c.damped)
             c.ctrl_sum[:] = 0.0
-        self._step_ctrl = step_ctrl
+        if step_ctrl is not self._step_ctrl:
+            self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
         self.saturated = False
         self.active = True
         if self.q_log.shape[0] != self.loop.frame_skip:
             self.q_log = np.zeros((self.loop.frame_skip, self.sel.n))
             self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
+            self._work = None
 
     @property
     def damping(self) -> np.ndarray:
@@ -86,8 +91,8 @@ class AccelerationController(SubstepHook):
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
         if self._islands_off:
-            return self._one_island if data.nefc else self._no_island
-        return data.dof_island if data.nisland else self._no_island
+            return self._one_island if data.nefc else self.no_island
+        return data.dof_island if data.nisland else self.no_island
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if self.active:
@@ -95,11 +100,24 @@ class AccelerationController(SubstepHook):
                 self.saturated = True
             self._applies += 1
 
-    def compiled_stage(self) -> tuple | None:
-        """Under RK4 the compiled stages compute the same controls (islands must be enabled)."""
-        if self._islands_off or self._offsets is None:
+    def compiled_work(self, n_frames: int) -> CompiledWork | None:
+        """The controls at every stage and the state log, for the compiled loop (islands must be enabled)."""
+        if not self.active:
+            return _NOTHING
+        if self._islands_off or self.offsets is None or n_frames != self.q_log.shape[0]:
             return None
-        return ("controls", self) if self.active else ()
+        if self._work is None:
+            self._work = CompiledWork(controller=self)
+        return self._work
+
+    def step_ctrl_array(self) -> np.ndarray:
+        """The array :meth:`command` was given for the step's mean control (``(0,)`` if none)."""
+        return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
+
+    def finish_compiled(self, applies: int, saturated: bool) -> None:
+        """After a compiled step: ``applies`` stage controls were applied (the mean control is written)."""
+        self._applies = applies
+        self.saturated |= saturated
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:
@@ -108,16 +126,6 @@ class AccelerationController(SubstepHook):
         self.dq_log[substep] = data.qvel[self.sel.dof_adr]
         if substep == self.loop.frame_skip - 1:
             self._finish_step()
-
-    def run_substeps(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> bool:
-        """The whole step compiled (Euler/implicitfast, no other hook). Returns False if inactive."""
-        if not self.active or n_frames != self.q_log.shape[0] or self._offsets is None or self._islands_off:
-            return False
-        if _mjc.controlled_substeps(model._address, data._address, n_frames, self.arrays, self._offsets, self.q_log,
-                                    self.dq_log, _NO_CTRL if self._step_ctrl is None else self._step_ctrl):
-            self.saturated = True
-        self._applies = n_frames
-        return True
 
     def _finish_step(self) -> None:
         if self._step_ctrl is not None:

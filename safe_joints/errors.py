@@ -15,6 +15,7 @@ __all__ = [
     "DisturbanceTooLargeError",
     "UnsupportedEnvError",
     "ActionError",
+    "ConcurrentStepError",
 ]
 
 
@@ -44,3 +45,7 @@ class UnsupportedEnvError(SafeJointsError):
 
 class ActionError(SafeJointsError):
     """An action passed to the wrapper has the wrong shape or holds NaN/inf."""
+
+
+class ConcurrentStepError(SafeJointsError):
+    """An env was stepped from a second thread while a step of the same env was running."""

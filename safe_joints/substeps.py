@@ -6,33 +6,68 @@ environment instance with an equivalent loop that calls :class:`SubstepHook` obj
 substep, so that controls and applied forces can be computed from the *current* state:
 
 * Euler and implicitfast: each substep is split as ``mj_step1`` → hooks → ``mj_step2``;
-* RK4: the hooks run from MuJoCo's control callback, which fires at each of the four stages of a
-  step (the callback is process-global; it is installed only while the loop runs and restored);
-  when the hooks allow it (:meth:`SubstepHook.compiled_stage`) that callback is compiled
-  (:mod:`safe_joints._rk4`). Because the callback is process-global, RK4 envs with hooks must not
-  be stepped from several threads at once (vectorised envs in one process step one after the
-  other; ``SubprocVecEnv`` uses processes).
+* RK4: the hooks' stage work runs from MuJoCo's control callback, which fires at each of the four
+  stages of a step. That callback is one process-wide C pointer: a compiled dispatcher
+  (:mod:`safe_joints._dispatch`) is installed there once; it first calls whatever callback the
+  user installed with ``mujoco.set_mjcb_control`` (before or after wrapping), then the stage
+  work of the env whose ``mjData`` is stepping. Envs in several threads step concurrently.
+
+When every hook describes its work as data (:meth:`SubstepHook.compiled_work`) the whole env step
+runs compiled (:func:`safe_joints._stages.run_substeps`); otherwise, under RK4, the stage work
+alone may be compiled, else every hook runs from Python. A user's ``mjcb_control`` runs at every
+stage before the hooks (``mj_step1`` calls it before the hooks under Euler/implicitfast). One env
+must not be stepped from two threads at once: the second raises
+:class:`~safe_joints.errors.ConcurrentStepError`.
 
 With no hook attached the loop calls ``mj_step`` exactly like the original method.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import ctypes
+import threading
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
-from . import _rk4
-from .errors import UnsupportedEnvError
+from . import _dispatch, _mjlib, _stages
+from ._arrays import AccelForce, StateLog
+from .errors import ConcurrentStepError, UnsupportedEnvError
 
-__all__ = ["SubstepHook", "SubstepLoop"]
+__all__ = ["CompiledWork", "SubstepHook", "SubstepLoop"]
 
 _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_EULER): "Euler",
     int(mujoco.mjtIntegrator.mjINT_RK4): "RK4",
     int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
 }
+_STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64)
+
+
+class CompiledWork(NamedTuple):
+    """One hook's work in the coming env step as data for the compiled loop; a field left None is
+    work the hook does not do. An empty ``CompiledWork()`` means: none of the hook's methods needs
+    to run this step.
+
+    * ``force``: stage work replacing :meth:`SubstepHook.apply`: the acceleration change
+      ``force.accel`` realised as a force at every stage (:class:`~safe_joints._arrays.AccelForce`);
+    * ``controller``: an :class:`~safe_joints.controller.AccelerationController` (its stage controls
+      and substep logging);
+    * ``sample`` and ``draws``: substep work replacing :meth:`SubstepHook.begin_substep`: the
+      numba kernel ``sample(draws, k, qpos, qvel, time, accel)`` runs at the start of substep
+      ``k`` and writes the substep's acceleration change into ``accel`` (``force.accel``);
+      ``draws`` is its argument (a NamedTuple of arrays, filled by :meth:`SubstepHook.begin_compiled`,
+      e.g. random numbers drawn for the whole step);
+    * ``log``: substep work replacing :meth:`SubstepHook.end_substep`: the joint states after
+      every substep (:class:`~safe_joints._arrays.StateLog`).
+    """
+
+    force: AccelForce | None = None
+    controller: Any = None
+    sample: Any = None
+    draws: Any = None
+    log: StateLog | None = None
 
 
 class SubstepHook:
@@ -44,24 +79,27 @@ class SubstepHook:
       it runs at every stage (the stage state), after :meth:`begin_substep` on the first one;
     * :meth:`end_substep` runs after the substep's integration (the new state is in ``data``).
 
-    Under RK4 the stages can run compiled (no Python call per stage) when every hook that
-    overrides :meth:`apply` describes its work with :meth:`compiled_stage`, and every hook that
+    A hook may instead describe this step's work as data with :meth:`compiled_work`. When every
+    hook does, the whole step runs compiled (:meth:`begin_compiled` and :meth:`end_compiled` are
+    then called before and after it, the other methods not at all). Under RK4 the stages alone
+    run compiled when every hook that overrides :meth:`apply` describes it, and every hook that
     overrides :meth:`begin_substep` sets ``begin_reads_state_only`` (it is then called just before
     the step, with ``qpos``, ``qvel`` and ``time`` of the start state, the rest not yet updated).
     """
 
     begin_reads_state_only = False
 
-    def compiled_stage(self) -> tuple | None:
-        """This env step's :meth:`apply` work as data for the compiled RK4 stages, or None.
-
-        ``("force", accel, force, added)`` (``(nv,)`` float64 arrays): add the generalised force
-        that changes the accelerations by ``accel``, replacing the previous stage's contribution
-        kept in ``added`` (``force`` is scratch); ``("controls", controller)``: an
-        :class:`~safe_joints.controller.AccelerationController`; ``()``: nothing this step;
-        None (the default): call :meth:`apply` from Python at every stage.
-        """
+    def compiled_work(self, n_frames: int) -> CompiledWork | None:
+        """This env step's work (``n_frames`` substeps) as :class:`CompiledWork`, or None (the default:
+        call the methods). Called at the start of every step; returning the same objects while nothing
+        changes lets the loop reuse its compiled plan."""
         return None
+
+    def begin_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
+        """Called before a compiled step of ``n_frames`` substeps (e.g. to fill ``draws``)."""
+
+    def end_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
+        """Called after a compiled step of ``n_frames`` substeps."""
 
     def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         """Called once at the start of substep ``substep`` (0-based within the env step)."""
@@ -71,11 +109,6 @@ class SubstepHook:
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         """Called after substep ``substep`` has been integrated."""
-
-    def run_substeps(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> bool:
-        """Optionally run all ``n_frames`` Euler/implicitfast substeps itself (when it is the only
-        hook), returning True; the default returns False and the loop calls the methods above."""
-        return False
 
 
 def _mujoco_env(env: Any) -> Any:
@@ -122,7 +155,13 @@ class SubstepLoop:
         self._stage = 0
         self._damping_key: tuple | None = None
         self._damping = np.zeros(self.model.nv)
-        self.compiled_rk4 = True  # False: RK4 stages always call the hooks from Python
+        self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
+        self._busy = threading.Lock()
+        self._plan_key: tuple = ()
+        self._plan: Any = None
+        self._registration: _dispatch.Registration | None = None
+        self._python_stage = _STAGE_FUNCTION(self._stage_from_python)  # kept referenced: MuJoCo calls it
+        self._stage_error: BaseException | None = None
         unwrapped._step_mujoco_simulation = self._simulate
 
     @classmethod
@@ -185,13 +224,25 @@ class SubstepLoop:
         if not self.hooks:
             self._original(ctrl, n_frames)
             return
+        if not self._busy.acquire(blocking=False):
+            raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
+                                      "another thread's step of it was running")
+        try:
+            self._step(ctrl, n_frames)
+        finally:
+            self._busy.release()
+
+    def _step(self, ctrl: np.ndarray, n_frames: int) -> None:
         m, d = self.model, self.data
         d.ctrl[:] = ctrl
         hooks = tuple(self.hooks)
-        if len(hooks) == 1 and self.semi_implicit and hooks[0].run_substeps(m, d, n_frames):
-            mujoco.mj_rnePostConstraint(m, d)
-            return
-        if self.semi_implicit:
+        if not self.semi_implicit:
+            _dispatch.install()
+        works = tuple(hook.compiled_work(n_frames) for hook in hooks) if self.compiled else None
+        plan = None if works is None else self._loop_plan(hooks, works, n_frames)
+        if plan is not None:
+            self._run_compiled(hooks, plan, n_frames)
+        elif self.semi_implicit:
             for k in range(n_frames):
                 mujoco.mj_step1(m, d)
                 for hook in hooks:
@@ -201,51 +252,181 @@ class SubstepLoop:
                 mujoco.mj_step2(m, d)
                 for hook in hooks:
                     hook.end_substep(m, d, k)
-        elif (plan := self._compiled_plan(hooks)) is not None:
-            _rk4.simulate(m, d, hooks, plan[0], plan[1], n_frames)
         else:
-            previous = mujoco.get_mjcb_control()
-            mujoco.set_mjcb_control(self._rk4_stage)
-            try:
-                for k in range(n_frames):
-                    self._substep, self._stage = k, 0
-                    mujoco.mj_step(m, d)
-                    for hook in hooks:
-                        hook.end_substep(m, d, k)
-            finally:
-                mujoco.set_mjcb_control(previous)
+            self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
-    def _compiled_plan(self, hooks: tuple) -> tuple | None:
-        """``(force, controller)`` for :func:`safe_joints._rk4.simulate`, or None (Python stages)."""
-        if not self.compiled_rk4 or not _rk4.available():
+    def _loop_plan(self, hooks: tuple, works: tuple, n_frames: int) -> tuple | None:
+        """``(LoopPlan, sample kernel, controller, hooks with compiled work)`` when the whole step can
+        run compiled, else None (cached while the hooks' work descriptions are the same objects)."""
+        key = (hooks, tuple(map(id, works)), n_frames)
+        if key == self._plan_key:
+            return self._plan
+        self._plan_key, self._plan = key, None
+        self._plan_works = works  # keeps the ids in the key from being reused
+        if _mjlib.OFFSETS is None:
             return None
-        force, controller = None, None
-        for hook in hooks:
+        controller = force = sample = draws = log = None
+        for hook, work in zip(hooks, works):
+            if work is None:
+                return None
+            if work.controller is not None:
+                if controller is not None:
+                    return None
+                controller = work.controller
+                continue
+            cls = type(hook)
+            if _empty(work):
+                continue
+            if (cls.apply is not SubstepHook.apply and work.force is None) or (
+                    cls.begin_substep is not SubstepHook.begin_substep and work.sample is None) or (
+                    cls.end_substep is not SubstepHook.end_substep and work.log is None):
+                return None
+            if work.force is not None:
+                if force is not None or controller is not None:  # one force term, before the controls (hook order)
+                    return None
+                force = work.force
+            if work.sample is not None:
+                if work.force is None or sample is not None:
+                    return None
+                sample, draws = work.sample, work.draws
+            if work.log is not None:
+                if log is not None:
+                    return None
+                log = work.log
+        if controller is None or controller.q_log.shape[0] != n_frames:
+            return None
+        nv = self.model.nv
+        if self._registration is None and not self.semi_implicit:
+            self._registration = _dispatch.Registration(self)
+        if not self.semi_implicit and not _stages.fill_context(
+                self._registration.context, controller.arrays, force, self.implicit_damping,
+                self.data.qfrc_applied, controller.no_island, controller.offsets):
+            return None
+        no_log = StateLog(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 0)), np.zeros((0, 0)),
+                          np.zeros(1, np.int64))
+        plan = _stages.LoopPlan(
+            controls=controller.arrays, q_log=controller.q_log, dq_log=controller.dq_log,
+            step_ctrl=controller.step_ctrl_array(), has_force=force is not None, damping=self.implicit_damping,
+            force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
+            draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
+            log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
+            rk4=not self.semi_implicit)
+        self._plan = (plan, sample if sample is not None else _stages.no_draws, controller,
+                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)))
+        return self._plan
+
+    def _run_compiled(self, hooks: tuple, plan: tuple, n_frames: int) -> None:
+        loop_plan, sample, controller, described = plan
+        m, d = self.model, self.data
+        for hook in described:
+            hook.begin_compiled(m, d, n_frames)
+        context = self._registration.context if self._registration is not None else _NO_CONTEXT
+        if self._registration is not None:
+            _stages.reset_counters(context)
+            self._registration.enter(d._address)
+        try:
+            saturated, missed = _stages.run_substeps(m._address, d._address, n_frames, loop_plan, sample, context)
+        finally:
+            if self._registration is not None:
+                self._registration.leave()
+        controller.finish_compiled(_stages.applies(context) if loop_plan.rk4 else n_frames, saturated)
+        for hook in described:
+            hook.end_compiled(m, d, n_frames)
+        if missed:
+            self._raise_bypassed(missed, n_frames)
+
+    def _raise_bypassed(self, missed: int, n_frames: int) -> None:
+        raise ConcurrentStepError(
+            f"mjcb_control must not be replaced while a step runs (mujoco.set_mjcb_control from another thread). "
+            f"Got: {missed} of {n_frames} substeps ran without the substep hooks")
+
+    def _rk4_from_python(self, hooks: tuple, works: tuple | None, n_frames: int) -> None:
+        """RK4 substeps from Python: stage work compiled if the hooks allow it, else from Python."""
+        m, d = self.model, self.data
+        if self._registration is None:
+            self._registration = _dispatch.Registration(self)
+        context = self._registration.context
+        plan = None if works is None else self._stage_plan(hooks, works)
+        if plan is None:
+            _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
+            begin = ()
+        else:
+            controller, keep = plan
+            if not _stages.fill_context(context, None if controller is None else controller.arrays, *keep):
+                _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
+                plan, begin = None, ()
+            else:
+                begin = hooks
+        self._stage_error = None
+        self._registration.enter(d._address)
+        try:
+            for k in range(n_frames):
+                self._substep, self._stage = k, 0
+                for hook in begin:
+                    hook.begin_substep(m, d, k)
+                before = int(context[_stages.STAGES_SLOT])
+                mujoco.mj_step(m, d)
+                if self._stage_error is not None:
+                    raise self._stage_error
+                if int(context[_stages.STAGES_SLOT]) - before != self._stages_per_step():
+                    self._raise_bypassed(1, n_frames)
+                if plan is not None:
+                    plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
+                for hook in hooks:
+                    hook.end_substep(m, d, k)
+        finally:
+            self._registration.leave()
+            self._stage_error = None
+
+    def _stage_plan(self, hooks: tuple, works: tuple) -> tuple | None:
+        """``(controller or None, (force, damping, qfrc_applied, no_island, offsets))`` for compiled
+        RK4 stages with Python begin/end, or None (Python stages)."""
+        if _mjlib.OFFSETS is None:
+            return None
+        force = controller = None
+        for hook, work in zip(hooks, works):
             cls = type(hook)
             if cls.begin_substep is not SubstepHook.begin_substep and not hook.begin_reads_state_only:
                 return None
-            if cls.apply is SubstepHook.apply:
+            if cls.apply is SubstepHook.apply or (work is not None and _empty(work)):
                 continue
-            work = hook.compiled_stage()
             if work is None:
                 return None
-            if not work:
-                continue
-            if work[0] == "force" and force is None and controller is None:  # the Python order: force first
-                force = (*work[1:], self.implicit_damping)
-            elif work[0] == "controls" and controller is None:
-                controller = work[1]
+            if work.force is not None and force is None and controller is None:  # the Python order: force first
+                force = work.force
+            elif work.controller is not None and controller is None:
+                controller = work.controller
             else:
                 return None
-        return force, controller
+        if controller is None:
+            return None
+        return controller, (force, self.implicit_damping, self.data.qfrc_applied, controller.no_island,
+                            controller.offsets)
 
-    def _rk4_stage(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        if d is not self.data:  # another model stepped while the callback was installed
+    def _stage_from_python(self, mp: int, dp: int, context: int) -> None:
+        """A stage of an RK4 step with Python hooks (called by the dispatcher through ctypes)."""
+        if self._stage_error is not None:
             return
-        if self._stage == 0:
+        try:
+            m, d = self.model, self.data
+            if self._stage == 0:
+                for hook in self.hooks:
+                    hook.begin_substep(m, d, self._substep)
+            self._stage += 1
             for hook in self.hooks:
-                hook.begin_substep(m, d, self._substep)
-        self._stage += 1
-        for hook in self.hooks:
-            hook.apply(m, d)
+                hook.apply(m, d)
+        except BaseException as exc:  # raised after mj_step returns (an exception cannot cross MuJoCo's C frames)
+            self._stage_error = exc
+
+
+    def _stages_per_step(self) -> int:
+        """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
+        return 0 if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
+
+
+def _empty(work: CompiledWork) -> bool:
+    return all(field is None for field in work)
+
+
+_NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)

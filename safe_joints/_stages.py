@@ -1,0 +1,239 @@
+"""Compiled substep work (private): the stage work, its context for MuJoCo's callback, the substep loop.
+
+Two kinds of work run inside a physics substep (see :class:`~safe_joints.substeps.SubstepHook`):
+
+* *stage* work, at every stage (once under Euler/implicitfast, four times under RK4): an
+  :class:`~safe_joints._arrays.AccelForce` (a disturbance realised as a force) and the controller's
+  :func:`~safe_joints._mjc.substep_controls`, in that order (:func:`stage_work`);
+* *substep* work, once per substep: drawing a disturbance (a compiled ``sample`` kernel the hook
+  provides, reading numbers it drew in Python before the step), logging joint states.
+
+:func:`run_substeps` runs all ``frame_skip`` substeps of an env step without returning to Python.
+Under Euler/implicitfast it calls ``mj_step1`` → stage work → ``mj_step2``. Under RK4 the stages
+happen inside ``mj_step``, where only MuJoCo's control callback can reach them: the process-wide
+dispatcher (:mod:`safe_joints._dispatch`) finds the env's *context* (an int64 array of addresses
+and sizes, layout below) and calls :func:`stage_from_context`, which rebuilds the same typed
+arrays from it and calls the same :func:`stage_work`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import carray, cfunc, njit, types
+
+from . import _mjc
+from ._arrays import AccelForce, ControlArrays, StateLog
+from ._mjlib import _JIT, load_f64, mj_mulM, mj_step, mj_step1, mj_step2
+from ._mjlib import f64_pointer as _f64
+from ._mjlib import i32_pointer as _i32
+from ._mjlib import i64_pointer as _i64
+
+__all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",
+           "run_substeps", "stage_work"]
+
+# Context slots: flags and counters, then addresses/sizes of the force's arrays, then
+# (address, rows, cols) of every ControlArrays field in field order.
+(_STAGES, _STAGE_FUNCTION, _FLAGS, _SATURATED, _APPLIES, _NV, _NO_ISLAND, _OFFSETS, _QFRC_APPLIED, _W_ACCEL,
+ _W_FORCE, _W_ADDED, _W_DAMPING) = range(13)
+_CONTROLS_AT = 13
+CONTEXT_SIZE = _CONTROLS_AT + 3 * len(ControlArrays._fields)
+FORCE, CONTROLS = 1, 2  # _FLAGS bits
+STAGES_SLOT, STAGE_FUNCTION_SLOT = _STAGES, _STAGE_FUNCTION  # read and written by the dispatcher
+_POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32"}
+
+
+class LoopPlan(NamedTuple):
+    """Everything :func:`run_substeps` does in one env step (arrays of a model with ``nv`` dofs, ``nu``
+    actuators, ``n`` controlled joints)."""
+
+    controls: ControlArrays  # the controller's arrays
+    q_log: np.ndarray  # (K, n) controlled joints' positions after each substep
+    dq_log: np.ndarray  # (K, n) and velocities
+    step_ctrl: np.ndarray  # (nu,) receives the step's mean control on the controlled actuators, or (0,)
+    force: AccelForce  # the disturbance force (unused unless has_force)
+    damping: np.ndarray  # (nv,) h d the integrator treats implicitly (0 under RK4)
+    has_force: bool
+    draws: Any  # the argument of the sample kernel (the hook's NamedTuple), or a placeholder
+    has_draws: bool
+    log: StateLog  # another hook's state log (zero joints when none)
+    no_island: np.ndarray  # (nv,) int32, all -1
+    offsets: np.ndarray  # (4,) intp, safe_joints._mjlib.OFFSETS
+    rk4: bool  # True: mj_step with the stage work done by the dispatcher from the context
+
+
+@njit(**_JIT)
+def replace_accel_force(mp, dp, f, damping, qfrc_applied):
+    """``qfrc_applied += g - f.added; f.added = g`` for ``g = M(q) f.accel + damping * f.accel``."""
+    mj_mulM(mp, dp, f.force.ctypes.data, f.accel.ctypes.data)
+    for i in range(f.force.shape[0]):
+        f.force[i] += damping[i] * f.accel[i]
+        qfrc_applied[i] += f.force[i] - f.added[i]
+        f.added[i] = f.force[i]
+
+
+@njit(**_JIT)
+def stage_work(mp, dp, force, damping, has_force, controls, has_controls, island):
+    """One stage: the force term, then the controls; returns whether a control saturated."""
+    if has_force:
+        replace_accel_force(mp, dp, force, damping, controls.qfrc_applied)
+    if has_controls:
+        return _mjc.substep_controls(mp, dp, controls, island)
+    return False
+
+
+def _compile_stage(spec: dict[str, tuple[np.dtype, int]]) -> Any:
+    """The compiled stage callback ``void(mp, dp, ctx_address)`` for ControlArrays of dtypes ``spec``.
+
+    It rebuilds the ControlArrays from each field's (address, rows, cols) in the context; the
+    rebuilding function is generated from the field list, so fields added to ControlArrays need
+    no edit here."""
+    items = []
+    for k, name in enumerate(ControlArrays._fields):
+        at = _CONTROLS_AT + 3 * k
+        dtype, ndim = spec[name]
+        shape = f"(ctx[{at + 1}],)" if ndim == 1 else f"(ctx[{at + 1}], ctx[{at + 2}])"
+        items.append(f"carray({_POINTERS[dtype]}(ctx[{at}]), {shape})")
+    source = "def build(ctx):\n    return ControlArrays(" + ", ".join(items) + ")\n"
+    scope = {"carray": carray, "ControlArrays": ControlArrays, "_f64": _f64, "_i64": _i64, "_i32": _i32}
+    exec(compile(source, "<safe_joints._stages controls>", "exec"), scope)  # noqa: S102 - generated above
+    build = njit(**_JIT)(scope["build"])
+
+    @cfunc(types.void(types.int64, types.int64, types.int64), error_model="numpy")
+    def stage(mp, dp, at):
+        ctx = carray(_i64(at), (CONTEXT_SIZE,))
+        flags, nv = ctx[_FLAGS], ctx[_NV]
+        if flags & FORCE:
+            force = AccelForce(carray(_f64(ctx[_W_ACCEL]), (nv,)), carray(_f64(ctx[_W_FORCE]), (nv,)),
+                               carray(_f64(ctx[_W_ADDED]), (nv,)))
+            replace_accel_force(mp, dp, force, carray(_f64(ctx[_W_DAMPING]), (nv,)),
+                                carray(_f64(ctx[_QFRC_APPLIED]), (nv,)))
+        if flags & CONTROLS:
+            offsets = carray(_i64(ctx[_OFFSETS]), (4,))
+            island = _mjc.island_of(dp, offsets, carray(_i32(ctx[_NO_ISLAND]), (nv,)))
+            if _mjc.substep_controls(mp, dp, build(ctx), island):
+                ctx[_SATURATED] = 1
+            ctx[_APPLIES] += 1
+
+    return stage
+
+
+_SPEC: dict[str, tuple[np.dtype, int]] = {}
+_STAGE: Any = None
+
+
+def _spec(arrays: ControlArrays | None) -> dict[str, tuple[np.dtype, int]] | None:
+    if arrays is None:
+        return dict(_SPEC)
+    spec = {}
+    for name, a in zip(ControlArrays._fields, arrays):
+        if not (isinstance(a, np.ndarray) and a.dtype in _POINTERS and a.ndim in (1, 2) and a.flags.c_contiguous):
+            return None
+        spec[name] = (a.dtype, a.ndim)
+    return spec
+
+
+def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForce | None, damping: np.ndarray,
+                 qfrc_applied: np.ndarray, no_island: np.ndarray, offsets: np.ndarray) -> bool:
+    """Fill the context ``ctx`` (``(CONTEXT_SIZE,)`` int64) with this step's arrays and the compiled
+    stage callback (compiled on first use); False when that cannot be done (then the stages must
+    run from Python). The arrays must stay alive while the context is registered."""
+    global _STAGE
+    spec = _spec(arrays)
+    if spec is None or (_SPEC and arrays is not None and spec != _SPEC) or (not spec and _STAGE is None and
+                                                                              arrays is None):
+        return False
+    if _STAGE is None:
+        _SPEC.update(spec)
+        _STAGE = _compile_stage(spec)
+    ctx[:] = 0
+    ctx[_STAGE_FUNCTION] = _STAGE.address
+    ctx[_NV], ctx[_QFRC_APPLIED] = qfrc_applied.shape[0], qfrc_applied.ctypes.data
+    ctx[_NO_ISLAND], ctx[_OFFSETS] = no_island.ctypes.data, offsets.ctypes.data
+    if force is not None:
+        ctx[_W_ACCEL], ctx[_W_FORCE] = force.accel.ctypes.data, force.force.ctypes.data
+        ctx[_W_ADDED], ctx[_W_DAMPING] = force.added.ctypes.data, damping.ctypes.data
+        ctx[_FLAGS] |= FORCE
+    if arrays is not None:
+        for k, a in enumerate(arrays):
+            at = _CONTROLS_AT + 3 * k
+            ctx[at], ctx[at + 1] = a.ctypes.data, a.shape[0]
+            ctx[at + 2] = a.shape[1] if a.ndim == 2 else 0
+        ctx[_FLAGS] |= CONTROLS
+    return True
+
+
+def python_context(ctx: np.ndarray, function_address: int) -> None:
+    """Fill ``ctx`` so that the dispatcher calls the C-callable ``void(mp, dp, ctx)`` at ``function_address``
+    (a ctypes callback running Python stage hooks)."""
+    ctx[:] = 0
+    ctx[_STAGE_FUNCTION] = function_address
+
+
+def reset_counters(ctx: np.ndarray) -> None:
+    ctx[_STAGES] = ctx[_SATURATED] = ctx[_APPLIES] = 0
+
+
+def saturated(ctx: np.ndarray) -> bool:
+    """Whether a control saturated in the stages since the counters were reset."""
+    return bool(ctx[_SATURATED])
+
+
+def applies(ctx: np.ndarray) -> int:
+    """Compiled stage controls applied since the counters were reset."""
+    return int(ctx[_APPLIES])
+
+
+@njit(**_JIT)
+def no_draws(draws, k, qpos, qvel, time, accel):
+    """The sample kernel of a plan without a compiled disturbance: does nothing."""
+
+
+@njit(**_JIT)
+def _log(qadr, dofs, qpos, qvel, q, dq, row):
+    for i in range(dofs.shape[0]):
+        q[row, i] = qpos[qadr[i]]
+        dq[row, i] = qvel[dofs[i]]
+
+
+@njit(**_JIT)
+def run_substeps(mp, dp, n_frames, plan, sample, ctx):
+    """Run ``n_frames`` substeps of the env at ``mp``/``dp`` as :class:`LoopPlan` ``plan`` says.
+
+    Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``),
+    the substep (stage work inline, or by the dispatcher from ``ctx`` under RK4), then the logs.
+    Returns ``(saturated, missed)``: whether a control saturated, and the number of RK4 substeps in
+    which the dispatcher did not run four times (its callback was replaced during the step).
+    """
+    c = plan.controls
+    n = c.dofs.shape[0]
+    log = plan.log
+    time_at = dp + plan.offsets[3]
+    saturated = False
+    missed = 0
+    for k in range(n_frames):
+        if plan.has_draws:
+            sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
+        if plan.rk4:
+            before = ctx[_STAGES]
+            mj_step(mp, dp)
+            if ctx[_STAGES] - before != 4:
+                missed += 1
+        else:
+            mj_step1(mp, dp)
+            if stage_work(mp, dp, plan.force, plan.damping, plan.has_force, c, True,
+                          _mjc.island_of(dp, plan.offsets, plan.no_island)):
+                saturated = True
+            mj_step2(mp, dp)
+        _log(c.qadr, c.dofs, c.qpos, c.qvel, plan.q_log, plan.dq_log, k)
+        if log.dofs.shape[0] > 0:
+            _log(log.qadr, log.dofs, c.qpos, c.qvel, log.q, log.dq, log.row[0])
+            log.row[0] += 1
+    if plan.rk4 and ctx[_SATURATED]:
+        saturated = True
+    if plan.step_ctrl.shape[0] > 0:
+        applied = ctx[_APPLIES] if plan.rk4 else n_frames  # controls are summed at every stage
+        for i in range(n):
+            plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applied, 1)
+    return saturated, missed
