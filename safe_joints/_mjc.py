@@ -1,11 +1,10 @@
 """Compiled inverse dynamics for the physics substeps (private).
 
 MuJoCo's C functions are called through ctypes (:mod:`safe_joints._mjlib`) from numba-compiled
-code, so that a whole env step of ``frame_skip`` substeps (``mj_step1`` → controls → ``mj_step2``)
-runs without returning to Python. :func:`substep_controls` is the one implementation of "controls
-that realise the commanded acceleration"; the Python hook path
-(:meth:`AccelerationController.apply`), the compiled loop (:func:`controlled_substeps`) and the
-compiled RK4 stages (:mod:`safe_joints._rk4`) all call it. Its arrays are a
+code, so that a whole env step runs without returning to Python. :func:`substep_controls` is the
+one implementation of "controls that realise the commanded acceleration"; the Python hook path
+(:meth:`AccelerationController.apply`), the compiled substep loop and the compiled RK4 stages
+(:mod:`safe_joints._stages`) all call it. :func:`project_native` is the native-action setup. Its arrays are a
 :class:`~safe_joints._arrays.ControlArrays`.
 """
 
@@ -20,17 +19,21 @@ from ._mjlib import (
     OFFSETS,
     _int32_pointer,
     _load_i32,
+    mj_fullM,
     mj_fwdAcceleration,
     mj_fwdActuation,
     mj_fwdConstraint,
+    mj_fwdPosition,
+    mj_fwdVelocity,
     mj_invConstraint,
     mj_mulM,
     mj_solveM,
-    mj_step1,
-    mj_step2,
 )
+from ._step_kernels import native_accel, project_action
 
-__all__ = ["OFFSETS", "controlled_substeps", "island_of", "substep_controls"]
+__all__ = ["NATIVE_SINGULAR", "OFFSETS", "island_of", "project_native", "substep_controls"]
+
+NATIVE_SINGULAR = 1 << 30  # status of project_native: the controlled joints' inertia is singular
 
 
 @njit(**_JIT)
@@ -126,26 +129,19 @@ def island_of(dp, offsets, no_island):
 
 
 @njit(**_JIT)
-def controlled_substeps(mp, dp, n_frames, c, offsets, q_log, dq_log, step_ctrl):
-    """Run ``n_frames`` Euler/implicitfast substeps with :func:`substep_controls` inside each.
+def project_native(mp, dp, ctrl, s, c, gain, ddq_max, mass, unit, accel):
+    """Native-action step setup in one call: the accelerations the controls ``ctrl`` (``(nu,)``) would
+    give now (:func:`~safe_joints._step_kernels.native_accel`, fractions of ``ddq_max`` into
+    ``unit``), projected by :func:`~safe_joints._step_kernels.project_action` into ``accel``.
 
-    Logs the selected joints' positions and velocities after every substep into ``q_log`` and
-    ``dq_log`` (``(n_frames, n)``), writes the mean control of the step into
-    ``step_ctrl[acts]`` (unless ``step_ctrl`` is empty); returns whether any control saturated.
-    ``offsets``: :data:`OFFSETS`.
-    """
-    n = c.dofs.shape[0]
-    no_island = np.full(c.qacc.shape[0], -1, dtype=np.int32)
-    saturated = False
-    for k in range(n_frames):
-        mj_step1(mp, dp)
-        if substep_controls(mp, dp, c, island_of(dp, offsets, no_island)):
-            saturated = True
-        mj_step2(mp, dp)
-        for i in range(n):
-            q_log[k, i] = c.qpos[c.qadr[i]]
-            dq_log[k, i] = c.qvel[c.dofs[i]]
-    if step_ctrl.shape[0] > 0:
-        for i in range(n):
-            step_ctrl[c.acts[i]] = c.ctrl_sum[i] / n_frames
-    return saturated
+    The mass matrix, bias and passive forces of the current state come from ``mj_fwdPosition`` and
+    ``mj_fwdVelocity``, not ``mj_step1``, which would also call a user's ``mjcb_control`` one time
+    more than the step does. ``mass``: ``(nv, nv)`` scratch. Returns project_action's
+    ``(intervention, recovering, status)``, status :data:`NATIVE_SINGULAR` when the controlled
+    joints' inertia is singular."""
+    mj_fwdPosition(mp, dp)
+    mj_fwdVelocity(mp, dp)
+    mj_fullM(mp, dp, mass.ctypes.data)
+    if not native_accel(mass, c, gain, ctrl, ddq_max, unit):
+        return 0.0, False, NATIVE_SINGULAR
+    return project_action(unit, s, c, accel)

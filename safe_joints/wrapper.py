@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from . import _bounds_kernel, _step_kernels
+from . import _bounds_kernel, _mjc, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
 from .env_limits import resolve_joint_limits
-from .errors import ActionError, DisturbanceTooLargeError, LimitsError, ParameterError
+from .errors import ActionError, ConcurrentStepError, DisturbanceTooLargeError, LimitsError, ParameterError
 from .limits import JointLimits
 from .substeps import SubstepLoop
 from .viability import is_viable, max_wbar
@@ -136,6 +137,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
+        self._stepping = threading.Lock()  # one step at a time: a second thread's step raises
 
     # ------------------------------------------------------------------ setup
     def _limits_for_bounds(self) -> JointLimits:
@@ -197,30 +199,42 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ActionError(f"action must be finite. Got: {act}")
         return act
 
-    def _native_to_unit_accel(self, ctrl: np.ndarray) -> np.ndarray:
-        """The accelerations (fractions of ``ddq_max``, ``(n,)``) the controls would give now."""
+    def _project_native(self, ctrl: np.ndarray, accel: np.ndarray) -> tuple[float, bool, int]:
+        """Native controls → the accelerations they would give now → projected (``accel``, rad/s²);
+        compiled in one call (:func:`safe_joints._mjc.project_native`) unless the loop runs from Python."""
+        m, d, sel, ctl = self.loop.model, self.loop.data, self.selection, self.controller
+        if self.loop.compiled:
+            return _mjc.project_native(m._address, d._address, ctrl, self._projection, ctl.arrays, sel.gain,
+                                       self.joint_limits.ddq_max, self._mass, self._unit, accel)
         import mujoco
 
-        m, d, sel = self.loop.model, self.loop.data, self.selection
-        mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
+        mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
+        mujoco.mj_fwdVelocity(m, d)  # would also call a user's mjcb_control once more)
         mujoco.mj_fullM(m, d, self._mass)
-        if not _step_kernels.native_accel(self._mass, self.controller.arrays, sel.gain, ctrl, self.joint_limits.ddq_max,
+        if not _step_kernels.native_accel(self._mass, ctl.arrays, sel.gain, ctrl, self.joint_limits.ddq_max,
                                           self._unit):
-            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
-                              f"matrix at q = {self.joint_state()[0]}")
-        return self._unit
+            return 0.0, False, _mjc.NATIVE_SINGULAR
+        return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
 
     def step(self, action: Any):
+        if not self._stepping.acquire(blocking=False):
+            raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
+                                      "while another thread's step of the same env was running")
+        try:
+            return self._step(action)
+        finally:
+            self._stepping.release()
+
+    def _step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
+        accel = np.empty(sel.n)
         if self.action_mode == "acceleration":
             self._ctrl[:] = 0.0
-            unit = act
+            intervention, recovering, status = _step_kernels.project_action(act, self._projection, ctl.arrays, accel)
         else:
             self._ctrl[:] = act
-            unit = self._native_to_unit_accel(act)
-        accel = np.empty(sel.n)
-        intervention, recovering, status = _step_kernels.project_action(unit, self._projection, ctl.arrays, accel)
+            intervention, recovering, status = self._project_native(act, accel)
         if status:
             self._raise_for(status, act)
         ctl.command(None, self._ctrl)
@@ -238,6 +252,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
+        if status == _mjc.NATIVE_SINGULAR:
+            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
+                              f"matrix at q = {self.joint_state()[0]}")
         if status > 0:
             raise ActionError(f"action must be finite. Got: {act}")
         q, dq = self.joint_state()

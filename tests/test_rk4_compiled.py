@@ -1,42 +1,54 @@
-"""The compiled RK4 stages (``safe_joints._rk4``) against the Python stage hooks they replace.
+"""The compiled substep paths against the Python hooks they replace.
 
-Under RK4 the controller's controls and the disturbance force must be recomputed at each of the
-four stages of every substep. The compiled callback does that without returning to Python; the
-same env run once with it and once with the Python hooks (``loop.compiled_rk4 = False``) must
-produce the same trajectory, controls, disturbance samples and info.
+Every env step can run three ways: wholly compiled (``safe_joints._stages.run_substeps``: the
+substeps, the controller's controls and logs, a disturbance sampled from numbers drawn before the
+step, the monitor's log), with compiled RK4 stages but Python substep hooks (a disturbance model
+without a compiled form), or all in Python (``loop.compiled = False``, the reference). Native
+actions are converted and projected in one compiled call or from Python. The same env run each
+way must give the same trajectory, controls, disturbance samples, monitor counts and info.
 """
 
 from __future__ import annotations
 
-import ctypes
-
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _mjlib, _rk4
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _stages
 
-CASES = [  # env id, disturbance, wrapper kwargs, action mode
-    ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration"),
-    ("SafeJoints/SingleJoint-v0", "uniform", {"projection": "scale"}, "acceleration"),
-    ("Reacher-v5", "uniform", {"dq_max": 5.0}, "acceleration"),
-    ("Reacher-v5", "adversarial", {"dq_max": 5.0}, "native"),
+CASES = [  # env id, disturbance, wrapper kwargs, action mode, whether the whole step compiles
+    ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration", True),
+    ("SafeJoints/SingleJoint-v0", "uniform", {"projection": "scale"}, "acceleration", True),
+    ("SafeJoints/SingleJoint-v0", "periodic", {}, "acceleration", False),
+    ("Reacher-v5", "uniform", {"dq_max": 5.0}, "acceleration", True),
+    ("Reacher-v5", "adversarial", {"dq_max": 5.0}, "native", True),
+    ("Reacher-v5", "impulse", {"dq_max": 5.0}, "native", True),
+    ("Pusher-v5", "gaussian", {"dq_max": 1.0, "position_margin": 0.1, "velocity_margin": 0.5}, "acceleration", True),
+    ("Pusher-v5", "constant", {"dq_max": 1.0, "position_margin": 0.1, "velocity_margin": 0.5}, "native", True),
 ]
+
+
+def _disturbance(name, wbar):
+    if name == "constant":
+        return envs.make_disturbance("constant", value=0.7 * wbar, wbar=wbar)
+    if name == "impulse":
+        return envs.make_disturbance("impulse", wbar=wbar, probability=0.3)
+    return envs.make_disturbance(name, wbar=wbar)
 
 
 def _stack(env_id, disturbance, kwargs, action, compiled):
     env = gym.make(env_id)
     probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
     wbar = 0.9 * probe.bound_limits.ddq_max / 3.0
-    env = envs.DisturbanceWrapper(env, envs.make_disturbance(disturbance, wbar=wbar))
+    env = envs.DisturbanceWrapper(env, _disturbance(disturbance, wbar))
     env = SafeJointsWrapper(env, wbar=wbar, action=action, ddq_max=probe.joint_limits.ddq_max, **kwargs)
-    SubstepLoop.attach(env).compiled_rk4 = compiled
+    env = envs.SubstepViolationMonitor(env, dq_max=probe.joint_limits.dq_max)
+    SubstepLoop.attach(env).compiled = compiled
     return env
 
 
-def _rollout(env, steps=150):
+def _rollout(env, steps=120):
     rng = np.random.default_rng(7)
     env.reset(seed=3)
     env.action_space.seed(5)
@@ -45,25 +57,29 @@ def _rollout(env, steps=150):
     for k in range(steps):
         action = env.action_space.sample() if k % 3 else rng.choice([-1.0, 1.0], env.action_space.shape)
         _, reward, terminated, truncated, info = env.step(np.asarray(action, dtype=np.float32))
-        out.append((data.qpos.copy(), data.qvel.copy(), data.ctrl.copy(), info["disturbance"].copy(), reward,
-                    info["saturated"], info["violations"], info["acceleration"].copy()))
+        m = info["monitor"]
+        out.append((data.qpos.copy(), data.qvel.copy(), data.ctrl.copy(), data.qfrc_applied.copy(),
+                    info["disturbance"].copy(), reward, info["saturated"], info["violations"],
+                    info["acceleration"].copy(), info["intervention"], m["violations"], m["substeps"],
+                    m["max_position_overshoot"], m["max_velocity_overshoot"]))
         if terminated or truncated:
             env.reset()
     env.close()
     return out
 
 
-@pytest.mark.parametrize(("env_id", "disturbance", "kwargs", "action"), CASES)
-def test_compiled_stages_reproduce_the_python_hooks(env_id, disturbance, kwargs, action, monkeypatch):
+@pytest.mark.parametrize(("env_id", "disturbance", "kwargs", "action", "whole"), CASES)
+def test_compiled_steps_reproduce_the_python_hooks(env_id, disturbance, kwargs, action, whole, monkeypatch):
     calls = []
-    original = _rk4.simulate
-    monkeypatch.setattr(_rk4, "simulate", lambda *a: (calls.append(1), original(*a)))
+    original = _stages.run_substeps
+    monkeypatch.setattr(_stages, "run_substeps", lambda *a: (calls.append(1), original(*a))[1])
     compiled = _rollout(_stack(env_id, disturbance, kwargs, action, compiled=True))
-    assert len(calls) == 150  # every step ran compiled
+    assert len(calls) == (120 if whole else 0)  # every step ran wholly compiled (or, periodic, none)
     python = _rollout(_stack(env_id, disturbance, kwargs, action, compiled=False))
-    assert len(calls) == 150  # and none of the Python-path steps did
-    for a, b in zip(compiled, python):
-        for x, y in zip(a, b):
+    assert len(calls) == (120 if whole else 0)  # and none of the Python-path steps did
+    assert any(step[4].any() for step in python)  # the disturbance acted
+    for a, b in zip(compiled, python, strict=True):
+        for x, y in zip(a, b, strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
 
 
@@ -77,9 +93,9 @@ class _PythonStage(SubstepHook):
         self.stages += 1
 
 
-def test_a_hook_without_compiled_stage_keeps_the_python_path(monkeypatch):
+def test_a_hook_without_compiled_work_keeps_the_python_path(monkeypatch):
     calls = []
-    monkeypatch.setattr(_rk4, "simulate", lambda *a: calls.append(1))
+    monkeypatch.setattr(_stages, "run_substeps", lambda *a: calls.append(1))
     env = SafeJointsWrapper(gym.make("SafeJoints/SingleJoint-v0"))
     hook = _PythonStage()
     SubstepLoop.attach(env).add(hook)
@@ -88,15 +104,14 @@ def test_a_hook_without_compiled_stage_keeps_the_python_path(monkeypatch):
     assert calls == [] and hook.stages == 4 * env.unwrapped.frame_skip
 
 
-def test_the_process_wide_control_callback_is_restored():
-    global_cb = ctypes.c_void_p.in_dll(_mjlib._LIB, "mjcb_control")
-    before_raw, before_py = global_cb.value, mujoco.get_mjcb_control()
-    env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.3})
-    env = SafeJointsWrapper(env, wbar=3.0)
+class _Failing(SubstepHook):
+    def apply(self, model, data):
+        raise RuntimeError("stage hook failed")
+
+
+def test_an_exception_in_a_python_stage_hook_reaches_the_caller():
+    env = SafeJointsWrapper(gym.make("SafeJoints/SingleJoint-v0"))
+    SubstepLoop.attach(env).add(_Failing())
     env.reset(seed=0)
-    for _ in range(3):
+    with pytest.raises(RuntimeError, match="stage hook failed"):
         env.step(np.ones(1, dtype=np.float32))
-    assert global_cb.value == before_raw and mujoco.get_mjcb_control() is before_py
-    other = mujoco.MjModel.from_xml_string('<mujoco><option integrator="RK4"/><worldbody><body><joint type="hinge"/>'
-                                           '<geom size=".1" mass="1"/></body></worldbody></mujoco>')
-    mujoco.mj_step(other, mujoco.MjData(other))  # no callback left behind to touch another model
