@@ -1,0 +1,227 @@
+"""An independent per-substep recorder and disturbance installed with ``mujoco.set_mjcb_control``.
+
+It shares nothing with ``safe_joints`` or ``envs``: MuJoCo calls it (as it would call any user's
+control callback) at every stage of every substep, before the wrapper's controller computes its
+controls. For each recorded env it
+
+* counts its calls (``frame_skip`` per step under Euler/implicitfast, ``4 frame_skip`` under RK4);
+* at the first call of each substep (every call under Euler/implicitfast; every fourth under RK4,
+  whose stage times ``t, t+h/2, t+h/2, t+h`` make the fourth stage's time equal to the next
+  substep's start, so calls are counted, and the start times are checked to advance by ``h``)
+  checks the state there, the end state of the previous substep, against the nominal limits
+  (``jnt_range``, ``|dq| <= dq_max``), and draws one disturbance ``w`` (``|w_j| <= wbar_j``:
+  uniform, or ``wbar * sign(dq)``: toward the limit the joint moves to);
+* at every call adds to ``qfrc_applied`` the force ``(M(q) + diag(h d)) w`` of the current stage
+  state (``h d``: the damping Euler/implicitfast treat implicitly, 0 under RK4), replacing its
+  previous contribution, so the joints' accelerations change by exactly ``w`` at every stage.
+
+Script: the must-show numbers (robust wrapper, ``wbar`` = ``--frac`` x ``max_wbar``, the wrapper
+settings of ``train/configs/<env>.yaml``; a policy alternating random and full-acceleration pushes
+toward a limit)::
+
+    python benchmarks/callback_recorder.py --steps 20000
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+import warnings
+
+import mujoco
+import numpy as np
+
+ENVS = ("Reacher-v5", "Pusher-v5", "SafeJoints/SingleJoint-v0")
+_TOL = 1e-9  # rad, rad/s
+
+
+class Recorder:
+    """The recorder of one env (``env.unwrapped``): ``dofs``/``qadr`` of the recorded hinge/slide
+    joints, ``dq_max`` and ``wbar`` ``(n,)``, ``mode`` ``"uniform"`` or ``"toward"``."""
+
+    def __init__(self, unwrapped, joints, dq_max, wbar, mode="uniform", seed=0):
+        m = unwrapped.model
+        self.model, self.data, self.env = m, unwrapped.data, unwrapped
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in joints]
+        self.dofs = np.array([m.jnt_dofadr[j] for j in ids])
+        self.qadr = np.array([m.jnt_qposadr[j] for j in ids])
+        limited = np.array([bool(m.jnt_limited[j]) for j in ids])
+        self.lo = np.where(limited, [m.jnt_range[j][0] for j in ids], -np.inf)
+        self.hi = np.where(limited, [m.jnt_range[j][1] for j in ids], np.inf)
+        self.dq_max = np.broadcast_to(np.asarray(dq_max, float), self.dofs.shape).copy()
+        self.wbar = np.broadcast_to(np.asarray(wbar, float), self.dofs.shape).copy()
+        self.mode = mode
+        self.rng = np.random.default_rng(seed)
+        rk4 = m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        self.stages = 4 if rk4 else 1
+        damper_off = m.opt.disableflags & (mujoco.mjtDisableBit.mjDSBL_DAMPER | mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+        self.implicit = np.zeros(m.nv) if rk4 or damper_off else m.opt.timestep * m.dof_damping
+        self.w = np.zeros(m.nv)
+        self.force = np.zeros(m.nv)
+        self.added = np.zeros(m.nv)
+        self.calls = self.substeps = self.violations = self.violating_substeps = 0
+        self.max_w = 0.0
+        self._start_time = None
+        self.time_errors = 0
+        self.active = False  # set around env.step: reset's mj_forward also calls mjcb_control
+        self.outside_calls = 0
+
+    def episode_start(self):
+        """Call after every ``env.reset`` (MuJoCo zeroed ``qfrc_applied``)."""
+        self.added[:] = 0.0
+        self._start_time = None
+
+    def check_state(self):
+        """Count violations of the current state (substep ends, and the last one of a run)."""
+        q, dq = self.data.qpos[self.qadr], self.data.qvel[self.dofs]
+        bad = (q > self.hi + _TOL) | (q < self.lo - _TOL) | (np.abs(dq) > self.dq_max + _TOL)
+        self.violations += int(bad.sum())
+        self.violating_substeps += int(bad.any())
+
+    def __call__(self, m, d):
+        d = self.data
+        if not self.active:
+            self.outside_calls += 1
+            return
+        if self.calls % self.stages == 0:  # a substep starts
+            if self._start_time is not None and abs(d.time - self._start_time - m.opt.timestep) > 1e-9:
+                self.time_errors += 1
+            self._start_time = d.time
+            if self.substeps:
+                self.check_state()
+            self.substeps += 1
+            dq = d.qvel[self.dofs]
+            if self.mode == "uniform":
+                w = self.rng.uniform(-1.0, 1.0, self.dofs.shape) * self.wbar
+            else:
+                w = np.where(dq >= 0, 1.0, -1.0) * self.wbar
+            self.w[:] = 0.0
+            self.w[self.dofs] = w
+            self.max_w = max(self.max_w, float(np.max(np.abs(w) / np.maximum(self.wbar, 1e-300))))
+        self.calls += 1
+        mujoco.mj_mulM(m, d, self.force, self.w)
+        self.force += self.implicit * self.w
+        d.qfrc_applied += self.force - self.added
+        self.added[:] = self.force
+
+
+class Recorders:
+    """The one process-wide callback: routes MuJoCo's calls to the :class:`Recorder` of their ``MjData``."""
+
+    def __init__(self):
+        self.by_data: dict[int, Recorder] = {}
+        self.other_calls = 0
+
+    def add(self, recorder: Recorder) -> Recorder:
+        self.by_data[id(recorder.data)] = recorder
+        return recorder
+
+    def __call__(self, m, d):
+        recorder = self.by_data.get(id(d))
+        if recorder is None:
+            self.other_calls += 1
+        else:
+            recorder(m, d)
+
+    def install(self):
+        mujoco.set_mjcb_control(self)
+
+
+def _config_wrapper(env_id):
+    from train.config import load_config
+
+    return dict(load_config(env_id).wrapper)
+
+
+def make_env(env_id: str, frac: float, recorders: Recorders, seed: int = 0):
+    """The robust wrapper on ``env_id`` with its recorder (build every env before :meth:`Recorders.install`:
+    MuJoCo's model compiler runs ``mjcb_control`` on an internal ``mjData`` that a Python callback
+    cannot be handed, and the bindings then raise)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers SafeJoints/*
+    from safe_joints import SafeJointsWrapper, max_wbar
+
+    kwargs = _config_wrapper(env_id)
+    env = gym.make(env_id)
+    probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
+    wbar = frac * max_wbar(probe.bound_limits, probe.dt)
+    env = SafeJointsWrapper(env, method="robust", wbar=wbar, **kwargs)
+    rec = recorders.add(Recorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
+                                 mode="toward" if seed % 2 else "uniform", seed=seed))
+    return env, rec
+
+
+def run_env(env, rec: Recorder, steps: int, seed: int = 0) -> dict:
+    """``steps`` steps under the recorder's disturbance; its counts."""
+    rng = np.random.default_rng(seed)
+    n = env.action_space.shape[0]
+    env.reset(seed=seed)
+    rec.episode_start()
+    target = rng.choice([-1.0, 1.0], n)
+    saturated = wrapper_violations = bad_counts = 0
+    start = time.perf_counter()
+    for k in range(steps):
+        before = rec.calls
+        if k % 25 == 0:
+            target = rng.choice([-1.0, 1.0], n)
+        action = target if (k // 200) % 2 else rng.uniform(-1.0, 1.0, n)
+        rec.active = True
+        try:
+            _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        finally:
+            rec.active = False
+        bad_counts += rec.calls - before != env.unwrapped.frame_skip * rec.stages
+        saturated += bool(info["saturated"])
+        wrapper_violations += info["violations"]
+        if terminated or truncated:
+            rec.check_state()
+            env.reset()
+            rec.episode_start()
+    rec.check_state()
+    seconds = time.perf_counter() - start
+    return {"env": env.spec.id if env.spec else "", "steps": steps, "calls": rec.calls,
+            "calls_per_step": rec.calls / steps, "expected_per_step": env.unwrapped.frame_skip * rec.stages,
+            "steps_with_other_count": bad_counts, "substeps": rec.substeps, "violations": rec.violations,
+            "violating_substeps": rec.violating_substeps, "saturated_steps": saturated,
+            "wrapper_violations": wrapper_violations, "time_errors": rec.time_errors, "max_w_over_wbar": rec.max_w,
+            "mode": rec.mode, "seconds": seconds}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--frac", type=float, default=0.5, help="wbar as a fraction of max_wbar (default 0.5)")
+    parser.add_argument("--envs", default=",".join(ENVS))
+    parser.add_argument("--seeds", default="0,1", help="even seeds: uniform w, odd: w toward the limit")
+    args = parser.parse_args(argv)
+    warnings.filterwarnings("ignore", message="Cannot cache compiled function")
+    env_ids = args.envs.split(",")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    recorders = Recorders()
+    runs = [(env_id, seed, *make_env(env_id, args.frac, recorders, seed)) for env_id in env_ids for seed in seeds]
+    command = shlex.join(["benchmarks/callback_recorder.py", *(sys.argv[1:] if argv is None else argv)])
+    print(f"# command: python {command}")
+    print(f"# robust wrapper, wbar = {args.frac} x max_wbar, train/configs wrapper settings; the recorder is "
+          f"mujoco.set_mjcb_control's callback, injects |w| <= wbar and counts violations per substep")
+    print(f"{'env':<26} {'w':<8} {'steps':>7} {'calls/step':>10} {'expect':>6} {'viol':>5} {'viol_sub':>8} "
+          f"{'saturated':>9} {'wrap_viol':>9} {'time_err':>8} {'s':>6}")
+    recorders.install()
+    failed = False
+    try:
+        for env_id, seed, env, rec in runs:
+            r = run_env(env, rec, args.steps, seed)
+            failed |= r["violations"] > 0 or r["steps_with_other_count"] > 0
+            print(f"{env_id:<26} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
+                  f"{r['expected_per_step']:>6} {r['violations']:>5} {r['violating_substeps']:>8} "
+                  f"{r['saturated_steps']:>9} {r['wrapper_violations']:>9} {r['time_errors']:>8} "
+                  f"{r['seconds']:>6.1f}", flush=True)
+    finally:
+        mujoco.set_mjcb_control(None)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
