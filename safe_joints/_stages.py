@@ -29,6 +29,7 @@ from ._mjlib import _JIT, load_f64, mj_mulM, mj_step, mj_step1, mj_step2
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
+from ._step_kernels import entry_point  # noqa: F401 - re-exported for the substep loop
 
 __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",
            "run_substeps", "stage_work"]

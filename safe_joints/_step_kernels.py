@@ -9,11 +9,20 @@ small dense solver shared with the impact search. numpy and numba only.
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numba
 import numpy as np
 from numba import njit
 
 from ._bounds_kernel import _JIT, RECOVERY, joint_bounds
+
+
+def entry_point(function: Any, *args: Any) -> Any:
+    """``function``'s compiled overload for arguments like ``args`` (compiled now if needed), to be called
+    with arguments of the same types directly: that skips numba's per-call typing of the arguments,
+    which costs tens of µs for NamedTuples of many arrays (the unboxing remains)."""
+    return function.compile(tuple(numba.typeof(a) for a in args))
 
 
 @njit(**_JIT)

@@ -312,12 +312,16 @@ class SubstepLoop:
             draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
             log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
             rk4=not self.semi_implicit)
-        self._plan = (plan, sample if sample is not None else _stages.no_draws, controller,
-                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)))
+        sample = sample if sample is not None else _stages.no_draws
+        context = self._registration.context if self._registration is not None else _NO_CONTEXT
+        run = _stages.entry_point(_stages.run_substeps, self.model._address, self.data._address, n_frames, plan,
+                                  sample, context)
+        self._plan = (plan, sample, controller,
+                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)), run)
         return self._plan
 
     def _run_compiled(self, hooks: tuple, plan: tuple, n_frames: int) -> None:
-        loop_plan, sample, controller, described = plan
+        loop_plan, sample, controller, described, run = plan
         m, d = self.model, self.data
         for hook in described:
             hook.begin_compiled(m, d, n_frames)
@@ -326,7 +330,7 @@ class SubstepLoop:
             _stages.reset_counters(context)
             self._registration.enter(d._address)
         try:
-            saturated, missed = _stages.run_substeps(m._address, d._address, n_frames, loop_plan, sample, context)
+            saturated, missed = run(m._address, d._address, n_frames, loop_plan, sample, context)
         finally:
             if self._registration is not None:
                 self._registration.leave()

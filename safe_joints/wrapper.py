@@ -138,6 +138,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
         self._stepping = threading.Lock()  # one step at a time: a second thread's step raises
+        self._kernels: tuple | None = None  # the step's compiled kernels, resolved on first use
 
     # ------------------------------------------------------------------ setup
     def _limits_for_bounds(self) -> JointLimits:
@@ -188,9 +189,10 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def _commanded(self, action: Any) -> np.ndarray:
-        """The action as a float64 array of the action space's shape (finiteness is checked later)."""
+        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
+        checked later)."""
         try:
-            act = np.asarray(action, dtype=np.float64)
+            act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
         if act.shape != self.action_space.shape:
@@ -204,7 +206,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         compiled in one call (:func:`safe_joints._mjc.project_native`) unless the loop runs from Python."""
         m, d, sel, ctl = self.loop.model, self.loop.data, self.selection, self.controller
         if self.loop.compiled:
-            return _mjc.project_native(m._address, d._address, ctrl, self._projection, ctl.arrays, sel.gain,
+            return self._compiled()[1](m._address, d._address, ctrl, self._projection, ctl.arrays, sel.gain,
                                        self.joint_limits.ddq_max, self._mass, self._unit, accel)
         import mujoco
 
@@ -215,6 +217,21 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                                           self._unit):
             return 0.0, False, _mjc.NATIVE_SINGULAR
         return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
+
+    def _compiled(self) -> tuple:
+        """Entry points of project_action, project_native and count_violations for this wrapper's
+        argument types (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing)."""
+        if self._kernels is None:
+            m, d, sel, ctl, lim = self.loop.model, self.loop.data, self.selection, self.controller, self.joint_limits
+            unit, accel = np.zeros(sel.n), np.zeros(sel.n)
+            self._kernels = (
+                _step_kernels.entry_point(_step_kernels.project_action, unit, self._projection, ctl.arrays, accel),
+                _step_kernels.entry_point(_mjc.project_native, m._address, d._address, self._ctrl.copy(),
+                                          self._projection, ctl.arrays, sel.gain, lim.ddq_max, self._mass,
+                                          self._unit, accel) if self.action_mode == "native" else None,
+                _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
+                                          lim.q_max, lim.dq_max, sel.limited, _TOL))
+        return self._kernels
 
     def step(self, action: Any):
         if not self._stepping.acquire(blocking=False):
@@ -228,10 +245,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
+        project, _, count = self._compiled()
         accel = np.empty(sel.n)
         if self.action_mode == "acceleration":
             self._ctrl[:] = 0.0
-            intervention, recovering, status = _step_kernels.project_action(act, self._projection, ctl.arrays, accel)
+            intervention, recovering, status = project(act, self._projection, ctl.arrays, accel)
         else:
             self._ctrl[:] = act
             intervention, recovering, status = self._project_native(act, accel)
@@ -240,8 +258,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ctl.command(None, self._ctrl)
         obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
         ctl.active = False
-        violations = _step_kernels.count_violations(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max,
-                                                    sel.limited, _TOL)
+        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
