@@ -156,6 +156,7 @@ class SubstepLoop:
         self._damping_key: tuple | None = None
         self._damping = np.zeros(self.model.nv)
         self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
+        self.compiled_steps = 0  # env steps that ran wholly compiled
         self._busy = threading.Lock()
         self._plan_key: tuple = ()
         self._plan: Any = None
@@ -334,6 +335,7 @@ class SubstepLoop:
         finally:
             if self._registration is not None:
                 self._registration.leave()
+        self.compiled_steps += 1
         controller.finish_compiled(_stages.applies(context) if loop_plan.rk4 else n_frames, saturated)
         for hook in described:
             hook.end_compiled(m, d, n_frames)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _stages
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop
 
 CASES = [  # env id, disturbance, wrapper kwargs, action mode, whether the whole step compiles
     ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration", True),
@@ -69,14 +69,13 @@ def _rollout(env, steps=120):
 
 
 @pytest.mark.parametrize(("env_id", "disturbance", "kwargs", "action", "whole"), CASES)
-def test_compiled_steps_reproduce_the_python_hooks(env_id, disturbance, kwargs, action, whole, monkeypatch):
-    calls = []
-    original = _stages.run_substeps
-    monkeypatch.setattr(_stages, "run_substeps", lambda *a: (calls.append(1), original(*a))[1])
-    compiled = _rollout(_stack(env_id, disturbance, kwargs, action, compiled=True))
-    assert len(calls) == (120 if whole else 0)  # every step ran wholly compiled (or, periodic, none)
-    python = _rollout(_stack(env_id, disturbance, kwargs, action, compiled=False))
-    assert len(calls) == (120 if whole else 0)  # and none of the Python-path steps did
+def test_compiled_steps_reproduce_the_python_hooks(env_id, disturbance, kwargs, action, whole):
+    env = _stack(env_id, disturbance, kwargs, action, compiled=True)
+    compiled = _rollout(env)
+    assert SubstepLoop.attach(env).compiled_steps == (120 if whole else 0)  # every step (periodic: none)
+    env = _stack(env_id, disturbance, kwargs, action, compiled=False)
+    python = _rollout(env)
+    assert SubstepLoop.attach(env).compiled_steps == 0
     assert any(step[4].any() for step in python)  # the disturbance acted
     for a, b in zip(compiled, python, strict=True):
         for x, y in zip(a, b, strict=True):
@@ -93,15 +92,13 @@ class _PythonStage(SubstepHook):
         self.stages += 1
 
 
-def test_a_hook_without_compiled_work_keeps_the_python_path(monkeypatch):
-    calls = []
-    monkeypatch.setattr(_stages, "run_substeps", lambda *a: calls.append(1))
+def test_a_hook_without_compiled_work_keeps_the_python_path():
     env = SafeJointsWrapper(gym.make("SafeJoints/SingleJoint-v0"))
     hook = _PythonStage()
     SubstepLoop.attach(env).add(hook)
     env.reset(seed=0)
     env.step(np.ones(1, dtype=np.float32))
-    assert calls == [] and hook.stages == 4 * env.unwrapped.frame_skip
+    assert SubstepLoop.attach(env).compiled_steps == 0 and hook.stages == 4 * env.unwrapped.frame_skip
 
 
 class _Failing(SubstepHook):
