@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import carray, cfunc, njit, types
 
-from . import _mjc
+from . import _flat, _mjc
 from ._arrays import AccelForce, ControlArrays, StateLog
 from ._mjlib import _JIT, load_f64, mj_mulM, mj_step, mj_step1, mj_step2
 from ._mjlib import f64_pointer as _f64
@@ -39,10 +39,9 @@ __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fi
 (_STAGES, _STAGE_FUNCTION, _FLAGS, _SATURATED, _APPLIES, _NV, _NO_ISLAND, _OFFSETS, _QFRC_APPLIED, _W_ACCEL,
  _W_FORCE, _W_ADDED, _W_DAMPING) = range(13)
 _CONTROLS_AT = 13
-CONTEXT_SIZE = _CONTROLS_AT + 3 * len(ControlArrays._fields)
+CONTEXT_SIZE = _CONTROLS_AT + 3 * len(ControlArrays._fields)  # 3 slots per array field (safe_joints._flat)
 FORCE, CONTROLS = 1, 2  # _FLAGS bits
 STAGES_SLOT, STAGE_FUNCTION_SLOT = _STAGES, _STAGE_FUNCTION  # read and written by the dispatcher
-_POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32"}
 
 
 class LoopPlan(NamedTuple):
@@ -84,22 +83,10 @@ def stage_work(mp, dp, force, damping, has_force, controls, has_controls, island
     return False
 
 
-def _compile_stage(spec: dict[str, tuple[np.dtype, int]]) -> Any:
-    """The compiled stage callback ``void(mp, dp, ctx_address)`` for ControlArrays of dtypes ``spec``.
-
-    It rebuilds the ControlArrays from each field's (address, rows, cols) in the context; the
-    rebuilding function is generated from the field list, so fields added to ControlArrays need
-    no edit here."""
-    items = []
-    for k, name in enumerate(ControlArrays._fields):
-        at = _CONTROLS_AT + 3 * k
-        dtype, ndim = spec[name]
-        shape = f"(ctx[{at + 1}],)" if ndim == 1 else f"(ctx[{at + 1}], ctx[{at + 2}])"
-        items.append(f"carray({_POINTERS[dtype]}(ctx[{at}]), {shape})")
-    source = "def build(ctx):\n    return ControlArrays(" + ", ".join(items) + ")\n"
-    scope = {"carray": carray, "ControlArrays": ControlArrays, "_f64": _f64, "_i64": _i64, "_i32": _i32}
-    exec(compile(source, "<safe_joints._stages controls>", "exec"), scope)  # noqa: S102 - generated above
-    build = njit(**_JIT)(scope["build"])
+def _compile_stage(shape: tuple) -> Any:
+    """The compiled stage callback ``void(mp, dp, ctx_address)`` for ControlArrays of layout ``shape``
+    (rebuilt from the context's flat copy, :mod:`safe_joints._flat`)."""
+    build = _flat.builder(shape)
 
     @cfunc(types.void(types.int64, types.int64, types.int64), error_model="numpy")
     def stage(mp, dp, at):
@@ -113,43 +100,35 @@ def _compile_stage(spec: dict[str, tuple[np.dtype, int]]) -> Any:
         if flags & CONTROLS:
             offsets = carray(_i64(ctx[_OFFSETS]), (4,))
             island = _mjc.island_of(dp, offsets, carray(_i32(ctx[_NO_ISLAND]), (nv,)))
-            if _mjc.substep_controls(mp, dp, build(ctx), island):
+            if _mjc.substep_controls(mp, dp, build(ctx[_CONTROLS_AT:]), island):
                 ctx[_SATURATED] = 1
             ctx[_APPLIES] += 1
 
     return stage
 
 
-_SPEC: dict[str, tuple[np.dtype, int]] = {}
-_STAGE: Any = None
-
-
-def _spec(arrays: ControlArrays | None) -> dict[str, tuple[np.dtype, int]] | None:
-    if arrays is None:
-        return dict(_SPEC)
-    spec = {}
-    for name, a in zip(ControlArrays._fields, arrays):
-        if not (isinstance(a, np.ndarray) and a.dtype in _POINTERS and a.ndim in (1, 2) and a.flags.c_contiguous):
-            return None
-        spec[name] = (a.dtype, a.ndim)
-    return spec
+_STAGES_BY_LAYOUT: dict[tuple, Any] = {}
 
 
 def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForce | None, damping: np.ndarray,
                  qfrc_applied: np.ndarray, no_island: np.ndarray, offsets: np.ndarray) -> bool:
     """Fill the context ``ctx`` (``(CONTEXT_SIZE,)`` int64) with this step's arrays and the compiled
-    stage callback (compiled on first use); False when that cannot be done (then the stages must
-    run from Python). The arrays must stay alive while the context is registered."""
-    global _STAGE
-    spec = _spec(arrays)
-    if spec is None or (_SPEC and arrays is not None and spec != _SPEC) or (not spec and _STAGE is None and
-                                                                              arrays is None):
+    stage callback for them (compiled on first use); False when that cannot be done (then the stages
+    must run from Python). Without ``arrays`` only an already compiled callback can be used. The
+    arrays must stay alive while the context is registered."""
+    shape = None if arrays is None else _flat.layout(arrays)
+    if arrays is not None and shape is None:
         return False
-    if _STAGE is None:
-        _SPEC.update(spec)
-        _STAGE = _compile_stage(spec)
+    if shape is None:
+        if not _STAGES_BY_LAYOUT:
+            return False
+        stage = next(iter(_STAGES_BY_LAYOUT.values()))
+    else:
+        stage = _STAGES_BY_LAYOUT.get(shape)
+        if stage is None:
+            stage = _STAGES_BY_LAYOUT[shape] = _compile_stage(shape)
     ctx[:] = 0
-    ctx[_STAGE_FUNCTION] = _STAGE.address
+    ctx[_STAGE_FUNCTION] = stage.address
     ctx[_NV], ctx[_QFRC_APPLIED] = qfrc_applied.shape[0], qfrc_applied.ctypes.data
     ctx[_NO_ISLAND], ctx[_OFFSETS] = no_island.ctypes.data, offsets.ctypes.data
     if force is not None:
@@ -157,10 +136,7 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
         ctx[_W_ADDED], ctx[_W_DAMPING] = force.added.ctypes.data, damping.ctypes.data
         ctx[_FLAGS] |= FORCE
     if arrays is not None:
-        for k, a in enumerate(arrays):
-            at = _CONTROLS_AT + 3 * k
-            ctx[at], ctx[at + 1] = a.ctypes.data, a.shape[0]
-            ctx[at + 2] = a.shape[1] if a.ndim == 2 else 0
+        _flat.fill(ctx, arrays, _CONTROLS_AT)
         ctx[_FLAGS] |= CONTROLS
     return True
 

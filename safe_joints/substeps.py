@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
-from . import _dispatch, _mjlib, _stages
+from . import _dispatch, _flat, _mjlib, _stages
 from ._arrays import AccelForce, StateLog
 from .errors import ConcurrentStepError, UnsupportedEnvError
 
@@ -315,14 +315,19 @@ class SubstepLoop:
             rk4=not self.semi_implicit)
         sample = sample if sample is not None else _stages.no_draws
         context = self._registration.context if self._registration is not None else _NO_CONTEXT
-        run = _stages.entry_point(_stages.run_substeps, self.model._address, self.data._address, n_frames, plan,
-                                  sample, context)
+        flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays
+        if flat is None:
+            kernel, argument = _stages.run_substeps, plan
+        else:
+            kernel, argument = _flat.flat_call(_stages.run_substeps, 6, 3, flat[0]), flat[1]
+        run = _stages.entry_point(kernel, self.model._address, self.data._address, n_frames, argument, sample,
+                                  context)
         self._plan = (plan, sample, controller,
-                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)), run)
+                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)), run, argument)
         return self._plan
 
     def _run_compiled(self, hooks: tuple, plan: tuple, n_frames: int) -> None:
-        loop_plan, sample, controller, described, run = plan
+        loop_plan, sample, controller, described, run, argument = plan
         m, d = self.model, self.data
         for hook in described:
             hook.begin_compiled(m, d, n_frames)
@@ -331,7 +336,7 @@ class SubstepLoop:
             _stages.reset_counters(context)
             self._registration.enter(d._address)
         try:
-            saturated, missed = run(m._address, d._address, n_frames, loop_plan, sample, context)
+            saturated, missed = run(m._address, d._address, n_frames, argument, sample, context)
         finally:
             if self._registration is not None:
                 self._registration.leave()

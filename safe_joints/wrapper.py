@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _bounds_kernel, _mjc, _step_kernels
+from . import _bounds_kernel, _flat, _mjc, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
@@ -206,8 +206,9 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         compiled in one call (:func:`safe_joints._mjc.project_native`) unless the loop runs from Python."""
         m, d, sel, ctl = self.loop.model, self.loop.data, self.selection, self.controller
         if self.loop.compiled:
-            return self._compiled()[1](m._address, d._address, ctrl, self._projection, ctl.arrays, sel.gain,
-                                       self.joint_limits.ddq_max, self._mass, self._unit, accel)
+            _, native, _, controls = self._compiled()
+            return native(m._address, d._address, ctrl, self._projection, controls, sel.gain,
+                          self.joint_limits.ddq_max, self._mass, self._unit, accel)
         import mujoco
 
         mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
@@ -219,18 +220,27 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
 
     def _compiled(self) -> tuple:
-        """Entry points of project_action, project_native and count_violations for this wrapper's
-        argument types (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing)."""
+        """``(project, native, count, controls)``: project_action, project_native and count_violations
+        for this wrapper's argument types, called through their entry points
+        (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing), with the controller's
+        ControlArrays passed as its flat array ``controls`` (:mod:`safe_joints._flat`: no unboxing)."""
         if self._kernels is None:
             m, d, sel, ctl, lim = self.loop.model, self.loop.data, self.selection, self.controller, self.joint_limits
             unit, accel = np.zeros(sel.n), np.zeros(sel.n)
+            flat = _flat.flatten(ctl.arrays)
+            if flat is None:
+                project, native, controls = _step_kernels.project_action, _mjc.project_native, ctl.arrays
+            else:
+                project = _flat.flat_call(_step_kernels.project_action, 4, 2, flat[0])
+                native, controls = _flat.flat_call(_mjc.project_native, 10, 4, flat[0]), flat[1]
             self._kernels = (
-                _step_kernels.entry_point(_step_kernels.project_action, unit, self._projection, ctl.arrays, accel),
-                _step_kernels.entry_point(_mjc.project_native, m._address, d._address, self._ctrl.copy(),
-                                          self._projection, ctl.arrays, sel.gain, lim.ddq_max, self._mass,
-                                          self._unit, accel) if self.action_mode == "native" else None,
+                _step_kernels.entry_point(project, unit, self._projection, controls, accel),
+                _step_kernels.entry_point(native, m._address, d._address, self._ctrl.copy(), self._projection,
+                                          controls, sel.gain, lim.ddq_max, self._mass, self._unit, accel)
+                if self.action_mode == "native" else None,
                 _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
-                                          lim.q_max, lim.dq_max, sel.limited, _TOL))
+                                          lim.q_max, lim.dq_max, sel.limited, _TOL),
+                controls)
         return self._kernels
 
     def step(self, action: Any):
@@ -245,11 +255,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
-        project, _, count = self._compiled()
+        project, _, count, controls = self._compiled()
         accel = np.empty(sel.n)
         if self.action_mode == "acceleration":
             self._ctrl[:] = 0.0
-            intervention, recovering, status = project(act, self._projection, ctl.arrays, accel)
+            intervention, recovering, status = project(act, self._projection, controls, accel)
         else:
             self._ctrl[:] = act
             intervention, recovering, status = self._project_native(act, accel)
