@@ -96,7 +96,7 @@ def dispatcher_address() -> int:
 
 def install() -> None:
     """Make the dispatcher MuJoCo's control callback, adopting whatever was there as the foreign one."""
-    address = dispatcher_address()
+    address = _DISPATCHER.address if _DISPATCHER is not None else dispatcher_address()
     pointer = _mjlib.CONTROL_CALLBACK
     if pointer.value != address:
         with _LOCK:
@@ -144,6 +144,11 @@ class Registration:
 
     def leave(self) -> None:
         TABLE[self.slot, 0] = 0
+
+    @property
+    def entry(self) -> int:
+        """Address of this slot's mjData field in the table (compiled loops write it themselves)."""
+        return TABLE.ctypes.data + TABLE.strides[0] * self.slot
 
 
 def _free_with(slot: int, context: np.ndarray) -> None:

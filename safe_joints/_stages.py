@@ -25,7 +25,7 @@ from numba import carray, cfunc, njit, types
 
 from . import _flat, _mjc
 from ._arrays import AccelForce, ControlArrays, StateLog
-from ._mjlib import _JIT, load_f64, mj_mulM, mj_step, mj_step1, mj_step2
+from ._mjlib import _JIT, load_f64, mj_mulM, mj_rnePostConstraint, mj_step, mj_step1, mj_step2
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
@@ -61,6 +61,7 @@ class LoopPlan(NamedTuple):
     no_island: np.ndarray  # (nv,) int32, all -1
     offsets: np.ndarray  # (4,) intp, safe_joints._mjlib.OFFSETS
     rk4: bool  # True: mj_step with the stage work done by the dispatcher from the context
+    stages: int  # dispatcher calls per RK4 mj_step: 4, or 0 when actuation is disabled (MuJoCo skips the callback)
 
 
 @njit(**_JIT)
@@ -175,15 +176,21 @@ def _log(qadr, dofs, qpos, qvel, q, dq, row):
 
 
 @njit(**_JIT)
-def run_substeps(mp, dp, n_frames, plan, sample, ctx):
-    """Run ``n_frames`` substeps of the env at ``mp``/``dp`` as :class:`LoopPlan` ``plan`` says.
+def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
+    """Run ``n_frames`` substeps of the env at ``mp``/``dp`` as :class:`LoopPlan` ``plan`` says, then
+    ``mj_rnePostConstraint`` (as Gymnasium's loop does).
 
     Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``),
-    the substep (stage work inline, or by the dispatcher from ``ctx`` under RK4), then the logs.
-    Returns ``(saturated, missed)``: whether a control saturated, and the number of RK4 substeps in
-    which the dispatcher did not run four times (its callback was replaced during the step).
+    the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
+    to it for the step by writing ``dp`` at address ``entry``, the env's row of the dispatcher's
+    table), then the logs. Returns ``(saturated, missed, applies)``: whether a control saturated,
+    the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times (its
+    callback was replaced during the step), and how many times the controls were computed.
     """
     c = plan.controls
+    if plan.rk4:
+        ctx[_STAGES] = ctx[_SATURATED] = ctx[_APPLIES] = 0
+        carray(_i64(entry), (1,))[0] = dp
     n = c.dofs.shape[0]
     log = plan.log
     time_at = dp + plan.offsets[3]
@@ -195,7 +202,7 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx):
         if plan.rk4:
             before = ctx[_STAGES]
             mj_step(mp, dp)
-            if ctx[_STAGES] - before != 4:
+            if ctx[_STAGES] - before != plan.stages:
                 missed += 1
         else:
             mj_step1(mp, dp)
@@ -207,10 +214,13 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx):
         if log.dofs.shape[0] > 0:
             _log(log.qadr, log.dofs, c.qpos, c.qvel, log.q, log.dq, log.row[0])
             log.row[0] += 1
-    if plan.rk4 and ctx[_SATURATED]:
-        saturated = True
+    applies = n_frames
+    if plan.rk4:
+        carray(_i64(entry), (1,))[0] = 0
+        saturated |= ctx[_SATURATED] != 0
+        applies = ctx[_APPLIES]
     if plan.step_ctrl.shape[0] > 0:
-        applied = ctx[_APPLIES] if plan.rk4 else n_frames  # controls are summed at every stage
-        for i in range(n):
-            plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applied, 1)
-    return saturated, missed
+        for i in range(n):  # controls are summed at every stage
+            plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applies, 1)
+    mj_rnePostConstraint(mp, dp)
+    return saturated, missed, applies

@@ -70,6 +70,19 @@ class CompiledWork(NamedTuple):
     log: StateLog | None = None
 
 
+class _CompiledStep(NamedTuple):
+    """How :class:`SubstepLoop` runs a wholly compiled step (cached while the hooks' work is the same)."""
+
+    plan: Any  # the safe_joints._stages.LoopPlan (its arrays stay referenced here)
+    argument: Any  # what the kernel gets for it: the plan's flat array (safe_joints._flat) or the plan
+    run: Any  # entry point of run_substeps (or its flat-argument caller)
+    sample: Any  # the disturbance's sample kernel, or safe_joints._stages.no_draws
+    context: np.ndarray  # the RK4 stage context
+    entry: int  # address of this env's row of the dispatcher's table (0 under Euler/implicitfast)
+    controller: Any  # the AccelerationController
+    described: tuple  # the other hooks with compiled work (begin_compiled / end_compiled)
+
+
 class SubstepHook:
     """Base class of substep callbacks; override the methods you need.
 
@@ -157,6 +170,7 @@ class SubstepLoop:
         self._damping = np.zeros(self.model.nv)
         self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
         self.compiled_steps = 0  # env steps that ran wholly compiled
+        self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
         self._busy = threading.Lock()
         self._plan_key: tuple = ()
         self._plan: Any = None
@@ -239,11 +253,14 @@ class SubstepLoop:
         hooks = tuple(self.hooks)
         if not self.semi_implicit:
             _dispatch.install()
-        works = tuple(hook.compiled_work(n_frames) for hook in hooks) if self.compiled else None
-        plan = None if works is None else self._loop_plan(hooks, works, n_frames)
-        if plan is not None:
-            self._run_compiled(hooks, plan, n_frames)
-        elif self.semi_implicit:
+        works = None
+        if self.compiled:
+            works = tuple([hook.compiled_work(n_frames) for hook in hooks])
+            step = self._compiled_step(hooks, works, n_frames)
+            if step is not None:
+                self._run_compiled(step, n_frames)  # mj_rnePostConstraint included
+                return
+        if self.semi_implicit:
             for k in range(n_frames):
                 mujoco.mj_step1(m, d)
                 for hook in hooks:
@@ -257,9 +274,9 @@ class SubstepLoop:
             self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
-    def _loop_plan(self, hooks: tuple, works: tuple, n_frames: int) -> tuple | None:
-        """``(LoopPlan, sample kernel, controller, hooks with compiled work)`` when the whole step can
-        run compiled, else None (cached while the hooks' work descriptions are the same objects)."""
+    def _compiled_step(self, hooks: tuple, works: tuple, n_frames: int) -> _CompiledStep | None:
+        """The compiled step when the whole step can run compiled, else None (cached while the hooks'
+        work descriptions are the same objects)."""
         key = (hooks, tuple(map(id, works)), n_frames)
         if key == self._plan_key:
             return self._plan
@@ -312,37 +329,30 @@ class SubstepLoop:
             force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
             draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
             log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
-            rk4=not self.semi_implicit)
+            rk4=not self.semi_implicit, stages=self._stages_per_step())
         sample = sample if sample is not None else _stages.no_draws
         context = self._registration.context if self._registration is not None else _NO_CONTEXT
         flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays
         if flat is None:
             kernel, argument = _stages.run_substeps, plan
         else:
-            kernel, argument = _flat.flat_call(_stages.run_substeps, 6, 3, flat[0]), flat[1]
-        run = _stages.entry_point(kernel, self.model._address, self.data._address, n_frames, argument, sample,
-                                  context)
-        self._plan = (plan, sample, controller,
-                      tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)), run, argument)
+            kernel, argument = _flat.flat_call(_stages.run_substeps, 7, 3, flat[0]), flat[1]
+        entry = self._registration.entry if self._registration is not None else 0
+        run = _stages.entry_point(kernel, self._mp, self._dp, n_frames, argument, sample, context, entry)
+        self._plan = _CompiledStep(
+            plan=plan, argument=argument, run=run, sample=sample, context=context, entry=entry, controller=controller,
+            described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)))
         return self._plan
 
-    def _run_compiled(self, hooks: tuple, plan: tuple, n_frames: int) -> None:
-        loop_plan, sample, controller, described, run, argument = plan
+    def _run_compiled(self, step: _CompiledStep, n_frames: int) -> None:
         m, d = self.model, self.data
-        for hook in described:
+        for hook in step.described:
             hook.begin_compiled(m, d, n_frames)
-        context = self._registration.context if self._registration is not None else _NO_CONTEXT
-        if self._registration is not None:
-            _stages.reset_counters(context)
-            self._registration.enter(d._address)
-        try:
-            saturated, missed = run(m._address, d._address, n_frames, argument, sample, context)
-        finally:
-            if self._registration is not None:
-                self._registration.leave()
+        saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample, step.context,
+                                              step.entry)
         self.compiled_steps += 1
-        controller.finish_compiled(_stages.applies(context) if loop_plan.rk4 else n_frames, saturated)
-        for hook in described:
+        step.controller.finish_compiled(applies, saturated)
+        for hook in step.described:
             hook.end_compiled(m, d, n_frames)
         if missed:
             self._raise_bypassed(missed, n_frames)

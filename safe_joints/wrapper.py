@@ -134,6 +134,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.loop.add(self.controller)
         if action == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
+        self._action_shape = self.action_space.shape
         self._ctrl = np.zeros(model.nu)
         self._mass = np.zeros((model.nv, model.nv))
         self._unit = np.zeros(n)
@@ -191,6 +192,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _commanded(self, action: Any) -> np.ndarray:
         """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
         checked later)."""
+        if type(action) is np.ndarray and action.shape == self._action_shape and action.dtype.kind == "f":
+            act = action.astype(np.float64)  # the common case, a copy
+            if self.action_mode == "native" and not np.isfinite(act).all():
+                raise ActionError(f"action must be finite. Got: {act}")
+            return act
         try:
             act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -255,10 +261,10 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
-        project, _, count, controls = self._compiled()
+        project, _, count, controls = self._kernels or self._compiled()
         accel = np.empty(sel.n)
         if self.action_mode == "acceleration":
-            self._ctrl[:] = 0.0
+            self._ctrl.fill(0.0)
             intervention, recovering, status = project(act, self._projection, controls, accel)
         else:
             self._ctrl[:] = act
