@@ -9,34 +9,45 @@ raw/wrapped (ABBA order, so a drift of the machine's load biases neither); the t
 median µs per step of each and their ratio. Only ``env.step`` is timed (resets at episode ends are
 excluded from both).
 
-Target: wrapped/raw <= 1.30 on Pusher-v5 in acceleration mode (the compiled substep loop); the
-native mode and Reacher-v5 (RK4: Python hook called from MuJoCo's control callback) are printed for
-information. ``--check`` exits with status 1 when the target is missed.
+Targets (wrapped/raw): Pusher-v5 acceleration <= 1.20, Pusher-v5 native <= 1.30, Reacher-v5
+(RK4, stages compiled in MuJoCo's control callback) <= 1.30. ``--check`` exits with status 1 when
+one is missed.
+
+``--baseline DIR`` also measures steps/s of SingleJoint-v0 (RK4, 10 substeps) with a uniform
+disturbance (``DisturbanceWrapper`` alpha 0.33 inside ``SafeJointsWrapper(wbar=0.33 ddq_max)``)
+with this code and with the code in ``DIR`` (e.g. a git worktree of an older commit), in
+alternating rounds (baseline, current, baseline, current) in child processes, so both see the same
+machine load; the table reports the median µs per step of each and the speed-up.
 
     python benchmarks/bench_wrapper.py            # 7 x 2000 steps per case
     python benchmarks/bench_wrapper.py --check    # same, exit 1 on FAIL
     python benchmarks/bench_wrapper.py --quick    # smoke run (numbers meaningless)
+    python benchmarks/bench_wrapper.py --baseline /tmp/base   # + SingleJoint-v0 before/after
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import shlex
+import subprocess
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 from safe_joints import SafeJointsWrapper
 
-TARGET = 1.30
-CASES = [  # (env id, dq_max, action mode, judged against the target)
-    ("Pusher-v5", 1.0, "acceleration", True),
-    ("Pusher-v5", 1.0, "native", False),
-    ("Reacher-v5", 5.0, "acceleration", False),
+CASES = [  # (env id, dq_max, action mode, target wrapped/raw)
+    ("Pusher-v5", 1.0, "acceleration", 1.20),
+    ("Pusher-v5", 1.0, "native", 1.30),
+    ("Reacher-v5", 5.0, "acceleration", 1.30),
 ]
+SPEEDUP_TARGET = 3.0  # SingleJoint-v0 with a uniform disturbance: steps/s over the baseline
 
 
 def _timed_block(env, actions: np.ndarray, seed: int) -> float:
@@ -78,12 +89,48 @@ def bench_case(env_id: str, dq_max: float, mode: str, reps: int, steps: int, war
     return float(np.median(t_raw)), float(np.median(t_wrapped)), t_raw, t_wrapped
 
 
+def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> list[float]:
+    """µs per step of ``reps`` blocks of SingleJoint-v0 + uniform disturbance + SafeJointsWrapper."""
+    import envs  # noqa: F401 - registers SafeJoints/*
+
+    probe = gym.make("SafeJoints/SingleJoint-v0")
+    wbar = 0.33 * probe.unwrapped.joint_limits.ddq_max
+    env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.33})
+    env = SafeJointsWrapper(env, wbar=wbar)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 1)).astype(np.float32)
+    _timed_block(env, actions[:warmup], seed)
+    return [_timed_block(env, actions, seed + rep) / steps * 1e6 for rep in range(reps)]
+
+
+def _child_blocks(code_dir: str, reps: int, steps: int, warmup: int) -> list[float]:
+    env = dict(os.environ, PYTHONPATH=code_dir)
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--single-joint-worker", str(reps), str(steps),
+                          str(warmup)], env=env, cwd=code_dir, capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def single_joint_speedup(baseline: str, reps: int, steps: int, warmup: int) -> tuple[float, float, list, list]:
+    """Median µs/step of the baseline code and of this code, two alternating rounds of ``reps`` blocks each."""
+    current = str(Path(__file__).resolve().parents[1])
+    before, after = [], []
+    for _ in range(2):
+        before += _child_blocks(baseline, reps, steps, warmup)
+        after += _child_blocks(current, reps, steps, warmup)
+    return float(np.median(before)), float(np.median(after)), before, after
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--single-joint-worker":
+        warnings.filterwarnings("ignore")
+        reps, steps, warmup = (int(x) for x in sys.argv[2:5])
+        print(json.dumps(single_joint_blocks(reps, steps, warmup)))
+        return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--reps", type=int, default=7, help="interleaved blocks per variant (default 7)")
     parser.add_argument("--steps", type=int, default=2000, help="steps per block (default 2000)")
     parser.add_argument("--quick", action="store_true", help="smoke run: 3 blocks of 100 steps")
-    parser.add_argument("--check", action="store_true", help=f"exit 1 if wrapped/raw > {TARGET} on the target case")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
+    parser.add_argument("--baseline", help="directory of the code to compare SingleJoint-v0 steps/s against")
     args = parser.parse_args(argv)
     reps, steps = (3, 100) if args.quick else (args.reps, args.steps)
     warmup = min(steps, 300)
@@ -91,20 +138,34 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"# command: python {shlex.join(['benchmarks/bench_wrapper.py', *(sys.argv[1:] if argv is None else argv)])}")
     print(f"# {reps} interleaved blocks x {steps} steps per variant after {warmup} warm-up steps; medians of "
-          f"µs per env.step; target wrapped/raw <= {TARGET:.2f} on Pusher-v5 acceleration")
-    print(f"{'env':<11} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7}  verdict")
+          f"µs per env.step")
+    print(f"{'env':<11} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7} {'target':>7}  verdict")
     failed = False
     spreads = []
-    for env_id, dq_max, mode, judged in CASES:
+    for env_id, dq_max, mode, target in CASES:
         raw_us, wrapped_us, t_raw, t_wrapped = bench_case(env_id, dq_max, mode, reps, steps, warmup)
         ratio = wrapped_us / raw_us
-        verdict = ("PASS" if ratio <= TARGET else "FAIL") if judged else "info"
+        verdict = "PASS" if ratio <= target else "FAIL"
         failed |= verdict == "FAIL"
-        print(f"{env_id:<11} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x  {verdict}", flush=True)
+        print(f"{env_id:<11} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {target:>6.2f}x  {verdict}",
+              flush=True)
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
                        f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs")
     print("# block spread (min-max):")
     print("\n".join(spreads))
+    if args.baseline:
+        before, after, t_before, t_after = single_joint_speedup(args.baseline, reps, steps, warmup)
+        speedup = before / after
+        verdict = "PASS" if speedup >= SPEEDUP_TARGET else "FAIL"
+        failed |= verdict == "FAIL"
+        print(f"# SingleJoint-v0 + uniform disturbance (alpha 0.33) + SafeJointsWrapper, baseline {args.baseline}; "
+              f"rounds baseline, current, baseline, current of {reps} blocks x {steps} steps, child processes")
+        print(f"{'code':<9} {'us/step':>8} {'steps/s':>9}")
+        print(f"{'baseline':<9} {before:>8.1f} {1e6 / before:>9.0f}")
+        print(f"{'current':<9} {after:>8.1f} {1e6 / after:>9.0f}")
+        print(f"speed-up {speedup:.2f}x (target >= {SPEEDUP_TARGET:.1f}x)  {verdict}")
+        print(f"#   spread: baseline {min(t_before):.1f}-{max(t_before):.1f} µs, current {min(t_after):.1f}-"
+              f"{max(t_after):.1f} µs")
     return 1 if (args.check and failed) else 0
 
 
