@@ -25,6 +25,7 @@ toward a limit)::
 from __future__ import annotations
 
 import argparse
+import ctypes
 import shlex
 import sys
 import time
@@ -125,8 +126,23 @@ class Recorders:
         else:
             recorder(m, d)
 
-    def install(self):
-        mujoco.set_mjcb_control(self)
+    def install(self, as_c_function: bool = False):
+        """Install as ``mujoco.set_mjcb_control``'s callback: the Python callable itself, or (``as_c_function``)
+        wrapped in a ctypes C function, which MuJoCo calls like any C callback."""
+        if not as_c_function:
+            mujoco.set_mjcb_control(self)
+            return
+        by_address = {recorder.data._address: recorder for recorder in self.by_data.values()}
+
+        def call(mp, dp):
+            recorder = by_address.get(dp)
+            if recorder is None:
+                self.other_calls += 1
+            else:
+                recorder(recorder.model, recorder.data)
+
+        self._c_function = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(call)  # kept referenced
+        mujoco.set_mjcb_control(self._c_function)
 
 
 def _config_wrapper(env_id):

@@ -256,6 +256,7 @@ class SubstepLoop:
         works = None
         if self.compiled:
             works = tuple([hook.compiled_work(n_frames) for hook in hooks])
+        if self.compiled and not _python_callback():
             step = self._compiled_step(hooks, works, n_frames)
             if step is not None:
                 self._run_compiled(step, n_frames)  # mj_rnePostConstraint included
@@ -444,6 +445,15 @@ class SubstepLoop:
     def _stages_per_step(self) -> int:
         """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
         return 0 if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
+
+
+def _python_callback() -> bool:
+    """Whether ``mujoco.set_mjcb_control`` installed a Python callable (not a ctypes function). MuJoCo
+    reports an exception raised in it through its error handler, which the Python bindings turn into
+    a Python exception only inside a call made from Python (``mujoco.mj_step``); from a compiled loop
+    it would end the process. Such steps therefore call MuJoCo from Python (stages still compiled)."""
+    callback = mujoco.get_mjcb_control()
+    return callback is not None and not isinstance(callback, ctypes._CFuncPtr)
 
 
 def _empty(work: CompiledWork) -> bool:

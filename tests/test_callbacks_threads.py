@@ -90,6 +90,27 @@ def test_a_foreign_callback_runs_at_every_stage_of_every_substep(name, installed
         assert info["violations"] == 0
     assert counter.calls == 10 * env.unwrapped.frame_skip * stages
     assert mujoco.get_mjcb_control() is (keep if keep is not None else counter)  # the user's object, unchanged
+    # a C callback leaves the step compiled; a Python one makes the loop call MuJoCo from Python (see below)
+    assert (SubstepLoop.attach(env).compiled_steps >= 10) == (compiled and keep is not None)
+
+
+@pytest.mark.parametrize("name", ["Reacher-v5 (RK4)", "Pusher-v5 (Euler)"])
+def test_an_exception_in_a_python_callback_reaches_the_caller(name):
+    make, kwargs, _ = ENVS[name]
+    env = SafeJointsWrapper(make(), **kwargs)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+
+    def failing(m, d):
+        raise RuntimeError("user callback failed")
+
+    mujoco.set_mjcb_control(failing)
+    with pytest.raises(RuntimeError, match="user callback failed"):
+        env.step(env.action_space.sample())
+    mujoco.set_mjcb_control(None)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert info["violations"] == 0
 
 
 @pytest.mark.parametrize("name", ["Reacher-v5 (RK4)", "Pusher-v5 (Euler)"])
@@ -188,16 +209,17 @@ def _run(env, rec, steps, out):
     rec.check_state()
 
 
-def test_envs_stepped_from_two_threads_follow_the_sequential_trajectories():
+@pytest.mark.parametrize("as_c_function", [False, True])  # True: the steps stay wholly compiled
+def test_envs_stepped_from_two_threads_follow_the_sequential_trajectories(as_c_function):
     steps = 300
     recorders, pairs = _thread_envs()
-    recorders.install()
+    recorders.install(as_c_function)
     sequential = [[], []]
     for i, (env, rec) in enumerate(pairs):
         _run(env, rec, steps, sequential[i])
     mujoco.set_mjcb_control(None)
     recorders, pairs = _thread_envs()
-    recorders.install()
+    recorders.install(as_c_function)
     threaded = [[], []]
     threads = [threading.Thread(target=_run, args=(env, rec, steps, threaded[i])) for i, (env, rec) in enumerate(pairs)]
     for t in threads:
@@ -209,6 +231,7 @@ def test_envs_stepped_from_two_threads_follow_the_sequential_trajectories():
         np.testing.assert_array_equal(np.array(threaded[i]), np.array(sequential[i]))
         assert rec.calls == steps * env.unwrapped.frame_skip * 4
         assert rec.violations == 0 and np.array(threaded[i])[:, -1].sum() == 0
+        assert (SubstepLoop.attach(env).compiled_steps == steps) == as_c_function
 
 
 class _Blocking(SubstepHook):
