@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import ctypes
 import threading
-from typing import Any, NamedTuple
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from . import _dispatch, _flat, _mjlib, _stages
-from ._arrays import AccelForce, StateLog
+from . import _dispatch, _plans, _stages
+from ._hooks import CompiledWork, SubstepHook
 from .errors import ConcurrentStepError, UnsupportedEnvError
 
 __all__ = ["CompiledWork", "SubstepHook", "SubstepLoop"]
@@ -43,85 +43,6 @@ _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
 }
 _STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64)
-
-
-class CompiledWork(NamedTuple):
-    """One hook's work in the coming env step as data for the compiled loop; a field left None is
-    work the hook does not do. An empty ``CompiledWork()`` means: none of the hook's methods needs
-    to run this step.
-
-    * ``force``: stage work replacing :meth:`SubstepHook.apply`: the acceleration change
-      ``force.accel`` realised as a force at every stage (:class:`~safe_joints._arrays.AccelForce`);
-    * ``controller``: an :class:`~safe_joints.controller.AccelerationController` (its stage controls
-      and substep logging);
-    * ``sample`` and ``draws``: substep work replacing :meth:`SubstepHook.begin_substep`: the
-      numba kernel ``sample(draws, k, qpos, qvel, time, accel)`` runs at the start of substep
-      ``k`` and writes the substep's acceleration change into ``accel`` (``force.accel``);
-      ``draws`` is its argument (a NamedTuple of arrays, filled by :meth:`SubstepHook.begin_compiled`,
-      e.g. random numbers drawn for the whole step);
-    * ``log``: substep work replacing :meth:`SubstepHook.end_substep`: the joint states after
-      every substep (:class:`~safe_joints._arrays.StateLog`).
-    """
-
-    force: AccelForce | None = None
-    controller: Any = None
-    sample: Any = None
-    draws: Any = None
-    log: StateLog | None = None
-
-
-class _CompiledStep(NamedTuple):
-    """How :class:`SubstepLoop` runs a wholly compiled step (cached while the hooks' work is the same)."""
-
-    plan: Any  # the safe_joints._stages.LoopPlan (its arrays stay referenced here)
-    argument: Any  # what the kernel gets for it: the plan's flat array (safe_joints._flat) or the plan
-    run: Any  # entry point of run_substeps (or its flat-argument caller)
-    sample: Any  # the disturbance's sample kernel, or safe_joints._stages.no_draws
-    context: np.ndarray  # the RK4 stage context
-    entry: int  # address of this env's row of the dispatcher's table (0 under Euler/implicitfast)
-    controller: Any  # the AccelerationController
-    described: tuple  # the other hooks with compiled work (begin_compiled / end_compiled)
-
-
-class SubstepHook:
-    """Base class of substep callbacks; override the methods you need.
-
-    * :meth:`begin_substep` runs once per physics substep, at its start state, with position- and
-      velocity-dependent quantities (mass matrix, bias and passive forces) up to date;
-    * :meth:`apply` sets ``data.ctrl`` / ``data.qfrc_applied`` from the current state; under RK4
-      it runs at every stage (the stage state), after :meth:`begin_substep` on the first one;
-    * :meth:`end_substep` runs after the substep's integration (the new state is in ``data``).
-
-    A hook may instead describe this step's work as data with :meth:`compiled_work`. When every
-    hook does, the whole step runs compiled (:meth:`begin_compiled` and :meth:`end_compiled` are
-    then called before and after it, the other methods not at all). Under RK4 the stages alone
-    run compiled when every hook that overrides :meth:`apply` describes it, and every hook that
-    overrides :meth:`begin_substep` sets ``begin_reads_state_only`` (it is then called just before
-    the step, with ``qpos``, ``qvel`` and ``time`` of the start state, the rest not yet updated).
-    """
-
-    begin_reads_state_only = False
-
-    def compiled_work(self, n_frames: int) -> CompiledWork | None:
-        """This env step's work (``n_frames`` substeps) as :class:`CompiledWork`, or None (the default:
-        call the methods). Called at the start of every step; returning the same objects while nothing
-        changes lets the loop reuse its compiled plan."""
-        return None
-
-    def begin_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
-        """Called before a compiled step of ``n_frames`` substeps (e.g. to fill ``draws``)."""
-
-    def end_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
-        """Called after a compiled step of ``n_frames`` substeps."""
-
-    def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
-        """Called once at the start of substep ``substep`` (0-based within the env step)."""
-
-    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Called before actuation/acceleration are computed (every RK4 stage)."""
-
-    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
-        """Called after substep ``substep`` has been integrated."""
 
 
 def _mujoco_env(env: Any) -> Any:
@@ -256,7 +177,7 @@ class SubstepLoop:
         works = None
         if self.compiled:
             works = tuple([hook.compiled_work(n_frames) for hook in hooks])
-        if self.compiled and not _python_callback():
+        if self.compiled and not _plans.python_callback():
             step = self._compiled_step(hooks, works, n_frames)
             if step is not None:
                 self._run_compiled(step, n_frames)  # mj_rnePostConstraint included
@@ -275,77 +196,15 @@ class SubstepLoop:
             self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
-    def _compiled_step(self, hooks: tuple, works: tuple, n_frames: int) -> _CompiledStep | None:
-        """The compiled step when the whole step can run compiled, else None (cached while the hooks'
-        work descriptions are the same objects)."""
+    def _compiled_step(self, hooks: tuple, works: tuple, n_frames: int) -> _plans.CompiledStep | None:
+        """The wholly compiled step, or None (cached while the hooks' work descriptions are the same objects)."""
         key = (hooks, tuple(map(id, works)), n_frames)
-        if key == self._plan_key:
-            return self._plan
-        self._plan_key, self._plan = key, None
-        self._plan_works = works  # keeps the ids in the key from being reused
-        if _mjlib.OFFSETS is None:
-            return None
-        controller = force = sample = draws = log = None
-        for hook, work in zip(hooks, works):
-            if work is None:
-                return None
-            if work.controller is not None:
-                if controller is not None:
-                    return None
-                controller = work.controller
-                continue
-            cls = type(hook)
-            if _empty(work):
-                continue
-            if (cls.apply is not SubstepHook.apply and work.force is None) or (
-                    cls.begin_substep is not SubstepHook.begin_substep and work.sample is None) or (
-                    cls.end_substep is not SubstepHook.end_substep and work.log is None):
-                return None
-            if work.force is not None:
-                if force is not None or controller is not None:  # one force term, before the controls (hook order)
-                    return None
-                force = work.force
-            if work.sample is not None:
-                if work.force is None or sample is not None:
-                    return None
-                sample, draws = work.sample, work.draws
-            if work.log is not None:
-                if log is not None:
-                    return None
-                log = work.log
-        if controller is None or controller.q_log.shape[0] != n_frames:
-            return None
-        nv = self.model.nv
-        if self._registration is None and not self.semi_implicit:
-            self._registration = _dispatch.Registration(self)
-        if not self.semi_implicit and not _stages.fill_context(
-                self._registration.context, controller.arrays, force, self.implicit_damping,
-                self.data.qfrc_applied, controller.no_island, controller.offsets):
-            return None
-        no_log = StateLog(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 0)), np.zeros((0, 0)),
-                          np.zeros(1, np.int64))
-        plan = _stages.LoopPlan(
-            controls=controller.arrays, q_log=controller.q_log, dq_log=controller.dq_log,
-            step_ctrl=controller.step_ctrl_array(), has_force=force is not None, damping=self.implicit_damping,
-            force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
-            draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
-            log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
-            rk4=not self.semi_implicit, stages=self._stages_per_step())
-        sample = sample if sample is not None else _stages.no_draws
-        context = self._registration.context if self._registration is not None else _NO_CONTEXT
-        flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays
-        if flat is None:
-            kernel, argument = _stages.run_substeps, plan
-        else:
-            kernel, argument = _flat.flat_call(_stages.run_substeps, 7, 3, flat[0]), flat[1]
-        entry = self._registration.entry if self._registration is not None else 0
-        run = _stages.entry_point(kernel, self._mp, self._dp, n_frames, argument, sample, context, entry)
-        self._plan = _CompiledStep(
-            plan=plan, argument=argument, run=run, sample=sample, context=context, entry=entry, controller=controller,
-            described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not _empty(w)))
+        if key != self._plan_key:
+            self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
+            self._plan = _plans.compiled_step(self, hooks, works, n_frames)
         return self._plan
 
-    def _run_compiled(self, step: _CompiledStep, n_frames: int) -> None:
+    def _run_compiled(self, step: _plans.CompiledStep, n_frames: int) -> None:
         m, d = self.model, self.data
         for hook in step.described:
             hook.begin_compiled(m, d, n_frames)
@@ -369,7 +228,7 @@ class SubstepLoop:
         if self._registration is None:
             self._registration = _dispatch.Registration(self)
         context = self._registration.context
-        plan = None if works is None else self._stage_plan(hooks, works)
+        plan = None if works is None else _plans.stage_plan(self, hooks, works)
         if plan is None:
             _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
             begin = ()
@@ -401,31 +260,6 @@ class SubstepLoop:
             self._registration.leave()
             self._stage_error = None
 
-    def _stage_plan(self, hooks: tuple, works: tuple) -> tuple | None:
-        """``(controller or None, (force, damping, qfrc_applied, no_island, offsets))`` for compiled
-        RK4 stages with Python begin/end, or None (Python stages)."""
-        if _mjlib.OFFSETS is None:
-            return None
-        force = controller = None
-        for hook, work in zip(hooks, works):
-            cls = type(hook)
-            if cls.begin_substep is not SubstepHook.begin_substep and not hook.begin_reads_state_only:
-                return None
-            if cls.apply is SubstepHook.apply or (work is not None and _empty(work)):
-                continue
-            if work is None:
-                return None
-            if work.force is not None and force is None and controller is None:  # the Python order: force first
-                force = work.force
-            elif work.controller is not None and controller is None:
-                controller = work.controller
-            else:
-                return None
-        if controller is None:
-            return None
-        return controller, (force, self.implicit_damping, self.data.qfrc_applied, controller.no_island,
-                            controller.offsets)
-
     def _stage_from_python(self, mp: int, dp: int, context: int) -> None:
         """A stage of an RK4 step with Python hooks (called by the dispatcher through ctypes)."""
         if self._stage_error is not None:
@@ -447,17 +281,3 @@ class SubstepLoop:
         return 0 if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
 
 
-def _python_callback() -> bool:
-    """Whether ``mujoco.set_mjcb_control`` installed a Python callable (not a ctypes function). MuJoCo
-    reports an exception raised in it through its error handler, which the Python bindings turn into
-    a Python exception only inside a call made from Python (``mujoco.mj_step``); from a compiled loop
-    it would end the process. Such steps therefore call MuJoCo from Python (stages still compiled)."""
-    callback = mujoco.get_mjcb_control()
-    return callback is not None and not isinstance(callback, ctypes._CFuncPtr)
-
-
-def _empty(work: CompiledWork) -> bool:
-    return all(field is None for field in work)
-
-
-_NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
