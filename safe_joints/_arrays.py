@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["AccelForce", "ControlArrays", "ProjectionSetup", "StateLog"]
+__all__ = ["AccelForce", "ControlArrays", "ForwardSnapshot", "ProjectionSetup", "StateLog"]
 
 
 class ControlArrays(NamedTuple):
@@ -78,3 +78,19 @@ class StateLog(NamedTuple):
     q: np.ndarray  # (rows, n) positions, one row per logged substep
     dq: np.ndarray  # (rows, n) velocities
     row: np.ndarray  # (1,) int64, the next row to write; the loop advances it by one per substep
+
+
+class ForwardSnapshot(NamedTuple):
+    """The state at which the native-action conversion last ran MuJoCo's position and velocity stages
+    (``mj_fwdPosition``, ``mj_fwdVelocity``), so that an Euler/implicitfast step's first substep can
+    skip recomputing them: it does so only while ``fresh[0]`` is 1 and the state still equals these
+    copies (for a model with ``nq`` positions, ``nv`` dofs, ``nmocap`` mocap bodies)."""
+
+    fresh: np.ndarray  # (1,) int64, 1 after the conversion, 0 once a step consumed it
+    qpos: np.ndarray  # (nq,) copy of data.qpos
+    qvel: np.ndarray  # (nv,) copy of data.qvel
+    mocap_pos: np.ndarray  # (nmocap, 3) copy of data.mocap_pos
+    mocap_quat: np.ndarray  # (nmocap, 4) copy of data.mocap_quat
+    data_mocap_pos: np.ndarray  # (nmocap, 3) data.mocap_pos
+    data_mocap_quat: np.ndarray  # (nmocap, 4) data.mocap_quat
+    usable: bool  # False when mj_step1 does more than those stages and the sensors (energy enabled)

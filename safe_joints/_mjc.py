@@ -19,6 +19,8 @@ from ._mjlib import (
     OFFSETS,
     _int32_pointer,
     _load_i32,
+    mj_checkPos,
+    mj_checkVel,
     mj_fullM,
     mj_fwdAcceleration,
     mj_fwdActuation,
@@ -31,7 +33,7 @@ from ._mjlib import (
 )
 from ._step_kernels import native_accel, project_action
 
-__all__ = ["NATIVE_SINGULAR", "OFFSETS", "island_of", "project_native", "substep_controls"]
+__all__ = ["NATIVE_SINGULAR", "OFFSETS", "forward_is_current", "island_of", "project_native", "substep_controls"]
 
 NATIVE_SINGULAR = 1 << 30  # status of project_native: the controlled joints' inertia is singular
 
@@ -129,19 +131,50 @@ def island_of(dp, offsets, no_island):
 
 
 @njit(**_JIT)
-def project_native(mp, dp, ctrl, s, c, gain, ddq_max, mass, unit, accel):
+def project_native(mp, dp, ctrl, s, c, gain, ddq_max, mass, unit, accel, snapshot):
     """Native-action step setup in one call: the accelerations the controls ``ctrl`` (``(nu,)``) would
     give now (:func:`~safe_joints._step_kernels.native_accel`, fractions of ``ddq_max`` into
     ``unit``), projected by :func:`~safe_joints._step_kernels.project_action` into ``accel``.
 
     The mass matrix, bias and passive forces of the current state come from ``mj_fwdPosition`` and
-    ``mj_fwdVelocity``, not ``mj_step1``, which would also call a user's ``mjcb_control`` one time
-    more than the step does. ``mass``: ``(nv, nv)`` scratch. Returns project_action's
-    ``(intervention, recovering, status)``, status :data:`NATIVE_SINGULAR` when the controlled
-    joints' inertia is singular."""
+    ``mj_fwdVelocity`` (after ``mj_checkPos``/``mj_checkVel``, as in ``mj_step1``), not ``mj_step1``
+    itself, which would also call a user's ``mjcb_control`` once more than the step does. The state
+    is recorded in the :class:`~safe_joints._arrays.ForwardSnapshot` ``snapshot`` (when usable) so
+    that the step's first Euler/implicitfast substep can skip those stages. ``mass``: ``(nv, nv)``
+    scratch. Returns project_action's ``(intervention, recovering, status)``, status
+    :data:`NATIVE_SINGULAR` when the controlled joints' inertia is singular."""
+    mj_checkPos(mp, dp)
+    mj_checkVel(mp, dp)
     mj_fwdPosition(mp, dp)
     mj_fwdVelocity(mp, dp)
+    if snapshot.usable:
+        snapshot.qpos[:] = c.qpos
+        snapshot.qvel[:] = c.qvel
+        snapshot.mocap_pos[:] = snapshot.data_mocap_pos
+        snapshot.mocap_quat[:] = snapshot.data_mocap_quat
+        snapshot.fresh[0] = 1
     mj_fullM(mp, dp, mass.ctypes.data)
     if not native_accel(mass, c, gain, ctrl, ddq_max, unit):
         return 0.0, False, NATIVE_SINGULAR
     return project_action(unit, s, c, accel)
+
+
+@njit(**_JIT)
+def forward_is_current(snapshot, c):
+    """Whether ``snapshot`` is fresh and the state (``c.qpos``, ``c.qvel``, mocap) still equals it."""
+    if snapshot.fresh[0] == 0:
+        return False
+    for i in range(c.qpos.shape[0]):
+        if c.qpos[i] != snapshot.qpos[i]:
+            return False
+    for i in range(c.qvel.shape[0]):
+        if c.qvel[i] != snapshot.qvel[i]:
+            return False
+    for b in range(snapshot.mocap_pos.shape[0]):
+        for j in range(3):
+            if snapshot.data_mocap_pos[b, j] != snapshot.mocap_pos[b, j]:
+                return False
+        for j in range(4):
+            if snapshot.data_mocap_quat[b, j] != snapshot.mocap_quat[b, j]:
+                return False
+    return True

@@ -49,10 +49,15 @@ mj_step = _function("mj_step", 2)
 mj_fwdPosition = _function("mj_fwdPosition", 2)
 mj_fwdVelocity = _function("mj_fwdVelocity", 2)
 mj_fullM = _function("mj_fullM", 3)
-mj_rnePostConstraint = _function("mj_rnePostConstraint", 2)  # MuJoCo 4: mj_fullM(m, d, dst)
+mj_rnePostConstraint = _function("mj_rnePostConstraint", 2)
+mj_sensorPos = _function("mj_sensorPos", 2)
+mj_sensorVel = _function("mj_sensorVel", 2)
+mj_checkPos = _function("mj_checkPos", 2)
+mj_checkVel = _function("mj_checkVel", 2)  # MuJoCo 4: mj_fullM(m, d, dst)
 
 # MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset).
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
+CONTROL_CALLBACK_AT = ctypes.addressof(CONTROL_CALLBACK)  # compiled code reads the pointer there
 
 # No on-disk cache: functions that call MuJoCo through ctypes cannot be cached by numba.
 _JIT = dict(cache=False, nogil=True, error_model="numpy")

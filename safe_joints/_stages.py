@@ -24,8 +24,20 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from . import _flat, _mjc
-from ._arrays import AccelForce, ControlArrays, StateLog
-from ._mjlib import _JIT, load_f64, mj_mulM, mj_rnePostConstraint, mj_step, mj_step1, mj_step2
+from ._arrays import AccelForce, ControlArrays, ForwardSnapshot, StateLog
+from ._mjlib import (
+    _JIT,
+    CONTROL_CALLBACK_AT,
+    call_control,
+    load_f64,
+    mj_mulM,
+    mj_rnePostConstraint,
+    mj_sensorPos,
+    mj_sensorVel,
+    mj_step,
+    mj_step1,
+    mj_step2,
+)
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
@@ -62,6 +74,7 @@ class LoopPlan(NamedTuple):
     offsets: np.ndarray  # (4,) intp, safe_joints._mjlib.OFFSETS
     rk4: bool  # True: mj_step with the stage work done by the dispatcher from the context
     stages: int  # dispatcher calls per RK4 mj_step: 4, or 0 when actuation is disabled (MuJoCo skips the callback)
+    snapshot: ForwardSnapshot  # Euler/implicitfast: skip the first mj_step1's position/velocity stages when current
 
 
 @njit(**_JIT)
@@ -196,6 +209,8 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     time_at = dp + plan.offsets[3]
     saturated = False
     missed = 0
+    current = not plan.rk4 and _mjc.forward_is_current(plan.snapshot, c)
+    plan.snapshot.fresh[0] = 0
     for k in range(n_frames):
         if plan.has_draws:
             sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
@@ -205,7 +220,14 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
             if ctx[_STAGES] - before != plan.stages:
                 missed += 1
         else:
-            mj_step1(mp, dp)
+            if k == 0 and current:  # the rest of mj_step1: sensors, then the control callback
+                mj_sensorPos(mp, dp)
+                mj_sensorVel(mp, dp)
+                callback = carray(_i64(CONTROL_CALLBACK_AT), (1,))[0]
+                if callback != 0:
+                    call_control(callback, mp, dp)
+            else:
+                mj_step1(mp, dp)
             if stage_work(mp, dp, plan.force, plan.damping, plan.has_force, c, True,
                           _mjc.island_of(dp, plan.offsets, plan.no_island)):
                 saturated = True

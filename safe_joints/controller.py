@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 
 from . import _mjc
-from ._arrays import ControlArrays
+from ._arrays import ControlArrays, ForwardSnapshot
 from .dynamics import JointSelection
 from .substeps import CompiledWork, SubstepHook, SubstepLoop
 
@@ -58,6 +58,12 @@ class AccelerationController(SubstepHook):
         self._one_island = np.zeros(model.nv, np.int32)
         self.offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
         self._work: CompiledWork | None = None
+        energy = model.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_ENERGY) or np.isin(
+            model.sensor_type, [int(mujoco.mjtSensor.mjSENS_E_POTENTIAL), int(mujoco.mjtSensor.mjSENS_E_KINETIC)]).any()
+        self.snapshot = ForwardSnapshot(
+            fresh=np.zeros(1, np.int64), qpos=np.zeros(model.nq), qvel=np.zeros(model.nv),
+            mocap_pos=np.zeros((model.nmocap, 3)), mocap_quat=np.zeros((model.nmocap, 4)),
+            data_mocap_pos=data.mocap_pos, data_mocap_quat=data.mocap_quat, usable=not energy)
 
     def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:

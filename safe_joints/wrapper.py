@@ -214,7 +214,7 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.loop.compiled:
             _, native, _, controls = self._compiled()
             return native(m._address, d._address, ctrl, self._projection, controls, sel.gain,
-                          self.joint_limits.ddq_max, self._mass, self._unit, accel)
+                          self.joint_limits.ddq_max, self._mass, self._unit, accel, ctl.snapshot)
         import mujoco
 
         mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
@@ -238,11 +238,12 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 project, native, controls = _step_kernels.project_action, _mjc.project_native, ctl.arrays
             else:
                 project = _flat.flat_call(_step_kernels.project_action, 4, 2, flat[0])
-                native, controls = _flat.flat_call(_mjc.project_native, 10, 4, flat[0]), flat[1]
+                native, controls = _flat.flat_call(_mjc.project_native, 11, 4, flat[0]), flat[1]
             self._kernels = (
                 _step_kernels.entry_point(project, unit, self._projection, controls, accel),
                 _step_kernels.entry_point(native, m._address, d._address, self._ctrl.copy(), self._projection,
-                                          controls, sel.gain, lim.ddq_max, self._mass, self._unit, accel)
+                                          controls, sel.gain, lim.ddq_max, self._mass, self._unit, accel,
+                                          ctl.snapshot)
                 if self.action_mode == "native" else None,
                 _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
                                           lim.q_max, lim.dq_max, sel.limited, _TOL),
@@ -272,8 +273,11 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if status:
             self._raise_for(status, act)
         ctl.command(None, self._ctrl)
-        obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
-        ctl.active = False
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
+        finally:
+            ctl.active = False
+            ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
         violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations

@@ -112,3 +112,32 @@ def test_an_exception_in_a_python_stage_hook_reaches_the_caller():
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="stage hook failed"):
         env.step(np.ones(1, dtype=np.float32))
+
+
+class _MovesBeforeStepping(gym.Wrapper):
+    """Changes the state inside ``step`` before the simulation (between the wrapper's native-action
+    conversion and the substeps): the first substep must then recompute the position stage."""
+
+    def step(self, action):
+        self.unwrapped.data.qpos[1] += 1e-3  # shoulder lift: M and gravity change (pan would not)
+        return self.env.step(action)
+
+
+def test_the_first_substep_recomputes_the_forward_stages_when_the_state_changed():
+    def rollout(compiled):
+        env = SafeJointsWrapper(_MovesBeforeStepping(gym.make("Pusher-v5")), dq_max=1.0, action="native",
+                                position_margin=0.1, velocity_margin=0.5)
+        SubstepLoop.attach(env).compiled = compiled
+        env.reset(seed=1)
+        env.action_space.seed(1)
+        out = []
+        for _ in range(30):
+            env.step(env.action_space.sample())
+            # the controls summed over the substeps: stale position stages would change them (the inverse
+            # dynamics would still realise the commanded acceleration with a stale mass matrix)
+            out.append(np.concatenate([env.unwrapped.data.qpos, env.unwrapped.data.qvel,
+                                       env.controller.arrays.ctrl_sum]))
+        assert SubstepLoop.attach(env).compiled_steps == (30 if compiled else 0)
+        return np.array(out)
+
+    np.testing.assert_allclose(rollout(True), rollout(False), rtol=1e-12, atol=1e-12)
