@@ -282,7 +282,8 @@ class SafeJointsWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        info["acc_bounds"] = (ctl.arrays.bounds[0].copy(), ctl.arrays.bounds[1].copy())
+        bounds = ctl.arrays.bounds.copy()
+        info["acc_bounds"] = (bounds[0], bounds[1])
         info["acceleration"] = accel
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering
