@@ -177,10 +177,12 @@ def run_env(env, rec: Recorder, steps: int, seed: int = 0) -> dict:
     env.reset(seed=seed)
     rec.episode_start()
     target = rng.choice([-1.0, 1.0], n)
-    saturated = wrapper_violations = bad_counts = 0
+    saturated = wrapper_violations = bad_counts = near_saturation = 0
+    last_saturated = -(10**9)
     start = time.perf_counter()
     for k in range(steps):
         before = rec.calls
+        violations_before = rec.violations
         if k % 25 == 0:
             target = rng.choice([-1.0, 1.0], n)
         action = target if (k // 200) % 2 else rng.uniform(-1.0, 1.0, n)
@@ -191,7 +193,10 @@ def run_env(env, rec: Recorder, steps: int, seed: int = 0) -> dict:
             rec.active = False
         bad_counts += rec.calls - before != env.unwrapped.frame_skip * rec.stages
         saturated += bool(info["saturated"])
+        last_saturated = k if info["saturated"] else last_saturated
         wrapper_violations += info["violations"]
+        if k - last_saturated <= 10:  # counted at the next substep start: this step's end states
+            near_saturation += rec.violations - violations_before
         if terminated or truncated:
             rec.check_state()
             env.reset()
@@ -202,6 +207,7 @@ def run_env(env, rec: Recorder, steps: int, seed: int = 0) -> dict:
             "calls_per_step": rec.calls / steps, "expected_per_step": env.unwrapped.frame_skip * rec.stages,
             "steps_with_other_count": bad_counts, "substeps": rec.substeps, "violations": rec.violations,
             "violating_substeps": rec.violating_substeps, "saturated_steps": saturated,
+            "violations_within_10_steps_of_saturation": near_saturation,
             "wrapper_violations": wrapper_violations, "time_errors": rec.time_errors, "max_w_over_wbar": rec.max_w,
             "mode": rec.mode, "seconds": seconds}
 
@@ -223,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# robust wrapper, wbar = {args.frac} x max_wbar, train/configs wrapper settings; the recorder is "
           f"mujoco.set_mjcb_control's callback, injects |w| <= wbar and counts violations per substep")
     print(f"{'env':<26} {'w':<8} {'steps':>7} {'calls/step':>10} {'expect':>6} {'viol':>5} {'viol_sub':>8} "
-          f"{'saturated':>9} {'wrap_viol':>9} {'time_err':>8} {'s':>6}")
+          f"{'saturated':>9} {'viol_sat':>8} {'wrap_viol':>9} {'time_err':>8} {'s':>6}")
+    print("# viol: joint x substep violations the recorder saw; viol_sat: those within 10 steps after a step whose "
+          "controls saturated; wrap_viol: the wrapper's own count")
     recorders.install()
     failed = False
     try:
@@ -232,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             failed |= r["violations"] > 0 or r["steps_with_other_count"] > 0
             print(f"{env_id:<26} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
                   f"{r['expected_per_step']:>6} {r['violations']:>5} {r['violating_substeps']:>8} "
-                  f"{r['saturated_steps']:>9} {r['wrapper_violations']:>9} {r['time_errors']:>8} "
+                  f"{r['saturated_steps']:>9} {r['violations_within_10_steps_of_saturation']:>8} "
+                  f"{r['wrapper_violations']:>9} {r['time_errors']:>8} "
                   f"{r['seconds']:>6.1f}", flush=True)
     finally:
         mujoco.set_mjcb_control(None)

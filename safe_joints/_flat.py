@@ -18,13 +18,15 @@ import numpy as np
 from numba import carray, njit
 
 from ._mjlib import _JIT
+from ._mjlib import bool_pointer as _b8
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
 
 __all__ = ["builder", "fill", "flat_call", "flatten", "layout", "size"]
 
-_POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32"}
+_POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32",
+             np.dtype(np.bool_): "_b8"}
 _BUILDERS: dict[tuple, Any] = {}
 
 
@@ -90,7 +92,7 @@ def builder(shape: tuple) -> Any:
     """The njit function ``build(flat)`` returning the value of layout ``shape`` stored in ``flat``."""
     build = _BUILDERS.get(shape)
     if build is None:
-        scope = {"carray": carray, "_f64": _f64, "_i64": _i64, "_i32": _i32}
+        scope = {"carray": carray, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
         text, _ = _source(shape, 0, scope)
         exec(compile(f"def build(flat):\n    return {text}\n", "<safe_joints._flat>", "exec"), scope)  # noqa: S102
         build = _BUILDERS[shape] = njit(**_JIT)(scope["build"])

@@ -172,3 +172,11 @@ def load_f64(typingctx, addr):
     def codegen(context, builder, signature, args):
         return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
     return types.float64(types.int64), codegen
+
+
+@intrinsic
+def bool_pointer(typingctx, addr):
+    """``addr`` (an int64) as a pointer to numpy bools (one byte each)."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+    return types.CPointer(types.boolean)(types.int64), codegen

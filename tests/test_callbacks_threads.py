@@ -50,8 +50,9 @@ ENVS = {  # name -> (make raw env, wrapper kwargs, stages per substep)
     "Pusher-v5 (Euler)": (lambda: gym.make("Pusher-v5"), {"dq_max": 1.0, "position_margin": 0.1,
                                                            "velocity_margin": 0.5}, 1),
     "SingleJoint-v0 (implicitfast)": (_implicitfast_single_joint, {}, 1),
-    "Pusher-v5 (Euler) native actions": (lambda: gym.make("Pusher-v5"), {"dq_max": 1.0, "position_margin": 0.1,
-                                                                          "velocity_margin": 0.5, "action": "native"}, 1),
+    "Pusher-v5 (Euler) native actions": (
+        lambda: gym.make("Pusher-v5"), {"dq_max": 1.0, "position_margin": 0.1, "velocity_margin": 0.5,
+                                        "action": "native"}, 1),
     "Reacher-v5 (RK4) native actions": (lambda: gym.make("Reacher-v5"), {"dq_max": 5.0, "action": "native"}, 4),
 }
 

@@ -10,12 +10,15 @@ way must give the same trajectory, controls, disturbance samples, monitor counts
 
 from __future__ import annotations
 
+import typing
+
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _flat
 
 CASES = [  # env id, disturbance, wrapper kwargs, action mode, whether the whole step compiles
     ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration", True),
@@ -141,3 +144,34 @@ def test_the_first_substep_recomputes_the_forward_stages_when_the_state_changed(
         return np.array(out)
 
     np.testing.assert_allclose(rollout(True), rollout(False), rtol=1e-12, atol=1e-12)
+
+
+class _Inner(typing.NamedTuple):
+    a: np.ndarray
+    m: np.ndarray
+
+
+class _Outer(typing.NamedTuple):
+    x: np.ndarray
+    flag: bool
+    k: int
+    inner: _Inner
+    b: np.ndarray
+
+
+@numba.njit
+def _touch(t):
+    t.x[0] = 10.0
+    t.inner.m[1, 1] = 5
+    t.b[1] = True
+    return t.x.sum() + t.k + t.inner.a[1, 2] + t.flag + t.b.sum()
+
+
+def test_a_flattened_namedtuple_is_rebuilt_as_views_of_the_same_arrays():
+    value = _Outer(np.arange(3.0), True, 7, _Inner(np.arange(6).reshape(2, 3), np.zeros((2, 2), np.int32)),
+                   np.array([True, False]))
+    shape, flat = _flat.flatten(value)
+    assert _flat.flat_call(_touch, 1, 0, shape)(flat) == 10 + 1 + 2 + 7 + 5 + 1 + 2
+    assert value.x[0] == 10.0 and value.inner.m[1, 1] == 5 and value.b[1]  # written through
+    assert _flat.flatten(value._replace(k=1.5)) is None  # float fields are not flattened
+    assert _flat.flatten(value._replace(x=np.arange(6.0)[::2])) is None  # nor non-contiguous arrays
