@@ -122,10 +122,11 @@ def stage_plan(loop: Any, hooks: tuple, works: tuple) -> tuple | None:
             controller = work.controller
         else:
             return None
-    if controller is None:
+    if controller is None and force is None:
         return None
-    return controller, (force, loop.implicit_damping, loop.data.qfrc_applied, controller.no_island,
-                        controller.offsets)
+    offsets = np.array(_mjlib.OFFSETS, dtype=np.intp)
+    no_island = np.full(loop.model.nv, -1, np.int32)
+    return controller, (force, loop.implicit_damping, loop.data.qfrc_applied, no_island, offsets)
 
 
 

@@ -252,7 +252,7 @@ class SubstepLoop:
                     raise self._stage_error
                 if int(context[_stages.STAGES_SLOT]) - before != self._stages_per_step():
                     self._raise_bypassed(1, n_frames)
-                if plan is not None:
+                if plan is not None and plan[0] is not None:
                     plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
                 for hook in hooks:
                     hook.end_substep(m, d, k)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _flat
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _flat, _stages
 
 CASES = [  # env id, disturbance, wrapper kwargs, action mode, whether the whole step compiles
     ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration", True),
@@ -175,3 +175,22 @@ def test_a_flattened_namedtuple_is_rebuilt_as_views_of_the_same_arrays():
     assert value.x[0] == 10.0 and value.inner.m[1, 1] == 5 and value.b[1]  # written through
     assert _flat.flatten(value._replace(k=1.5)) is None  # float fields are not flattened
     assert _flat.flatten(value._replace(x=np.arange(6.0)[::2])) is None  # nor non-contiguous arrays
+
+
+def test_a_disturbance_without_the_wrapper_gets_compiled_stages_that_match_python():
+    def rollout(compiled):
+        env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "wbar": 3.0})
+        SubstepLoop.attach(env).compiled = compiled
+        env.reset(seed=2)
+        env.action_space.seed(2)
+        states = []
+        for _ in range(40):
+            _, _, _, _, info = env.step(env.action_space.sample())
+            states.append(np.concatenate([env.unwrapped.data.qpos, env.unwrapped.data.qvel, info["disturbance"][:, 0]]))
+        return np.array(states)
+
+    wrapped = SafeJointsWrapper(gym.make("SafeJoints/SingleJoint-v0"))
+    wrapped.reset(seed=0)
+    wrapped.step(np.zeros(1, dtype=np.float32))
+    assert _stages._STAGES_BY_LAYOUT  # a compiled stage callback exists, so the force alone runs compiled
+    np.testing.assert_allclose(rollout(True), rollout(False), rtol=1e-12, atol=1e-12)
