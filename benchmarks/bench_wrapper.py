@@ -89,34 +89,44 @@ def bench_case(env_id: str, dq_max: float, mode: str, reps: int, steps: int, war
     return float(np.median(t_raw)), float(np.median(t_wrapped)), t_raw, t_wrapped
 
 
-def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> list[float]:
-    """µs per step of ``reps`` blocks of SingleJoint-v0 + uniform disturbance + SafeJointsWrapper."""
+def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> dict[str, list[float]]:
+    """µs per step of ``reps`` blocks of SingleJoint-v0 + uniform disturbance + SafeJointsWrapper
+    (``"stack"``) and of the raw env (``"raw"``, zero disturbance, no wrapper), interleaved."""
     import envs  # noqa: F401 - registers SafeJoints/*
 
     probe = gym.make("SafeJoints/SingleJoint-v0")
     wbar = 0.33 * probe.unwrapped.joint_limits.ddq_max
     env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.33})
     env = SafeJointsWrapper(env, wbar=wbar)
+    raw = gym.make("SafeJoints/SingleJoint-v0")
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 1)).astype(np.float32)
     _timed_block(env, actions[:warmup], seed)
-    return [_timed_block(env, actions, seed + rep) / steps * 1e6 for rep in range(reps)]
+    _timed_block(raw, actions[:warmup], seed)
+    out: dict[str, list[float]] = {"stack": [], "raw": []}
+    for rep in range(reps):
+        out["stack"].append(_timed_block(env, actions, seed + rep) / steps * 1e6)
+        out["raw"].append(_timed_block(raw, actions, seed + rep) / steps * 1e6)
+    return out
 
 
-def _child_blocks(code_dir: str, reps: int, steps: int, warmup: int) -> list[float]:
+def _child_blocks(code_dir: str, reps: int, steps: int, warmup: int) -> dict[str, list[float]]:
     env = dict(os.environ, PYTHONPATH=code_dir)
     out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--single-joint-worker", str(reps), str(steps),
                           str(warmup)], env=env, cwd=code_dir, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def single_joint_speedup(baseline: str, reps: int, steps: int, warmup: int) -> tuple[float, float, list, list]:
-    """Median µs/step of the baseline code and of this code, two alternating rounds of ``reps`` blocks each."""
+def single_joint_speedup(baseline: str, reps: int, steps: int, warmup: int) -> tuple[float, float, float, list, list]:
+    """Median µs/step of the baseline code, of this code and of the raw env, two alternating rounds of
+    ``reps`` blocks each (child processes: baseline, current, baseline, current)."""
     current = str(Path(__file__).resolve().parents[1])
-    before, after = [], []
+    before, after, raw = [], [], []
     for _ in range(2):
-        before += _child_blocks(baseline, reps, steps, warmup)
-        after += _child_blocks(current, reps, steps, warmup)
-    return float(np.median(before)), float(np.median(after)), before, after
+        before += _child_blocks(baseline, reps, steps, warmup)["stack"]
+        blocks = _child_blocks(current, reps, steps, warmup)
+        after += blocks["stack"]
+        raw += blocks["raw"]
+    return float(np.median(before)), float(np.median(after)), float(np.median(raw)), before, after
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -154,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     print("# block spread (min-max):")
     print("\n".join(spreads))
     if args.baseline:
-        before, after, t_before, t_after = single_joint_speedup(args.baseline, reps, steps, warmup)
+        before, after, raw_us, t_before, t_after = single_joint_speedup(args.baseline, reps, steps, warmup)
         speedup = before / after
         verdict = "PASS" if speedup >= SPEEDUP_TARGET else "FAIL"
         failed |= verdict == "FAIL"
@@ -163,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'code':<9} {'us/step':>8} {'steps/s':>9}")
         print(f"{'baseline':<9} {before:>8.1f} {1e6 / before:>9.0f}")
         print(f"{'current':<9} {after:>8.1f} {1e6 / after:>9.0f}")
+        print(f"{'raw env':<9} {raw_us:>8.1f} {1e6 / raw_us:>9.0f}   (no wrapper, no disturbance: the bound on any "
+              f"speed-up, baseline/raw = {before / raw_us:.2f}x)")
         print(f"speed-up {speedup:.2f}x (target >= {SPEEDUP_TARGET:.1f}x)  {verdict}")
         print(f"#   spread: baseline {min(t_before):.1f}-{max(t_before):.1f} µs, current {min(t_after):.1f}-"
               f"{max(t_after):.1f} µs")
