@@ -1,6 +1,6 @@
 """MuJoCo's C library for numba-compiled code (private): function pointers, struct offsets, pointer loads.
 
-Compiled kernels (:mod:`safe_joints._mjc`, :mod:`safe_joints._impact`, :mod:`safe_joints._rk4`) call
+Compiled kernels (:mod:`safe_joints._mjc`, :mod:`safe_joints._impact`, :mod:`safe_joints._stages`) call
 MuJoCo's C functions through ctypes with the ``mjModel``/``mjData`` addresses, so a whole env step
 runs without returning to Python. Everything they need from the library itself is here.
 """

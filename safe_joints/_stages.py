@@ -12,8 +12,9 @@ Two kinds of work run inside a physics substep (see :class:`~safe_joints.substep
 Under Euler/implicitfast it calls ``mj_step1`` → stage work → ``mj_step2``. Under RK4 the stages
 happen inside ``mj_step``, where only MuJoCo's control callback can reach them: the process-wide
 dispatcher (:mod:`safe_joints._dispatch`) finds the env's *context* (an int64 array of addresses
-and sizes, layout below) and calls :func:`stage_from_context`, which rebuilds the same typed
-arrays from it and calls the same :func:`stage_work`.
+and sizes, layout below) and calls the compiled stage callback it names (:func:`fill_context`),
+which rebuilds the typed arrays from it (:mod:`safe_joints._flat`) and does the same work as
+:func:`stage_work`: the force term (when set), then :func:`~safe_joints._mjc.substep_controls`.
 """
 
 from __future__ import annotations
