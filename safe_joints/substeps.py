@@ -228,6 +228,7 @@ class SubstepLoop:
         if self._registration is None:
             self._registration = _dispatch.Registration(self)
         context = self._registration.context
+        self._plan_key = ()  # this step refills the context: a cached compiled step must fill it again
         plan = None if works is None else _plans.stage_plan(self, hooks, works)
         if plan is None:
             _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)

@@ -267,3 +267,27 @@ def test_one_env_stepped_from_two_threads_at_once_raises():
         hook.release.set()
         first.join()
     env.step(np.ones(1, dtype=np.float32))  # and works again afterwards
+
+
+@pytest.mark.parametrize("name", ["Reacher-v5 (RK4)", "SingleJoint-v0 (RK4) + disturbance"])
+def test_steps_alternating_with_and_without_a_python_callback_match_the_python_path(name):
+    """With a Python callback a step runs its stages from a refilled context; the next compiled step
+    must not reuse that context's contents (arrays of the other path)."""
+    make, kwargs, _ = ENVS[name]
+
+    def rollout(compiled):
+        env = SafeJointsWrapper(make(), **kwargs)
+        SubstepLoop.attach(env).compiled = compiled
+        env.reset(seed=5)
+        env.action_space.seed(5)
+        states = []
+        for k in range(40):
+            mujoco.set_mjcb_control((lambda m, d: None) if k % 2 else None)
+            env.step(env.action_space.sample())
+            states.append(np.concatenate([env.unwrapped.data.qpos, env.unwrapped.data.qvel, env.unwrapped.data.ctrl]))
+            [np.ones(100) for _ in range(200)]  # reuse freed memory, as a dangling address would see
+        mujoco.set_mjcb_control(None)
+        assert SubstepLoop.attach(env).compiled_steps == (20 if compiled else 0)
+        return np.array(states)
+
+    np.testing.assert_array_equal(rollout(True), rollout(False))
