@@ -1,11 +1,10 @@
 """Compiled inverse dynamics for the physics substeps (private).
 
 MuJoCo's C functions are called through ctypes (:mod:`safe_joints._mjlib`) from numba-compiled
-code, so that a whole env step of ``frame_skip`` substeps (``mj_step1`` → controls → ``mj_step2``)
-runs without returning to Python. :func:`substep_controls` is the one implementation of "controls
-that realise the commanded acceleration"; the Python hook path
-(:meth:`AccelerationController.apply`), the compiled loop (:func:`controlled_substeps`) and the
-compiled RK4 stages (:mod:`safe_joints._rk4`) all call it. Its arrays are a
+code, so that a whole env step runs without returning to Python. :func:`substep_controls` is the
+one implementation of "controls that realise the commanded acceleration"; the Python hook path
+(:meth:`AccelerationController.apply`), the compiled substep loop and the compiled RK4 stages
+(:mod:`safe_joints._stages`) all call it. :func:`project_native` is the native-action setup. Its arrays are a
 :class:`~safe_joints._arrays.ControlArrays`.
 """
 
@@ -20,15 +19,18 @@ from ._mjlib import (
     OFFSETS,
     _int32_pointer,
     _load_i32,
+    mj_checkPos,
+    mj_checkVel,
     mj_fwdAcceleration,
     mj_fwdActuation,
     mj_fwdConstraint,
+    mj_fwdPosition,
+    mj_fwdVelocity,
     mj_invConstraint,
     mj_mulM,
-    mj_step1,
-    mj_step2,
+    mj_solveM,
 )
-from ._step_kernels import solve_small
+from ._step_kernels import project_action, solve_small
 from ._trees import (
     _tree_block,
     continuous_qacc,
@@ -41,7 +43,10 @@ from .actuators import control_for_torque, force_is_clamped, joint_torque
 
 _INLINE = dict(_JIT, inline="always")
 
-__all__ = ["OFFSETS", "controlled_substeps", "island_of", "native_accel", "substep_controls"]
+__all__ = ["NATIVE_SINGULAR", "OFFSETS", "forward_is_current", "island_of", "native_accel", "project_native",
+           "substep_controls"]
+
+NATIVE_SINGULAR = 1 << 30  # status of project_native: the controlled joints' inertia is singular
 
 
 @njit(**_INLINE)
@@ -223,26 +228,52 @@ def island_of(dp, offsets, no_island):
 
 
 @njit(**_JIT)
-def controlled_substeps(mp, dp, n_frames, c, offsets, q_log, dq_log, step_ctrl):
-    """Run ``n_frames`` Euler/implicitfast substeps with :func:`substep_controls` inside each.
+def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
+    """Native-action step setup in one call: the accelerations the controls ``ctrl`` (``(nu,)``) would
+    give now (:func:`native_accel`, fractions of ``ddq_max`` into ``unit``), projected by
+    :func:`~safe_joints._step_kernels.project_action` into ``accel``.
 
-    Logs the selected joints' positions and velocities after every substep into ``q_log`` and
-    ``dq_log`` (``(n_frames, n)``), writes the mean control of the step into
-    ``step_ctrl[acts]`` (unless ``step_ctrl`` is empty); returns whether any control saturated.
-    ``offsets``: :data:`OFFSETS`.
-    """
-    n = c.dofs.shape[0]
-    no_island = np.full(c.qacc.shape[0], -1, dtype=np.int32)
-    saturated = False
-    for k in range(n_frames):
-        mj_step1(mp, dp)
-        if substep_controls(mp, dp, c, island_of(dp, offsets, no_island)):
-            saturated = True
-        mj_step2(mp, dp)
-        for i in range(n):
-            q_log[k, i] = c.qpos[c.qadr[i]]
-            dq_log[k, i] = c.qvel[c.dofs[i]]
-    if step_ctrl.shape[0] > 0:
-        for i in range(n):
-            step_ctrl[c.acts[i]] = c.ctrl_sum[i] / n_frames
-    return saturated
+    The mass matrix, bias and passive forces of the current state come from ``mj_fwdPosition`` and
+    ``mj_fwdVelocity`` (after ``mj_checkPos``/``mj_checkVel``, as in ``mj_step1``), not ``mj_step1``
+    itself, which would also call a user's ``mjcb_control`` once more than the step does. ``ctrl``
+    is written into ``data.ctrl`` (``c.ctrl``) first: the pass-through actuators' forces on the
+    controlled trees come from it. The state is recorded in the
+    :class:`~safe_joints._arrays.ForwardSnapshot` ``snapshot`` (when usable) so that the step's first
+    Euler/implicitfast substep can skip those stages. Returns project_action's
+    ``(intervention, recovering, status)``, status :data:`NATIVE_SINGULAR` when the controlled
+    joints' inertia is singular."""
+    mj_checkPos(mp, dp)
+    mj_checkVel(mp, dp)
+    mj_fwdPosition(mp, dp)
+    mj_fwdVelocity(mp, dp)
+    if snapshot.usable:
+        snapshot.qpos[:] = c.qpos
+        snapshot.qvel[:] = c.qvel
+        snapshot.mocap_pos[:] = snapshot.data_mocap_pos
+        snapshot.mocap_quat[:] = snapshot.data_mocap_quat
+        snapshot.fresh[0] = 1
+    c.ctrl[:] = ctrl
+    if not native_accel(mp, dp, c, ctrl, ddq_max, unit):
+        return 0.0, False, NATIVE_SINGULAR
+    return project_action(unit, s, c, accel)
+
+
+@njit(**_JIT)
+def forward_is_current(snapshot, c):
+    """Whether ``snapshot`` is fresh and the state (``c.qpos``, ``c.qvel``, mocap) still equals it."""
+    if snapshot.fresh[0] == 0:
+        return False
+    for i in range(c.qpos.shape[0]):
+        if c.qpos[i] != snapshot.qpos[i]:
+            return False
+    for i in range(c.qvel.shape[0]):
+        if c.qvel[i] != snapshot.qvel[i]:
+            return False
+    for b in range(snapshot.mocap_pos.shape[0]):
+        for j in range(3):
+            if snapshot.data_mocap_pos[b, j] != snapshot.mocap_pos[b, j]:
+                return False
+        for j in range(4):
+            if snapshot.data_mocap_quat[b, j] != snapshot.mocap_quat[b, j]:
+                return False
+    return True

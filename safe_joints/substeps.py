@@ -6,77 +6,44 @@ environment instance with an equivalent loop that calls :class:`SubstepHook` obj
 substep, so that controls and applied forces can be computed from the *current* state:
 
 * Euler and implicitfast: each substep is split as ``mj_step1`` → hooks → ``mj_step2``;
-* RK4: the hooks run from MuJoCo's control callback, which fires at each of the four stages of a
-  step (the callback is process-global; it is installed only while the loop runs and restored);
-  when the hooks allow it (:meth:`SubstepHook.compiled_stage`) that callback is compiled
-  (:mod:`safe_joints._rk4`). Because the callback is process-global, RK4 envs with hooks must not
-  be stepped from several threads at once (vectorised envs in one process step one after the
-  other; ``SubprocVecEnv`` uses processes).
+* RK4: the hooks' stage work runs from MuJoCo's control callback, which fires at each of the four
+  stages of a step. That callback is one process-wide C pointer: a compiled dispatcher
+  (:mod:`safe_joints._dispatch`) is installed there once; it first calls whatever callback the
+  user installed with ``mujoco.set_mjcb_control`` (before or after wrapping), then the stage
+  work of the env whose ``mjData`` is stepping. Envs in several threads step concurrently.
+
+When every hook describes its work as data (:meth:`SubstepHook.compiled_work`) the whole env step
+runs compiled (:func:`safe_joints._stages.run_substeps`); otherwise, under RK4, the stage work
+alone may be compiled, else every hook runs from Python. A user's ``mjcb_control`` runs at every
+stage before the hooks (``mj_step1`` calls it before the hooks under Euler/implicitfast). One env
+must not be stepped from two threads at once: the second raises
+:class:`~safe_joints.errors.ConcurrentStepError`.
 
 With no hook attached the loop calls ``mj_step`` exactly like the original method.
 """
 
 from __future__ import annotations
 
+import ctypes
+import threading
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from . import _rk4
+from . import _dispatch, _plans, _stages
+from ._hooks import CompiledWork, SubstepHook
 from .actuators import implicit_diagonal
-from .errors import UnsupportedEnvError
+from .errors import ConcurrentStepError, UnsupportedEnvError
 
-__all__ = ["SubstepHook", "SubstepLoop"]
+__all__ = ["CompiledWork", "SubstepHook", "SubstepLoop"]
 
 _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_EULER): "Euler",
     int(mujoco.mjtIntegrator.mjINT_RK4): "RK4",
     int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
 }
-
-
-class SubstepHook:
-    """Base class of substep callbacks; override the methods you need.
-
-    * :meth:`begin_substep` runs once per physics substep, at its start state, with position- and
-      velocity-dependent quantities (mass matrix, bias and passive forces) up to date;
-    * :meth:`apply` sets ``data.ctrl`` / ``data.qfrc_applied`` from the current state; under RK4
-      it runs at every stage (the stage state), after :meth:`begin_substep` on the first one;
-    * :meth:`end_substep` runs after the substep's integration (the new state is in ``data``).
-
-    Under RK4 the stages can run compiled (no Python call per stage) when every hook that
-    overrides :meth:`apply` describes its work with :meth:`compiled_stage`, and every hook that
-    overrides :meth:`begin_substep` sets ``begin_reads_state_only`` (it is then called just before
-    the step, with ``qpos``, ``qvel`` and ``time`` of the start state, the rest not yet updated).
-    """
-
-    begin_reads_state_only = False
-
-    def compiled_stage(self) -> tuple | None:
-        """This env step's :meth:`apply` work as data for the compiled RK4 stages, or None.
-
-        ``("force", accel, force, added)`` (``(nv,)`` float64 arrays): add the generalised force
-        that changes the accelerations by ``accel``, replacing the previous stage's contribution
-        kept in ``added`` (``force`` is scratch); ``("controls", controller)``: an
-        :class:`~safe_joints.controller.AccelerationController`; ``()``: nothing this step;
-        None (the default): call :meth:`apply` from Python at every stage.
-        """
-        return None
-
-    def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
-        """Called once at the start of substep ``substep`` (0-based within the env step)."""
-
-    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Called before actuation/acceleration are computed (every RK4 stage)."""
-
-    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
-        """Called after substep ``substep`` has been integrated."""
-
-    def run_substeps(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> bool:
-        """Optionally run all ``n_frames`` Euler/implicitfast substeps itself (when it is the only
-        hook), returning True; the default returns False and the loop calls the methods above."""
-        return False
+_STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64)
 
 
 def _mujoco_env(env: Any) -> Any:
@@ -123,8 +90,33 @@ class SubstepLoop:
         self._stage = 0
         self._implicit_key: tuple | None = None
         self._implicit = np.zeros(self.model.nv)
-        self.compiled_rk4 = True  # False: RK4 stages always call the hooks from Python
+        self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
+        self.compiled_steps = 0  # env steps that ran wholly compiled
+        self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
+        self._busy = threading.Lock()
+        self._plan_key: tuple = ()
+        self._plan: Any = None
+        self._registration: _dispatch.Registration | None = None
+        self._python_stage = _STAGE_FUNCTION(self._stage_from_python)  # kept referenced: MuJoCo calls it
+        self._stage_error: BaseException | None = None
         unwrapped._step_mujoco_simulation = self._simulate
+
+    _TRANSIENT = ("_busy", "_plan_key", "_plan", "_plan_works", "_registration", "_python_stage", "_stage_error",
+                  "_mp", "_dp")
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Copies and pickles leave out the lock, the ctypes callback, the dispatcher slot and the compiled
+        steps (they hold this loop's struct addresses); :meth:`__setstate__` makes new ones."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._TRANSIENT}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._mp, self._dp = self.model._address, self.data._address
+        self._busy = threading.Lock()
+        self._plan_key, self._plan = (), None
+        self._registration = None
+        self._python_stage = _STAGE_FUNCTION(self._stage_from_python)
+        self._stage_error = None
 
     def refresh(self) -> None:
         """Follow the env after it replaced its ``MjModel``/``MjData`` or changed ``opt.integrator``: the
@@ -141,8 +133,10 @@ class SubstepLoop:
         self.model, self.data = model, self.env.data
         self.integrator = _SUPPORTED[code]
         self.semi_implicit = self.integrator != "RK4"
-        self._damping_key = None
-        self._damping = np.zeros(model.nv)
+        self._implicit_key = None
+        self._implicit = np.zeros(model.nv)
+        self._mp, self._dp = model._address, self.data._address
+        self._plan_key, self._plan = (), None  # compiled steps hold the old structs' addresses and arrays
 
     @classmethod
     def attach(cls, env: Any) -> SubstepLoop:
@@ -204,12 +198,28 @@ class SubstepLoop:
         if not self.hooks:
             self._original(ctrl, n_frames)
             return
+        if not self._busy.acquire(blocking=False):
+            raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
+                                      "another thread's step of it was running")
+        try:
+            self._step(ctrl, n_frames)
+        finally:
+            self._busy.release()
+
+    def _step(self, ctrl: np.ndarray, n_frames: int) -> None:
         m, d = self.model, self.data
         d.ctrl[:] = ctrl
         hooks = tuple(self.hooks)
-        if len(hooks) == 1 and self.semi_implicit and hooks[0].run_substeps(m, d, n_frames):
-            mujoco.mj_rnePostConstraint(m, d)
-            return
+        if not self.semi_implicit:
+            _dispatch.install()
+        works = None
+        if self.compiled:
+            works = tuple([hook.compiled_work(n_frames) for hook in hooks])
+        if self.compiled and not _plans.python_callback():
+            step = self._compiled_step(hooks, works, n_frames)
+            if step is not None:
+                self._run_compiled(step, n_frames)  # mj_rnePostConstraint included
+                return
         if self.semi_implicit:
             for k in range(n_frames):
                 mujoco.mj_step1(m, d)
@@ -220,51 +230,92 @@ class SubstepLoop:
                 mujoco.mj_step2(m, d)
                 for hook in hooks:
                     hook.end_substep(m, d, k)
-        elif (plan := self._compiled_plan(hooks)) is not None:
-            _rk4.simulate(m, d, hooks, plan[0], plan[1], n_frames)
         else:
-            previous = mujoco.get_mjcb_control()
-            mujoco.set_mjcb_control(self._rk4_stage)
-            try:
-                for k in range(n_frames):
-                    self._substep, self._stage = k, 0
-                    mujoco.mj_step(m, d)
-                    for hook in hooks:
-                        hook.end_substep(m, d, k)
-            finally:
-                mujoco.set_mjcb_control(previous)
+            self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
-    def _compiled_plan(self, hooks: tuple) -> tuple | None:
-        """``(force, controller)`` for :func:`safe_joints._rk4.simulate`, or None (Python stages)."""
-        if not self.compiled_rk4 or not _rk4.available():
-            return None
-        force, controller = None, None
-        for hook in hooks:
-            cls = type(hook)
-            if cls.begin_substep is not SubstepHook.begin_substep and not hook.begin_reads_state_only:
-                return None
-            if cls.apply is SubstepHook.apply:
-                continue
-            work = hook.compiled_stage()
-            if work is None:
-                return None
-            if not work:
-                continue
-            if work[0] == "force" and force is None and controller is None:  # the Python order: force first
-                force = (*work[1:], self.implicit_diagonal)
-            elif work[0] == "controls" and controller is None:
-                controller = work[1]
-            else:
-                return None
-        return force, controller
+    def _compiled_step(self, hooks: tuple, works: tuple, n_frames: int) -> _plans.CompiledStep | None:
+        """The wholly compiled step, or None (cached while the hooks' work descriptions are the same objects)."""
+        key = (hooks, tuple(map(id, works)), n_frames)
+        if key != self._plan_key:
+            self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
+            self._plan = _plans.compiled_step(self, hooks, works, n_frames)
+        return self._plan
 
-    def _rk4_stage(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        if d is not self.data:  # another model stepped while the callback was installed
+    def _run_compiled(self, step: _plans.CompiledStep, n_frames: int) -> None:
+        m, d = self.model, self.data
+        for hook in step.described:
+            hook.begin_compiled(m, d, n_frames)
+        saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample, step.context,
+                                              step.entry)
+        self.compiled_steps += 1
+        step.controller.finish_compiled(applies, saturated)
+        for hook in step.described:
+            hook.end_compiled(m, d, n_frames)
+        if missed:
+            self._raise_bypassed(missed, n_frames)
+
+    def _raise_bypassed(self, missed: int, n_frames: int) -> None:
+        raise ConcurrentStepError(
+            f"mjcb_control must not be replaced while a step runs (mujoco.set_mjcb_control from another thread). "
+            f"Got: {missed} of {n_frames} substeps ran without the substep hooks")
+
+    def _rk4_from_python(self, hooks: tuple, works: tuple | None, n_frames: int) -> None:
+        """RK4 substeps from Python: stage work compiled if the hooks allow it, else from Python."""
+        m, d = self.model, self.data
+        if self._registration is None:
+            self._registration = _dispatch.Registration(self)
+        context = self._registration.context
+        self._plan_key = ()  # this step refills the context: a cached compiled step must fill it again
+        plan = None if works is None else _plans.stage_plan(self, hooks, works)
+        if plan is None:
+            _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
+            begin = ()
+        else:
+            controller, keep = plan
+            if not _stages.fill_context(context, None if controller is None else controller.arrays, *keep):
+                _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
+                plan, begin = None, ()
+            else:
+                begin = hooks
+        self._stage_error = None
+        self._registration.enter(d._address)
+        try:
+            for k in range(n_frames):
+                self._substep, self._stage = k, 0
+                for hook in begin:
+                    hook.begin_substep(m, d, k)
+                before = int(context[_stages.STAGES_SLOT])
+                mujoco.mj_step(m, d)
+                if self._stage_error is not None:
+                    raise self._stage_error
+                if int(context[_stages.STAGES_SLOT]) - before != self._stages_per_step():
+                    self._raise_bypassed(1, n_frames)
+                if plan is not None and plan[0] is not None:
+                    plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
+                for hook in hooks:
+                    hook.end_substep(m, d, k)
+        finally:
+            self._registration.leave()
+            self._stage_error = None
+
+    def _stage_from_python(self, mp: int, dp: int, context: int) -> None:
+        """A stage of an RK4 step with Python hooks (called by the dispatcher through ctypes)."""
+        if self._stage_error is not None:
             return
-        if self._stage == 0:
+        try:
+            m, d = self.model, self.data
+            if self._stage == 0:
+                for hook in self.hooks:
+                    hook.begin_substep(m, d, self._substep)
+            self._stage += 1
             for hook in self.hooks:
-                hook.begin_substep(m, d, self._substep)
-        self._stage += 1
-        for hook in self.hooks:
-            hook.apply(m, d)
+                hook.apply(m, d)
+        except BaseException as exc:  # raised after mj_step returns (an exception cannot cross MuJoCo's C frames)
+            self._stage_error = exc
+
+    def _stages_per_step(self) -> int:
+        """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
+        return 0 if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
+
+

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _bounds_kernel, _step_kernels
+from . import _bounds_kernel, _flat, _mjc, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._hooked import HookedWrapper
@@ -20,6 +21,7 @@ from .dynamics import select_joints
 from .env_limits import resolve_joint_limits
 from .errors import (
     ActionError,
+    ConcurrentStepError,
     DisturbanceBoundWarning,
     DisturbanceTooLargeError,
     LimitsError,
@@ -148,6 +150,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                  "controls). Got: a second SafeJointsWrapper on the same env")
         self.controller: AccelerationController | None = None
         self._watch = ModelWatch(self.loop.env)
+        self._stepping = threading.Lock()  # one step at a time: a second thread's step raises
         self._build()
         self._warned: set[tuple] = set()
         self._check_disturbances()
@@ -188,8 +191,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.controller = controller
         if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
+        self._action_shape = self.action_space.shape
         self._ctrl = np.zeros(model.nu)
         self._unit = np.zeros(n)
+        self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
         self._watch.snapshot()
 
     def _follow_model(self) -> None:
@@ -271,9 +276,15 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         return obs, info
 
     def _commanded(self, action: Any) -> np.ndarray:
-        """The action as a float64 array of the action space's shape (finiteness is checked later)."""
+        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
+        checked later)."""
+        if type(action) is np.ndarray and action.shape == self._action_shape and action.dtype.kind == "f":
+            act = action.astype(np.float64)  # the common case, a copy
+            if self.action_mode == "native" and not np.isfinite(act).all():
+                raise ActionError(f"action must be finite. Got: {act}")
+            return act
         try:
-            act = np.asarray(action, dtype=np.float64)
+            act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
         if act.shape != self.action_space.shape:
@@ -282,20 +293,47 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ActionError(f"action must be finite. Got: {act}")
         return act
 
-    def _native_to_unit_accel(self, ctrl: np.ndarray) -> np.ndarray:
-        """The accelerations (fractions of ``ddq_max``, ``(n,)``) the controls would give now."""
+    def _project_native(self, ctrl: np.ndarray, accel: np.ndarray) -> tuple[float, bool, int]:
+        """Native controls → the accelerations they would give now → projected (``accel``, rad/s²);
+        compiled in one call (:func:`safe_joints._mjc.project_native`) unless the loop runs from Python."""
+        m, d, ctl = self.loop.model, self.loop.data, self.controller
+        if self.loop.compiled:
+            _, native, _, controls = self._compiled()
+            return native(m._address, d._address, ctrl, self._projection, controls, self.joint_limits.ddq_max,
+                          self._unit, accel, ctl.snapshot)
         import mujoco
 
-        from . import _mjc
-
-        m, d = self.loop.model, self.loop.data
-        mujoco.mj_step1(m, d)  # mass matrix, bias and passive forces at the current state
+        mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
+        mujoco.mj_fwdVelocity(m, d)  # would also call a user's mjcb_control once more)
         d.ctrl[:] = ctrl  # the pass-through actuators' forces on the controlled trees
-        if not _mjc.native_accel(m._address, d._address, self.controller.arrays, ctrl, self.joint_limits.ddq_max,
-                                 self._unit):
-            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
-                              f"matrix at q = {self.joint_state()[0]}")
-        return self._unit
+        if not _mjc.native_accel(m._address, d._address, ctl.arrays, ctrl, self.joint_limits.ddq_max, self._unit):
+            return 0.0, False, _mjc.NATIVE_SINGULAR
+        return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
+
+    def _compiled(self) -> tuple:
+        """``(project, native, count, controls)``: project_action, project_native and count_violations
+        for this wrapper's argument types, called through their entry points
+        (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing), with the controller's
+        ControlArrays passed as its flat array ``controls`` (:mod:`safe_joints._flat`: no unboxing).
+        Bound to the arrays of the last :meth:`_build` (which clears them)."""
+        if self._kernels is None:
+            m, d, sel, ctl, lim = self.loop.model, self.loop.data, self.selection, self.controller, self.joint_limits
+            unit, accel = np.zeros(sel.n), np.zeros(sel.n)
+            flat = _flat.flatten(ctl.arrays)
+            if flat is None:
+                project, native, controls = _step_kernels.project_action, _mjc.project_native, ctl.arrays
+            else:
+                project = _flat.flat_call(_step_kernels.project_action, 4, 2, flat[0])
+                native, controls = _flat.flat_call(_mjc.project_native, 9, 4, flat[0]), flat[1]
+            self._kernels = (
+                _step_kernels.entry_point(project, unit, self._projection, controls, accel),
+                _step_kernels.entry_point(native, m._address, d._address, self._ctrl.copy(), self._projection,
+                                          controls, lim.ddq_max, self._unit, accel, ctl.snapshot)
+                if self.action_mode == "native" else None,
+                _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
+                                          lim.q_max, lim.dq_max, sel.limited, _TOL),
+                controls)
+        return self._kernels
 
     def _pass_through_controls(self, unit: np.ndarray) -> None:
         """Write the pass-through actuators' controls for their action entries ``unit`` (``(p,)``,
@@ -313,35 +351,50 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if (change := self._watch.step_change()) is not None:
             raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                     f"it). Got: {change}")
+        if not self._stepping.acquire(blocking=False):
+            raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
+                                      "while another thread's step of the same env was running")
+        try:
+            return self._step(action)
+        finally:
+            self._stepping.release()
+
+    def _step(self, action: Any):
         act = self._commanded(action)
         lim, sel, ctl = self.joint_limits, self.selection, self.controller
+        project, _, count, controls = self._kernels or self._compiled()
+        accel = np.empty(sel.n)
         if self.action_mode == "acceleration":
-            self._ctrl[:] = 0.0
-            unit = act[:sel.n]
+            self._ctrl.fill(0.0)
             if sel.pass_through.shape[0]:
                 self._pass_through_controls(act[sel.n:])
+            intervention, recovering, status = project(act[:sel.n], self._projection, controls, accel)
         else:
             self._ctrl[:] = act
-            unit = self._native_to_unit_accel(act)
-        accel = np.empty(sel.n)
-        intervention, recovering, status = _step_kernels.project_action(unit, self._projection, ctl.arrays, accel)
+            intervention, recovering, status = self._project_native(act, accel)
         if status:
             self._raise_for(status, act)
         ctl.command(None, self._ctrl)
-        obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
-        ctl.active = False
-        violations = _step_kernels.count_violations(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max,
-                                                    sel.limited, _TOL)
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
+        finally:
+            ctl.active = False
+            ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        info["acc_bounds"] = (ctl.arrays.bounds[0].copy(), ctl.arrays.bounds[1].copy())
+        bounds = ctl.arrays.bounds.copy()
+        info["acc_bounds"] = (bounds[0], bounds[1])
         info["acceleration"] = accel
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering
         return obs, reward, terminated, truncated, info
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
+        if status == _mjc.NATIVE_SINGULAR:
+            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
+                              f"matrix at q = {self.joint_state()[0]}")
         if status > 0:
             raise ActionError(f"action must be finite. Got: {act}")
         q, dq = self.joint_state()
