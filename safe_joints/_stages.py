@@ -43,6 +43,7 @@ from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
 from ._step_kernels import entry_point  # noqa: F401 - re-exported for the substep loop
+from .actuators import ActuatorModel
 
 __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",
            "run_substeps", "stage_work"]
@@ -52,7 +53,8 @@ __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fi
 (_STAGES, _STAGE_FUNCTION, _FLAGS, _SATURATED, _APPLIES, _NV, _NO_ISLAND, _OFFSETS, _QFRC_APPLIED, _W_ACCEL,
  _W_FORCE, _W_ADDED, _W_DAMPING) = range(13)
 _CONTROLS_AT = 13
-CONTEXT_SIZE = _CONTROLS_AT + 3 * len(ControlArrays._fields)  # 3 slots per array field (safe_joints._flat)
+# 3 slots per array field (safe_joints._flat), the nested ActuatorModel's fields in place of its own
+CONTEXT_SIZE = _CONTROLS_AT + 3 * (len(ControlArrays._fields) - 1 + len(ActuatorModel._fields))
 FORCE, CONTROLS = 1, 2  # _FLAGS bits
 STAGES_SLOT, STAGE_FUNCTION_SLOT = _STAGES, _STAGE_FUNCTION  # read and written by the dispatcher
 
@@ -132,7 +134,7 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
     must run from Python). Without ``arrays`` only an already compiled callback can be used. The
     arrays must stay alive while the context is registered."""
     shape = None if arrays is None else _flat.layout(arrays)
-    if arrays is not None and shape is None:
+    if arrays is not None and (shape is None or _CONTROLS_AT + _flat.size(shape) > CONTEXT_SIZE):
         return False
     if shape is None:
         if not _STAGES_BY_LAYOUT:

@@ -259,7 +259,7 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
     fast = SafeJointsWrapper(_env(tmp_path, xml, "fast.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS))
     slow = SafeJointsWrapper(_env(tmp_path, xml, "slow.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS))
     slow.loop.add(_NoOp())
-    slow.loop.compiled_rk4 = False
+    slow.loop.compiled = False  # the RK4 stages from Python too
     rng = np.random.default_rng(6)
     fast.reset(seed=6)
     slow.reset(seed=6)
@@ -268,3 +268,4 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
         out_f, out_s = fast.step(action), slow.step(action)
         np.testing.assert_allclose(out_f[0], out_s[0], rtol=0, atol=1e-12)
         assert out_f[4]["saturated"] == out_s[4]["saturated"]
+    assert fast.loop.compiled_steps == 200 and slow.loop.compiled_steps == 0
