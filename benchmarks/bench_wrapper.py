@@ -11,8 +11,7 @@ excluded from both).
 
 Targets (wrapped/raw): Pusher-v5 acceleration <= 1.20, Pusher-v5 native <= 1.30, Reacher-v5
 (RK4, stages compiled in MuJoCo's control callback) <= 1.30, SafeJoints/PandaReach-v0 (position servos,
-implicitfast) acceleration <= 1.30; PandaReach-v0 native is printed for information. ``--check``
-exits with status 1 when one is missed.
+implicitfast) acceleration and native <= 1.30. ``--check`` exits with status 1 when one is missed.
 
 ``--baseline DIR`` also measures steps/s of SingleJoint-v0 (RK4, 10 substeps) with a uniform
 disturbance (``DisturbanceWrapper`` alpha 0.33 inside ``SafeJointsWrapper(wbar=0.33 ddq_max)``)
@@ -46,12 +45,12 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402, F401  (registers SafeJoints/PandaReach-v0)
 from safe_joints import SafeJointsWrapper  # noqa: E402
 
-CASES = [  # (env id, dq_max, action mode, target wrapped/raw or None: printed for information)
+CASES = [  # (env id, dq_max, action mode, target wrapped/raw)
     ("Pusher-v5", 1.0, "acceleration", 1.20),
     ("Pusher-v5", 1.0, "native", 1.30),
     ("Reacher-v5", 5.0, "acceleration", 1.30),
     ("SafeJoints/PandaReach-v0", None, "acceleration", 1.30),  # position servos; dq_max from the env
-    ("SafeJoints/PandaReach-v0", None, "native", None),
+    ("SafeJoints/PandaReach-v0", None, "native", 1.30),
 ]
 SPEEDUP_TARGET = 3.0  # SingleJoint-v0 with a uniform disturbance: steps/s over the baseline
 
@@ -161,10 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     for env_id, dq_max, mode, target in CASES:
         raw_us, wrapped_us, t_raw, t_wrapped = bench_case(env_id, dq_max, mode, reps, steps, warmup)
         ratio = wrapped_us / raw_us
-        verdict = "info" if target is None else ("PASS" if ratio <= target else "FAIL")
+        verdict = "PASS" if ratio <= target else "FAIL"
         failed |= verdict == "FAIL"
-        shown = "-" if target is None else f"{target:.2f}x"
-        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {shown:>7}  {verdict}",
+        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {target:>6.2f}x  {verdict}",
               flush=True)
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
                        f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs")
