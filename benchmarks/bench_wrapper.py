@@ -97,7 +97,6 @@ def bench_case(env_id: str, dq_max: float | None, mode: str, reps: int, steps: i
 def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> dict[str, list[float]]:
     """µs per step of ``reps`` blocks of SingleJoint-v0 + uniform disturbance + SafeJointsWrapper
     (``"stack"``) and of the raw env (``"raw"``, zero disturbance, no wrapper), interleaved."""
-    import envs  # noqa: F401 - registers SafeJoints/*
 
     probe = gym.make("SafeJoints/SingleJoint-v0")
     wbar = 0.33 * probe.unwrapped.joint_limits.ddq_max

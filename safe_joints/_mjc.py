@@ -28,7 +28,6 @@ from ._mjlib import (
     mj_fwdVelocity,
     mj_invConstraint,
     mj_mulM,
-    mj_solveM,
 )
 from ._step_kernels import project_action, solve_small
 from ._trees import (
