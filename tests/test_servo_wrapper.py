@@ -269,3 +269,25 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
         np.testing.assert_allclose(out_f[0], out_s[0], rtol=0, atol=1e-12)
         assert out_f[4]["saturated"] == out_s[4]["saturated"]
     assert fast.loop.compiled_steps == 200 and slow.loop.compiled_steps == 0
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "RK4"])
+def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrator):
+    """Native mode (servo targets, finger servos passing through): the compiled native setup
+    (``_mjc.project_native``) and the Python path (``loop.compiled = False``) give the same
+    projected accelerations and trajectory over 100 steps."""
+    xml = arm_xml(integrator=integrator, actuator="position", joint='frictionloss="0.1"', child=FINGERS,
+                  extra_actuators=FINGER_SERVOS)
+    fast = SafeJointsWrapper(_env(tmp_path, xml, "fast.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS), action="native")
+    slow = SafeJointsWrapper(_env(tmp_path, xml, "slow.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS), action="native")
+    slow.loop.compiled = False
+    rng = np.random.default_rng(7)
+    fast.reset(seed=7)
+    slow.reset(seed=7)
+    low, high = fast.action_space.low, fast.action_space.high
+    for _ in range(100):
+        action = rng.uniform(low, high)
+        out_f, out_s = fast.step(action), slow.step(action)
+        np.testing.assert_allclose(out_f[4]["acceleration"], out_s[4]["acceleration"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(out_f[0], out_s[0], rtol=0, atol=1e-12)
+    assert fast.loop.compiled_steps == 100 and slow.loop.compiled_steps == 0
