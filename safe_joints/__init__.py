@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
 from .errors import (
     ActionError,
+    ConcurrentStepError,
     DisturbanceBoundWarning,
     DisturbanceTooLargeError,
     LifecycleError,
@@ -71,6 +72,7 @@ __all__ = [
     "AccBounds",
     "ActiveConstraints",
     "ActionError",
+    "ConcurrentStepError",
     "Constraint",
     "DisturbanceBoundWarning",
     "DisturbanceTooLargeError",

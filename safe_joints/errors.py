@@ -18,6 +18,7 @@ __all__ = [
     "ModelChangedError",
     "LifecycleError",
     "DisturbanceBoundWarning",
+    "ConcurrentStepError",
 ]
 
 
@@ -59,3 +60,7 @@ class LifecycleError(SafeJointsError):
 
 class DisturbanceBoundWarning(UserWarning):
     """A disturbance attached to the same env can exceed the ``wbar`` the bounds are robust to."""
+
+
+class ConcurrentStepError(SafeJointsError):
+    """An env was stepped from a second thread while a step of the same env was running."""
