@@ -19,11 +19,9 @@ REFINE_STEPS = 3  # Gauss-Newton steps of the search
 
 
 @njit(**_JIT)
-def _realised(mp, dp, c, out):
-    """Accelerations (``out``, ``(n,)``) the current controls give the controlled dofs this substep:
-    a forward solve without the disturbance channel ``qfrc_applied``, then the integrator's
-    implicit step on the controlled trees (:func:`~safe_joints._trees.realised_accel`; needs
-    ``c.mass`` of the substep). ``c``: a :class:`~safe_joints._arrays.ControlArrays`."""
+def forward_without_applied(mp, dp, c):
+    """A forward solve (actuation, smooth dynamics, constraints) of the current controls with
+    ``qfrc_applied`` (the disturbance channel) left out, restored afterwards (``c.work[2]`` keeps it)."""
     work = c.work
     work[2, :] = c.qfrc_applied
     c.qfrc_applied[:] = 0.0
@@ -31,6 +29,15 @@ def _realised(mp, dp, c, out):
     mj_fwdAcceleration(mp, dp)
     mj_fwdConstraint(mp, dp)
     c.qfrc_applied[:] = work[2, :]
+
+
+@njit(**_JIT)
+def _realised(mp, dp, c, out):
+    """Accelerations (``out``, ``(n,)``) the current controls give the controlled dofs this substep:
+    :func:`forward_without_applied`, then the integrator's implicit step on the controlled trees
+    (:func:`~safe_joints._trees.realised_accel`; needs ``c.mass`` of the substep). ``c``: a
+    :class:`~safe_joints._arrays.ControlArrays`."""
+    forward_without_applied(mp, dp, c)
     a = realised_accel(mp, dp, c)
     for i in range(out.shape[0]):
         out[i] = c.qacc[c.dofs[i]] if a is None else a[i]

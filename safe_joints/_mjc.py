@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import carray, njit
 
-from ._impact import keep_accelerations_in_bounds
+from ._impact import forward_without_applied, keep_accelerations_in_bounds
 from ._mjlib import (
     _JIT,
     OFFSETS,
@@ -21,9 +21,7 @@ from ._mjlib import (
     _load_i32,
     mj_checkPos,
     mj_checkVel,
-    mj_fwdAcceleration,
     mj_fwdActuation,
-    mj_fwdConstraint,
     mj_fwdPosition,
     mj_fwdVelocity,
     mj_invConstraint,
@@ -64,19 +62,6 @@ def _write_controls(mp, dp, c, constrained):
         c.ctrl[c.acts[i]] = u
         saturated |= clipped
     return saturated
-
-
-@njit(**_JIT)
-def _forward_without_applied(mp, dp, c):
-    """A forward solve (actuation, smooth dynamics, constraints) of the current controls with
-    ``qfrc_applied`` (the disturbance channel) left out, restored afterwards."""
-    work = c.work
-    work[2, :] = c.qfrc_applied
-    c.qfrc_applied[:] = 0.0
-    mj_fwdActuation(mp, dp)
-    mj_fwdAcceleration(mp, dp)
-    mj_fwdConstraint(mp, dp)
-    c.qfrc_applied[:] = work[2, :]
 
 
 @njit(**_INLINE)
@@ -162,7 +147,7 @@ def _controls(mp, dp, c, island):
     if constrained:
         for r in range(2 if coupled else 1):
             if r == 1:  # coupled: a forward solve with the controls found gives the other trees' accelerations
-                _forward_without_applied(mp, dp, c)
+                forward_without_applied(mp, dp, c)
             if nc > 0:
                 converge_tree(mp, dp, c)
             continuous_qacc(mp, dp, c)
