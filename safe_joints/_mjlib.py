@@ -49,12 +49,11 @@ mj_fwdConstraint = _function("mj_fwdConstraint", 2)
 mj_step = _function("mj_step", 2)
 mj_fwdPosition = _function("mj_fwdPosition", 2)
 mj_fwdVelocity = _function("mj_fwdVelocity", 2)
-mj_fullM = _function("mj_fullM", 3)
 mj_rnePostConstraint = _function("mj_rnePostConstraint", 2)
 mj_sensorPos = _function("mj_sensorPos", 2)
 mj_sensorVel = _function("mj_sensorVel", 2)
 mj_checkPos = _function("mj_checkPos", 2)
-mj_checkVel = _function("mj_checkVel", 2)  # MuJoCo 4: mj_fullM(m, d, dst)
+mj_checkVel = _function("mj_checkVel", 2)
 
 # MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset).
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
