@@ -96,10 +96,31 @@ def test_panda_actuators_are_position_servos_with_franka_torque_limits():
     assert np.array_equal(m.actuator_biasprm[:, 1], -m.actuator_gainprm[:, 0])  # force = kp (u - q) - kv dq
     assert np.all(m.actuator_forcelimited) and np.all(m.actuator_ctrllimited)
     assert np.array_equal(m.actuator_forcerange, np.stack([-TAU_MAX, TAU_MAX], axis=1))
-    assert np.array_equal(m.actuator_ctrlrange, np.stack([Q_MIN, Q_MAX], axis=1))
+    # ctrlrange: the joint range widened by at least (forcerange + kv dq_max) / kp at each end
+    kp, kv = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
+    reach = (TAU_MAX + kv * DQ_MAX) / kp
+    assert np.all(m.actuator_ctrlrange[:, 0] <= Q_MIN - reach) and np.all(m.actuator_ctrlrange[:, 1] >= Q_MAX + reach)
+    assert np.all(m.actuator_ctrlrange[:, 0] > Q_MIN - reach - 0.01)  # rounded up to 0.01 rad, no more
+    assert np.all(m.actuator_ctrlrange[:, 1] < Q_MAX + reach + 0.01)
     assert np.array_equal(u.torque_limits(), TAU_MAX)
-    assert np.array_equal(u.action_space.low, Q_MIN.astype(np.float32))
-    assert np.array_equal(u.action_space.high, Q_MAX.astype(np.float32))
+    assert np.array_equal(u.action_space.low, m.actuator_ctrlrange[:, 0].astype(np.float32))
+    assert np.array_equal(u.action_space.high, m.actuator_ctrlrange[:, 1].astype(np.float32))
+
+
+def test_the_servo_target_range_never_limits_the_torque_before_forcerange():
+    """At random states in the joint range and the velocity box, the two ends of ctrlrange make
+    MuJoCo's own actuator force reach both ends of forcerange (so only forcerange limits the torque,
+    which the torque check assumes)."""
+    m = mujoco.MjModel.from_xml_path(PANDA_XML)
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        d.qpos[:] = rng.uniform(Q_MIN, Q_MAX)
+        d.qvel[:] = rng.uniform(-DQ_MAX, DQ_MAX)
+        for end, sign in ((0, -1.0), (1, 1.0)):
+            d.ctrl[:] = m.actuator_ctrlrange[:, end]
+            mujoco.mj_forward(m, d)
+            assert np.allclose(d.actuator_force, sign * TAU_MAX, rtol=0, atol=1e-9)
 
 
 def test_link_inertias_are_gaz_et_al():

@@ -57,7 +57,8 @@
 
        Actuators. MuJoCo position servos (force = kp (ctrl - q) - kv dq, clamped to forcerange):
        kp and kv from [LIBF]; forcerange = the torque limits of [DH] (87 N m joints 1-4, 12 N m joints
-       5-7); ctrlrange = the joint range, so every command is a reachable joint position.
+       5-7); ctrlrange = the joint range widened so that the target range never limits the torque
+       before forcerange does (see the actuator block).
 
        Integrator implicitfast (joint damping and the servos' kv are integrated implicitly, stable
        with these gains), timestep 0.002 s. Gravity on. Nothing collides: every geom has
@@ -176,14 +177,20 @@
   </worldbody>
 
   <actuator>
-    <!-- kp, kv: [LIBF]; forcerange: [DH] torque limits; ctrlrange: the joint range -->
-    <position name="actuator1" joint="joint1" kp="600" kv="50" ctrlrange="-2.8973 2.8973" forcerange="-87 87"/>
-    <position name="actuator2" joint="joint2" kp="600" kv="50" ctrlrange="-1.7628 1.7628" forcerange="-87 87"/>
-    <position name="actuator3" joint="joint3" kp="600" kv="50" ctrlrange="-2.8973 2.8973" forcerange="-87 87"/>
-    <position name="actuator4" joint="joint4" kp="600" kv="50" ctrlrange="-3.0718 -0.0698" forcerange="-87 87"/>
-    <position name="actuator5" joint="joint5" kp="250" kv="30" ctrlrange="-2.8973 2.8973" forcerange="-12 12"/>
-    <position name="actuator6" joint="joint6" kp="150" kv="25" ctrlrange="-0.0175 3.7525" forcerange="-12 12"/>
-    <position name="actuator7" joint="joint7" kp="50" kv="15" ctrlrange="-2.8973 2.8973" forcerange="-12 12"/>
+    <!-- kp, kv: [LIBF]; forcerange: [DH] torque limits; ctrlrange: the joint range widened at each
+         end by (forcerange + kv dq_max) / kp, rounded up to 0.01 rad (0.33, 0.33, 0.33, 0.33, 0.37,
+         0.52, 1.03 rad): anywhere in the joint range at any |dq| <= dq_max a target in ctrlrange
+         can ask for the full forcerange in both directions, so forcerange, never the target range,
+         is what limits the torque (the torque check of envs/torque_check.py relies on it). With
+         ctrlrange = the joint range a servo at its limit could not push outward at all: it could
+         not hold the arm against gravity there. -->
+    <position name="actuator1" joint="joint1" kp="600" kv="50" ctrlrange="-3.2273 3.2273" forcerange="-87 87"/>
+    <position name="actuator2" joint="joint2" kp="600" kv="50" ctrlrange="-2.0928 2.0928" forcerange="-87 87"/>
+    <position name="actuator3" joint="joint3" kp="600" kv="50" ctrlrange="-3.2273 3.2273" forcerange="-87 87"/>
+    <position name="actuator4" joint="joint4" kp="600" kv="50" ctrlrange="-3.4018 0.2602" forcerange="-87 87"/>
+    <position name="actuator5" joint="joint5" kp="250" kv="30" ctrlrange="-3.2673 3.2673" forcerange="-12 12"/>
+    <position name="actuator6" joint="joint6" kp="150" kv="25" ctrlrange="-0.5375 4.2725" forcerange="-12 12"/>
+    <position name="actuator7" joint="joint7" kp="50" kv="15" ctrlrange="-3.9273 3.9273" forcerange="-12 12"/>
   </actuator>
 
   <keyframe>
