@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     joints = np.arange(7)  # panda.xml: joint k is qpos k and dof k, driven by actuator k
     q_range = env.model.jnt_range
     ids = (env.model, joints, joints, q_range, dq_max)
-    search = dict(actuator_ids=joints, reserve=args.reserve, samples=args.samples,
+    search = dict(reserve=args.reserve, samples=args.samples,
                   refine_starts=args.refine_starts, refine_steps=args.refine_steps)
     kernel_factors = []
     for seed in args.seeds:
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  kernel speed cap at mid-range (rad/s): "
           f"{kernel_velocity_caps(mid, q_range, dq_max, PANDA_LIMITS.ddq_max)[1]}")
     fresh = max(args.seeds) + 1
-    recheck = sample_torque_demand(*ids, actuator_ids=joints, samples=args.samples, seed=fresh,
+    recheck = sample_torque_demand(*ids, samples=args.samples, seed=fresh,
                                    refine_ddq_max=PANDA_LIMITS.ddq_max, refine_starts=args.refine_starts,
                                    refine_steps=args.refine_steps, kernel_ddq_max=PANDA_LIMITS.ddq_max)
     ratio = recheck.required(PANDA_LIMITS.ddq_max).max(axis=0) / tau_max

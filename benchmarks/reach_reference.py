@@ -39,13 +39,15 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
+from envs.actuators import POSITION_SERVO  # noqa: E402
 from safe_joints import SafeJointsWrapper  # noqa: E402
 
 ENV_ID = "SafeJoints/ArmReach-v0"
 
 
-def _is_servo_env(env_id: str) -> bool:
-    return "position_servo" in getattr(gym.make(env_id).unwrapped, "actuator_kinds", ())
+def is_servo_env(env_id: str) -> bool:
+    """Whether ``env_id``'s joints are driven by position servos (its native action is a target)."""
+    return POSITION_SERVO in getattr(gym.make(env_id).unwrapped, "actuator_kinds", ())
 
 
 def _stack(env_id: str, alpha: float, wrapper: str | None, seed: int):
@@ -130,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"unavoidable cost of any limit-respecting policy: {cost:.1f} per episode")
     print(f"{'controller':<20} {'kp':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
     names = ["pd_clipped_robust"]
-    names += ["servo_clipped_robust", "servo_target_none"] if _is_servo_env(args.env) else ["pd_target_none"]
+    names += ["servo_clipped_robust", "servo_target_none"] if is_servo_env(args.env) else ["pd_target_none"]
     for name in names:
         grid = [0.0] if name.startswith("servo_") else gains  # the servos' own gains, no grid
         rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed)) for kp in grid]

@@ -1,8 +1,10 @@
-"""What kind of actuator drives a joint, and the largest torque it can give.
+"""Which of the two actuator kinds the joint-space tasks accept drives a joint, and its torque limit.
 
-The joint-space tasks (:mod:`envs.joint_target_env`) accept two kinds: torque *motors* (MJCF
-``<motor>``: an action is a torque) and *position servos* (MJCF ``<position>``: an action is a joint
-position target, the force ``kp (ctrl - q) - kv dq`` is clamped to ``forcerange``).
+The tasks (:mod:`envs.joint_target_env`) accept torque *motors* (MJCF ``<motor>``: an action is a
+torque) and *position servos* (MJCF ``<position>``: an action is a joint position target, the force
+``kp (ctrl - q) - kv dq`` is clamped to ``forcerange``). Both are read through
+:func:`safe_joints.actuators.actuator_model`, the one reading of MuJoCo's actuator force law, so
+this module only names the two special cases of it.
 """
 
 from __future__ import annotations
@@ -10,26 +12,43 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-__all__ = ["MOTOR", "POSITION_SERVO", "actuator_kind", "joint_torque_limit"]
+from safe_joints.actuators import ActuatorModel, actuator_model
+from safe_joints.errors import UnsupportedEnvError
+
+__all__ = ["MOTOR", "POSITION_SERVO", "ServoTargetRangeWarning", "actuator_kind", "joint_torque_limit",
+           "servo_target_shortfall"]
 
 MOTOR, POSITION_SERVO = "motor", "position"
+
+
+class ServoTargetRangeWarning(UserWarning):
+    """A position servo's ``ctrlrange`` limits its torque near the joint limits before ``forcerange``
+    does, so a ``ddq_max`` derived from ``forcerange`` may not be deliverable there."""
+
+
+def _model_of(model: mujoco.MjModel, a: int) -> ActuatorModel | None:
+    if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+        return None
+    try:
+        return actuator_model(model, np.array([a]))
+    except UnsupportedEnvError:  # activation state, nonlinear gain, ...: neither kind
+        return None
 
 
 def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
     """``"motor"``, ``"position"`` (servo) or None (any other actuator) for actuator ``a``.
 
-    A motor has no dynamics, a fixed gain and no bias (force = gain ctrl). MJCF's ``<position>``
-    compiles to a fixed gain ``kp`` and an affine bias ``(0, -kp, -kv)`` (force = kp (ctrl - q) - kv dq).
+    In the force law ``gain c + bias0 + bias_q q + bias_dq dq`` of
+    :class:`~safe_joints.actuators.ActuatorModel` a motor has no bias at all, and a position servo
+    (MJCF ``<position>`` compiles to gain ``kp`` and bias ``(0, -kp, -kv)``) has ``bias0 = 0``,
+    ``bias_q = -gear gain`` and ``bias_dq <= 0`` (force = ``kp (c - q) - kv dq`` per unit gear).
     """
-    dyn, gain, bias = int(model.actuator_dyntype[a]), int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
-    if dyn != int(mujoco.mjtDyn.mjDYN_NONE) or gain != int(mujoco.mjtGain.mjGAIN_FIXED):
+    am = _model_of(model, a)
+    if am is None or not am.gain[0] > 0:
         return None
-    kp = model.actuator_gainprm[a, 0]
-    if bias == int(mujoco.mjtBias.mjBIAS_NONE):
+    if am.bias0[0] == 0 and am.bias_q[0] == 0 and am.bias_dq[0] == 0:
         return MOTOR
-    biasprm = model.actuator_biasprm[a]
-    affine = bias == int(mujoco.mjtBias.mjBIAS_AFFINE)
-    if affine and kp > 0 and biasprm[0] == 0 and biasprm[1] == -kp and biasprm[2] <= 0:
+    if am.bias0[0] == 0 and am.bias_q[0] == -am.gear[0] * am.gain[0] and am.bias_dq[0] <= 0:
         return POSITION_SERVO
     return None
 
@@ -37,15 +56,40 @@ def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
 def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
     """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited).
 
-    Motor: the smaller end of ``|ctrlrange|`` times ``|gain gear|``, and its ``forcerange`` if limited;
-    position servo: its ``forcerange`` times ``|gear|`` (MuJoCo clamps the actuator force to it).
+    Motor: the smaller end of ``|ctrlrange|`` times ``|gain gear|``; position servo: no control
+    bound (its target range limits the torque only through the state, see
+    :func:`servo_target_shortfall`). Both: within ``forcerange`` times ``|gear|`` and the joint's
+    ``actuatorfrcrange``.
     """
-    gear = abs(model.actuator_gear[a, 0])
-    limit = np.inf
-    if model.actuator_forcelimited[a]:
-        lo, hi = model.actuator_forcerange[a]
-        limit = min(-lo, hi) * gear
-    if actuator_kind(model, a) == MOTOR and model.actuator_ctrllimited[a]:
-        lo, hi = model.actuator_ctrlrange[a]
-        limit = min(limit, min(-lo, hi) * abs(model.actuator_gainprm[a, 0]) * gear)
+    am = _model_of(model, a)
+    if am is None:
+        return np.inf
+    gear = abs(am.gear[0])
+    limit = min(-am.force_low[0], am.force_high[0]) * gear
+    limit = min(limit, -am.torque_low[0], am.torque_high[0])
+    if actuator_kind(model, a) == MOTOR:
+        limit = min(limit, min(-am.ctrl_low[0], am.ctrl_high[0]) * abs(am.gain[0]) * gear)
     return float(limit)
+
+
+def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, dq_max: float) -> float:
+    """How far a position servo's ``ctrlrange`` falls short of never limiting its force (control units).
+
+    MuJoCo's servo force is ``kp (c - L) - kv dL/dt`` with ``L = gear q`` the actuator length, so
+    anywhere in ``q_range`` (``(2,)``, rad) at ``|dq| <= dq_max`` (rad/s) the servo reaches both
+    ends of its ``forcerange`` ``[F_low, F_high]`` iff ``ctrlrange`` covers the range of ``L``
+    widened by ``(F_high + kv |gear| dq_max) / kp`` above and ``(-F_low + kv |gear| dq_max) / kp``
+    below. Returns the larger shortfall of the two ends (0 where it covers them; also 0 for a motor,
+    and for a servo without a forcerange, whose force then has no state-free limit).
+    """
+    am = _model_of(model, a)
+    if am is None or actuator_kind(model, a) != POSITION_SERVO:
+        return 0.0
+    gear, kp = am.gear[0], am.gain[0]
+    kv = -am.bias_dq[0] / gear  # bias_dq = gear biasprm[2] and biasprm[2] = -kv
+    length = sorted((gear * q_range[0], gear * q_range[1]))
+    rate = kv * abs(gear) * dq_max
+    need_high = length[1] + (am.force_high[0] + rate) / kp
+    need_low = length[0] - (-am.force_low[0] + rate) / kp
+    short = max(am.ctrl_low[0] - need_low, need_high - am.ctrl_high[0], 0.0)
+    return float(short) if np.isfinite(short) else 0.0

@@ -10,6 +10,7 @@ against the limits, which is where a safety layer is needed.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from os import path
 from typing import Any, ClassVar
@@ -21,11 +22,18 @@ from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
 from safe_joints import JointLimits
+from safe_joints.actuators import implicit_diagonal
 from safe_joints.errors import ParameterError
 
-from .actuators import POSITION_SERVO, actuator_kind, joint_torque_limit
+from .actuators import (
+    POSITION_SERVO,
+    ServoTargetRangeWarning,
+    actuator_kind,
+    joint_torque_limit,
+    servo_target_shortfall,
+)
 from .joint_selection import JointSelection, actuated_joint_ids
-from .torque_check import TorqueCheck, check_ddq_max, implicit_damping, sample_torque_demand
+from .torque_check import TorqueCheck, check_ddq_max, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv"]
 
@@ -180,8 +188,17 @@ class JointTargetEnv(MujocoEnv):
         """
         n = len(self._dof_ids)
         dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
+        for j, a in enumerate(self._actuator_ids):  # the check counts forcerange only (envs.actuators)
+            short = servo_target_shortfall(self.model, int(a), self._q_range[j], float(dq_max[j]))
+            if short > 0:
+                warnings.warn(ServoTargetRangeWarning(
+                    f"the ctrlrange of joint {self.joint_names[j]!r}'s position servo must reach {short:.4g} further "
+                    "beyond the joint range for its forcerange to bind first (envs.actuators.servo_target_shortfall); "
+                    f"near that limit the torque check's ddq_max may not be deliverable. Got: ctrlrange "
+                    f"{self.model.actuator_ctrlrange[a].tolist()}, joint range {self._q_range[j].tolist()}"),
+                    stacklevel=2)
         args = (self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max)
-        demand = sample_torque_demand(*args, actuator_ids=self._actuator_ids, samples=samples, seed=seed)
+        demand = sample_torque_demand(*args, samples=samples, seed=seed)
         if ddq_max is None:
             if not np.all(np.isfinite(self._torque_limits)):
                 raise ParameterError("ddq_max must be given for actuators without a torque limit. Got: torque limits "
@@ -189,7 +206,7 @@ class JointTargetEnv(MujocoEnv):
             ddq_max = self._torque_limits / demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
         ddq_max = np.broadcast_to(np.asarray(ddq_max, dtype=np.float64), (n,))
         first = check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
-        demand = sample_torque_demand(*args, actuator_ids=self._actuator_ids, samples=samples, seed=seed,
+        demand = sample_torque_demand(*args, samples=samples, seed=seed,
                                       refine_ddq_max=first.ddq_max, refine_starts=refine_starts,
                                       refine_steps=refine_steps)
         return check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
@@ -279,7 +296,7 @@ class JointTargetEnv(MujocoEnv):
 
         ``|(M + diag(c)) a + bias - passive| + frictionloss`` is maximised over the box of ``a`` by
         ``|M + diag(c)| @ ddq_max + |bias - passive| + frictionloss``, with ``c`` what the
-        integrator treats implicitly (:func:`envs.torque_check.implicit_damping`: ``h D`` under
+        integrator treats implicitly (:func:`safe_joints.actuators.implicit_diagonal`: ``h D`` under
         Euler, plus ``h kv`` of the servos under implicitfast, nothing under RK4). Call after
         ``mj_forward``.
         """
@@ -289,6 +306,6 @@ class JointTargetEnv(MujocoEnv):
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, M)
         idx = self._dof_ids
-        A = M[np.ix_(idx, idx)] + np.diag(implicit_damping(m, idx, self._actuator_ids))
+        A = M[np.ix_(idx, idx)] + np.diag(implicit_diagonal(m)[idx])
         drift = np.abs((d.qfrc_bias - d.qfrc_passive)[idx]) + m.dof_frictionloss[idx]
         return np.abs(A) @ self.joint_limits.ddq_max + drift

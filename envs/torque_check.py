@@ -3,7 +3,7 @@
 At a state ``(q, dq)`` the joint torques that give the accelerations ``a`` are (inverse dynamics,
 armature included in ``M``)
 
-    tau = A a + bias(q, dq) - passive(q, dq),   A = M(q) + diag(implicit_damping),
+    tau = A a + bias(q, dq) - passive(q, dq),   A = M(q) + diag(implicit_diagonal),
 
 plus up to ``frictionloss`` per joint. Over the box ``|a_j| <= ddq_max_j`` the largest
 ``|tau_i|`` is ``sum_j |A_ij| ddq_max_j + |bias_i - passive_i| + frictionloss_i`` (every sign
@@ -11,10 +11,14 @@ combination of ``a`` is admissible), so the actuators deliver every admissible `
 iff this is ``<= tau_max_i`` for every joint ``i``. :func:`sample_torque_demand` evaluates the
 terms at sampled states, :func:`check_ddq_max` scales ``ddq_max`` until every row fits.
 
-``implicit_damping`` (:func:`implicit_damping`) is what MuJoCo's integrator adds to ``M`` when it
-integrates velocity-dependent forces implicitly, so that ``A`` maps the acceleration of one physics
-substep to the actuator torque exactly (checked for motors under Euler and servos under
-implicitfast in ``tests/test_envs.py`` and ``tests/test_panda_env.py``).
+``implicit_diagonal`` (:func:`safe_joints.actuators.implicit_diagonal`, the wrapper's own) is what
+MuJoCo's integrator adds to ``M`` when it integrates velocity-dependent forces implicitly (joint
+damping under Euler, also the servos' ``kv`` under implicitfast, nothing under RK4), so that ``A``
+maps the acceleration of one physics substep to the actuator torque exactly (checked for motors
+under Euler and servos under implicitfast in ``tests/test_envs.py`` and ``tests/test_panda_env.py``).
+The torque limit ``tau_max`` of a servo is its ``forcerange``: this holds where its ``ctrlrange``
+never binds first (:func:`envs.actuators.servo_target_shortfall`; ``JointTargetEnv.torque_check``
+warns otherwise).
 
 **Which states.** :func:`check_ddq_max` over the whole box ``|dq| <= dq_max`` is sufficient but
 pessimistic: the safety wrapper never lets a joint run at full speed near the limit it moves
@@ -46,32 +50,11 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from safe_joints.actuators import implicit_diagonal
 from safe_joints.errors import ParameterError
 
-__all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "implicit_damping", "kernel_ddq_factor",
+__all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
            "kernel_velocity_caps", "sample_torque_demand"]
-
-
-def implicit_damping(model: mujoco.MjModel, dof_ids: np.ndarray, actuator_ids: np.ndarray | None = None) -> np.ndarray:
-    """``h`` times the velocity derivative MuJoCo integrates implicitly at each dof, kg m², ``(n,)``.
-
-    RK4: nothing. Euler: the joint damping ``h D``. implicit / implicitfast: also the actuators'
-    ``-d force / d dq``, for a position servo ``kv gear²`` (``actuator_ids[k]`` drives
-    ``dof_ids[k]``). MuJoCo drops a servo's term while its force is clamped to ``forcerange``, so
-    with it the matrix is exact for unclamped servos and an upper bound for clamped ones.
-    """
-    integrator = int(model.opt.integrator)
-    dof_ids = np.asarray(dof_ids, dtype=np.intp)
-    if integrator == int(mujoco.mjtIntegrator.mjINT_RK4):
-        return np.zeros(len(dof_ids))
-    damping = np.array(model.dof_damping[dof_ids], dtype=np.float64)
-    implicit = (int(mujoco.mjtIntegrator.mjINT_IMPLICIT), int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST))
-    if integrator in implicit and actuator_ids is not None:
-        acts = np.asarray(actuator_ids, dtype=np.intp)
-        affine = model.actuator_biastype[acts] == int(mujoco.mjtBias.mjBIAS_AFFINE)
-        # biasprm[2] = -kv for MJCF <position>/<velocity>; the force's dq-derivative in joint space
-        damping += np.where(affine, -model.actuator_biasprm[acts, 2], 0.0) * model.actuator_gear[acts, 0] ** 2
-    return model.opt.timestep * damping
 
 
 def kernel_velocity_caps(q: np.ndarray, q_range: np.ndarray, dq_max: np.ndarray,
@@ -127,12 +110,11 @@ class TorqueCheck(NamedTuple):
 class _Evaluator:
     """``|A|`` and ``drift`` of the joints ``dof_ids`` at one state (other dofs at ``qpos0``, rest)."""
 
-    def __init__(self, model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray,
-                 actuator_ids: np.ndarray | None) -> None:
+    def __init__(self, model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray) -> None:
         self.model, self.data = model, mujoco.MjData(model)
         self.qpos_ids, self.dof_ids = qpos_ids, dof_ids
         self.full = np.zeros((model.nv, model.nv))
-        self.damping = np.diag(implicit_damping(model, dof_ids, actuator_ids))
+        self.damping = np.diag(implicit_diagonal(model)[dof_ids])
 
     def __call__(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.model, self.data
@@ -146,7 +128,7 @@ class _Evaluator:
 
 
 def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray,
-                         q_range: np.ndarray, dq_max: np.ndarray, *, actuator_ids: np.ndarray | None = None,
+                         q_range: np.ndarray, dq_max: np.ndarray, *,
                          samples: int = 20000, seed: int = 0, refine_ddq_max: np.ndarray | None = None,
                          refine_starts: int = 8, refine_steps: int = 300,
                          kernel_ddq_max: np.ndarray | None = None) -> TorqueDemand:
@@ -158,8 +140,7 @@ def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: n
     uniform in it otherwise, and ``cap_j`` = ``dq_max_j`` (rad/s, ``(n,)``): the box ``|dq| <=
     dq_max``; with ``kernel_ddq_max`` (rad/s², ``(n,)``), the kernel's speed cap toward the limit
     ``dq_j`` points to (:func:`kernel_velocity_caps`): the states of the viability kernel of those
-    accelerations. The other dofs of the model stay at ``qpos0`` and rest. ``actuator_ids`` (the
-    actuator of each joint) adds the servos' implicit damping to ``A``.
+    accelerations. The other dofs of the model stay at ``qpos0`` and rest.
 
     With ``refine_ddq_max`` (rad/s², ``(n,)``), each row's worst states are sought further: from the
     ``refine_starts`` samples with the largest required torque of row ``i`` at that acceleration
@@ -174,7 +155,7 @@ def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: n
     q_range, dq_max = np.asarray(q_range, dtype=np.float64), np.asarray(dq_max, dtype=np.float64)
     n = len(dof_ids)
     rng = np.random.default_rng(seed)
-    evaluate = _Evaluator(model, qpos_ids, dof_ids, actuator_ids)
+    evaluate = _Evaluator(model, qpos_ids, dof_ids)
     kernel = None if kernel_ddq_max is None else np.asarray(kernel_ddq_max, dtype=np.float64)
 
     def velocity(q: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -270,7 +251,7 @@ class KernelFactor(NamedTuple):
 
 def kernel_ddq_factor(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray, q_range: np.ndarray,
                       dq_max: np.ndarray, ddq_max: np.ndarray, tau_max: np.ndarray, *,
-                      actuator_ids: np.ndarray | None = None, reserve: float = 0.05, samples: int = 20000,
+                      reserve: float = 0.05, samples: int = 20000,
                       seed: int = 0, refine_starts: int = 8, refine_steps: int = 300,
                       tol: float = 0.01) -> KernelFactor:
     """Largest ``t`` in ``(0, 1]`` whose ``t ddq_max`` the torques deliver on the kernel of ``t ddq_max``.
@@ -293,7 +274,7 @@ def kernel_ddq_factor(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.n
     cap = (1.0 - reserve) * tau_max
 
     def passes(t: float) -> tuple[bool, TorqueDemand]:
-        demand = sample_torque_demand(model, qpos_ids, dof_ids, q_range, dq_max, actuator_ids=actuator_ids,
+        demand = sample_torque_demand(model, qpos_ids, dof_ids, q_range, dq_max,
                                       samples=samples, seed=seed, refine_ddq_max=t * ddq_max,
                                       refine_starts=refine_starts, refine_steps=refine_steps,
                                       kernel_ddq_max=t * ddq_max)

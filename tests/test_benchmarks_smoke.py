@@ -67,6 +67,17 @@ def test_bench_training_prints_both_rates_and_the_ratio():
     assert abs(ratio - rates["robust"] / rates["none"]) < 0.01
 
 
+def test_reach_reference_tells_servo_envs_apart():
+    """PandaReach's controllers act through its servos (targets), ArmReach's through torques."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reach_reference", ROOT / "benchmarks" / "reach_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.is_servo_env("SafeJoints/PandaReach-v0")
+    assert not module.is_servo_env("SafeJoints/ArmReach-v0")
+
+
 def test_reach_reference_quick():
     """Two episodes, one gain: the limit-respecting PD controller never violates, the unconstrained one does."""
     proc = _run("reach_reference.py", "--episodes", "2", "--gains", "100")

@@ -265,7 +265,7 @@ def test_kernel_ddq_factor_bisects_to_a_passing_factor():
     u = gym.make("SafeJoints/PandaReach-v0").unwrapped
     joints = np.arange(7)
     args = (u.model, joints, joints, u.model.jnt_range, DQ_MAX, DDQ_PUBLISHED, TAU_MAX)
-    found = kernel_ddq_factor(*args, actuator_ids=joints, samples=200, refine_starts=1, refine_steps=30, tol=0.05)
+    found = kernel_ddq_factor(*args, samples=200, refine_starts=1, refine_steps=30, tol=0.05)
     assert 0.0 < found.factor < found.failing <= 1.0 and found.failing - found.factor <= 0.05 * found.failing
     assert np.all(found.check.ratio_given <= 0.95) and found.check.factor == 1.0
     with pytest.raises(ParameterError, match=r"tol must be in \(0, 1\). Got: 0"):
@@ -326,6 +326,48 @@ def test_generic_without_ddq_max_uses_deliverable_accelerations():
     assert np.array_equal(lim.q_min, Q_MIN) and np.array_equal(lim.dq_max, DQ_MAX)
     ratio = _worst_torque_ratio(u.model, lim.ddq_max, seed=5, samples=500, kernel=False)
     assert np.all(ratio <= 1.0), ratio  # checked on the whole velocity box, as torque_check samples it
+
+
+def test_generic_warns_when_a_servo_target_range_binds_before_its_forcerange(tmp_path):
+    """A Menagerie-style servo (ctrlrange = joint range) cannot push outward at its limit: the torque
+    check, which counts forcerange only, warns instead of silently trusting it."""
+    from envs.actuators import ServoTargetRangeWarning, servo_target_shortfall
+
+    m = mujoco.MjModel.from_xml_path(PANDA_XML)
+    assert all(servo_target_shortfall(m, a, m.jnt_range[a], DQ_MAX[a]) == 0.0 for a in range(7))
+    xml = open(PANDA_XML).read().replace('ctrlrange="-3.9273 3.9273"', 'ctrlrange="-2.8973 2.8973"')
+    path = tmp_path / "panda_narrow_wrist.xml"
+    path.write_text(xml)
+    narrow = mujoco.MjModel.from_xml_path(str(path))
+    short = servo_target_shortfall(narrow, 6, narrow.jnt_range[6], DQ_MAX[6])
+    assert short == pytest.approx((12.0 + 15.0 * 2.61) / 50.0)  # (forcerange + kv dq_max) / kp of joint 7
+    with pytest.warns(ServoTargetRangeWarning, match=r"the ctrlrange of joint 'joint7'.s position servo must reach "
+                                                     r"1\.023 further beyond the joint range .* Got: ctrlrange "
+                                                     r"\[-2\.8973, 2\.8973\]"):
+        u = make_generic(str(path), dq_max=DQ_MAX).unwrapped
+    assert u.joint_limits is not None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ServoTargetRangeWarning)
+        make_generic(PANDA_XML, dq_max=DQ_MAX)
+
+
+def test_actuator_kinds_and_torque_limits_come_from_the_wrappers_force_law(tmp_path):
+    from envs.actuators import actuator_kind, joint_torque_limit
+
+    xml = open(ARM_XML).read()
+    arm = mujoco.MjModel.from_xml_path(ARM_XML)
+    assert {actuator_kind(arm, a) for a in range(arm.nu)} == {"motor"}
+    assert [joint_torque_limit(arm, a) for a in range(arm.nu)] == [
+        min(-lo, hi) * abs(g) for (lo, hi), g in zip(arm.actuator_ctrlrange, arm.actuator_gear[:, 0])]
+    velocity = xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>',
+                           '<velocity name="w2_motor" joint="w2" kv="3" ctrlrange="-1 1"/>')
+    path = tmp_path / "arm_velocity.xml"
+    path.write_text(velocity)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert actuator_kind(m, m.actuator("w2_motor").id) is None  # a velocity servo is neither kind
+    panda = mujoco.MjModel.from_xml_path(PANDA_XML)
+    assert [actuator_kind(panda, a) for a in range(7)] == ["position"] * 7
+    assert [joint_torque_limit(panda, a) for a in range(7)] == TAU_MAX.tolist()
 
 
 def test_generic_without_dq_max_has_no_limits():
@@ -424,9 +466,9 @@ def test_reward_control_cost_uses_servo_torques():
 
 @pytest.mark.parametrize("clamped", [False, True])
 def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
-    """(M + diag(implicit_damping)) a + bias - passive = servo torque over one physics substep,
+    """(M + diag(implicit_diagonal)) a + bias - passive = servo torque over one physics substep,
     exactly for unclamped servos; clamped ones lose their kv term (the matrix is then an upper bound)."""
-    from envs.torque_check import implicit_damping
+    from safe_joints.actuators import implicit_diagonal
 
     env = gym.make("SafeJoints/PandaReach-v0", frame_skip=1)
     env.reset(seed=6)
@@ -447,7 +489,7 @@ def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
     assert np.all(free) if not clamped else not np.any(free)
     exact = M + np.diag(m.opt.timestep * (m.dof_damping + kv * free))
     assert np.allclose(exact @ a + drift, tau, atol=1e-8)
-    bound = M + np.diag(implicit_damping(m, np.arange(7), np.arange(7)))
+    bound = M + np.diag(implicit_diagonal(m))
     assert np.all(np.diag(bound) >= np.diag(exact))
 
 
