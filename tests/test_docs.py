@@ -120,6 +120,15 @@ def test_anchor_rules():
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_no_placeholders_or_duplicate_sections(page):
+    text = _text(page)
+    assert not re.search(r"\bTODO\b|\bTBD\b|to come\.", text), f"{page.name} has a placeholder"
+    headings = re.findall(r"^#{1,6} (.+)$", text, re.M)
+    repeated = sorted({h for h in headings if headings.count(h) > 1})
+    assert not repeated, f"{page.name} repeats headings {repeated}"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
 def test_relative_links_resolve(page):
     broken = []
     for target in links(page):
