@@ -297,3 +297,163 @@ def test_train_signatures_match_the_code():
                 wrong.append(f"train.{module}.{name}: documented {documented}, code {callables[name]}")
     assert checked >= 20, f"docs/api.md must show train's signatures. Checked only {checked}"
     assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
+
+
+# ------------------------------------------------------------------ documented command lines and their flags
+# Every ``python -m <module> ...`` / ``python <path>.py ...`` line of the docs (code spans and code blocks of
+# README.md and docs/*.md; the module docstrings of examples/, benchmarks/ and train/, and their module-level
+# strings such as the ``EXAMPLES`` that ``--help`` prints) uses only flags that the command's argparse parser
+# accepts. The parsers are built in one subprocess (the examples import Stable-Baselines3, and no test may put
+# torch into this process): ``build_parser()`` where the command has it, else ``main`` up to its
+# ``parse_args`` call, which is intercepted, so that nothing runs.
+_COMMAND = re.compile(r"\bpython3?[ \t]+(?:-m[ \t]+([A-Za-z_][\w.]*\w)|([\w./-]+\.py))(?![\w.])")
+_SHELL_OPERATOR = re.compile(r"^[();<>|&]+$")
+_FLAG = re.compile(r"^(--[A-Za-z0-9][\w-]*)(?:=.*)?$")
+COMMAND_SOURCES = [README, *DOCS, *(p for folder in ("examples", "benchmarks", "train")
+                                    for p in sorted((ROOT / folder).glob("*.py")))]
+
+
+def _code_pieces(path: Path) -> list[str]:
+    """The code of a page: its fenced blocks and code spans; of a ``.py`` file, its module docstring and
+    module-level strings."""
+    text = _text(path)
+    if path.suffix == ".py":
+        body = ast.parse(text).body
+        return [node.value.value for node in body if isinstance(node, (ast.Expr, ast.Assign))
+                and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)]
+    return [m.group(0) for m in _FENCE.finditer(text)] + [m.group(2) for m in _CODE_SPAN.finditer(_prose(text))]
+
+
+def _arguments(rest: str) -> list[str]:
+    """Shell words of a command's arguments, up to a shell operator (``&&``, ``|``, ``;``, ``>``), a comment or
+    the end of a reST literal (a word with a backquote)."""
+    import shlex
+
+    lexer = shlex.shlex(rest, posix=True, punctuation_chars=True)
+    lexer.whitespace_split = True
+    try:
+        words = list(lexer)
+    except ValueError:  # an unbalanced quote in prose: plain words
+        words = rest.split()
+    out = []
+    for word in words:
+        if _SHELL_OPERATOR.match(word) or word.startswith("#") or "`" in word:
+            break
+        out.append(word)
+    return out
+
+
+def documented_commands(piece: str) -> list[tuple[str, list[str]]]:
+    """``(module or script path, flags)`` of every command line in ``piece`` (``\\`` continuations joined)
+    whose module or script belongs to this repository."""
+    out = []
+    for line in re.sub(r"\\[ \t]*\n[ \t]*", " ", piece).splitlines():
+        matches = list(_COMMAND.finditer(line))
+        for match, following in zip(matches, [*matches[1:], None]):
+            module, script = match.groups()
+            target = module or script
+            if not (ROOT / target.split(".")[0] if module else ROOT / target).exists():
+                continue  # pytest, venv, pip: not ours
+            words = _arguments(line[match.end():following.start() if following else None])
+            flags = [m.group(1) for word in words if (m := _FLAG.match(word))]
+            out.append((target, flags))
+    return out
+
+
+def _option_strings(target: str) -> list[str]:
+    """The options that the parser of ``target`` (a module name or a script path) shows; runs in the
+    subprocess of :func:`accepted_flags`. A script whose source never calls ``parse_args`` takes none."""
+    import argparse
+    import inspect
+    import sys
+
+    if target.endswith(".py"):
+        path = ROOT / target
+        sys.path.insert(0, str(path.parent))  # as ``python path/x.py`` does
+        spec = importlib.util.spec_from_file_location(f"_documented_{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(target)
+    if hasattr(module, "build_parser"):
+        parser = module.build_parser()
+    elif "parse_args" not in inspect.getsource(module):
+        return []
+    else:
+        class ParsedError(Exception):  # carries the parser out of main, before it parses anything
+            pass
+
+        def intercept(self, *args, **kwargs):
+            raise ParsedError(self)
+
+        original = argparse.ArgumentParser.parse_known_args
+        argparse.ArgumentParser.parse_known_args = intercept
+        try:
+            module.main(*([[]] if inspect.signature(module.main).parameters else []))
+        except ParsedError as parsed:
+            parser = parsed.args[0]
+        else:
+            raise AssertionError(f"{target}: main() returned without parsing arguments")
+        finally:
+            argparse.ArgumentParser.parse_known_args = original
+    # a flag kept only to refuse it with a message (help=SUPPRESS, e.g. the old --wbar) is not documented
+    return sorted(s for a in parser._actions if a.help != argparse.SUPPRESS for s in a.option_strings)
+
+
+def _print_option_strings(targets: list[str]) -> None:
+    import json
+
+    print("\n" + json.dumps({target: _option_strings(target) for target in targets}))
+
+
+def _all_documented_commands() -> list[tuple[str, str, list[str]]]:
+    return [(path.relative_to(ROOT).as_posix(), target, flags)
+            for path in COMMAND_SOURCES for piece in _code_pieces(path) for target, flags in documented_commands(piece)]
+
+
+_ACCEPTED: dict[str, set[str]] = {}
+
+
+def accepted_flags(targets: set[str]) -> dict[str, set[str]]:
+    """``{target: its options}``, all targets in one subprocess, cached for the test session."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    todo = sorted(targets - _ACCEPTED.keys())
+    if todo:
+        code = ("import sys; sys.path.insert(0, 'tests'); import test_docs; "
+                "test_docs._print_option_strings(sys.argv[1:])")
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+        done = subprocess.run([sys.executable, "-c", code, *todo], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, f"building the parsers of {todo} failed:\n{done.stderr[-3000:]}"
+        _ACCEPTED.update({t: set(flags) for t, flags in json.loads(done.stdout.splitlines()[-1]).items()})
+    return {t: _ACCEPTED[t] for t in targets}
+
+
+def test_documented_commands_are_found():
+    piece = ("```bash\n$ python -m train.run --algo sac \\\n    --env X --wrapper dq_max=1 && python -m pytest -q\n"
+             "python benchmarks/bench_wrapper.py --quick   # --not-a-flag\n"
+             "python -m train.evaluate RUN --stress '{type: action_delay, delay: 1}' --episodes=5 > out.txt\n```\n"
+             "``python -m train.ppo --seed 1`` is ``python -m train.run --algo ppo``")
+    assert documented_commands(piece) == [
+        ("train.run", ["--algo", "--env", "--wrapper"]),
+        ("benchmarks/bench_wrapper.py", ["--quick"]),
+        ("train.evaluate", ["--stress", "--episodes"]),
+        ("train.ppo", ["--seed"]),
+        ("train.run", ["--algo"]),
+    ]
+    assert ("README.md", "train.quickstart", []) in _all_documented_commands()
+
+
+def test_documented_flags_exist():
+    commands = _all_documented_commands()
+    assert len(commands) >= 40, f"expected the docs' command lines. Found only {len(commands)}"
+    accepted = accepted_flags({target for _, target, _ in commands})
+    assert {"--wbar-fraction", "--wrapper", "--help"} <= accepted["train.run"], accepted["train.run"]
+    assert "--wbar" not in accepted["train.run"], "a flag that only refuses itself is not one to document"
+    wrong = sorted({f"{source}: {target} has no flag {flag}"
+                    for source, target, flags in commands for flag in flags if flag not in accepted[target]})
+    assert not wrong, "documented commands use flags their parsers do not accept:\n" + "\n".join(wrong)
