@@ -457,3 +457,17 @@ def test_documented_flags_exist():
     wrong = sorted({f"{source}: {target} has no flag {flag}"
                     for source, target, flags in commands for flag in flags if flag not in accepted[target]})
     assert not wrong, "documented commands use flags their parsers do not accept:\n" + "\n".join(wrong)
+
+
+GUIDED_COMMANDS = ("train.run", "train.evaluate", "train.compare", "train.quickstart", "train.plots",
+                   "train.safety_sweep", "train.reproduce_paper", "train.calibrate")
+
+
+def test_training_guide_names_every_flag():
+    """docs/training.md describes every flag of the training commands (train.video_compare's are in
+    docs/notes/video.md)."""
+    guide = _text(ROOT / "docs" / "training.md")
+    accepted = accepted_flags(set(GUIDED_COMMANDS))
+    missing = sorted(f"{command} {flag}" for command in GUIDED_COMMANDS for flag in accepted[command]
+                     if flag not in ("-h", "--help") and not re.search(rf"{re.escape(flag)}(?![\w-])", guide))
+    assert not missing, f"docs/training.md must describe every flag. Missing: {missing}"
