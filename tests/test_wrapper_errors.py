@@ -221,7 +221,8 @@ def test_velocity_margin_must_stay_below_dq_max():
 def test_position_margin_must_leave_a_range():
     """Pusher-v5's wrist flex spans 1.094 rad: a margin of 0.6 rad on each side leaves nothing."""
     with pytest.raises(LimitsError, match=r"the position range of joint 'r_wrist_flex_joint' must exceed "
-                                          r"h\*dq_max \+ 2\*position_margin = 1\.21\. Got: 1\.094"):
+                                          r"h\*\(dq_max - velocity_margin\) \+ 2\*position_margin = 1\.21\. "
+                                          r"Got: 1\.094"):
         margin = np.zeros(7)
         margin[5] = 0.6
         SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=1.0, position_margin=margin)

@@ -67,7 +67,8 @@ class TrainConfig:
         out: folder holding run folders; run_name: folder name (default from :func:`run_name`).
         env_kwargs: keyword arguments of ``gymnasium.make``.
         wrapper: extra ``SafeJointsWrapper`` keyword arguments (``dq_max``, ``ddq_max``, ``joints``,
-            ``unviable_reset``); ``dq_max``/``ddq_max``/``joints`` also define the monitored limits.
+            ``unviable_reset``, ``position_margin``, ``velocity_margin``); ``dq_max``/``ddq_max``/``joints``
+            also define the monitored limits.
         ppo, sac, td3: keyword arguments of ``stable_baselines3.PPO`` / ``SAC`` / ``TD3`` (plus
             ``n_envs`` and, off-policy, ``action_noise``: :mod:`train.algos`); only ``algo``'s is used.
         policy: SB3 policy name.
