@@ -215,7 +215,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if bad.size:
             j = int(bad[0])
             raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed "
-                              f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. Got: {lim.q_range[j]:.4g}")
+                              f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. "
+                              f"Got: {lim.q_range[j]:.4g}")
         return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
 
     def _check_disturbances(self) -> None:
