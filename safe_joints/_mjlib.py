@@ -175,6 +175,14 @@ def load_f64(typingctx, addr):
 
 
 @intrinsic
+def u8_pointer(typingctx, addr):
+    """``addr`` (an int64) as a uint8* (raw bytes)."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
+    return types.CPointer(types.uint8)(types.int64), codegen
+
+
+@intrinsic
 def bool_pointer(typingctx, addr):
     """``addr`` (an int64) as a pointer to numpy bools (one byte each)."""
     def codegen(context, builder, signature, args):

@@ -5,9 +5,15 @@ wrapper builds its selection (:func:`~safe_joints.select_joints`: actuator types
 force ranges), limits (joint ranges, ``dt = frame_skip * timestep``, an estimated ``ddq_max``) and
 controller (the damping the integrator treats implicitly) from these fields:
 
-* scalars, watched at every step (a few attribute reads): ``opt.timestep``, ``frame_skip``,
-  ``opt.integrator``, ``opt.disableflags``, and the identity of ``env.unwrapped.model`` / ``data``;
-* arrays, compared at ``reset`` only: :data:`BUILD_FIELDS` and ``env.unwrapped.joint_limits``.
+* scalars: ``opt.timestep``, ``frame_skip``, ``opt.integrator``, ``opt.disableflags``,
+  ``opt.disableactuator``, and the identity of ``env.unwrapped.model`` / ``data`` and
+  ``env.unwrapped.joint_limits``;
+* arrays: :data:`BUILD_FIELDS`, compared byte by byte with their snapshot in one compiled call
+  (about a microsecond for a 7-joint arm; the arrays are views of the MjModel's memory, whose
+  addresses stay fixed while the same MjModel object is in use).
+
+Both are checked at every step (a change mid-episode raises ``ModelChangedError``) and at
+``reset`` (the wrapper then rebuilds from the new model).
 
 Masses, inertias and armature are not among them: the inverse dynamics reads the mass matrix at
 every substep. (An estimated ``ddq_max`` is not re-estimated when only they change.)
@@ -18,6 +24,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+from ._mjlib import i64_pointer, u8_pointer
 
 __all__ = ["BUILD_FIELDS", "ModelWatch"]
 
@@ -30,18 +39,44 @@ BUILD_FIELDS = (
     "jnt_actfrclimited", "jnt_actfrcrange", "jnt_actgravcomp", "actuator_damping", "actuator_group",
     "dof_treeid", "tendon_damping",
 )
-_SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags")
+_SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", "opt.disableactuator")
 
 
 def _scalars(unwrapped: Any) -> tuple:
     opt = unwrapped.model.opt
-    return (opt.timestep, unwrapped.frame_skip, opt.integrator, opt.disableflags)
+    return (opt.timestep, unwrapped.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator)
 
 
-def _arrays(unwrapped: Any) -> tuple:
-    m = unwrapped.model
-    limits = getattr(unwrapped, "joint_limits", None)
-    return (*(np.asarray(getattr(m, name)).tobytes() for name in BUILD_FIELDS), limits)
+@njit(cache=True, nogil=True)
+def _first_changed(fields: np.ndarray, snapshot: np.ndarray) -> int:
+    """Index of the first field whose bytes differ from ``snapshot``, or -1.
+
+    ``fields``: int64 ``(k, 2)``, the address and byte size of each field; ``snapshot``: uint8, the
+    fields' bytes one after another. Compared 8 bytes at a time, then the tail byte by byte.
+    """
+    at = 0
+    saved = snapshot.ctypes.data
+    for k in range(fields.shape[0]):
+        address, size = fields[k, 0], fields[k, 1]
+        words = size // 8
+        now, then = i64_pointer(address), i64_pointer(saved + at)
+        for w in range(words):
+            if now[w] != then[w]:
+                return k
+        tail_now, tail_then = u8_pointer(address), u8_pointer(saved + at)
+        for b in range(8 * words, size):
+            if tail_now[b] != tail_then[b]:
+                return k
+        at += size
+    return -1
+
+
+def _field_table(model: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(fields, snapshot)`` of :func:`_first_changed` for ``model``'s :data:`BUILD_FIELDS` now."""
+    views = [np.asarray(getattr(model, name)) for name in BUILD_FIELDS]
+    fields = np.array([(v.ctypes.data if v.nbytes else 0, v.nbytes) for v in views], dtype=np.int64).reshape(-1, 2)
+    snapshot = np.frombuffer(b"".join(v.tobytes() for v in views), dtype=np.uint8).copy()
+    return fields, snapshot
 
 
 class ModelWatch:
@@ -52,24 +87,30 @@ class ModelWatch:
         self.snapshot()
 
     def snapshot(self) -> None:
-        """Remember the current model, data, scalars and arrays."""
+        """Remember the current model, data, joint limits, scalars and arrays."""
         u = self.env
         self.model, self.data = u.model, u.data
+        self.limits = getattr(u, "joint_limits", None)
         self.scalars = _scalars(u)
-        self.arrays = _arrays(u)
+        self._fields, self._snapshot = _field_table(u.model)
 
     def step_change(self) -> str | None:
-        """What changed among the model/data objects and the scalars (cheap, for every step), or None."""
+        """What changed since the last :meth:`snapshot` (cheap enough for every step), or None."""
         u = self.env
-        if u.model is self.model and u.data is self.data and _scalars(u) == self.scalars:
+        if (u.model is self.model and u.data is self.data and self._same_limits()
+                and _scalars(u) == self.scalars and _first_changed(self._fields, self._snapshot) < 0):
             return None
-        return self._describe(arrays=False)
+        return self._describe()
+
+    def _same_limits(self) -> bool:
+        limits = getattr(self.env, "joint_limits", None)
+        return limits is self.limits or limits == self.limits
 
     def reset_change(self) -> str | None:
-        """What changed among everything the wrapper was built from (for ``reset``), or None."""
-        return self.step_change() or (None if _arrays(self.env) == self.arrays else self._describe(arrays=True))
+        """The same check, at ``reset`` (the wrapper then rebuilds), or None."""
+        return self.step_change()
 
-    def _describe(self, arrays: bool) -> str:
+    def _describe(self) -> str:
         u = self.env
         if u.model is not self.model:
             return "env.unwrapped.model replaced by another MjModel"
@@ -77,7 +118,12 @@ class ModelWatch:
             return "env.unwrapped.data replaced by another MjData"
         changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, self.scalars, _scalars(u))
                    if old != new]
-        if arrays:
-            names = (*BUILD_FIELDS, "env.unwrapped.joint_limits")
-            changes += [f"{name} changed" for name, old, new in zip(names, self.arrays, _arrays(u)) if old != new]
+        if not self._same_limits():
+            changes.append("env.unwrapped.joint_limits changed")
+        views = [np.asarray(getattr(u.model, name)).tobytes() for name in BUILD_FIELDS]
+        at = 0
+        for name, view in zip(BUILD_FIELDS, views):
+            if view != self._snapshot[at:at + len(view)].tobytes():
+                changes.append(f"{name} changed")
+            at += len(view)
         return ", ".join(changes)

@@ -268,18 +268,49 @@ def test_a_model_changed_before_reset_is_read_at_reset(change, action, tmp_path)
     assert worst < 1e-6
 
 
-@pytest.mark.parametrize("change", sorted(set(CHANGES) - {"gear", "damping"}))  # arrays: compared at reset only
+def _disable_actuator_group(env, group):
+    env.unwrapped.model.opt.disableactuator |= 1 << group
+
+
+def _narrow_ctrlrange(env, factor):
+    env.unwrapped.model.actuator_ctrlrange[:] *= factor
+
+
+MID_EPISODE = {**CHANGES, "disableactuator": (_disable_actuator_group, 3, "opt.disableactuator"),
+               "ctrlrange": (_narrow_ctrlrange, 0.5, "actuator_ctrlrange")}
+
+
+@pytest.mark.parametrize("change", sorted(MID_EPISODE))
 def test_a_model_changed_mid_episode_raises(change):
+    """Scalars, objects and every array the wrapper was built from are compared at every step."""
     env = _wrapped_reacher()
     env.reset(seed=0)
     env.step(env.action_space.sample())
-    apply, value, what = CHANGES[change]
+    apply, value, what = MID_EPISODE[change]
     apply(env, value)
     with pytest.raises(ModelChangedError, match=r"the env's model must not change during an episode \(call reset"
                                                  rf"\(\) to re-read it\)\. Got: {re.escape(what)}"):
         env.step(env.action_space.sample())
     env.reset(seed=1)
     env.step(env.action_space.sample())  # fine again after reset
+
+
+def test_the_mid_episode_watch_sees_one_changed_byte_of_every_field():
+    """The compiled byte comparison: flipping any one byte of any watched field is seen, and restoring it is not."""
+    from safe_joints._model_watch import BUILD_FIELDS, ModelWatch
+
+    env = _wrapped_reacher()
+    env.reset(seed=0)
+    watch = ModelWatch(env.unwrapped)
+    assert watch.step_change() is None
+    m = env.unwrapped.model
+    for name in BUILD_FIELDS:
+        raw = np.asarray(getattr(m, name)).view(np.uint8).reshape(-1)
+        for at in {0, raw.size - 1} if raw.size else ():
+            raw[at] ^= 0x10
+            assert watch.step_change() == f"{name} changed", name
+            raw[at] ^= 0x10
+            assert watch.step_change() is None, name
 
 
 def test_masses_randomised_at_reset_need_no_rebuild():
