@@ -37,7 +37,9 @@ import time
 import warnings
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package (SafeJoints/ ids)
+# The code measured: this repo (its envs package registers the SafeJoints/ ids), or in a --baseline child
+# process the directory the parent names (a path inserted here comes before PYTHONPATH).
+sys.path.insert(0, os.environ.get("BENCH_WRAPPER_CODE", str(Path(__file__).resolve().parents[1])))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
@@ -114,10 +116,13 @@ def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> di
 
 
 def _child_blocks(code_dir: str, reps: int, steps: int, warmup: int) -> dict[str, list[float]]:
-    env = dict(os.environ, PYTHONPATH=code_dir)
+    env = dict(os.environ, PYTHONPATH=code_dir, BENCH_WRAPPER_CODE=code_dir)
     out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--single-joint-worker", str(reps), str(steps),
                           str(warmup)], env=env, cwd=code_dir, capture_output=True, text=True, check=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    blocks = json.loads(out.strip().splitlines()[-1])
+    if Path(blocks["code"]).resolve() != Path(code_dir).resolve():
+        raise RuntimeError(f"the child process measured {blocks['code']}, not {code_dir}")
+    return blocks
 
 
 def single_joint_speedup(baseline: str, reps: int, steps: int, warmup: int) -> tuple[float, float, float, list, list]:
@@ -137,7 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--single-joint-worker":
         warnings.filterwarnings("ignore")
         reps, steps, warmup = (int(x) for x in sys.argv[2:5])
-        print(json.dumps(single_joint_blocks(reps, steps, warmup)))
+        import safe_joints  # noqa: PLC0415 - which code this child measures, checked by the parent
+
+        print(json.dumps({**single_joint_blocks(reps, steps, warmup), "code": str(Path(safe_joints.__file__).parents[1])}))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--reps", type=int, default=7, help="interleaved blocks per variant (default 7)")
