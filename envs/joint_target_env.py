@@ -10,6 +10,7 @@ against the limits, which is where a safety layer is needed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from os import path
 from typing import Any, ClassVar
@@ -250,12 +251,17 @@ class JointTargetEnv(MujocoEnv):
         return self.data.qvel[self._dof_ids].copy()
 
     def _get_obs(self) -> np.ndarray:
-        q, dq = self.joint_positions, self.joint_velocities
-        return np.concatenate([q, dq, self.target, self.target - q])
+        d, target = self.data, self.target
+        q = d.qpos[self._qpos_ids]  # a copy (fancy indexing)
+        return np.concatenate((q, d.qvel[self._dof_ids], target, target - q))
 
     def _get_rew(self) -> tuple[float, dict[str, Any]]:
-        distance = float(np.linalg.norm(self.joint_positions - self.target))
-        reward_ctrl = -self._reward_control_weight * float(np.mean(np.square(self.joint_torques / self._torque_limits)))
+        # The same floating-point operations as np.linalg.norm (sqrt of dot) and np.mean(np.square(.))
+        # (sum, then divide by n), with fewer numpy calls: this runs at every step.
+        error = self.data.qpos[self._qpos_ids] - self.target
+        distance = math.sqrt(error.dot(error))
+        load = self.joint_torques / self._torque_limits
+        reward_ctrl = -self._reward_control_weight * (float(np.add.reduce(load * load)) / load.shape[0])
         reward_dist = -distance
         info = {"reward_dist": reward_dist, "reward_ctrl": reward_ctrl, "distance": distance}
         return reward_dist + reward_ctrl, info

@@ -95,7 +95,9 @@ def builder(shape: tuple) -> Any:
         scope = {"carray": carray, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
         text, _ = _source(shape, 0, scope)
         exec(compile(f"def build(flat):\n    return {text}\n", "<safe_joints._flat>", "exec"), scope)  # noqa: S102
-        build = _BUILDERS[shape] = njit(**_JIT)(scope["build"])
+        # inlined into its callers: LLVM then drops the views a path does not use (the RK4 stage's free-space
+        # controls read a third of the fields); called, the whole NamedTuple is built and returned (~0.2 µs)
+        build = _BUILDERS[shape] = njit(**_JIT, inline="always")(scope["build"])
     return build
 
 
