@@ -107,7 +107,7 @@ class _DisturbanceHook(SubstepHook):
 
     def begin_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
         self.base = data.qfrc_applied.copy()
-        draw_step(self.owner.disturbance, self.owner.unwrapped.np_random, self._work.draws)
+        draw_step(self.owner.disturbance, self.owner.loop.env.np_random, self._work.draws)
 
     def end_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
         self.samples = self._work.draws.samples.copy()
@@ -192,8 +192,10 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
         finally:
             hook.finish_step(self.loop.data)
         info = dict(info)
-        n = self.selection.n
-        info["disturbance"] = np.array(hook.samples, dtype=np.float64).reshape(len(hook.samples), n)
+        samples = hook.samples  # a fresh (K, n) array after a compiled step, else a list of (n,) samples
+        if type(samples) is not np.ndarray:
+            samples = np.array(samples, dtype=np.float64).reshape(len(samples), self.selection.n)
+        info["disturbance"] = samples
         info["disturbance_bound"] = self.bound.copy()
         return obs, reward, terminated, truncated, info
 

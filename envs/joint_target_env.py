@@ -153,6 +153,7 @@ class JointTargetEnv(MujocoEnv):
                                      f"or forcerange). Got: torque limit {joint_torque_limit(m, drivers[0])}")
             actuators.append(drivers[0])
         self._actuator_ids = np.asarray(actuators, dtype=np.intp)
+        self._gear_at = self._actuator_ids * m.actuator_gear.shape[1]  # flat index of actuator_gear[a, 0]
         self.actuator_kinds = tuple(actuator_kind(m, a) for a in actuators)
         return selection
 
@@ -199,7 +200,7 @@ class JointTargetEnv(MujocoEnv):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self.do_simulation(action, self.frame_skip)
         observation = self._get_obs()
-        reward, info = self._get_rew()
+        reward, info = self._get_rew(observation)
         if self.render_mode == "human":
             self.render()
         # truncation is left to the TimeLimit wrapper added by gymnasium.make
@@ -255,13 +256,16 @@ class JointTargetEnv(MujocoEnv):
         q = d.qpos[self._qpos_ids]  # a copy (fancy indexing)
         return np.concatenate((q, d.qvel[self._dof_ids], target, target - q))
 
-    def _get_rew(self) -> tuple[float, dict[str, Any]]:
-        # The same floating-point operations as np.linalg.norm (sqrt of dot) and np.mean(np.square(.))
-        # (sum, then divide by n), with fewer numpy calls: this runs at every step.
-        error = self.data.qpos[self._qpos_ids] - self.target
+    def _get_rew(self, observation: np.ndarray | None = None) -> tuple[float, dict[str, Any]]:
+        """Reward and its terms for the current state; ``observation``: this state's :meth:`_get_obs`, whose
+        last ``n`` entries ``target - q`` give the distance (the same floating-point operations as
+        ``np.linalg.norm(q - target)``: a square root of a dot product, whose terms do not change sign)."""
+        n = self._qpos_ids.shape[0]
+        error = (self.data.qpos[self._qpos_ids] - self.target) if observation is None else observation[3 * n:]
         distance = math.sqrt(error.dot(error))
         load = self.joint_torques / self._torque_limits
-        reward_ctrl = -self._reward_control_weight * (float(np.add.reduce(load * load)) / load.shape[0])
+        # np.mean(np.square(load)) as a sum, then a division by n
+        reward_ctrl = -self._reward_control_weight * (float(np.add.reduce(load * load)) / n)
         reward_dist = -distance
         info = {"reward_dist": reward_dist, "reward_ctrl": reward_ctrl, "distance": distance}
         return reward_dist + reward_ctrl, info
@@ -273,8 +277,8 @@ class JointTargetEnv(MujocoEnv):
         ``actuator_force`` (after MuJoCo clamped the control to ``ctrlrange`` and the force to
         ``forcerange``) times the gear: for a gear-1 motor, the clipped control.
         """
-        a = self._actuator_ids
-        return self.data.actuator_force[a] * self.model.actuator_gear[a, 0]
+        # actuator_gear[a, 0] read as a flat take (mjNGEAR = 6 entries per actuator): this runs at every step
+        return self.data.actuator_force[self._actuator_ids] * self.model.actuator_gear.take(self._gear_at)
 
     def torque_limits(self) -> np.ndarray:
         """Largest torque each controlled joint's actuator can give, N m, ``(n,)`` (:func:`joint_torque_limit`)."""

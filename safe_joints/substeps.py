@@ -215,11 +215,15 @@ class SubstepLoop:
         works = None
         if self.compiled:
             works = tuple([hook.compiled_work(n_frames) for hook in hooks])
-        if self.compiled and not _plans.python_callback():
-            step = self._compiled_step(hooks, works, n_frames)
-            if step is not None:
-                self._run_compiled(step, n_frames)  # mj_rnePostConstraint included
-                return
+            if not _plans.python_callback():
+                # the wholly compiled step, cached while the hooks' work descriptions are the same objects
+                key = (hooks, tuple(map(id, works)), n_frames)
+                if key != self._plan_key:
+                    self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
+                    self._plan = _plans.compiled_step(self, hooks, works, n_frames)
+                if self._plan is not None:
+                    self._run_compiled(self._plan, n_frames)  # mj_rnePostConstraint included
+                    return
         if self.semi_implicit:
             for k in range(n_frames):
                 mujoco.mj_step1(m, d)
@@ -234,23 +238,16 @@ class SubstepLoop:
             self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
-    def _compiled_step(self, hooks: tuple, works: tuple, n_frames: int) -> _plans.CompiledStep | None:
-        """The wholly compiled step, or None (cached while the hooks' work descriptions are the same objects)."""
-        key = (hooks, tuple(map(id, works)), n_frames)
-        if key != self._plan_key:
-            self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
-            self._plan = _plans.compiled_step(self, hooks, works, n_frames)
-        return self._plan
-
     def _run_compiled(self, step: _plans.CompiledStep, n_frames: int) -> None:
         m, d = self.model, self.data
-        for hook in step.described:
+        described = step.described
+        for hook in described:
             hook.begin_compiled(m, d, n_frames)
         saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample, step.context,
                                               step.entry)
         self.compiled_steps += 1
         step.controller.finish_compiled(applies, saturated)
-        for hook in step.described:
+        for hook in described:
             hook.end_compiled(m, d, n_frames)
         if missed:
             self._raise_bypassed(missed, n_frames)

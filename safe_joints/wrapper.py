@@ -192,6 +192,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
         self._action_shape = self.action_space.shape
+        self._n, self._n_pass = n, sel.pass_through.shape[0]
         self._ctrl = np.zeros(model.nu)
         self._unit = np.zeros(n)
         self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
@@ -347,7 +348,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._ctrl[sel.pass_through] = np.where(ranged, low + 0.5 * (u + 1.0) * (high - low), unit)
 
     def step(self, action: Any):
-        self._check_open("step")
+        if self._closed:
+            self._check_open("step")
         if (change := self._watch.step_change()) is not None:
             raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                     f"it). Got: {change}")
@@ -360,27 +362,31 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self._stepping.release()
 
     def _step(self, action: Any):
+        # Runs at every env step: locals instead of repeated attribute lookups (see benchmarks/bench_wrapper.py).
         act = self._commanded(action)
-        lim, sel, ctl = self.joint_limits, self.selection, self.controller
+        ctl, ctrl, n = self.controller, self._ctrl, self._n
         project, _, count, controls = self._kernels or self._compiled()
-        accel = np.empty(sel.n)
+        accel = np.empty(n)
         if self.action_mode == "acceleration":
-            self._ctrl.fill(0.0)
-            if sel.pass_through.shape[0]:
-                self._pass_through_controls(act[sel.n:])
-            intervention, recovering, status = project(act[:sel.n], self._projection, controls, accel)
+            ctrl.fill(0.0)
+            unit = act
+            if self._n_pass:
+                self._pass_through_controls(act[n:])
+                unit = act[:n]
+            intervention, recovering, status = project(unit, self._projection, controls, accel)
         else:
-            self._ctrl[:] = act
+            ctrl[:] = act
             intervention, recovering, status = self._project_native(act, accel)
         if status:
             self._raise_for(status, act)
-        ctl.command(None, self._ctrl)
+        ctl.command(None, ctrl)
         try:
-            obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
+            obs, reward, terminated, truncated, info = self.env.step(ctrl)
         finally:
             ctl.active = False
             ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
-        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited, _TOL)
+        lim = self.joint_limits
+        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention

@@ -4,7 +4,12 @@
        |a| <= 10 rad/s^2 at |dq| <= 5 rad/s needs at most 1.05 N m, the motor gives 2 N m.
        RK4 integrates a constant acceleration exactly, like the paper's discrete-time model. -->
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" integrator="RK4" gravity="0 0 0"/>
+  <!-- No geom collides (contype = conaffinity = 0), so collision detection finds nothing: disabling
+       it skips MuJoCo's collision pipeline at each of the 4 RK4 stages (about 10% of mj_step here)
+       without changing the dynamics. The joint limit is a separate constraint and stays enabled. -->
+  <option timestep="0.01" integrator="RK4" gravity="0 0 0">
+    <flag contact="disable"/>
+  </option>
 
   <visual>
     <headlight ambient="0.4 0.4 0.4" diffuse="0.6 0.6 0.6"/>
