@@ -10,6 +10,8 @@ one implementation of "controls that realise the commanded acceleration"; the Py
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import carray, njit
 
@@ -224,8 +226,12 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     controlled trees come from it. The state is recorded in the
     :class:`~safe_joints._arrays.ForwardSnapshot` ``snapshot`` (when usable) so that the step's first
     Euler/implicitfast substep can skip those stages. Returns project_action's
-    ``(intervention, recovering, status)``, status :data:`NATIVE_SINGULAR` when the controlled
-    joints' inertia is singular."""
+    ``(intervention, recovering, status)``, status ``1 + i`` when ``ctrl[i]`` is not finite (checked
+    first: nothing is computed or written then), :data:`NATIVE_SINGULAR` when the controlled joints'
+    inertia is singular."""
+    for i in range(ctrl.shape[0]):
+        if not math.isfinite(ctrl[i]):
+            return 0.0, False, 1 + i
     mj_checkPos(mp, dp)
     mj_checkVel(mp, dp)
     mj_fwdPosition(mp, dp)

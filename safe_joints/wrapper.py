@@ -281,7 +281,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         checked later)."""
         if type(action) is np.ndarray and action.shape == self._action_shape and action.dtype.kind == "f":
             act = action.astype(np.float64)  # the common case, a copy
-            if self.action_mode == "native" and not np.isfinite(act).all():
+            # native actions: the compiled project_native checks finiteness first (status > 0)
+            if self.action_mode == "native" and not self.loop.compiled and not np.isfinite(act).all():
                 raise ActionError(f"action must be finite. Got: {act}")
             return act
         try:
@@ -334,6 +335,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
                                           lim.q_max, lim.dq_max, sel.limited, _TOL),
                 controls)
+            self._addresses = (m._address, d._address)
         return self._kernels
 
     def _pass_through_controls(self, unit: np.ndarray) -> None:
@@ -365,7 +367,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         # Runs at every env step: locals instead of repeated attribute lookups (see benchmarks/bench_wrapper.py).
         act = self._commanded(action)
         ctl, ctrl, n = self.controller, self._ctrl, self._n
-        project, _, count, controls = self._kernels or self._compiled()
+        project, native, count, controls = self._kernels or self._compiled()
+        if native is not None and not self.loop.compiled:
+            native = None
         accel = np.empty(n)
         if self.action_mode == "acceleration":
             ctrl.fill(0.0)
@@ -374,6 +378,12 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 self._pass_through_controls(act[n:])
                 unit = act[:n]
             intervention, recovering, status = project(unit, self._projection, controls, accel)
+        elif native is not None:  # compiled (loop.compiled): checks finiteness, then writes data.ctrl
+            intervention, recovering, status = native(self._addresses[0], self._addresses[1], act, self._projection,
+                                                      controls, self.joint_limits.ddq_max, self._unit, accel,
+                                                      ctl.snapshot)
+            if not status:
+                ctrl[:] = act
         else:
             ctrl[:] = act
             intervention, recovering, status = self._project_native(act, accel)
@@ -384,7 +394,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             obs, reward, terminated, truncated, info = self.env.step(ctrl)
         finally:
             ctl.active = False
-            ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+            if self.action_mode == "native":
+                ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
         lim = self.joint_limits
         violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
