@@ -282,6 +282,25 @@ def test_non_finite_action(pusher, pusher_native, mode, bad):
     np.testing.assert_array_equal(wrapped.unwrapped.data.qpos, q_before)  # nothing was simulated
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_non_finite_native_action_touches_nothing(compiled):
+    """The compiled native conversion checks finiteness before it writes or computes anything; the Python
+    path (``loop.compiled = False``) checks it in the wrapper: the same error either way."""
+    wrapped = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, action="native")
+    wrapped.reset(seed=0)
+    wrapped.loop.compiled = compiled
+    wrapped.step(np.full(7, 0.1))
+    data = wrapped.unwrapped.data
+    before = (data.qpos.copy(), data.qvel.copy(), data.ctrl.copy(), data.qfrc_bias.copy())
+    action = np.full(7, 0.2)
+    action[6] = np.nan
+    with pytest.raises(ActionError, match=r"action must be finite\. Got: \[.*nan\]"):
+        wrapped.step(action)
+    for old, new in zip(before, (data.qpos, data.qvel, data.ctrl, data.qfrc_bias)):
+        np.testing.assert_array_equal(new, old)
+    wrapped.step(np.full(7, 0.1))  # and the wrapper still steps
+
+
 @pytest.mark.parametrize("mode", ["acceleration", "native"])
 @pytest.mark.parametrize(("action", "shape"), [
     (np.zeros(6), r"\(6,\)"), (np.zeros((7, 1)), r"\(7, 1\)"), (np.zeros(8), r"\(8,\)"), (0.5, r"\(\)"),
