@@ -45,6 +45,7 @@ TABLE = np.zeros((MAX_ENVS, 2), dtype=np.int64)  # (mjData address or 0, context
 _LOCK = threading.Lock()
 _FREE: list[int] = []
 _DISPATCHER: Any = None
+_ADDRESS = [0]  # the dispatcher's address once compiled (read at every step by install)
 
 
 @intrinsic
@@ -91,12 +92,13 @@ def dispatcher_address() -> int:
         with _LOCK:
             if _DISPATCHER is None:
                 _DISPATCHER = _compile()
+                _ADDRESS[0] = _DISPATCHER.address
     return _DISPATCHER.address
 
 
 def install() -> None:
     """Make the dispatcher MuJoCo's control callback, adopting whatever was there as the foreign one."""
-    address = _DISPATCHER.address if _DISPATCHER is not None else dispatcher_address()
+    address = _ADDRESS[0] or dispatcher_address()
     pointer = _mjlib.CONTROL_CALLBACK
     if pointer.value != address:
         with _LOCK:

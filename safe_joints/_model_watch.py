@@ -55,14 +55,17 @@ class ModelWatch:
         """Remember the current model, data, scalars and arrays."""
         u = self.env
         self.model, self.data = u.model, u.data
+        self._opt = u.model.opt  # the bindings return this same object, a view of the live mjOption, every time
         self.scalars = _scalars(u)
         self.arrays = _arrays(u)
 
     def step_change(self) -> str | None:
         """What changed among the model/data objects and the scalars (cheap, for every step), or None."""
         u = self.env
-        if u.model is self.model and u.data is self.data and _scalars(u) == self.scalars:
-            return None
+        if u.model is self.model and u.data is self.data:
+            opt = self._opt  # _scalars inline: this runs at every step
+            if (opt.timestep, u.frame_skip, opt.integrator, opt.disableflags) == self.scalars:
+                return None
         return self._describe(arrays=False)
 
     def reset_change(self) -> str | None:

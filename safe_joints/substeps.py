@@ -221,8 +221,19 @@ class SubstepLoop:
                 if key != self._plan_key:
                     self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
                     self._plan = _plans.compiled_step(self, hooks, works, n_frames)
-                if self._plan is not None:
-                    self._run_compiled(self._plan, n_frames)  # mj_rnePostConstraint included
+                step = self._plan
+                if step is not None:  # the compiled step (mj_rnePostConstraint included), inline: it runs every step
+                    described = step.described
+                    for hook in described:
+                        hook.begin_compiled(m, d, n_frames)
+                    saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,
+                                                          step.context, step.entry)
+                    self.compiled_steps += 1
+                    step.controller.finish_compiled(applies, saturated)
+                    for hook in described:
+                        hook.end_compiled(m, d, n_frames)
+                    if missed:
+                        self._raise_bypassed(missed, n_frames)
                     return
         if self.semi_implicit:
             for k in range(n_frames):
@@ -237,20 +248,6 @@ class SubstepLoop:
         else:
             self._rk4_from_python(hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
-
-    def _run_compiled(self, step: _plans.CompiledStep, n_frames: int) -> None:
-        m, d = self.model, self.data
-        described = step.described
-        for hook in described:
-            hook.begin_compiled(m, d, n_frames)
-        saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample, step.context,
-                                              step.entry)
-        self.compiled_steps += 1
-        step.controller.finish_compiled(applies, saturated)
-        for hook in described:
-            hook.end_compiled(m, d, n_frames)
-        if missed:
-            self._raise_bypassed(missed, n_frames)
 
     def _raise_bypassed(self, missed: int, n_frames: int) -> None:
         raise ConcurrentStepError(
