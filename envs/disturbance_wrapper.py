@@ -113,15 +113,14 @@ class _DisturbanceHook(SubstepHook):
         self.samples = self._work.draws.samples.copy()
 
     def start_step(self) -> None:
-        self.active, self.base = True, None
-        self.added[:] = 0.0
+        self.active, self.base = True, None  # ``added`` is zero here: finish_step zeroes it after every step
         self.samples = []
 
     def finish_step(self, data: mujoco.MjData) -> None:
         if self.base is not None:
             data.qfrc_applied[:] = self.base
         self.active, self.base = False, None
-        self.added[:] = 0.0
+        self.added.fill(0.0)
 
 
 _NOTHING = CompiledWork()
