@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         reps, steps, warmup = (int(x) for x in sys.argv[2:5])
         import safe_joints  # noqa: PLC0415 - which code this child measures, checked by the parent
 
-        print(json.dumps({**single_joint_blocks(reps, steps, warmup), "code": str(Path(safe_joints.__file__).parents[1])}))
+        code = str(Path(safe_joints.__file__).parents[1])
+        print(json.dumps({**single_joint_blocks(reps, steps, warmup), "code": code}))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--reps", type=int, default=7, help="interleaved blocks per variant (default 7)")
