@@ -91,14 +91,17 @@ class ModelWatch:
         u = self.env
         self.model, self.data = u.model, u.data
         self.limits = getattr(u, "joint_limits", None)
+        self._opt = u.model.opt  # the bindings return this same object, a view of the live mjOption, every time
         self.scalars = _scalars(u)
         self._fields, self._snapshot = _field_table(u.model)
 
     def step_change(self) -> str | None:
         """What changed since the last :meth:`snapshot` (cheap enough for every step), or None."""
         u = self.env
+        opt = self._opt  # _scalars inline: this runs at every step
         if (u.model is self.model and u.data is self.data and self._same_limits()
-                and _scalars(u) == self.scalars and _first_changed(self._fields, self._snapshot) < 0):
+                and (opt.timestep, u.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator) == self.scalars
+                and _first_changed(self._fields, self._snapshot) < 0):
             return None
         return self._describe()
 

@@ -192,6 +192,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
         self._action_shape = self.action_space.shape
+        self._n, self._n_pass = n, sel.pass_through.shape[0]
         self._ctrl = np.zeros(model.nu)
         self._unit = np.zeros(n)
         self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
@@ -281,7 +282,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         checked later)."""
         if type(action) is np.ndarray and action.shape == self._action_shape and action.dtype.kind == "f":
             act = action.astype(np.float64)  # the common case, a copy
-            if self.action_mode == "native" and not np.isfinite(act).all():
+            # native actions: the compiled project_native checks finiteness first (status > 0)
+            if self.action_mode == "native" and not self.loop.compiled and not np.isfinite(act).all():
                 raise ActionError(f"action must be finite. Got: {act}")
             return act
         try:
@@ -334,6 +336,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
                                           lim.q_max, lim.dq_max, sel.limited, _TOL),
                 controls)
+            self._addresses = (m._address, d._address)
         return self._kernels
 
     def _pass_through_controls(self, unit: np.ndarray) -> None:
@@ -348,7 +351,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._ctrl[sel.pass_through] = np.where(ranged, low + 0.5 * (u + 1.0) * (high - low), unit)
 
     def step(self, action: Any):
-        self._check_open("step")
+        if self._closed:
+            self._check_open("step")
         if (change := self._watch.step_change()) is not None:
             raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                     f"it). Got: {change}")
@@ -361,27 +365,40 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self._stepping.release()
 
     def _step(self, action: Any):
+        # Runs at every env step: locals instead of repeated attribute lookups (see benchmarks/bench_wrapper.py).
         act = self._commanded(action)
-        lim, sel, ctl = self.joint_limits, self.selection, self.controller
-        project, _, count, controls = self._kernels or self._compiled()
-        accel = np.empty(sel.n)
+        ctl, ctrl, n = self.controller, self._ctrl, self._n
+        project, native, count, controls = self._kernels or self._compiled()
+        if native is not None and not self.loop.compiled:
+            native = None
+        accel = np.empty(n)
         if self.action_mode == "acceleration":
-            self._ctrl.fill(0.0)
-            if sel.pass_through.shape[0]:
-                self._pass_through_controls(act[sel.n:])
-            intervention, recovering, status = project(act[:sel.n], self._projection, controls, accel)
+            ctrl.fill(0.0)
+            unit = act
+            if self._n_pass:
+                self._pass_through_controls(act[n:])
+                unit = act[:n]
+            intervention, recovering, status = project(unit, self._projection, controls, accel)
+        elif native is not None:  # compiled (loop.compiled): checks finiteness, then writes data.ctrl
+            intervention, recovering, status = native(self._addresses[0], self._addresses[1], act, self._projection,
+                                                      controls, self.joint_limits.ddq_max, self._unit, accel,
+                                                      ctl.snapshot)
+            if not status:
+                ctrl[:] = act
         else:
-            self._ctrl[:] = act
+            ctrl[:] = act
             intervention, recovering, status = self._project_native(act, accel)
         if status:
             self._raise_for(status, act)
-        ctl.command(None, self._ctrl)
+        ctl.command(None, ctrl)
         try:
-            obs, reward, terminated, truncated, info = self.env.step(self._ctrl)
+            obs, reward, terminated, truncated, info = self.env.step(ctrl)
         finally:
             ctl.active = False
-            ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
-        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, sel.limited, _TOL)
+            if self.action_mode == "native":
+                ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+        lim = self.joint_limits
+        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
