@@ -40,15 +40,17 @@ def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
 
     In the force law ``gain c + bias0 + bias_q q + bias_dq dq`` of
     :class:`~safe_joints.actuators.ActuatorModel` a motor has no bias at all, and a position servo
-    (MJCF ``<position>`` compiles to gain ``kp`` and bias ``(0, -kp, -kv)``) has ``bias0 = 0``,
-    ``bias_q = -gear gain`` and ``bias_dq <= 0`` (force = ``kp (c - q) - kv dq`` per unit gear).
+    (MJCF ``<position>`` compiles to gain ``kp`` and bias ``(0, -kp, -kv)``) has ``gain > 0``,
+    ``bias0 = 0``, ``bias_q = -gear gain`` and ``kv = -bias_dq / gear >= 0`` (force =
+    ``kp (c - gear q) - kv gear dq``).
     """
     am = _model_of(model, a)
-    if am is None or not am.gain[0] > 0:
+    if am is None:
         return None
     if am.bias0[0] == 0 and am.bias_q[0] == 0 and am.bias_dq[0] == 0:
-        return MOTOR
-    if am.bias0[0] == 0 and am.bias_q[0] == -am.gear[0] * am.gain[0] and am.bias_dq[0] <= 0:
+        return MOTOR  # any nonzero fixed gain (check_controllable refuses a zero one)
+    kv = -am.bias_dq[0] / am.gear[0]  # bias_dq = gear biasprm[2], biasprm[2] = -kv: the gear's sign cancels
+    if am.gain[0] > 0 and am.bias0[0] == 0 and am.bias_q[0] == -am.gear[0] * am.gain[0] and kv >= 0:
         return POSITION_SERVO
     return None
 

@@ -111,6 +111,10 @@ class _Evaluator:
     """``|A|`` and ``drift`` of the joints ``dof_ids`` at one state (other dofs at ``qpos0``, rest)."""
 
     def __init__(self, model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray) -> None:
+        integrator = mujoco.mjtIntegrator(int(model.opt.integrator))
+        if integrator == mujoco.mjtIntegrator.mjINT_IMPLICIT:  # implicit_diagonal covers Euler, implicitfast, RK4
+            raise ParameterError("the model's integrator must be Euler, implicitfast or RK4 for the torque check. "
+                                 f"Got: {integrator.name}")
         self.model, self.data = model, mujoco.MjData(model)
         self.qpos_ids, self.dof_ids = qpos_ids, dof_ids
         self.full = np.zeros((model.nv, model.nv))

@@ -6,7 +6,7 @@ force ranges), limits (joint ranges, ``dt = frame_skip * timestep``, an estimate
 controller (the damping the integrator treats implicitly) from these fields:
 
 * scalars: ``opt.timestep``, ``frame_skip``, ``opt.integrator``, ``opt.disableflags``,
-  ``opt.disableactuator``, and the identity of ``env.unwrapped.model`` / ``data`` and
+  ``opt.disableactuator``, ``opt.enableflags``, ``opt.density``, ``opt.viscosity``, and the identity of ``env.unwrapped.model`` / ``data`` and
   ``env.unwrapped.joint_limits``;
 * arrays: :data:`BUILD_FIELDS`, compared byte by byte with their snapshot in one compiled call
   (about a microsecond for a 7-joint arm; the arrays are views of the MjModel's memory, whose
@@ -21,7 +21,7 @@ every substep. (An estimated ``ddq_max`` is not re-estimated when only they chan
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -38,26 +38,30 @@ BUILD_FIELDS = (
     # read by safe_joints.actuators / selection too (servo force law, implicit term, tree dofs)
     "jnt_actfrclimited", "jnt_actfrcrange", "jnt_actgravcomp", "actuator_damping", "actuator_group",
     "dof_treeid", "tendon_damping",
+    # refused or special-cased when the wrapper is built (check_controllable, the forward snapshot)
+    "actuator_delay", "actuator_ctrlnum", "actuator_plugin", "actuator_dampingpoly", "dof_dampingpoly", "sensor_type",
 )
-_SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", "opt.disableactuator")
+_SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", "opt.disableactuator",
+            "opt.enableflags", "opt.density", "opt.viscosity")
 
 
 def _scalars(unwrapped: Any) -> tuple:
     opt = unwrapped.model.opt
-    return (opt.timestep, unwrapped.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator)
+    return (opt.timestep, unwrapped.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
+            opt.enableflags, opt.density, opt.viscosity)
 
 
 @njit(cache=True, nogil=True)
 def _first_changed(fields: np.ndarray, snapshot: np.ndarray) -> int:
     """Index of the first field whose bytes differ from ``snapshot``, or -1.
 
-    ``fields``: int64 ``(k, 2)``, the address and byte size of each field; ``snapshot``: uint8, the
-    fields' bytes one after another. Compared 8 bytes at a time, then the tail byte by byte.
+    ``fields``: int64 ``(k, 3)``, each field's address, byte size and offset in ``snapshot`` (a
+    multiple of 8, so both sides are read 8 bytes at a time from aligned addresses; the tail byte
+    by byte); ``snapshot``: uint8, the saved bytes.
     """
-    at = 0
     saved = snapshot.ctypes.data
     for k in range(fields.shape[0]):
-        address, size = fields[k, 0], fields[k, 1]
+        address, size, at = fields[k, 0], fields[k, 1], fields[k, 2]
         words = size // 8
         now, then = i64_pointer(address), i64_pointer(saved + at)
         for w in range(words):
@@ -67,16 +71,33 @@ def _first_changed(fields: np.ndarray, snapshot: np.ndarray) -> int:
         for b in range(8 * words, size):
             if tail_now[b] != tail_then[b]:
                 return k
-        at += size
     return -1
 
 
 def _field_table(model: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(fields, snapshot)`` of :func:`_first_changed` for ``model``'s :data:`BUILD_FIELDS` now."""
     views = [np.asarray(getattr(model, name)) for name in BUILD_FIELDS]
-    fields = np.array([(v.ctypes.data if v.nbytes else 0, v.nbytes) for v in views], dtype=np.int64).reshape(-1, 2)
-    snapshot = np.frombuffer(b"".join(v.tobytes() for v in views), dtype=np.uint8).copy()
+    if not all(v.flags.c_contiguous for v in views):  # MuJoCo's bindings give contiguous views of mjModel
+        raise RuntimeError(f"mjModel fields must be contiguous views. Got: {[v.flags.c_contiguous for v in views]}")
+    offsets = np.cumsum([0] + [-(-v.nbytes // 8) * 8 for v in views])  # each field padded to 8 bytes
+    fields = np.array([(v.ctypes.data if v.nbytes else 0, v.nbytes, at) for v, at in zip(views, offsets)],
+                      dtype=np.int64).reshape(-1, 3)
+    snapshot = np.zeros(max(int(offsets[-1]) // 8, 1), dtype=np.int64).view(np.uint8)  # 8-byte aligned
+    for v, at in zip(views, offsets):
+        snapshot[at:at + v.nbytes] = np.frombuffer(v.tobytes(), dtype=np.uint8)
     return fields, snapshot
+
+
+class _Snapshot(NamedTuple):
+    """What one :meth:`ModelWatch.snapshot` saw; replaced as a whole, so a check never mixes two."""
+
+    model: Any
+    data: Any
+    limits: Any
+    opt: Any  # model.opt: the bindings return this same object, a view of the live mjOption, every time
+    scalars: tuple
+    fields: np.ndarray
+    saved: np.ndarray
 
 
 class ModelWatch:
@@ -89,44 +110,40 @@ class ModelWatch:
     def snapshot(self) -> None:
         """Remember the current model, data, joint limits, scalars and arrays."""
         u = self.env
-        self.model, self.data = u.model, u.data
-        self.limits = getattr(u, "joint_limits", None)
-        self._opt = u.model.opt  # the bindings return this same object, a view of the live mjOption, every time
-        self.scalars = _scalars(u)
-        self._fields, self._snapshot = _field_table(u.model)
+        fields, saved = _field_table(u.model)
+        self._state = _Snapshot(u.model, u.data, getattr(u, "joint_limits", None), u.model.opt, _scalars(u),
+                                fields, saved)
 
     def step_change(self) -> str | None:
         """What changed since the last :meth:`snapshot` (cheap enough for every step), or None."""
-        u = self.env
-        opt = self._opt  # _scalars inline: this runs at every step
-        if (u.model is self.model and u.data is self.data and self._same_limits()
-                and (opt.timestep, u.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator) == self.scalars
-                and _first_changed(self._fields, self._snapshot) < 0):
+        u, st = self.env, self._state
+        opt = st.opt  # _scalars inline: this runs at every step
+        if (u.model is st.model and u.data is st.data and self._same_limits(st)
+                and (opt.timestep, u.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
+                     opt.enableflags, opt.density, opt.viscosity) == st.scalars
+                and _first_changed(st.fields, st.saved) < 0):
             return None
-        return self._describe()
+        return self._describe(st)
 
-    def _same_limits(self) -> bool:
+    def _same_limits(self, st: _Snapshot) -> bool:
         limits = getattr(self.env, "joint_limits", None)
-        return limits is self.limits or limits == self.limits
+        return limits is st.limits or limits == st.limits
 
     def reset_change(self) -> str | None:
         """The same check, at ``reset`` (the wrapper then rebuilds), or None."""
         return self.step_change()
 
-    def _describe(self) -> str:
+    def _describe(self, st: _Snapshot) -> str:
         u = self.env
-        if u.model is not self.model:
+        if u.model is not st.model:
             return "env.unwrapped.model replaced by another MjModel"
-        if u.data is not self.data:
+        if u.data is not st.data:
             return "env.unwrapped.data replaced by another MjData"
-        changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, self.scalars, _scalars(u))
+        changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, st.scalars, _scalars(u))
                    if old != new]
-        if not self._same_limits():
+        if not self._same_limits(st):
             changes.append("env.unwrapped.joint_limits changed")
-        views = [np.asarray(getattr(u.model, name)).tobytes() for name in BUILD_FIELDS]
-        at = 0
-        for name, view in zip(BUILD_FIELDS, views):
-            if view != self._snapshot[at:at + len(view)].tobytes():
+        for name, (_, size, at) in zip(BUILD_FIELDS, st.fields):
+            if np.asarray(getattr(u.model, name)).tobytes() != st.saved[at:at + size].tobytes():
                 changes.append(f"{name} changed")
-            at += len(view)
         return ", ".join(changes)

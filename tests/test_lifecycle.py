@@ -29,6 +29,7 @@ from safe_joints import (
     SafeJointsWrapper,
     SubstepHook,
     SubstepLoop,
+    UnsupportedEnvError,
     acc_bounds,
 )
 
@@ -276,8 +277,17 @@ def _narrow_ctrlrange(env, factor):
     env.unwrapped.model.actuator_ctrlrange[:] *= factor
 
 
+def _set_density(env, value):
+    env.unwrapped.model.opt.density = value
+
+
+def _set_delay(env, value):
+    env.unwrapped.model.actuator_delay[:] = value
+
+
 MID_EPISODE = {**CHANGES, "disableactuator": (_disable_actuator_group, 3, "opt.disableactuator"),
-               "ctrlrange": (_narrow_ctrlrange, 0.5, "actuator_ctrlrange")}
+               "ctrlrange": (_narrow_ctrlrange, 0.5, "actuator_ctrlrange"),
+               "density": (_set_density, 1.2, "opt.density"), "delay": (_set_delay, 0.01, "actuator_delay")}
 
 
 @pytest.mark.parametrize("change", sorted(MID_EPISODE))
@@ -291,6 +301,10 @@ def test_a_model_changed_mid_episode_raises(change):
     with pytest.raises(ModelChangedError, match=r"the env's model must not change during an episode \(call reset"
                                                  rf"\(\) to re-read it\)\. Got: {re.escape(what)}"):
         env.step(env.action_space.sample())
+    if change == "delay":  # re-read at reset: a control delay cannot be inverted, so the rebuild refuses it
+        with pytest.raises(UnsupportedEnvError, match="must have no control delay. Got: delay 0.01"):
+            env.reset(seed=1)
+        return
     env.reset(seed=1)
     env.step(env.action_space.sample())  # fine again after reset
 

@@ -368,6 +368,32 @@ def test_actuator_kinds_and_torque_limits_come_from_the_wrappers_force_law(tmp_p
     panda = mujoco.MjModel.from_xml_path(PANDA_XML)
     assert [actuator_kind(panda, a) for a in range(7)] == ["position"] * 7
     assert [joint_torque_limit(panda, a) for a in range(7)] == TAU_MAX.tolist()
+    for gear in (1.0, 2.0, -1.0, -2.0):  # the gear's sign cancels in the servo's kv = -bias_dq / gear
+        servo = (f'<position name="w2_motor" joint="w2" kp="10" kv="2" gear="{gear}" ctrlrange="-5 5" '
+                 'forcerange="-3 3"/>')
+        path = tmp_path / f"arm_servo_{gear}.xml"
+        path.write_text(xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>', servo))
+        m = mujoco.MjModel.from_xml_path(str(path))
+        a = m.actuator("w2_motor").id
+        assert actuator_kind(m, a) == "position", gear
+        assert joint_torque_limit(m, a) == 3.0 * abs(gear)
+    negative = xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>',
+                           '<motor name="w2_motor" joint="w2" gear="-1" ctrlrange="-15 15"/>')
+    path = tmp_path / "arm_negative_motor.xml"
+    path.write_text(negative)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert actuator_kind(m, m.actuator("w2_motor").id) == "motor"
+
+
+def test_torque_check_refuses_the_implicit_integrator(tmp_path):
+    from envs.torque_check import sample_torque_demand
+
+    xml = open(PANDA_XML).read().replace('integrator="implicitfast"', 'integrator="implicit"')
+    m = mujoco.MjModel.from_xml_string(xml)  # panda.xml loads no files (primitive geoms only)
+    joints = np.arange(7)
+    with pytest.raises(ParameterError, match="the model's integrator must be Euler, implicitfast or RK4 for the "
+                                             "torque check. Got: mjINT_IMPLICIT"):
+        sample_torque_demand(m, joints, joints, m.jnt_range, DQ_MAX, samples=1)
 
 
 def test_generic_without_dq_max_has_no_limits():
