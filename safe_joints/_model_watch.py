@@ -6,8 +6,8 @@ force ranges), limits (joint ranges, ``dt = frame_skip * timestep``, an estimate
 controller (the damping the integrator treats implicitly) from these fields:
 
 * scalars: ``opt.timestep``, ``frame_skip``, ``opt.integrator``, ``opt.disableflags``,
-  ``opt.disableactuator``, ``opt.enableflags``, ``opt.density``, ``opt.viscosity``, and the identity of ``env.unwrapped.model`` / ``data`` and
-  ``env.unwrapped.joint_limits``;
+  ``opt.disableactuator``, ``opt.enableflags``, ``opt.density``, ``opt.viscosity``, and the
+  identity of ``env.unwrapped.model`` / ``data`` and ``env.unwrapped.joint_limits``;
 * arrays: :data:`BUILD_FIELDS`, compared byte by byte with their snapshot in one compiled call
   (about a microsecond for a 7-joint arm; the arrays are views of the MjModel's memory, whose
   addresses stay fixed while the same MjModel object is in use).
