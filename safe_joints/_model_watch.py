@@ -45,9 +45,9 @@ _SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", 
             "opt.enableflags", "opt.density", "opt.viscosity")
 
 
-def _scalars(unwrapped: Any) -> tuple:
-    opt = unwrapped.model.opt
-    return (opt.timestep, unwrapped.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
+def _scalars(opt: Any, frame_skip: int) -> tuple:
+    """The values of :data:`_SCALARS` from ``model.opt`` and the env's ``frame_skip``."""
+    return (opt.timestep, frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
             opt.enableflags, opt.density, opt.viscosity)
 
 
@@ -111,17 +111,16 @@ class ModelWatch:
         """Remember the current model, data, joint limits, scalars and arrays."""
         u = self.env
         fields, saved = _field_table(u.model)
-        self._state = _Snapshot(u.model, u.data, getattr(u, "joint_limits", None), u.model.opt, _scalars(u),
-                                fields, saved)
+        opt = u.model.opt
+        self._state = _Snapshot(u.model, u.data, getattr(u, "joint_limits", None), opt,
+                                _scalars(opt, u.frame_skip), fields, saved)
 
-    def step_change(self) -> str | None:
-        """What changed since the last :meth:`snapshot` (cheap enough for every step), or None."""
+    def change(self) -> str | None:
+        """What changed since the last :meth:`snapshot`, or None; cheap enough for every step (the
+        wrapper calls it at every ``step``, and at ``reset`` to decide whether to rebuild)."""
         u, st = self.env, self._state
-        opt = st.opt  # _scalars inline: this runs at every step
         if (u.model is st.model and u.data is st.data and self._same_limits(st)
-                and (opt.timestep, u.frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
-                     opt.enableflags, opt.density, opt.viscosity) == st.scalars
-                and _first_changed(st.fields, st.saved) < 0):
+                and _scalars(st.opt, u.frame_skip) == st.scalars and _first_changed(st.fields, st.saved) < 0):
             return None
         return self._describe(st)
 
@@ -129,18 +128,14 @@ class ModelWatch:
         limits = getattr(self.env, "joint_limits", None)
         return limits is st.limits or limits == st.limits
 
-    def reset_change(self) -> str | None:
-        """The same check, at ``reset`` (the wrapper then rebuilds), or None."""
-        return self.step_change()
-
     def _describe(self, st: _Snapshot) -> str:
         u = self.env
         if u.model is not st.model:
             return "env.unwrapped.model replaced by another MjModel"
         if u.data is not st.data:
             return "env.unwrapped.data replaced by another MjData"
-        changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, st.scalars, _scalars(u))
-                   if old != new]
+        now = _scalars(u.model.opt, u.frame_skip)
+        changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, st.scalars, now) if old != new]
         if not self._same_limits(st):
             changes.append("env.unwrapped.joint_limits changed")
         for name, (_, size, at) in zip(BUILD_FIELDS, st.fields):

@@ -200,7 +200,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
 
     def _follow_model(self) -> None:
         """Rebuild when the model changed since the last build (domain randomisation between episodes)."""
-        if self._watch.reset_change() is not None:
+        if self._watch.change() is not None:
             self.loop.refresh()
             self._build()
 
@@ -353,7 +353,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     def step(self, action: Any):
         if self._closed:
             self._check_open("step")
-        if (change := self._watch.step_change()) is not None:
+        if (change := self._watch.change()) is not None:
             raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                     f"it). Got: {change}")
         if not self._stepping.acquire(blocking=False):

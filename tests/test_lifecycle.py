@@ -316,15 +316,15 @@ def test_the_mid_episode_watch_sees_one_changed_byte_of_every_field():
     env = _wrapped_reacher()
     env.reset(seed=0)
     watch = ModelWatch(env.unwrapped)
-    assert watch.step_change() is None
+    assert watch.change() is None
     m = env.unwrapped.model
     for name in BUILD_FIELDS:
         raw = np.asarray(getattr(m, name)).view(np.uint8).reshape(-1)
         for at in {0, raw.size - 1} if raw.size else ():
             raw[at] ^= 0x10
-            assert watch.step_change() == f"{name} changed", name
+            assert watch.change() == f"{name} changed", name
             raw[at] ^= 0x10
-            assert watch.step_change() is None, name
+            assert watch.change() is None, name
 
 
 def test_masses_randomised_at_reset_need_no_rebuild():
