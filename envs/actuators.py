@@ -44,13 +44,20 @@ def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
     ``bias0 = 0``, ``bias_q = -gear gain`` and ``kv = -bias_dq / gear >= 0`` (force =
     ``kp (c - gear q) - kv gear dq``).
     """
-    am = _model_of(model, a)
+    return _kind(_model_of(model, a))
+
+
+def _kv(am: ActuatorModel) -> float:
+    """A servo's ``kv``: ``bias_dq = gear biasprm[2]`` and ``biasprm[2] = -kv``, so the gear's sign cancels."""
+    return -am.bias_dq[0] / am.gear[0]
+
+
+def _kind(am: ActuatorModel | None) -> str | None:
     if am is None:
         return None
     if am.bias0[0] == 0 and am.bias_q[0] == 0 and am.bias_dq[0] == 0:
         return MOTOR  # any nonzero fixed gain (check_controllable refuses a zero one)
-    kv = -am.bias_dq[0] / am.gear[0]  # bias_dq = gear biasprm[2], biasprm[2] = -kv: the gear's sign cancels
-    if am.gain[0] > 0 and am.bias0[0] == 0 and am.bias_q[0] == -am.gear[0] * am.gain[0] and kv >= 0:
+    if am.gain[0] > 0 and am.bias0[0] == 0 and am.bias_q[0] == -am.gear[0] * am.gain[0] and _kv(am) >= 0:
         return POSITION_SERVO
     return None
 
@@ -69,7 +76,7 @@ def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
     gear = abs(am.gear[0])
     limit = min(-am.force_low[0], am.force_high[0]) * gear
     limit = min(limit, -am.torque_low[0], am.torque_high[0])
-    if actuator_kind(model, a) == MOTOR:
+    if _kind(am) == MOTOR:
         limit = min(limit, min(-am.ctrl_low[0], am.ctrl_high[0]) * abs(am.gain[0]) * gear)
     return float(limit)
 
@@ -85,10 +92,9 @@ def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, d
     and for a servo without a forcerange, whose force then has no state-free limit).
     """
     am = _model_of(model, a)
-    if am is None or actuator_kind(model, a) != POSITION_SERVO:
+    if _kind(am) != POSITION_SERVO:
         return 0.0
-    gear, kp = am.gear[0], am.gain[0]
-    kv = -am.bias_dq[0] / gear  # bias_dq = gear biasprm[2] and biasprm[2] = -kv
+    gear, kp, kv = am.gear[0], am.gain[0], _kv(am)
     length = sorted((gear * q_range[0], gear * q_range[1]))
     rate = kv * abs(gear) * dq_max
     need_high = length[1] + (am.force_high[0] + rate) / kp
