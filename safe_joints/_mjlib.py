@@ -130,28 +130,22 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
 OFFSETS = _find_offsets()
 
 
-@intrinsic
-def f64_pointer(typingctx, addr):
-    """``addr`` (an int64) as a float64*."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
-    return types.CPointer(types.float64)(types.int64), codegen
+def _typed_pointer(element: ir.Type, numba_type: types.Type, what: str):
+    """An intrinsic that turns an address (an int64) into a ``numba_type*`` (LLVM ``element*``)."""
+    def pointer(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], element.as_pointer())
+        return types.CPointer(numba_type)(types.int64), codegen
+    pointer.__name__ = pointer.__qualname__ = f"{what}_pointer"
+    pointer.__doc__ = f"``addr`` (an int64) as a pointer to {what} values."
+    return intrinsic(pointer)
 
 
-@intrinsic
-def i64_pointer(typingctx, addr):
-    """``addr`` (an int64) as an int64*."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
-    return types.CPointer(types.int64)(types.int64), codegen
-
-
-@intrinsic
-def i32_pointer(typingctx, addr):
-    """``addr`` (an int64) as an int32*."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(32).as_pointer())
-    return types.CPointer(types.int32)(types.int64), codegen
+f64_pointer = _typed_pointer(ir.DoubleType(), types.float64, "f64")
+i64_pointer = _typed_pointer(ir.IntType(64), types.int64, "i64")
+i32_pointer = _typed_pointer(ir.IntType(32), types.int32, "i32")
+u8_pointer = _typed_pointer(ir.IntType(8), types.uint8, "u8")  # raw bytes
+bool_pointer = _typed_pointer(ir.IntType(8), types.boolean, "bool")  # numpy bools, one byte each
 
 
 @intrinsic
@@ -174,17 +168,3 @@ def load_f64(typingctx, addr):
     return types.float64(types.int64), codegen
 
 
-@intrinsic
-def u8_pointer(typingctx, addr):
-    """``addr`` (an int64) as a uint8* (raw bytes)."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
-    return types.CPointer(types.uint8)(types.int64), codegen
-
-
-@intrinsic
-def bool_pointer(typingctx, addr):
-    """``addr`` (an int64) as a pointer to numpy bools (one byte each)."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(8).as_pointer())
-    return types.CPointer(types.boolean)(types.int64), codegen
