@@ -4,7 +4,8 @@ Calling a numba function with a NamedTuple of many arrays costs tens of µs per 
 every argument, then unboxes every array. The per-step kernels get their NamedTuples (e.g. a
 :class:`~safe_joints._stages.LoopPlan`, which nests a
 :class:`~safe_joints._arrays.ControlArrays`) as one *flat* int64 array instead: each array field as
-``(address, rows, cols)``, each bool/int field as its value, nested NamedTuples in place.
+``(address, rows, cols)``, each bool/int field as its value, each float field as the int64 with its
+bits, nested NamedTuples in place.
 :func:`layout` describes a live instance; :func:`builder` generates (once per layout) the numba
 function that rebuilds the same NamedTuple from the flat array, views of the same memory, so
 fields added to a NamedTuple need no edit here. The arrays must outlive every use of the flat array.
@@ -15,7 +16,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import carray, njit
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
 
 from ._mjlib import _JIT
 from ._mjlib import bool_pointer as _b8
@@ -30,6 +33,14 @@ _POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(
 _BUILDERS: dict[tuple, Any] = {}
 
 
+@intrinsic
+def _float_bits(typingctx, bits):
+    """The float64 whose IEEE-754 bits are the int64 ``bits`` (how :func:`fill` stores a float)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
 def layout(value: Any) -> tuple | None:
     """A hashable description of ``value``'s structure (NamedTuple types, array dtypes and ranks, scalar
     kinds); None when a field cannot be flattened (then call the kernel with the NamedTuple itself)."""
@@ -40,6 +51,8 @@ def layout(value: Any) -> tuple | None:
         return ("bool",)
     if isinstance(value, (int, np.integer)):
         return ("int",)
+    if isinstance(value, (float, np.floating)):
+        return ("float",)
     if isinstance(value, tuple) and hasattr(value, "_fields"):
         fields = tuple(layout(v) for v in value)
         return None if None in fields else ("tuple", type(value), fields)
@@ -65,7 +78,7 @@ def fill(flat: np.ndarray, value: Any, at: int = 0) -> int:
         for v in value:
             at = fill(flat, v, at)
         return at
-    flat[at] = int(value)
+    flat[at] = np.float64(value).view(np.int64) if isinstance(value, (float, np.floating)) else int(value)
     return at + 1
 
 
@@ -79,6 +92,8 @@ def _source(shape: tuple, at: int, scope: dict) -> tuple[str, int]:
         return f"flat[{at}] != 0", at + 1
     if kind == "int":
         return f"flat[{at}]", at + 1
+    if kind == "float":
+        return f"_float_bits(flat[{at}])", at + 1
     name = f"T{len(scope)}"
     scope[name] = shape[1]
     items = []
@@ -92,7 +107,7 @@ def builder(shape: tuple) -> Any:
     """The njit function ``build(flat)`` returning the value of layout ``shape`` stored in ``flat``."""
     build = _BUILDERS.get(shape)
     if build is None:
-        scope = {"carray": carray, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
+        scope = {"carray": carray, "_float_bits": _float_bits, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
         text, _ = _source(shape, 0, scope)
         exec(compile(f"def build(flat):\n    return {text}\n", "<safe_joints._flat>", "exec"), scope)  # noqa: S102
         # inlined into its callers: LLVM then drops the views a path does not use (the RK4 stage's free-space

@@ -21,6 +21,7 @@ every substep. (An estimated ``ddq_max`` is not re-estimated when only they chan
 
 from __future__ import annotations
 
+import ctypes
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -28,7 +29,7 @@ from numba import njit
 
 from ._mjlib import i64_pointer, u8_pointer
 
-__all__ = ["BUILD_FIELDS", "ModelWatch"]
+__all__ = ["BUILD_FIELDS", "ModelWatch", "WatchTable", "first_changed"]
 
 BUILD_FIELDS = (
     "actuator_trntype", "actuator_trnid", "actuator_dyntype", "actuator_gaintype", "actuator_biastype",
@@ -43,6 +44,10 @@ BUILD_FIELDS = (
 )
 _SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", "opt.disableactuator",
             "opt.enableflags", "opt.density", "opt.viscosity")
+# the mjOption scalars among them: (name, probe value, bytes); the compiled comparison reads them from mjModel
+_OPTION_SCALARS = (("timestep", 0.0123456789012345, 8), ("integrator", 0x2468ACE, 4), ("disableflags", 0x1357246, 4),
+                   ("disableactuator", 0x7531642, 4), ("enableflags", 0x0FEDCBA, 4), ("density", 98765.4321012345, 8),
+                   ("viscosity", 0.000123456789012345, 8))
 
 
 def _scalars(opt: Any, frame_skip: int) -> tuple:
@@ -51,41 +56,86 @@ def _scalars(opt: Any, frame_skip: int) -> tuple:
             opt.enableflags, opt.density, opt.viscosity)
 
 
-@njit(cache=True, nogil=True)
-def _first_changed(fields: np.ndarray, snapshot: np.ndarray) -> int:
-    """Index of the first field whose bytes differ from ``snapshot``, or -1.
+def _option_offsets() -> tuple[tuple[int, int], ...] | None:
+    """``(byte offset in mjModel, size)`` of each of :data:`_OPTION_SCALARS` (``mjModel.opt`` is a struct
+    inside ``mjModel``), found on a probe model by writing a distinct value into each and searching the
+    struct's first bytes for it, then verified with a second value; None (compare them from Python) if
+    anything does not match."""
+    try:
+        import mujoco
 
-    ``fields``: int64 ``(k, 3)``, each field's address, byte size and offset in ``snapshot`` (a
+        model = mujoco.MjModel.from_xml_string("<mujoco/>")
+        window = model.opt.gravity.ctypes.data - model._address + 1024  # the scalars are near opt.gravity
+        found = []
+        for name, probe, size in _OPTION_SCALARS:
+            code = "<d" if size == 8 else "<i"
+            setattr(model.opt, name, probe)
+            memory = ctypes.string_at(model._address, window)
+            at = memory.find(np.array(probe, dtype=code).tobytes())
+            if at < 0 or at % size or memory.find(np.array(probe, dtype=code).tobytes(), at + 1) >= 0:
+                return None
+            setattr(model.opt, name, probe + 1)
+            now = np.frombuffer(ctypes.string_at(model._address + at, size), dtype=code)[0]
+            if now != probe + 1:
+                return None
+            found.append((at, size))
+        return tuple(found)
+    except Exception:  # pragma: no cover - any surprise means: compare the scalars from Python
+        return None
+
+
+_OPTION_OFFSETS = _option_offsets()
+
+
+@njit(cache=True, nogil=True)
+def first_changed(fields: np.ndarray, saved: np.ndarray) -> int:
+    """Index of the first field whose bytes differ from ``saved``, or -1.
+
+    ``fields``: int64 ``(k, 3)``, each field's address, byte size and byte offset in ``saved`` (a
     multiple of 8, so both sides are read 8 bytes at a time from aligned addresses; the tail byte
-    by byte); ``snapshot``: uint8, the saved bytes.
+    by byte); ``saved``: int64, the saved bytes.
     """
-    saved = snapshot.ctypes.data
+    base = saved.ctypes.data
     for k in range(fields.shape[0]):
         address, size, at = fields[k, 0], fields[k, 1], fields[k, 2]
         words = size // 8
-        now, then = i64_pointer(address), i64_pointer(saved + at)
+        now, then = i64_pointer(address), i64_pointer(base + at)
         for w in range(words):
             if now[w] != then[w]:
                 return k
-        tail_now, tail_then = u8_pointer(address), u8_pointer(saved + at)
+        tail_now, tail_then = u8_pointer(address), u8_pointer(base + at)
         for b in range(8 * words, size):
             if tail_now[b] != tail_then[b]:
                 return k
     return -1
 
 
-def _field_table(model: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(fields, snapshot)`` of :func:`_first_changed` for ``model``'s :data:`BUILD_FIELDS` now."""
+class WatchTable(NamedTuple):
+    """What :func:`first_changed` compares: the watched fields' memory and the bytes saved from it."""
+
+    fields: np.ndarray  # (k, 3) int64: address, byte size, byte offset in saved
+    saved: np.ndarray  # int64: the saved bytes, each field padded to 8
+
+
+def _field_table(model: Any) -> tuple[tuple[str, ...], WatchTable]:
+    """``(names, table)`` for ``model``'s :data:`BUILD_FIELDS` now, and its mjOption scalars (when
+    :func:`_option_offsets` found them)."""
     views = [np.asarray(getattr(model, name)) for name in BUILD_FIELDS]
     if not all(v.flags.c_contiguous for v in views):  # MuJoCo's bindings give contiguous views of mjModel
         raise RuntimeError(f"mjModel fields must be contiguous views. Got: {[v.flags.c_contiguous for v in views]}")
-    offsets = np.cumsum([0] + [-(-v.nbytes // 8) * 8 for v in views])  # each field padded to 8 bytes
-    fields = np.array([(v.ctypes.data if v.nbytes else 0, v.nbytes, at) for v, at in zip(views, offsets)],
+    memory = [(v.ctypes.data if v.nbytes else 0, v.nbytes) for v in views]
+    names = BUILD_FIELDS
+    if _OPTION_OFFSETS is not None:
+        memory += [(model._address + at, size) for at, size in _OPTION_OFFSETS]
+        names += tuple(f"opt.{name}" for name, _, _ in _OPTION_SCALARS)
+    offsets = np.cumsum([0] + [-(-size // 8) * 8 for _, size in memory])  # each field padded to 8 bytes
+    fields = np.array([(address, size, at) for (address, size), at in zip(memory, offsets)],
                       dtype=np.int64).reshape(-1, 3)
-    snapshot = np.zeros(max(int(offsets[-1]) // 8, 1), dtype=np.int64).view(np.uint8)  # 8-byte aligned
-    for v, at in zip(views, offsets):
-        snapshot[at:at + v.nbytes] = np.frombuffer(v.tobytes(), dtype=np.uint8)
-    return fields, snapshot
+    saved = np.zeros(max(int(offsets[-1]) // 8, 1), dtype=np.int64)  # 8-byte aligned
+    as_bytes = saved.view(np.uint8)
+    for (address, size), at in zip(memory, offsets):
+        as_bytes[at:at + size] = np.frombuffer(ctypes.string_at(address, size), dtype=np.uint8) if size else 0
+    return names, WatchTable(fields, saved)
 
 
 class _Snapshot(NamedTuple):
@@ -96,8 +146,9 @@ class _Snapshot(NamedTuple):
     limits: Any
     opt: Any  # model.opt: the bindings return this same object, a view of the live mjOption, every time
     scalars: tuple
-    fields: np.ndarray
-    saved: np.ndarray
+    frame_skip: Any
+    names: tuple  # of the table's fields
+    table: WatchTable
 
 
 class ModelWatch:
@@ -110,17 +161,28 @@ class ModelWatch:
     def snapshot(self) -> None:
         """Remember the current model, data, joint limits, scalars and arrays."""
         u = self.env
-        fields, saved = _field_table(u.model)
+        names, table = _field_table(u.model)
         opt = u.model.opt
-        self._state = _Snapshot(u.model, u.data, getattr(u, "joint_limits", None), opt,
-                                _scalars(opt, u.frame_skip), fields, saved)
+        self._state = _Snapshot(u.model, u.data, getattr(u, "joint_limits", None), opt, _scalars(opt, u.frame_skip),
+                                u.frame_skip, names, table)
+
+    @property
+    def table(self) -> WatchTable:
+        """The arrays :func:`first_changed` compares (the wrapper's compiled step calls it first)."""
+        return self._state.table
+
+    def same_objects(self) -> bool:
+        """Whether the model, data, joint limits and ``frame_skip`` are those of the last :meth:`snapshot`
+        (and the mjOption scalars, when the table does not hold them); the arrays are :func:`first_changed`'s."""
+        u, st = self.env, self._state
+        return (u.model is st.model and u.data is st.data and u.frame_skip == st.frame_skip and self._same_limits(st)
+                and (_OPTION_OFFSETS is not None or _scalars(st.opt, st.frame_skip) == st.scalars))
 
     def change(self) -> str | None:
-        """What changed since the last :meth:`snapshot`, or None; cheap enough for every step (the
-        wrapper calls it at every ``step``, and at ``reset`` to decide whether to rebuild)."""
-        u, st = self.env, self._state
-        if (u.model is st.model and u.data is st.data and self._same_limits(st)
-                and _scalars(st.opt, u.frame_skip) == st.scalars and _first_changed(st.fields, st.saved) < 0):
+        """What changed since the last :meth:`snapshot`, or None (the wrapper calls it at ``reset`` to
+        decide whether to rebuild; its ``step`` checks :meth:`same_objects` and the table)."""
+        st = self._state
+        if self.same_objects() and first_changed(st.table.fields, st.table.saved) < 0:
             return None
         return self._describe(st)
 
@@ -138,7 +200,8 @@ class ModelWatch:
         changes = [f"{name} {old!r} -> {new!r}" for name, old, new in zip(_SCALARS, st.scalars, now) if old != new]
         if not self._same_limits(st):
             changes.append("env.unwrapped.joint_limits changed")
-        for name, (_, size, at) in zip(BUILD_FIELDS, st.fields):
-            if np.asarray(getattr(u.model, name)).tobytes() != st.saved[at:at + size].tobytes():
+        saved = st.table.saved.view(np.uint8)
+        for name, (_, size, at) in zip(st.names, st.table.fields):
+            if name in BUILD_FIELDS and np.asarray(getattr(u.model, name)).tobytes() != saved[at:at + size].tobytes():
                 changes.append(f"{name} changed")
         return ", ".join(changes)

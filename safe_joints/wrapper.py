@@ -10,11 +10,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _bounds_kernel, _flat, _mjc, _step_kernels
+from . import _begin_step, _bounds_kernel, _flat, _mjc, _step_kernels
 from ._arrays import ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._hooked import HookedWrapper
-from ._model_watch import ModelWatch
+from ._model_watch import ModelWatch, first_changed
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
@@ -279,32 +279,21 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
 
     def _commanded(self, action: Any) -> np.ndarray:
         """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
-        checked later)."""
-        if type(action) is np.ndarray and action.shape == self._action_shape and action.dtype.kind == "f":
-            act = action.astype(np.float64)  # the common case, a copy
-            # native actions: the compiled project_native checks finiteness first (status > 0)
-            if self.action_mode == "native" and not self.loop.compiled and not np.isfinite(act).all():
-                raise ActionError(f"action must be finite. Got: {act}")
-            return act
+        checked by :func:`~safe_joints._begin_step.begin_step`, or :meth:`_python_native`)."""
         try:
             act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
         if act.shape != self.action_space.shape:
             raise ActionError(f"action must have shape {self.action_space.shape}. Got: shape {act.shape}")
-        if self.action_mode == "native" and not np.isfinite(act).all():
-            raise ActionError(f"action must be finite. Got: {act}")
         return act
 
     def _project_native(self, ctrl: np.ndarray, accel: np.ndarray) -> tuple[float, bool, int]:
-        """Native controls → the accelerations they would give now → projected (``accel``, rad/s²);
-        compiled in one call (:func:`safe_joints._mjc.project_native`) unless the loop runs from Python."""
-        m, d, ctl = self.loop.model, self.loop.data, self.controller
-        if self.loop.compiled:
-            _, native, _, controls = self._compiled()
-            return native(m._address, d._address, ctrl, self._projection, controls, self.joint_limits.ddq_max,
-                          self._unit, accel, ctl.snapshot)
+        """Native controls → the accelerations they would give now → projected (``accel``, rad/s²), from
+        Python (the compiled path does the same in :func:`safe_joints._mjc.project_native`)."""
         import mujoco
+
+        m, d, ctl = self.loop.model, self.loop.data, self.controller
 
         mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
         mujoco.mj_fwdVelocity(m, d)  # would also call a user's mjcb_control once more)
@@ -314,48 +303,49 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
 
     def _compiled(self) -> tuple:
-        """``(project, native, count, controls)``: project_action, project_native and count_violations
-        for this wrapper's argument types, called through their entry points
-        (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing), with the controller's
-        ControlArrays passed as its flat array ``controls`` (:mod:`safe_joints._flat`: no unboxing).
-        Bound to the arrays of the last :meth:`_build` (which clears them)."""
+        """``(begin, argument, count)``: :func:`~safe_joints._begin_step.begin_step` for float32 and float64
+        actions (a dict by dtype) with its :class:`~safe_joints._begin_step.StepSetup` as one flat array
+        ``argument`` (:mod:`safe_joints._flat`: no unboxing), and count_violations, all called through
+        their entry points (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing). Bound to
+        the arrays of the last :meth:`_build` (which clears them)."""
         if self._kernels is None:
             m, d, sel, ctl, lim = self.loop.model, self.loop.data, self.selection, self.controller, self.joint_limits
-            unit, accel = np.zeros(sel.n), np.zeros(sel.n)
-            flat = _flat.flatten(ctl.arrays)
+            self._setup = setup = _begin_step.step_setup(
+                self._watch.table, self._projection, ctl.arrays, self._ctrl, sel, lim.ddq_max, ctl.snapshot,
+                self.action_mode == "native", m._address, d._address)  # referenced: the flat array points into it
+            flat = _flat.flatten(setup)
             if flat is None:
-                project, native, controls = _step_kernels.project_action, _mjc.project_native, ctl.arrays
+                kernel, argument = _begin_step.begin_step, setup
             else:
-                project = _flat.flat_call(_step_kernels.project_action, 4, 2, flat[0])
-                native, controls = _flat.flat_call(_mjc.project_native, 9, 4, flat[0]), flat[1]
-            self._kernels = (
-                _step_kernels.entry_point(project, unit, self._projection, controls, accel),
-                _step_kernels.entry_point(native, m._address, d._address, self._ctrl.copy(), self._projection,
-                                          controls, lim.ddq_max, self._unit, accel, ctl.snapshot)
-                if self.action_mode == "native" else None,
-                _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
-                                          lim.q_max, lim.dq_max, sel.limited, _TOL),
-                controls)
-            self._addresses = (m._address, d._address)
+                kernel, argument = _flat.flat_call(_begin_step.begin_step, 3, 1, flat[0]), flat[1]
+            out = np.zeros((3, sel.n))
+            begin = {np.dtype(t): _step_kernels.entry_point(kernel, np.zeros(self._action_shape, t), argument, out)
+                     for t in (np.float32, np.float64)}
+            count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
+                                              lim.q_max, lim.dq_max, sel.limited, _TOL)
+            self._kernels = (begin, argument, count)
         return self._kernels
 
-    def _pass_through_controls(self, unit: np.ndarray) -> None:
-        """Write the pass-through actuators' controls for their action entries ``unit`` (``(p,)``,
-        clipped to [-1, 1] and mapped onto the control range; unlimited ranges take ``unit`` as is)."""
-        if not np.isfinite(unit).all():
-            raise ActionError(f"action must be finite. Got: {unit}")
-        sel = self.selection
-        ranged = np.isfinite(sel.pass_low) & np.isfinite(sel.pass_high)
-        u = np.clip(unit, -1.0, 1.0)
-        low, high = np.where(ranged, sel.pass_low, -1.0), np.where(ranged, sel.pass_high, 1.0)
-        self._ctrl[sel.pass_through] = np.where(ranged, low + 0.5 * (u + 1.0) * (high - low), unit)
+    def _python_native(self, action: Any) -> tuple[np.ndarray, np.ndarray | None, float, bool, int]:
+        """Native actions with the loop running from Python (``loop.compiled`` False, the reference path):
+        ``(act, out, intervention, recovering, status)`` as :func:`~safe_joints._begin_step.begin_step` gives."""
+        act = self._commanded(action)
+        if not np.isfinite(act).all():
+            raise ActionError(f"action must be finite. Got: {act}")
+        table = self._watch.table
+        if first_changed(table.fields, table.saved) >= 0:
+            return act, None, 0.0, False, _begin_step.MODEL_CHANGED
+        out = np.empty((3, self._n))
+        self._ctrl[:] = act
+        intervention, recovering, status = self._project_native(act, out[2])
+        out[:2] = self.controller.arrays.bounds
+        return act, out, intervention, recovering, status
 
     def step(self, action: Any):
         if self._closed:
             self._check_open("step")
-        if (change := self._watch.change()) is not None:
-            raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
-                                    f"it). Got: {change}")
+        if not self._watch.same_objects():
+            self._raise_changed()
         if not self._stepping.acquire(blocking=False):
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
                                       "while another thread's step of the same env was running")
@@ -364,52 +354,47 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         finally:
             self._stepping.release()
 
+    def _raise_changed(self) -> None:
+        raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
+                                f"it). Got: {self._watch.change()}")
+
     def _step(self, action: Any):
-        # Runs at every env step: locals instead of repeated attribute lookups (see benchmarks/bench_wrapper.py).
-        act = self._commanded(action)
-        ctl, ctrl, n = self.controller, self._ctrl, self._n
-        project, native, count, controls = self._kernels or self._compiled()
-        if native is not None and not self.loop.compiled:
-            native = None
-        accel = np.empty(n)
-        if self.action_mode == "acceleration":
-            ctrl.fill(0.0)
-            unit = act
-            if self._n_pass:
-                self._pass_through_controls(act[n:])
-                unit = act[:n]
-            intervention, recovering, status = project(unit, self._projection, controls, accel)
-        elif native is not None:  # compiled (loop.compiled): checks finiteness, then writes data.ctrl
-            intervention, recovering, status = native(self._addresses[0], self._addresses[1], act, self._projection,
-                                                      controls, self.joint_limits.ddq_max, self._unit, accel,
-                                                      ctl.snapshot)
-            if not status:
-                ctrl[:] = act
+        # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).
+        begin, argument, count = self._kernels or self._compiled()
+        ctl, ctrl, native = self.controller, self._ctrl, self.action_mode == "native"
+        if native and not self.loop.compiled:
+            action, out, intervention, recovering, status = self._python_native(action)
         else:
-            ctrl[:] = act
-            intervention, recovering, status = self._project_native(act, accel)
+            kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
+                      and action.flags.c_contiguous else None)
+            if kernel is None:  # another type, dtype or memory layout: converted (a copy)
+                action = self._commanded(action)
+                kernel = begin[action.dtype]
+            out = np.empty((3, self._n))
+            intervention, recovering, status = kernel(action, argument, out)
         if status:
-            self._raise_for(status, act)
+            self._raise_for(status, action)
         ctl.command(None, ctrl)
         try:
             obs, reward, terminated, truncated, info = self.env.step(ctrl)
         finally:
             ctl.active = False
-            if self.action_mode == "native":
+            if native:
                 ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
         lim = self.joint_limits
         violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        bounds = ctl.arrays.bounds.copy()
-        info["acc_bounds"] = (bounds[0], bounds[1])
-        info["acceleration"] = accel
+        info["acc_bounds"] = (out[0], out[1])
+        info["acceleration"] = out[2]
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering
         return obs, reward, terminated, truncated, info
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
+        if status == _begin_step.MODEL_CHANGED:
+            self._raise_changed()
         if status == _mjc.NATIVE_SINGULAR:
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
                               f"matrix at q = {self.joint_state()[0]}")

@@ -173,8 +173,27 @@ def test_a_flattened_namedtuple_is_rebuilt_as_views_of_the_same_arrays():
     shape, flat = _flat.flatten(value)
     assert _flat.flat_call(_touch, 1, 0, shape)(flat) == 10 + 1 + 2 + 7 + 5 + 1 + 2
     assert value.x[0] == 10.0 and value.inner.m[1, 1] == 5 and value.b[1]  # written through
-    assert _flat.flatten(value._replace(k=1.5)) is None  # float fields are not flattened
+    assert _flat.flatten(value._replace(k="1.5")) is None  # strings are not flattened
     assert _flat.flatten(value._replace(x=np.arange(6.0)[::2])) is None  # nor non-contiguous arrays
+
+
+class _Scalars(typing.NamedTuple):
+    a: float
+    b: float
+    k: int
+
+
+@numba.njit
+def _scalar_fields(t):
+    return t.a, t.b, t.k
+
+
+@pytest.mark.parametrize("a", [1.5, -0.0, 1e-310, np.inf, -np.inf, np.nan, np.float64(0.1) + 2e-17,
+                               1.7976931348623157e308])
+def test_float_fields_are_flattened_bit_exactly(a):
+    shape, flat = _flat.flatten(_Scalars(a, np.float64(-3.25), -2))
+    got = _flat.flat_call(_scalar_fields, 1, 0, shape)(flat)
+    assert np.array([got[0]]).tobytes() == np.array([a]).tobytes() and got[1:] == (-3.25, -2)
 
 
 def test_a_disturbance_without_the_wrapper_gets_compiled_stages_that_match_python():
