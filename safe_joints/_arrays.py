@@ -10,7 +10,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["AccelForce", "ControlArrays", "ForwardSnapshot", "ProjectionSetup", "StateLog"]
+__all__ = ["AccelForce", "ControlArrays", "CountLimits", "ForwardSnapshot", "ProjectionSetup", "StateLog"]
 
 
 class ControlArrays(NamedTuple):
@@ -56,6 +56,17 @@ class ProjectionSetup(NamedTuple):
     half_h: float  # h/2 under Euler/implicitfast (bounds for p = q - h dq / 2), 0 under RK4
     method: int  # method code of safe_joints._bounds_kernel
     scale: bool  # True: map [-1, 1] affinely onto [lower, upper]; False: clip
+
+
+class CountLimits(NamedTuple):
+    """The limits :func:`safe_joints._step_kernels.count_violations` counts logged states against (``n``
+    joints): the robot's nominal limits, not the narrowed ones the bounds use."""
+
+    q_min: np.ndarray  # (n,) rad (m for slide joints)
+    q_max: np.ndarray  # (n,)
+    dq_max: np.ndarray  # (n,) rad/s
+    limited: np.ndarray  # (n,) bool, joints with a position range (the others are counted on velocity only)
+    tol: float  # slack, rad and rad/s
 
 
 class AccelForce(NamedTuple):

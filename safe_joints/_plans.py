@@ -14,12 +14,13 @@ import mujoco
 import numpy as np
 
 from . import _dispatch, _flat, _mjlib, _stages
-from ._arrays import AccelForce, StateLog
+from ._arrays import AccelForce, CountLimits, StateLog
 from ._hooks import SubstepHook, is_empty
 
 __all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan"]
 
 NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
+_NO_COUNT = CountLimits(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool), 0.0)  # zero joints: not counted
 
 
 class CompiledStep(NamedTuple):
@@ -86,7 +87,8 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
         force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
         draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
         log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
-        rk4=not loop.semi_implicit, stages=loop._stages_per_step(), snapshot=controller.snapshot)
+        rk4=not loop.semi_implicit, stages=loop._stages_per_step(), snapshot=controller.snapshot,
+        count=controller.count_limits if controller.count_limits is not None else _NO_COUNT)
     sample = sample if sample is not None else _stages.no_draws
     context = loop._registration.context if loop._registration is not None else NO_CONTEXT
     flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays

@@ -25,7 +25,7 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from . import _flat, _mjc
-from ._arrays import AccelForce, ControlArrays, ForwardSnapshot, StateLog
+from ._arrays import AccelForce, ControlArrays, CountLimits, ForwardSnapshot, StateLog
 from ._mjlib import (
     _JIT,
     CONTROL_CALLBACK_AT,
@@ -42,6 +42,7 @@ from ._mjlib import (
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
+from ._step_kernels import count_violations
 from ._step_kernels import entry_point  # noqa: F401 - re-exported for the substep loop
 from .actuators import ActuatorModel
 
@@ -78,6 +79,7 @@ class LoopPlan(NamedTuple):
     rk4: bool  # True: mj_step with the stage work done by the dispatcher from the context
     stages: int  # dispatcher calls per RK4 mj_step: 4, or 0 when actuation is disabled (MuJoCo skips the callback)
     snapshot: ForwardSnapshot  # Euler/implicitfast: skip the first mj_step1's position/velocity stages when current
+    count: CountLimits  # the controlled joints' logged states are counted against these (zero joints: not counted)
 
 
 @njit(**_JIT)
@@ -199,9 +201,11 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``),
     the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
     to it for the step by writing ``dp`` at address ``entry``, the env's row of the dispatcher's
-    table), then the logs. Returns ``(saturated, missed, applies)``: whether a control saturated,
-    the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times (its
-    callback was replaced during the step), and how many times the controls were computed.
+    table), then the logs. Returns ``(saturated, missed, applies, violations)``: whether a control
+    saturated, the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times
+    (its callback was replaced during the step), how many times the controls were computed, and the
+    (substep, joint) entries of the controlled joints' log outside ``plan.count`` (-1 when it has no
+    joints).
     """
     c = plan.controls
     if plan.rk4:
@@ -248,4 +252,8 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
         for i in range(n):  # controls are summed at every stage
             plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applies, 1)
     mj_rnePostConstraint(mp, dp)
-    return saturated, missed, applies
+    violations = -1
+    lim = plan.count
+    if lim.limited.shape[0] > 0:
+        violations = count_violations(plan.q_log, plan.dq_log, lim.q_min, lim.q_max, lim.dq_max, lim.limited, lim.tol)
+    return saturated, missed, applies, violations

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 
 from . import _mjc
-from ._arrays import ControlArrays, ForwardSnapshot
+from ._arrays import ControlArrays, CountLimits, ForwardSnapshot
 from .dynamics import JointSelection
 from .substeps import CompiledWork, SubstepHook, SubstepLoop
 
@@ -57,6 +57,8 @@ class AccelerationController(SubstepHook):
         self.dq_log = np.zeros((loop.frame_skip, n))
         self.saturated = False
         self.active = False
+        self.count_limits: CountLimits | None = None  # set by the wrapper: the compiled step counts violations
+        self.violations = -1  # (substep, joint) violations of count_limits in the last compiled step; -1: not counted
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
         self.no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
         self._one_island = np.zeros(model.nv, np.int32)
@@ -86,6 +88,7 @@ class AccelerationController(SubstepHook):
             self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
         self.saturated = False
+        self.violations = -1
         self.active = True
         if self.q_log.shape[0] != self.loop.frame_skip:
             self.q_log = np.zeros((self.loop.frame_skip, self.sel.n))
@@ -118,10 +121,12 @@ class AccelerationController(SubstepHook):
         """The array :meth:`command` was given for the step's mean control (``(0,)`` if none)."""
         return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
 
-    def finish_compiled(self, applies: int, saturated: bool) -> None:
-        """After a compiled step: ``applies`` stage controls were applied (the mean control is written)."""
+    def finish_compiled(self, applies: int, saturated: bool, violations: int = -1) -> None:
+        """After a compiled step: ``applies`` stage controls were applied (the mean control is written),
+        ``violations`` of :attr:`count_limits` were logged (-1: not counted)."""
         self._applies = applies
         self.saturated |= saturated
+        self.violations = violations
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
         if not self.active:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -55,6 +55,21 @@ def _mujoco_env(env: Any) -> Any:
             f"Got: {type(unwrapped).__name__}"
         )
     return unwrapped
+
+
+class _FastStep(NamedTuple):
+    """A cached compiled step of a loop with one hook, and what must still hold to reuse it."""
+
+    hook: SubstepHook  # the loop's only hook
+    work: CompiledWork  # what its compiled_work returned when the step was built
+    n_frames: int
+    rk4: bool
+    run: Any  # the rest: safe_joints._plans.CompiledStep's fields
+    argument: Any
+    sample: Any
+    context: np.ndarray
+    entry: int
+    controller: Any
 
 
 class SubstepLoop:
@@ -96,12 +111,13 @@ class SubstepLoop:
         self._busy = threading.Lock()
         self._plan_key: tuple = ()
         self._plan: Any = None
+        self._fast: _FastStep | None = None
         self._registration: _dispatch.Registration | None = None
         self._python_stage = _STAGE_FUNCTION(self._stage_from_python)  # kept referenced: MuJoCo calls it
         self._stage_error: BaseException | None = None
         unwrapped._step_mujoco_simulation = self._simulate
 
-    _TRANSIENT = ("_busy", "_plan_key", "_plan", "_plan_works", "_registration", "_python_stage", "_stage_error",
+    _TRANSIENT = ("_busy", "_plan_key", "_plan", "_plan_works", "_fast", "_registration", "_python_stage", "_stage_error",
                   "_mp", "_dp")
 
     def __getstate__(self) -> dict[str, Any]:
@@ -113,7 +129,7 @@ class SubstepLoop:
         self.__dict__.update(state)
         self._mp, self._dp = self.model._address, self.data._address
         self._busy = threading.Lock()
-        self._plan_key, self._plan = (), None
+        self._forget_plan()
         self._registration = None
         self._python_stage = _STAGE_FUNCTION(self._stage_from_python)
         self._stage_error = None
@@ -136,7 +152,7 @@ class SubstepLoop:
         self._implicit_key = None
         self._implicit = np.zeros(model.nv)
         self._mp, self._dp = model._address, self.data._address
-        self._plan_key, self._plan = (), None  # compiled steps hold the old structs' addresses and arrays
+        self._forget_plan()  # compiled steps hold the old structs' addresses and arrays
 
     @classmethod
     def attach(cls, env: Any) -> SubstepLoop:
@@ -194,15 +210,35 @@ class SubstepLoop:
             self.hooks.remove(hook)
 
     # ------------------------------------------------------------------ the loop
+    def _forget_plan(self) -> None:
+        """Drop the cached compiled step (the next step decides again from the hooks' work)."""
+        self._plan_key, self._plan, self._fast = (), None, None
+
     def _simulate(self, ctrl: np.ndarray, n_frames: int) -> None:
-        if not self.hooks:
+        hooks = self.hooks
+        if not hooks:
             self._original(ctrl, n_frames)
             return
         if not self._busy.acquire(blocking=False):
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
                                       "another thread's step of it was running")
         try:
-            self._step(ctrl, n_frames)
+            fast = self._fast
+            # The common case, one hook whose work is the cached step's (what _step would check, in fewer steps)
+            if (fast is not None and len(hooks) == 1 and hooks[0] is fast.hook and n_frames == fast.n_frames
+                    and self.compiled and hooks[0].compiled_work(n_frames) is fast.work
+                    and not _plans.python_callback()):
+                self.data.ctrl[:] = ctrl
+                if fast.rk4:
+                    _dispatch.install()
+                saturated, missed, applies, violations = fast.run(self._mp, self._dp, n_frames, fast.argument,
+                                                                  fast.sample, fast.context, fast.entry)
+                self.compiled_steps += 1
+                fast.controller.finish_compiled(applies, saturated, violations)
+                if missed:
+                    self._raise_bypassed(missed, n_frames)
+            else:
+                self._step(ctrl, n_frames)
         finally:
             self._busy.release()
 
@@ -220,16 +256,19 @@ class SubstepLoop:
                 key = (hooks, tuple(map(id, works)), n_frames)
                 if key != self._plan_key:
                     self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
-                    self._plan = _plans.compiled_step(self, hooks, works, n_frames)
+                    self._plan = step = _plans.compiled_step(self, hooks, works, n_frames)
+                    self._fast = (None if step is None or len(hooks) != 1 or step.described else _FastStep(
+                        hooks[0], works[0], n_frames, not self.semi_implicit, step.run, step.argument, step.sample,
+                        step.context, step.entry, step.controller))
                 step = self._plan
                 if step is not None:  # the compiled step (mj_rnePostConstraint included), inline: it runs every step
                     described = step.described
                     for hook in described:
                         hook.begin_compiled(m, d, n_frames)
-                    saturated, missed, applies = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,
-                                                          step.context, step.entry)
+                    saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument,
+                                                                      step.sample, step.context, step.entry)
                     self.compiled_steps += 1
-                    step.controller.finish_compiled(applies, saturated)
+                    step.controller.finish_compiled(applies, saturated, violations)
                     for hook in described:
                         hook.end_compiled(m, d, n_frames)
                     if missed:
@@ -260,7 +299,7 @@ class SubstepLoop:
         if self._registration is None:
             self._registration = _dispatch.Registration(self)
         context = self._registration.context
-        self._plan_key = ()  # this step refills the context: a cached compiled step must fill it again
+        self._forget_plan()  # this step refills the context: a cached compiled step must fill it again
         plan = None if works is None else _plans.stage_plan(self, hooks, works)
         if plan is None:
             _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)

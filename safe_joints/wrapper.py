@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _begin_step, _bounds_kernel, _flat, _mjc, _step_kernels
-from ._arrays import ProjectionSetup
+from ._arrays import CountLimits, ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._hooked import HookedWrapper
 from ._model_watch import ModelWatch, first_changed
@@ -184,6 +184,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                            half_h=self._half_h, method=_METHOD_CODES[self.method],
                                            scale=self.projection == "scale")
         controller = AccelerationController(loop, sel)
+        lim = self.joint_limits  # the compiled step counts the nominal limits' violations
+        controller.count_limits = CountLimits(np.array(lim.q_min), np.array(lim.q_max), np.array(lim.dq_max),
+                                              np.array(sel.limited, bool), _TOL)
         if self.controller in loop.hooks:  # a rebuild: the new controller takes the old one's place
             loop.hooks[loop.hooks.index(self.controller)] = controller
         else:
@@ -381,8 +384,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             ctl.active = False
             if native:
                 ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
-        lim = self.joint_limits
-        violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
+        violations = ctl.violations  # counted by the compiled step, else here
+        if violations < 0:
+            lim = self.joint_limits
+            violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
