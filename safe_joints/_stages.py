@@ -42,8 +42,10 @@ from ._mjlib import (
 from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
-from ._step_kernels import count_violations
-from ._step_kernels import entry_point  # noqa: F401 - re-exported for the substep loop
+from ._step_kernels import (
+    count_violations,
+    entry_point,  # noqa: F401 - re-exported for the substep loop
+)
 from .actuators import ActuatorModel
 
 __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",

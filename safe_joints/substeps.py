@@ -58,18 +58,13 @@ def _mujoco_env(env: Any) -> Any:
 
 
 class _FastStep(NamedTuple):
-    """A cached compiled step of a loop with one hook, and what must still hold to reuse it."""
+    """A cached compiled step and what must still hold to reuse it (see :meth:`SubstepLoop._reuse`)."""
 
-    hook: SubstepHook  # the loop's only hook
-    work: CompiledWork  # what its compiled_work returned when the step was built
+    hooks: tuple  # the loop's hooks when it was built
+    works: tuple  # what their compiled_work returned then
     n_frames: int
     rk4: bool
-    run: Any  # the rest: safe_joints._plans.CompiledStep's fields
-    argument: Any
-    sample: Any
-    context: np.ndarray
-    entry: int
-    controller: Any
+    step: _plans.CompiledStep  # (it keeps the arrays its flat argument points at alive)
 
 
 class SubstepLoop:
@@ -110,14 +105,13 @@ class SubstepLoop:
         self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
         self._busy = threading.Lock()
         self._plan_key: tuple = ()
-        self._plan: Any = None
-        self._fast: _FastStep | None = None
+        self._fast: _FastStep | None = None  # the cached compiled step
         self._registration: _dispatch.Registration | None = None
         self._python_stage = _STAGE_FUNCTION(self._stage_from_python)  # kept referenced: MuJoCo calls it
         self._stage_error: BaseException | None = None
         unwrapped._step_mujoco_simulation = self._simulate
 
-    _TRANSIENT = ("_busy", "_plan_key", "_plan", "_plan_works", "_fast", "_registration", "_python_stage", "_stage_error",
+    _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stage", "_stage_error",
                   "_mp", "_dp")
 
     def __getstate__(self) -> dict[str, Any]:
@@ -212,7 +206,7 @@ class SubstepLoop:
     # ------------------------------------------------------------------ the loop
     def _forget_plan(self) -> None:
         """Drop the cached compiled step (the next step decides again from the hooks' work)."""
-        self._plan_key, self._plan, self._fast = (), None, None
+        self._plan_key, self._fast = (), None
 
     def _simulate(self, ctrl: np.ndarray, n_frames: int) -> None:
         hooks = self.hooks
@@ -224,23 +218,41 @@ class SubstepLoop:
                                       "another thread's step of it was running")
         try:
             fast = self._fast
-            # The common case, one hook whose work is the cached step's (what _step would check, in fewer steps)
-            if (fast is not None and len(hooks) == 1 and hooks[0] is fast.hook and n_frames == fast.n_frames
-                    and self.compiled and hooks[0].compiled_work(n_frames) is fast.work
-                    and not _plans.python_callback()):
+            if fast is not None and self._reuse(fast, hooks, n_frames):
                 self.data.ctrl[:] = ctrl
                 if fast.rk4:
                     _dispatch.install()
-                saturated, missed, applies, violations = fast.run(self._mp, self._dp, n_frames, fast.argument,
-                                                                  fast.sample, fast.context, fast.entry)
-                self.compiled_steps += 1
-                fast.controller.finish_compiled(applies, saturated, violations)
-                if missed:
-                    self._raise_bypassed(missed, n_frames)
+                self._run_compiled(fast, n_frames)
             else:
                 self._step(ctrl, n_frames)
         finally:
             self._busy.release()
+
+    def _reuse(self, fast: _FastStep, hooks: list, n_frames: int) -> bool:
+        """Whether the cached compiled step ``fast`` is the one :meth:`_step` would pick now: the same hooks
+        (same objects, same order) describing the same work objects, the same ``n_frames``, no Python
+        control callback (what :meth:`_step` checks through its plan key, with fewer steps)."""
+        if n_frames != fast.n_frames or len(hooks) != len(fast.hooks) or not self.compiled:
+            return False
+        for hook, known, work in zip(hooks, fast.hooks, fast.works):
+            if hook is not known or hook.compiled_work(n_frames) is not work:
+                return False
+        return not _plans.python_callback()
+
+    def _run_compiled(self, fast: _FastStep, n_frames: int) -> None:
+        """The wholly compiled step ``fast`` (``mj_rnePostConstraint`` included), controls already in ``data.ctrl``."""
+        m, d = self.model, self.data
+        step = fast.step
+        for hook in step.described:
+            hook.begin_compiled(m, d, n_frames)
+        saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,
+                                                          step.context, step.entry)
+        self.compiled_steps += 1
+        step.controller.finish_compiled(applies, saturated, violations)
+        for hook in step.described:
+            hook.end_compiled(m, d, n_frames)
+        if missed:
+            self._raise_bypassed(missed, n_frames)
 
     def _step(self, ctrl: np.ndarray, n_frames: int) -> None:
         m, d = self.model, self.data
@@ -256,23 +268,11 @@ class SubstepLoop:
                 key = (hooks, tuple(map(id, works)), n_frames)
                 if key != self._plan_key:
                     self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
-                    self._plan = step = _plans.compiled_step(self, hooks, works, n_frames)
-                    self._fast = (None if step is None or len(hooks) != 1 or step.described else _FastStep(
-                        hooks[0], works[0], n_frames, not self.semi_implicit, step.run, step.argument, step.sample,
-                        step.context, step.entry, step.controller))
-                step = self._plan
-                if step is not None:  # the compiled step (mj_rnePostConstraint included), inline: it runs every step
-                    described = step.described
-                    for hook in described:
-                        hook.begin_compiled(m, d, n_frames)
-                    saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument,
-                                                                      step.sample, step.context, step.entry)
-                    self.compiled_steps += 1
-                    step.controller.finish_compiled(applies, saturated, violations)
-                    for hook in described:
-                        hook.end_compiled(m, d, n_frames)
-                    if missed:
-                        self._raise_bypassed(missed, n_frames)
+                    step = _plans.compiled_step(self, hooks, works, n_frames)
+                    rk4 = not self.semi_implicit
+                    self._fast = None if step is None else _FastStep(hooks, works, n_frames, rk4, step)
+                if self._fast is not None:
+                    self._run_compiled(self._fast, n_frames)
                     return
         if self.semi_implicit:
             for k in range(n_frames):

@@ -1,0 +1,149 @@
+"""The per-step fast paths: the wrapper's one compiled call and the loop's cached compiled step.
+
+A cached compiled step is reused only while the hooks, their work and the control callback are
+what it was built for: every way of changing them must make the next step run the new hooks.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers SafeJoints/ ids)
+from envs import DisturbanceWrapper, SubstepViolationMonitor
+from safe_joints import SafeJointsWrapper, SubstepHook, _flat
+
+CASES = [("Reacher-v5", dict(dq_max=5.0)), ("Pusher-v5", dict(dq_max=1.0, velocity_margin=0.2))]
+
+
+class _Counter(SubstepHook):
+    """A Python hook (no compiled work): counts its substeps."""
+
+    def __init__(self) -> None:
+        self.substeps = 0
+
+    def end_substep(self, model, data, substep):
+        self.substeps += 1
+
+
+def _wrapped(env_id: str, kwargs: dict, action: str = "acceleration") -> SafeJointsWrapper:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = SafeJointsWrapper(gym.make(env_id), action=action, **kwargs)
+    env.reset(seed=0)
+    return env
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+@pytest.mark.parametrize("action", ["acceleration", "native"])
+def test_the_wrapper_step_setup_is_flattened(env_id, kwargs, action):
+    env = _wrapped(env_id, kwargs, action)
+    env.step(np.zeros(env.action_space.shape))
+    assert _flat.flatten(env._setup) is not None  # else every step unboxes the whole NamedTuple (~4 µs)
+
+
+@pytest.mark.parametrize("env_id", ["SafeJoints/SingleJoint-v0", "SafeJoints/ArmReach-v0", "SafeJoints/PandaReach-v0"])
+def test_the_step_setup_of_the_projects_envs_is_flattened(env_id):
+    env = _wrapped(env_id, {})
+    env.step(np.zeros(env.action_space.shape))
+    assert _flat.flatten(env._setup) is not None
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_a_hook_added_or_removed_after_the_step_was_cached_is_followed(env_id, kwargs):
+    env = _wrapped(env_id, kwargs)
+    loop, k = env.loop, env.unwrapped.frame_skip
+    zero = np.zeros(env.action_space.shape)
+    for _ in range(3):
+        env.step(zero)
+    compiled = loop.compiled_steps
+    assert compiled == 3 and loop._fast is not None
+    counter = _Counter()
+    loop.add(counter)
+    for _ in range(2):
+        env.step(zero)
+    assert counter.substeps == 2 * k and loop.compiled_steps == compiled  # the Python hook ran: not compiled
+    loop.remove(counter)
+    env.step(zero)
+    assert counter.substeps == 2 * k and loop.compiled_steps == compiled + 1
+    loop.hooks.insert(0, counter)  # the list changed in place, not through add()
+    env.step(zero)
+    assert counter.substeps == 3 * k and loop.compiled_steps == compiled + 1
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_a_monitor_added_after_the_step_was_cached_records_every_substep(env_id, kwargs):
+    env = _wrapped(env_id, kwargs)
+    zero = np.zeros(env.action_space.shape)
+    env.step(zero)
+    monitor = SubstepViolationMonitor(env, dq_max=1e-6)  # a joint moving at all violates
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        monitor.step(rng.uniform(-1, 1, env.action_space.shape))
+    k = env.unwrapped.frame_skip
+    assert monitor.total_substeps == 4 * k and monitor.total_violating_substeps == 4 * k
+    assert env.loop.compiled_steps == 5  # the monitor describes its work: still compiled
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_compiled_false_after_the_step_was_cached_runs_from_python(env_id, kwargs):
+    env = _wrapped(env_id, kwargs)
+    zero = np.zeros(env.action_space.shape)
+    env.step(zero)
+    env.loop.compiled = False
+    env.step(zero)
+    assert env.loop.compiled_steps == 1
+    env.loop.compiled = True
+    env.step(zero)
+    assert env.loop.compiled_steps == 2
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_a_python_callback_installed_after_the_step_was_cached_runs_at_every_stage(env_id, kwargs):
+    env = _wrapped(env_id, kwargs)
+    zero = np.zeros(env.action_space.shape)
+    env.step(zero)
+    calls = []
+    stages = 4 if env.loop.integrator == "RK4" else 1
+    mujoco.set_mjcb_control(lambda m, d: calls.append(d.time))
+    try:
+        for _ in range(3):
+            env.step(zero)
+    finally:
+        mujoco.set_mjcb_control(None)
+    assert len(calls) == 3 * env.unwrapped.frame_skip * stages
+    env.step(zero)
+    assert len(calls) == 3 * env.unwrapped.frame_skip * stages and env.loop._fast is not None
+
+
+def test_a_disturbance_with_the_wrapper_is_reused_compiled_and_its_samples_change_every_step():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        base = gym.make("SafeJoints/SingleJoint-v0")
+        lim = base.unwrapped.joint_limits
+        env = SafeJointsWrapper(DisturbanceWrapper(base, {"type": "uniform", "alpha": 0.33}),
+                                wbar=0.33 * lim.ddq_max)
+    env.reset(seed=0)
+    samples = []
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
+        samples.append(info["disturbance"])
+    assert env.loop.compiled_steps == 5 and env.loop._fast is not None and len(env.loop._fast.hooks) == 2
+    assert all(not np.array_equal(a, b) for a, b in zip(samples, samples[1:]))  # drawn anew at every step
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_the_compiled_count_equals_an_independent_count(env_id, kwargs):
+    env = _wrapped(env_id, kwargs)
+    sel, lim = env.selection, env.joint_limits
+    rng = np.random.default_rng(1)
+    env.unwrapped.data.qvel[sel.dof_adr] = 1.5 * lim.dq_max  # start outside the velocity limits: counted
+    for _ in range(20):
+        _, _, _, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        q, dq = env.controller.q_log, env.controller.dq_log
+        outside = (np.abs(dq) > lim.dq_max + 1e-9) | (sel.limited & ((q > lim.q_max + 1e-9) | (q < lim.q_min - 1e-9)))
+        assert env.controller.violations == info["violations"] == int(outside.sum())
