@@ -116,8 +116,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     limits (an estimated ``ddq_max`` is estimated again), bounds and controller are rebuilt, so change
     the model before or inside ``reset``. Masses, inertias and armature need no rebuild (the inverse
     dynamics reads the mass matrix at every substep). During an episode ``step`` checks the model and
-    data objects and those scalars and raises :class:`~safe_joints.ModelChangedError` when one changed;
-    array fields changed mid-episode are only seen at the next ``reset``. After ``close()``, ``step``
+    data objects, those scalars and arrays (one compiled byte comparison, before anything is written)
+    and raises :class:`~safe_joints.ModelChangedError` when one changed. After ``close()``, ``step``
     and ``reset`` raise :class:`~safe_joints.LifecycleError`.
 
     ``copy.deepcopy`` and pickling (``cloudpickle`` included) give a protected copy: a wrapper built
