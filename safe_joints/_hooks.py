@@ -60,8 +60,9 @@ class SubstepHook:
 
     def compiled_work(self, n_frames: int) -> CompiledWork | None:
         """This env step's work (``n_frames`` substeps) as :class:`CompiledWork`, or None (the default:
-        call the methods). Called at the start of every step; returning the same objects while nothing
-        changes lets the loop reuse its compiled plan."""
+        call the methods). Called at the start of every step, possibly more than once (it must not
+        count calls); returning the same objects while nothing changes lets the loop reuse its
+        compiled step."""
         return None
 
     def begin_compiled(self, model: mujoco.MjModel, data: mujoco.MjData, n_frames: int) -> None:
