@@ -88,7 +88,9 @@ def begin_step(act, s, out):
     else:
         s.ctrl[:] = 0.0
         for k in range(s.pass_through.shape[0]):
-            u = act[n + k]
+            u = act[n + k]  # read once: checked again, in case another thread wrote the caller's array meanwhile
+            if not math.isfinite(u):
+                return 0.0, False, 1 + n + k
             low, high = s.pass_low[k], s.pass_high[k]
             if math.isfinite(low) and math.isfinite(high):
                 u = low + 0.5 * (min(max(u, -1.0), 1.0) + 1.0) * (high - low)

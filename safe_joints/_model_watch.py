@@ -66,6 +66,8 @@ def _option_offsets() -> tuple[tuple[int, int], ...] | None:
 
         model = mujoco.MjModel.from_xml_string("<mujoco/>")
         window = model.opt.gravity.ctypes.data - model._address + 1024  # the scalars are near opt.gravity
+        if not 1024 < window < 16384:  # mjOption must lie inside mjModel, near its start
+            return None
         found = []
         for name, probe, size in _OPTION_SCALARS:
             code = "<d" if size == 8 else "<i"
@@ -204,4 +206,5 @@ class ModelWatch:
         for name, (_, size, at) in zip(st.names, st.table.fields):
             if name in BUILD_FIELDS and np.asarray(getattr(u.model, name)).tobytes() != saved[at:at + size].tobytes():
                 changes.append(f"{name} changed")
-        return ", ".join(changes)
+        # the byte comparison also sees what != does not: 0.0 -> -0.0, another NaN in an mjOption scalar
+        return ", ".join(changes) or "the bytes of an mjOption scalar changed (0.0 -> -0.0, or another NaN)"

@@ -194,6 +194,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.controller = controller
         if self.action_mode == "acceleration":
             self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
+        elif self.action_space.shape != (model.nu,):  # native actions are the model's controls, one per actuator
+            raise ParameterError(f"action='native' needs the env's action space to hold the model's controls, shape "
+                                 f"({model.nu},). Got: shape {self.action_space.shape}")
         self._action_shape = self.action_space.shape
         self._n, self._n_pass = n, sel.pass_through.shape[0]
         self._ctrl = np.zeros(model.nu)
@@ -287,8 +290,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
-        if act.shape != self.action_space.shape:
-            raise ActionError(f"action must have shape {self.action_space.shape}. Got: shape {act.shape}")
+        if act.shape != self._action_shape:  # the shape the compiled step was built for
+            raise ActionError(f"action must have shape {self._action_shape}. Got: shape {act.shape}")
         return act
 
     def _project_native(self, ctrl: np.ndarray, accel: np.ndarray) -> tuple[float, bool, int]:
@@ -333,11 +336,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         """Native actions with the loop running from Python (``loop.compiled`` False, the reference path):
         ``(act, out, intervention, recovering, status)`` as :func:`~safe_joints._begin_step.begin_step` gives."""
         act = self._commanded(action)
+        table = self._watch.table
+        if first_changed(table.fields, table.saved) >= 0:  # first, as in the compiled path
+            return act, None, 0.0, False, _begin_step.MODEL_CHANGED
         if not np.isfinite(act).all():
             raise ActionError(f"action must be finite. Got: {act}")
-        table = self._watch.table
-        if first_changed(table.fields, table.saved) >= 0:
-            return act, None, 0.0, False, _begin_step.MODEL_CHANGED
         out = np.empty((3, self._n))
         self._ctrl[:] = act
         intervention, recovering, status = self._project_native(act, out[2])
@@ -358,8 +361,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self._stepping.release()
 
     def _raise_changed(self) -> None:
+        change = self._watch.change() or "a watched model field changed while it was being checked"
         raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
-                                f"it). Got: {self._watch.change()}")
+                                f"it). Got: {change}")
 
     def _step(self, action: Any):
         # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).

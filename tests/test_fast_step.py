@@ -15,7 +15,8 @@ import pytest
 
 import envs  # noqa: F401  (registers SafeJoints/ ids)
 from envs import DisturbanceWrapper, SubstepViolationMonitor
-from safe_joints import SafeJointsWrapper, SubstepHook, _flat
+from safe_joints import ActionError, ModelChangedError, ParameterError, SafeJointsWrapper, SubstepHook, _flat
+from safe_joints._model_watch import _OPTION_OFFSETS
 
 CASES = [("Reacher-v5", dict(dq_max=5.0)), ("Pusher-v5", dict(dq_max=1.0, velocity_margin=0.2))]
 
@@ -147,3 +148,45 @@ def test_the_compiled_count_equals_an_independent_count(env_id, kwargs):
         q, dq = env.controller.q_log, env.controller.dq_log
         outside = (np.abs(dq) > lim.dq_max + 1e-9) | (sel.limited & ((q > lim.q_max + 1e-9) | (q < lim.q_min - 1e-9)))
         assert env.controller.violations == info["violations"] == int(outside.sum())
+
+
+class _LongerAction(gym.ActionWrapper):
+    """An env whose action space is not the model's controls (8 more entries, dropped)."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        nu = env.action_space.shape[0]
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (nu + 8,), np.float32)
+
+    def action(self, action):
+        return action[: self.env.action_space.shape[0]]
+
+
+def test_native_actions_need_an_action_space_of_the_models_controls():
+    with pytest.raises(ParameterError, match=r"action='native' needs the env's action space to hold the model's "
+                                             r"controls, shape \(2,\)\. Got: shape \(10,\)"):
+        SafeJointsWrapper(_LongerAction(gym.make("Reacher-v5")), dq_max=5.0, action="native")
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_model_change_is_reported_before_a_non_finite_native_action(compiled):
+    env = _wrapped("Pusher-v5", dict(dq_max=1.0), "native")
+    env.loop.compiled = compiled
+    env.unwrapped.model.actuator_gear[0, 0] *= 2
+    with pytest.raises(ModelChangedError, match=r"Got: actuator_gear changed"):
+        env.step(np.full(env.action_space.shape, np.nan))
+
+
+@pytest.mark.skipif(_OPTION_OFFSETS is None, reason="mjOption scalars compared from Python on this MuJoCo build")
+def test_a_sign_change_of_an_option_scalar_is_a_named_model_change():
+    env = _wrapped("Reacher-v5", dict(dq_max=5.0))
+    assert env.unwrapped.model.opt.density == 0.0
+    env.unwrapped.model.opt.density = -0.0  # equal by !=, different bytes
+    with pytest.raises(ModelChangedError, match=r"Got: the bytes of an mjOption scalar changed"):
+        env.step(np.zeros(env.action_space.shape))
+
+
+def test_a_longer_action_is_refused_with_the_shape_the_step_was_built_for():
+    env = _wrapped("Reacher-v5", dict(dq_max=5.0), "native")
+    with pytest.raises(ActionError, match=r"action must have shape \(2,\)\. Got: shape \(3,\)"):
+        env.step(np.zeros(3))
