@@ -42,18 +42,16 @@ BUILD_FIELDS = (
     # refused or special-cased when the wrapper is built (check_controllable, the forward snapshot)
     "actuator_delay", "actuator_ctrlnum", "actuator_plugin", "actuator_dampingpoly", "dof_dampingpoly", "sensor_type",
 )
-_SCALARS = ("opt.timestep", "frame_skip", "opt.integrator", "opt.disableflags", "opt.disableactuator",
-            "opt.enableflags", "opt.density", "opt.viscosity")
-# the mjOption scalars among them: (name, probe value, bytes); the compiled comparison reads them from mjModel
+# the mjOption scalars the build reads: (name, probe value, bytes); the compiled comparison reads them from mjModel
 _OPTION_SCALARS = (("timestep", 0.0123456789012345, 8), ("integrator", 0x2468ACE, 4), ("disableflags", 0x1357246, 4),
                    ("disableactuator", 0x7531642, 4), ("enableflags", 0x0FEDCBA, 4), ("density", 98765.4321012345, 8),
                    ("viscosity", 0.000123456789012345, 8))
+_SCALARS = ("frame_skip", *(f"opt.{name}" for name, _, _ in _OPTION_SCALARS))
 
 
 def _scalars(opt: Any, frame_skip: int) -> tuple:
     """The values of :data:`_SCALARS` from ``model.opt`` and the env's ``frame_skip``."""
-    return (opt.timestep, frame_skip, opt.integrator, opt.disableflags, opt.disableactuator,
-            opt.enableflags, opt.density, opt.viscosity)
+    return (frame_skip, *(getattr(opt, name) for name, _, _ in _OPTION_SCALARS))
 
 
 def _option_offsets() -> tuple[tuple[int, int], ...] | None:

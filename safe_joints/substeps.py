@@ -63,7 +63,6 @@ class _FastStep(NamedTuple):
     hooks: tuple  # the loop's hooks when it was built
     works: tuple  # what their compiled_work returned then
     n_frames: int
-    rk4: bool
     step: _plans.CompiledStep  # (it keeps the arrays its flat argument points at alive)
 
 
@@ -220,7 +219,7 @@ class SubstepLoop:
             fast = self._fast
             if fast is not None and self._reuse(fast, hooks, n_frames):
                 self.data.ctrl[:] = ctrl
-                if fast.rk4:
+                if not self.semi_implicit:
                     _dispatch.install()
                 self._run_compiled(fast, n_frames)
             else:
@@ -269,8 +268,7 @@ class SubstepLoop:
                 if key != self._plan_key:
                     self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
                     step = _plans.compiled_step(self, hooks, works, n_frames)
-                    rk4 = not self.semi_implicit
-                    self._fast = None if step is None else _FastStep(hooks, works, n_frames, rk4, step)
+                    self._fast = None if step is None else _FastStep(hooks, works, n_frames, step)
                 if self._fast is not None:
                     self._run_compiled(self._fast, n_frames)
                     return

@@ -198,7 +198,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ParameterError(f"action='native' needs the env's action space to hold the model's controls, shape "
                                  f"({model.nu},). Got: shape {self.action_space.shape}")
         self._action_shape = self.action_space.shape
-        self._n, self._n_pass = n, sel.pass_through.shape[0]
+        self._n = n
         self._ctrl = np.zeros(model.nu)
         self._unit = np.zeros(n)
         self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
@@ -300,7 +300,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         import mujoco
 
         m, d, ctl = self.loop.model, self.loop.data, self.controller
-
         mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
         mujoco.mj_fwdVelocity(m, d)  # would also call a user's mjcb_control once more)
         d.ctrl[:] = ctrl  # the pass-through actuators' forces on the controlled trees
@@ -315,20 +314,20 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         their entry points (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing). Bound to
         the arrays of the last :meth:`_build` (which clears them)."""
         if self._kernels is None:
-            m, d, sel, ctl, lim = self.loop.model, self.loop.data, self.selection, self.controller, self.joint_limits
+            m, d, ctl, lim = self.loop.model, self.loop.data, self.controller, self.joint_limits
             self._setup = setup = _begin_step.step_setup(
-                self._watch.table, self._projection, ctl.arrays, self._ctrl, sel, lim.ddq_max, ctl.snapshot,
+                self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, lim.ddq_max, ctl.snapshot,
                 self.action_mode == "native", m._address, d._address)  # referenced: the flat array points into it
             flat = _flat.flatten(setup)
             if flat is None:
                 kernel, argument = _begin_step.begin_step, setup
             else:
                 kernel, argument = _flat.flat_call(_begin_step.begin_step, 3, 1, flat[0]), flat[1]
-            out = np.zeros((3, sel.n))
+            out = np.zeros((3, self._n))
             begin = {np.dtype(t): _step_kernels.entry_point(kernel, np.zeros(self._action_shape, t), argument, out)
                      for t in (np.float32, np.float64)}
-            count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log, lim.q_min,
-                                              lim.q_max, lim.dq_max, sel.limited, _TOL)
+            count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
+                                              *ctl.count_limits)
             self._kernels = (begin, argument, count)
         return self._kernels
 
@@ -388,10 +387,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             ctl.active = False
             if native:
                 ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
-        violations = ctl.violations  # counted by the compiled step, else here
+        violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
         if violations < 0:
-            lim = self.joint_limits
-            violations = count(ctl.q_log, ctl.dq_log, lim.q_min, lim.q_max, lim.dq_max, self.selection.limited, _TOL)
+            violations = count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
