@@ -23,6 +23,7 @@ machine load; the table reports the median µs per step of each and the speed-up
     python benchmarks/bench_wrapper.py --check    # same, exit 1 on FAIL
     python benchmarks/bench_wrapper.py --quick    # smoke run (numbers meaningless)
     python benchmarks/bench_wrapper.py --baseline /tmp/base   # + SingleJoint-v0 before/after
+    python benchmarks/bench_wrapper.py --env Pusher-v5        # one env's cases
 """
 
 from __future__ import annotations
@@ -153,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="smoke run: 3 blocks of 100 steps")
     parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
     parser.add_argument("--baseline", help="directory of the code to compare SingleJoint-v0 steps/s against")
+    parser.add_argument("--env", action="append", help="only this env id (repeatable; default: every case)")
     args = parser.parse_args(argv)
     reps, steps = (3, 100) if args.quick else (args.reps, args.steps)
     warmup = min(steps, 300)
@@ -165,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     failed = False
     spreads = []
     for env_id, dq_max, mode, target in CASES:
+        if args.env and env_id not in args.env:
+            continue
         raw_us, wrapped_us, t_raw, t_wrapped = bench_case(env_id, dq_max, mode, reps, steps, warmup)
         ratio = wrapped_us / raw_us
         verdict = "PASS" if ratio <= target else "FAIL"

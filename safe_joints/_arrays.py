@@ -33,6 +33,9 @@ class ControlArrays(NamedTuple):
     force: np.ndarray  # (nv,) scratch: M a
     work: np.ndarray  # (4, nv) scratch; row 3: the realised acceleration a of G and C being solved for
     mass: np.ndarray  # (nv, nv) scratch: the dense inertia M (filled when C is not empty or under constraints)
+    block_dofs: np.ndarray  # (n + nc,) intp, G then C: the rows and columns of the trees' block of M
+    block: np.ndarray  # (n + nc, n + nc) scratch: that block of M + diag(implicit), or its elimination
+    block_rhs: np.ndarray  # (n + nc,) scratch: a right-hand side solved with it
     ctrl_sum: np.ndarray  # (n,) sum of the controls applied over the step's substeps
     qpos: np.ndarray  # (nq,) data.qpos
     qvel: np.ndarray  # (nv,) data.qvel

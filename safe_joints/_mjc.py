@@ -29,12 +29,12 @@ from ._mjlib import (
     mj_invConstraint,
     mj_mulM,
 )
-from ._step_kernels import project_action, solve_small
+from ._step_kernels import project_action, solve_in_place
 from ._trees import (
-    _tree_block,
     continuous_qacc,
     controlled_torque,
     converge_tree,
+    fill_block,
     fill_mass,
     tree_accel,
 )
@@ -170,7 +170,7 @@ def _controls(mp, dp, c, island):
     return saturated
 
 
-@njit(**_JIT)
+@njit(**_JIT, inline="always")
 def native_accel(mp, dp, c, ctrl, ddq_max, out):
     """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``, already in
     ``data.ctrl``) give the controlled dofs this substep in free space: the actuators' joint
@@ -179,10 +179,11 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
     (a servo clamped by ``forcerange`` loses its ``kv`` share). ``out``: ``(n,)``. Needs the
     position and velocity stages of the substep. Returns False when ``Mt_TT`` is singular."""
     fill_mass(mp, dp, c)
-    mj_fwdActuation(mp, dp)
     n = c.dofs.shape[0]
-    T, S = _tree_block(c)
-    f = np.empty(T.shape[0])
+    if c.tree.shape[0] > 0:
+        mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (G's torques come from joint_torque)
+    fill_block(c)
+    T, S, f = c.block_dofs, c.block, c.block_rhs  # scratch: no allocation per step
     for i in range(T.shape[0]):
         d = T[i]
         f[i] = c.passive[d] - c.bias[d]
@@ -195,11 +196,10 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
         f[i] += joint_torque(am, i, ctrl[c.acts[i]], q, dq, c.qfrc_gravcomp[d])
         if force_is_clamped(am, i, ctrl[c.acts[i]], q, dq):
             S[i, i] -= am.implicit_kv[i]
-    a = solve_small(S, f)
-    if a is None:
+    if not solve_in_place(S, f):
         return False
     for i in range(n):
-        out[i] = a[i] / ddq_max[i]
+        out[i] = f[i] / ddq_max[i]
     return True
 
 
@@ -213,7 +213,7 @@ def island_of(dp, offsets, no_island):
     return no_island
 
 
-@njit(**_JIT)
+@njit(**_JIT, inline="always")
 def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     """Native-action step setup in one call: the accelerations the controls ``ctrl`` (``(nu,)``) would
     give now (:func:`native_accel`, fractions of ``ddq_max`` into ``unit``), projected by
@@ -248,7 +248,7 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     return project_action(unit, s, c, accel)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)  # inlined: a call would pass all of `c` (~0.2 µs per step, though it mostly returns at once)
 def forward_is_current(snapshot, c):
     """Whether ``snapshot`` is fresh and the state (``c.qpos``, ``c.qvel``, mocap) still equals it."""
     if snapshot.fresh[0] == 0:

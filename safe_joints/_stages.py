@@ -94,7 +94,7 @@ def replace_accel_force(mp, dp, f, damping, qfrc_applied):
         f.added[i] = f.force[i]
 
 
-@njit(**_JIT)
+@njit(**_JIT, inline="always")  # inlined: a call from run_substeps passes all of `controls` (~0.06 µs a substep)
 def stage_work(mp, dp, force, damping, has_force, controls, has_controls, island):
     """One stage: the force term, then the controls; returns whether a control saturated."""
     if has_force:

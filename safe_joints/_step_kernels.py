@@ -2,7 +2,7 @@
 
 :func:`project_action` computes one step's bounds with :func:`safe_joints._bounds_kernel.joint_bounds`
 and projects the action; :func:`count_violations` counts logged substeps outside the limits;
-:func:`solve_small` is the small dense solver shared with the inverse dynamics. numpy and numba
+:func:`solve_small` / :func:`solve_in_place` the small dense solver shared with the inverse dynamics. numpy and numba
 only (native controls are turned into accelerations by :func:`safe_joints._mjc.native_accel`).
 """
 
@@ -12,7 +12,6 @@ import math
 from typing import Any
 
 import numba
-import numpy as np
 from numba import njit
 
 from ._bounds_kernel import _JIT, RECOVERY, joint_bounds
@@ -25,7 +24,7 @@ def entry_point(function: Any, *args: Any) -> Any:
     return function.compile(tuple(numba.typeof(a) for a in args))
 
 
-@njit(**_JIT)
+@njit(**_JIT, inline="always")
 def project_action(unit, s, c, accel):
     """Bounds for the current state of the controlled joints and the projected acceleration.
 
@@ -78,15 +77,17 @@ def project_action(unit, s, c, accel):
 
 
 @njit(**_JIT)
-def solve_small(S, r):
-    """Solve ``S x = r`` (``n`` small) by Gaussian elimination with partial pivoting; None if singular."""
-    n = r.shape[0]
-    A = S.copy()
-    x = r.copy()
+def solve_in_place(A, x):
+    """Solve ``A y = x`` (``(n, n)``, ``n`` small) by Gaussian elimination with partial pivoting, writing
+    ``y`` into ``x`` and the elimination into ``A`` (no allocation); False if ``A`` is singular."""
+    n = x.shape[0]
     for k in range(n):
-        p = k + np.argmax(np.abs(A[k:, k]))
-        if abs(A[p, k]) < 1e-12:
-            return None
+        p, best = k, abs(A[k, k])
+        for row in range(k + 1, n):
+            if abs(A[row, k]) > best:
+                p, best = row, abs(A[row, k])
+        if best < 1e-12:
+            return False
         if p != k:
             for col in range(n):
                 A[k, col], A[p, col] = A[p, col], A[k, col]
@@ -101,10 +102,17 @@ def solve_small(S, r):
         for col in range(k + 1, n):
             acc -= A[k, col] * x[col]
         x[k] = acc / A[k, k]
-    return x
+    return True
 
 
 @njit(**_JIT)
+def solve_small(S, r):
+    """Solve ``S x = r`` (``n`` small; :func:`solve_in_place` on copies); None if singular."""
+    x = r.copy()
+    return x if solve_in_place(S.copy(), x) else None
+
+
+@njit(**_JIT, inline="always")  # inlined into run_substeps (a call costs ~0.15 µs); callable from Python too
 def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
     """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
     count = 0

@@ -25,7 +25,7 @@ from ._step_kernels import solve_small
 _INLINE = dict(_JIT, inline="always")
 
 
-@njit(**_JIT)
+@njit(**_JIT, inline="always")
 def fill_mass(mp, dp, c):
     """``c.mass`` = the dense ``(nv, nv)`` inertia of the current substep."""
     mj_fullM(mp, dp, c.mass.ctypes.data)
@@ -98,19 +98,15 @@ def controlled_torque(mp, dp, c, constrained, tau):
             tau[i] -= c.qfrc_constraint[c.dofs[i]]
 
 
-@njit(**_JIT)
-def _tree_block(c):
-    """``(T, Mt_TT)``: the dofs ``G`` then ``C``, and their block of ``M + diag(implicit)``."""
-    n, nc = c.dofs.shape[0], c.tree.shape[0]
-    T = np.empty(n + nc, dtype=np.intp)
-    T[:n] = c.dofs
-    T[n:] = c.tree
-    S = np.empty((n + nc, n + nc))
-    for i in range(n + nc):
-        for j in range(n + nc):
+@njit(**_JIT, inline="always")
+def fill_block(c):
+    """``c.block`` = the block of ``M + diag(implicit)`` of the dofs ``c.block_dofs`` (G then C), from
+    ``c.mass``."""
+    T, S = c.block_dofs, c.block
+    for i in range(T.shape[0]):
+        for j in range(T.shape[0]):
             S[i, j] = c.mass[T[i], T[j]]
         S[i, i] += c.implicit[T[i]]
-    return T, S
 
 
 @njit(**_JIT)
@@ -118,11 +114,12 @@ def realised_accel(mp, dp, c):
     """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
     forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
     mj_mulM(mp, dp, c.force.ctypes.data, c.qacc.ctypes.data)
-    T, S = _tree_block(c)
+    fill_block(c)
+    T = c.block_dofs
     r = np.empty(T.shape[0])
     for i in range(T.shape[0]):
         r[i] = c.force[T[i]]
-    return solve_small(S, r)
+    return solve_small(c.block, r)
 
 
 @njit(**_JIT)

@@ -48,6 +48,8 @@ class AccelerationController(SubstepHook):
             others=np.setdiff1d(np.arange(model.nv), np.concatenate([sel.dof_adr, tree])).astype(np.intp),
             qadr=sel.qpos_adr, acts=sel.actuator_ids, actuators=sel.actuators, bounds=bounds,
             force=np.zeros(model.nv), work=np.zeros((4, model.nv)), mass=np.zeros((model.nv, model.nv)),
+            block_dofs=np.concatenate([sel.dof_adr, tree]).astype(np.intp),
+            block=np.zeros((n + tree.size, n + tree.size)), block_rhs=np.zeros(n + tree.size),
             ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
             passive=data.qfrc_passive, qfrc_actuator=data.qfrc_actuator, qfrc_gravcomp=data.qfrc_gravcomp,
             qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl)
@@ -84,15 +86,21 @@ class AccelerationController(SubstepHook):
             c.bounds[0], c.bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
             c.accel[c.dofs] = accel
             c.ctrl_sum[:] = 0.0
+        self.arm(step_ctrl)
+
+    def arm(self, step_ctrl: np.ndarray | None) -> None:
+        """:meth:`command` for the command already in :attr:`arrays` (what the wrapper's compiled
+        :func:`~safe_joints._begin_step.begin_step` wrote): the step's logs and counters start anew."""
         if step_ctrl is not self._step_ctrl:
             self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
         self.saturated = False
         self.violations = -1
         self.active = True
-        if self.q_log.shape[0] != self.loop.frame_skip:
-            self.q_log = np.zeros((self.loop.frame_skip, self.sel.n))
-            self.dq_log = np.zeros((self.loop.frame_skip, self.sel.n))
+        frame_skip = self.loop.env.frame_skip  # (SubstepLoop.frame_skip, without the property's call)
+        if self.q_log.shape[0] != frame_skip:
+            self.q_log = np.zeros((int(frame_skip), self.sel.n))
+            self.dq_log = np.zeros((int(frame_skip), self.sel.n))
             self._work = None
 
     def _island(self, data: mujoco.MjData) -> np.ndarray:

@@ -102,6 +102,7 @@ class SubstepLoop:
         self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
         self.compiled_steps = 0  # env steps that ran wholly compiled
         self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
+        self._data_ctrl = self.data.ctrl  # a view of mjData's (fixed) memory: each access would make a new one
         self._busy = threading.Lock()
         self._plan_key: tuple = ()
         self._fast: _FastStep | None = None  # the cached compiled step
@@ -111,7 +112,7 @@ class SubstepLoop:
         unwrapped._step_mujoco_simulation = self._simulate
 
     _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stage", "_stage_error",
-                  "_mp", "_dp")
+                  "_mp", "_dp", "_data_ctrl")
 
     def __getstate__(self) -> dict[str, Any]:
         """Copies and pickles leave out the lock, the ctypes callback, the dispatcher slot and the compiled
@@ -121,6 +122,7 @@ class SubstepLoop:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._mp, self._dp = self.model._address, self.data._address
+        self._data_ctrl = self.data.ctrl
         self._busy = threading.Lock()
         self._forget_plan()
         self._registration = None
@@ -145,6 +147,7 @@ class SubstepLoop:
         self._implicit_key = None
         self._implicit = np.zeros(model.nv)
         self._mp, self._dp = model._address, self.data._address
+        self._data_ctrl = self.data.ctrl
         self._forget_plan()  # compiled steps hold the old structs' addresses and arrays
 
     @classmethod
@@ -212,13 +215,13 @@ class SubstepLoop:
         if not hooks:
             self._original(ctrl, n_frames)
             return
-        if not self._busy.acquire(blocking=False):
+        if not self._busy.acquire(False):  # (positional: a keyword argument doubles the cost of the call)
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
                                       "another thread's step of it was running")
         try:
             fast = self._fast
             if fast is not None and self._reuse(fast, hooks, n_frames):
-                self.data.ctrl[:] = ctrl
+                self._data_ctrl[:] = ctrl
                 if not self.semi_implicit:
                     _dispatch.install()
                 self._run_compiled(fast, n_frames)

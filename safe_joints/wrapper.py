@@ -198,6 +198,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ParameterError(f"action='native' needs the env's action space to hold the model's controls, shape "
                                  f"({model.nu},). Got: shape {self.action_space.shape}")
         self._action_shape = self.action_space.shape
+        self._native = self.action_mode == "native"
         self._n = n
         self._ctrl = np.zeros(model.nu)
         self._unit = np.zeros(n)
@@ -317,7 +318,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             m, d, ctl, lim = self.loop.model, self.loop.data, self.controller, self.joint_limits
             self._setup = setup = _begin_step.step_setup(
                 self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, lim.ddq_max, ctl.snapshot,
-                self.action_mode == "native", m._address, d._address)  # referenced: the flat array points into it
+                self._native, m._address, d._address)  # referenced: the flat array points into it
             flat = _flat.flatten(setup)
             if flat is None:
                 kernel, argument = _begin_step.begin_step, setup
@@ -351,7 +352,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self._check_open("step")
         if not self._watch.same_objects():
             self._raise_changed()
-        if not self._stepping.acquire(blocking=False):
+        if not self._stepping.acquire(False):  # (positional: a keyword argument doubles the cost of the call)
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
                                       "while another thread's step of the same env was running")
         try:
@@ -367,7 +368,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     def _step(self, action: Any):
         # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).
         begin, argument, count = self._kernels or self._compiled()
-        ctl, ctrl, native = self.controller, self._ctrl, self.action_mode == "native"
+        ctl, ctrl, native = self.controller, self._ctrl, self._native
         if native and not self.loop.compiled:
             action, out, intervention, recovering, status = self._python_native(action)
         else:
@@ -380,7 +381,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             intervention, recovering, status = kernel(action, argument, out)
         if status:
             self._raise_for(status, action)
-        ctl.command(None, ctrl)
+        ctl.arm(ctrl)
         try:
             obs, reward, terminated, truncated, info = self.env.step(ctrl)
         finally:

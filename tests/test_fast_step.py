@@ -190,3 +190,25 @@ def test_a_longer_action_is_refused_with_the_shape_the_step_was_built_for():
     env = _wrapped("Reacher-v5", dict(dq_max=5.0), "native")
     with pytest.raises(ActionError, match=r"action must have shape \(2,\)\. Got: shape \(3,\)"):
         env.step(np.zeros(3))
+
+
+def test_the_small_solver_matches_numpy_and_reports_singular_matrices():
+    """solve_in_place (no allocation: native conversion, tree solves) against numpy's LU solve on random
+    well-conditioned systems up to 12 x 12, pivoting included; a rank-deficient matrix is refused."""
+    from safe_joints._step_kernels import solve_in_place, solve_small
+
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        n = int(rng.integers(1, 13))
+        A = rng.normal(size=(n, n)) + (np.eye(n) * n if trial % 2 else 0.0)  # odd trials diagonally dominant
+        if abs(np.linalg.det(A)) < 1e-3:
+            continue
+        b = rng.normal(size=n)
+        want = np.linalg.solve(A, b)
+        x, work = b.copy(), A.copy()
+        assert solve_in_place(work, x)
+        np.testing.assert_allclose(x, want, rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(solve_small(A, b), want, rtol=1e-8, atol=1e-8)
+    singular = np.array([[1.0, 2.0], [2.0, 4.0]])
+    assert solve_small(singular, np.ones(2)) is None
+    assert not solve_in_place(singular.copy(), np.ones(2))
