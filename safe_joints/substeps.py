@@ -25,7 +25,6 @@ With no hook attached the loop calls ``mj_step`` exactly like the original metho
 from __future__ import annotations
 
 import ctypes
-import threading
 from typing import Any, NamedTuple
 
 import mujoco
@@ -103,7 +102,7 @@ class SubstepLoop:
         self.compiled_steps = 0  # env steps that ran wholly compiled
         self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
         self._data_ctrl = self.data.ctrl  # a view of mjData's (fixed) memory: each access would make a new one
-        self._busy = threading.Lock()
+        self._busy = [True]  # the step token (see _simulate)
         self._plan_key: tuple = ()
         self._fast: _FastStep | None = None  # the cached compiled step
         self._registration: _dispatch.Registration | None = None
@@ -123,7 +122,7 @@ class SubstepLoop:
         self.__dict__.update(state)
         self._mp, self._dp = self.model._address, self.data._address
         self._data_ctrl = self.data.ctrl
-        self._busy = threading.Lock()
+        self._busy = [True]
         self._forget_plan()
         self._registration = None
         self._python_stage = _STAGE_FUNCTION(self._stage_from_python)
@@ -215,9 +214,11 @@ class SubstepLoop:
         if not hooks:
             self._original(ctrl, n_frames)
             return
-        if not self._busy.acquire(False):  # (positional: a keyword argument doubles the cost of the call)
+        try:  # take the step token: list.pop is atomic, and a fifth of a Lock's acquire and release
+            self._busy.pop()
+        except IndexError:
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
-                                      "another thread's step of it was running")
+                                      "another thread's step of it was running") from None
         try:
             fast = self._fast
             if fast is not None and self._reuse(fast, hooks, n_frames):
@@ -228,7 +229,7 @@ class SubstepLoop:
             else:
                 self._step(ctrl, n_frames)
         finally:
-            self._busy.release()
+            self._busy.append(True)
 
     def _reuse(self, fast: _FastStep, hooks: list, n_frames: int) -> bool:
         """Whether the cached compiled step ``fast`` is the one :meth:`_step` would pick now: the same hooks
@@ -243,16 +244,16 @@ class SubstepLoop:
 
     def _run_compiled(self, fast: _FastStep, n_frames: int) -> None:
         """The wholly compiled step ``fast`` (``mj_rnePostConstraint`` included), controls already in ``data.ctrl``."""
-        m, d = self.model, self.data
         step = fast.step
-        for hook in step.described:
-            hook.begin_compiled(m, d, n_frames)
+        described = step.described
+        for hook in described:
+            hook.begin_compiled(self.model, self.data, n_frames)
         saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,
                                                           step.context, step.entry)
         self.compiled_steps += 1
         step.controller.finish_compiled(applies, saturated, violations)
-        for hook in step.described:
-            hook.end_compiled(m, d, n_frames)
+        for hook in described:
+            hook.end_compiled(self.model, self.data, n_frames)
         if missed:
             self._raise_bypassed(missed, n_frames)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -150,7 +149,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                  "controls). Got: a second SafeJointsWrapper on the same env")
         self.controller: AccelerationController | None = None
         self._watch = ModelWatch(self.loop.env)
-        self._stepping = threading.Lock()  # one step at a time: a second thread's step raises
+        self._stepping = [True]  # the step token: one step at a time, a second thread's step raises (see step)
         self._build()
         self._warned: set[tuple] = set()
         self._check_disturbances()
@@ -352,13 +351,15 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self._check_open("step")
         if not self._watch.same_objects():
             self._raise_changed()
-        if not self._stepping.acquire(False):  # (positional: a keyword argument doubles the cost of the call)
+        try:  # take the token: list.pop is atomic, and a fifth of a Lock's acquire and release
+            self._stepping.pop()
+        except IndexError:
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
-                                      "while another thread's step of the same env was running")
+                                      "while another thread's step of the same env was running") from None
         try:
             return self._step(action)
         finally:
-            self._stepping.release()
+            self._stepping.append(True)
 
     def _raise_changed(self) -> None:
         change = self._watch.change() or "a watched model field changed while it was being checked"
