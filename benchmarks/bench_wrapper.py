@@ -24,6 +24,7 @@ machine load; the table reports the median µs per step of each and the speed-up
     python benchmarks/bench_wrapper.py --quick    # smoke run (numbers meaningless)
     python benchmarks/bench_wrapper.py --baseline /tmp/base   # + SingleJoint-v0 before/after
     python benchmarks/bench_wrapper.py --env Pusher-v5        # one env's cases
+    python benchmarks/bench_wrapper.py --cpu 1                # pinned to CPU 1 (children too)
 """
 
 from __future__ import annotations
@@ -155,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
     parser.add_argument("--baseline", help="directory of the code to compare SingleJoint-v0 steps/s against")
     parser.add_argument("--env", action="append", help="only this env id (repeatable; default: every case)")
+    parser.add_argument("--cpu", type=int, help="pin this process and its children to one CPU (less scheduler noise)")
     args = parser.parse_args(argv)
+    if args.cpu is not None:  # both variants run on the same core, so neither gains from a migration
+        os.sched_setaffinity(0, {args.cpu})
     reps, steps = (3, 100) if args.quick else (args.reps, args.steps)
     warmup = min(steps, 300)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")

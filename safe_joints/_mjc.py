@@ -74,11 +74,11 @@ def _in_island(island, dofs, isl):
     return False
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _free_controls(mp, dp, c):
     """:func:`substep_controls` without tree dofs and constraints: ``tau = (M + diag(implicit)) a +
-    bias - passive`` on G, inverted per actuator. It calls no compiled function with ``c`` (numba
-    then takes a reference to every array of ``c`` on entry, ~0.5 µs: more than this whole path)."""
+    bias - passive`` on G, inverted per actuator. Inlined, and it calls no compiled function with
+    ``c``: a call passing ``c`` costs more than this whole path (0.2 µs a stage on Reacher-v5)."""
     mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
     am = c.actuators
     saturated = False
