@@ -66,7 +66,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     ``info`` added by ``step``    ``cost`` (1.0 if any joint left its nominal position or velocity
                                   limits at any substep, else 0.0), ``violations`` (joint ×
                                   substep count), ``intervention`` (``‖a - a_cmd‖₂ / ‖ddq_max‖₂``),
-                                  ``acc_bounds`` (``(lower, upper)``, rad/s²), ``acceleration``
+                                  ``acc_bounds`` (``(2, n)``: rows lower, upper, rad/s²), ``acceleration``
                                   (the projected command, rad/s²), ``saturated`` (an actuator
                                   could not produce the torque the command needs: control
                                   or force range), ``recovering`` (some joint was outside the kernel).
@@ -395,7 +395,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         info["cost"] = 1.0 if violations else 0.0
         info["violations"] = violations
         info["intervention"] = intervention
-        info["acc_bounds"] = (out[0], out[1])
+        info["acc_bounds"] = out[:2]  # one view: rows lower, upper (unpacks like a tuple)
         info["acceleration"] = out[2]
         info["saturated"] = ctl.saturated
         info["recovering"] = recovering
