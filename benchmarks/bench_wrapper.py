@@ -158,6 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", action="append", help="only this env id (repeatable; default: every case)")
     parser.add_argument("--cpu", type=int, help="pin this process and its children to one CPU (less scheduler noise)")
     args = parser.parse_args(argv)
+    unknown = sorted(set(args.env or ()) - {case[0] for case in CASES})
+    if unknown:
+        parser.error(f"--env must be one of {sorted({case[0] for case in CASES})}. Got: {', '.join(unknown)}")
     if args.cpu is not None:  # both variants run on the same core, so neither gains from a migration
         os.sched_setaffinity(0, {args.cpu})
     reps, steps = (3, 100) if args.quick else (args.reps, args.steps)

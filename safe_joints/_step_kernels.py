@@ -83,10 +83,14 @@ def solve_in_place(A, x):
     n = x.shape[0]
     for k in range(n):
         p, best = k, abs(A[k, k])
-        for row in range(k + 1, n):
-            if abs(A[row, k]) > best:
-                p, best = row, abs(A[row, k])
-        if best < 1e-12:
+        if best == best:  # the pivot is the column's first largest entry, or its first NaN (as numpy's argmax)
+            for row in range(k + 1, n):
+                v = abs(A[row, k])
+                if not v <= best:
+                    p, best = row, v
+                    if v != v:
+                        break
+        if best < 1e-12:  # (False for NaN: a NaN system gives NaN, which the callers' finiteness checks see)
             return False
         if p != k:
             for col in range(n):

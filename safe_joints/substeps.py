@@ -114,8 +114,9 @@ class SubstepLoop:
                   "_mp", "_dp", "_data_ctrl")
 
     def __getstate__(self) -> dict[str, Any]:
-        """Copies and pickles leave out the lock, the ctypes callback, the dispatcher slot and the compiled
-        steps (they hold this loop's struct addresses); :meth:`__setstate__` makes new ones."""
+        """Copies and pickles leave out the step token, the ctypes callback, the dispatcher slot, the view of
+        ``data.ctrl`` and the compiled steps (they hold this loop's struct addresses); :meth:`__setstate__`
+        makes new ones."""
         return {k: v for k, v in self.__dict__.items() if k not in self._TRANSIENT}
 
     def __setstate__(self, state: dict[str, Any]) -> None:

@@ -212,3 +212,36 @@ def test_the_small_solver_matches_numpy_and_reports_singular_matrices():
     singular = np.array([[1.0, 2.0], [2.0, 4.0]])
     assert solve_small(singular, np.ones(2)) is None
     assert not solve_in_place(singular.copy(), np.ones(2))
+    # a NaN in the pivot column is taken as the pivot (numpy's argmax would pick it): NaN out, not "singular"
+    assert np.isnan(solve_small(np.array([[0.0, 1.0], [np.nan, 1.0]]), np.ones(2))).all()
+
+
+def test_acc_bounds_are_a_fresh_two_row_array_at_every_step():
+    """info["acc_bounds"]: a (2, n) array, rows lower and upper, which the next step does not overwrite."""
+    env = _wrapped("Pusher-v5", dict(dq_max=1.0))
+    first = env.step(np.zeros(7, np.float32))[4]
+    bounds, accel = first["acc_bounds"].copy(), first["acceleration"].copy()
+    assert isinstance(first["acc_bounds"], np.ndarray) and first["acc_bounds"].shape == (2, 7)
+    lower, upper = first["acc_bounds"]
+    assert np.all(lower <= accel) and np.all(accel <= upper)
+    for _ in range(3):
+        env.step(np.ones(7, np.float32))
+    np.testing.assert_array_equal(first["acc_bounds"], bounds)
+    np.testing.assert_array_equal(first["acceleration"], accel)
+
+
+def test_the_loop_steps_again_after_a_hook_raised():
+    """The loop's step token comes back when a step raises: the next step runs (no ConcurrentStepError)."""
+    class Failing(SubstepHook):
+        def apply(self, model, data):
+            raise RuntimeError("hook failed")
+
+    env = _wrapped("Pusher-v5", dict(dq_max=1.0))
+    failing = Failing()
+    env.loop.add(failing)
+    with pytest.raises(RuntimeError, match="hook failed"):
+        env.step(np.zeros(7, np.float32))
+    env.loop.remove(failing)
+    env.reset(seed=1)
+    for _ in range(3):
+        assert env.step(np.zeros(7, np.float32))[4]["violations"] == 0

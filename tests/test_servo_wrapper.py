@@ -291,3 +291,28 @@ def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrato
         np.testing.assert_allclose(out_f[4]["acceleration"], out_s[4]["acceleration"], rtol=0, atol=1e-12)
         np.testing.assert_allclose(out_f[0], out_s[0], rtol=0, atol=1e-12)
     assert fast.loop.compiled_steps == 100 and slow.loop.compiled_steps == 0
+
+
+def test_pass_through_controls_reach_a_replaced_or_copied_data_on_the_fast_path(tmp_path):
+    """The loop's cached view of data.ctrl follows a replaced MjData (reset re-reads it) and a deep copy:
+    after the cached compiled step runs, the finger targets (pass-through, acceleration mode: the loop
+    copies them into data.ctrl) are in the *current* data."""
+    import copy
+
+    import mujoco
+
+    env = _env(tmp_path, arm_xml(actuator="position", child=FINGERS, extra_actuators=FINGER_SERVOS))
+    wrapped = SafeJointsWrapper(env, dq_max=ARM_DQ_MAX, joints=list(JOINTS))
+    u = wrapped.unwrapped
+    low, high = u.model.actuator_ctrlrange[2:].T
+    u.data = mujoco.MjData(u.model)  # replaced between episodes
+    for env_now in (wrapped, copy.deepcopy(wrapped)):
+        env_now.reset(seed=0)
+        before = env_now.loop.compiled_steps
+        rng = np.random.default_rng(2)
+        for _ in range(3):  # the second and third steps reuse the cached compiled step
+            action = rng.uniform(-1, 1, 4)
+            env_now.step(action)
+            np.testing.assert_allclose(env_now.unwrapped.data.ctrl[2:], low + (action[2:] + 1) / 2 * (high - low),
+                                       rtol=0, atol=1e-12)
+        assert env_now.loop.compiled_steps - before == 3
