@@ -222,7 +222,7 @@ class SubstepLoop:
                                       "another thread's step of it was running") from None
         try:
             fast = self._fast
-            if fast is not None and self._reuse(fast, hooks, n_frames):
+            if fast is not None and n_frames == fast.n_frames and self._reuse(fast, hooks):
                 self._data_ctrl[:] = ctrl
                 if not self.semi_implicit:
                     _dispatch.install()
@@ -232,12 +232,14 @@ class SubstepLoop:
         finally:
             self._busy.append(True)
 
-    def _reuse(self, fast: _FastStep, hooks: list, n_frames: int) -> bool:
-        """Whether the cached compiled step ``fast`` is the one :meth:`_step` would pick now: the same hooks
-        (same objects, same order) describing the same work objects, the same ``n_frames``, no Python
-        control callback (what :meth:`_step` checks through its plan key, with fewer steps)."""
-        if n_frames != fast.n_frames or len(hooks) != len(fast.hooks) or not self.compiled:
+    def _reuse(self, fast: _FastStep, hooks: list) -> bool:
+        """Whether the cached compiled step ``fast`` (built for this step's ``n_frames``) is the one
+        :meth:`_step` would pick now: the same hooks (same objects, same order) describing the same work
+        objects, no Python control callback (what :meth:`_step` checks through its plan key, with fewer
+        steps)."""
+        if len(hooks) != len(fast.hooks) or not self.compiled:
             return False
+        n_frames = fast.n_frames
         for hook, known, work in zip(hooks, fast.hooks, fast.works):
             if hook is not known or hook.compiled_work(n_frames) is not work:
                 return False
