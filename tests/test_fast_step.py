@@ -245,3 +245,24 @@ def test_the_loop_steps_again_after_a_hook_raised():
     env.reset(seed=1)
     for _ in range(3):
         assert env.step(np.zeros(7, np.float32))[4]["violations"] == 0
+
+
+def test_the_model_watch_names_the_first_changed_field_tails_included():
+    """first_changed compares 8-byte words then the tail bytes of each field: a change in the last
+    byte of a field whose size is not a multiple of 8 is found, and the first changed field is named."""
+    from safe_joints._model_watch import first_changed
+
+    fields_now = [np.arange(13, dtype=np.uint8), np.arange(16, dtype=np.uint8), np.arange(5, dtype=np.uint8)]
+    offsets = np.cumsum([0] + [-(-f.nbytes // 8) * 8 for f in fields_now])
+    saved = np.zeros(int(offsets[-1]) // 8, dtype=np.int64)
+    for f, at in zip(fields_now, offsets):
+        saved.view(np.uint8)[at:at + f.nbytes] = f
+    table = np.array([(f.ctypes.data, f.nbytes, at) for f, at in zip(fields_now, offsets)], dtype=np.int64)
+    assert first_changed(table, saved) == -1
+    fields_now[2][4] ^= 1  # the last (tail) byte of the third field
+    assert first_changed(table, saved) == 2
+    fields_now[0][12] ^= 0x80  # the tail of the first field too: the first is named
+    assert first_changed(table, saved) == 0
+    fields_now[0][12] ^= 0x80
+    fields_now[1][3] ^= 4  # a word of the second field
+    assert first_changed(table, saved) == 1
