@@ -120,9 +120,17 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
             return None
         tail = np.frombuffer(ctypes.string_at(data._address + time_off, 1 << 16), dtype=np.uint64)
         ptr_hits = np.flatnonzero(tail == np.uint64(data.dof_island.ctypes.data))
-        if len(ptr_hits) != 1:
+        # The window can reach past the struct into heap memory that happens to hold the same address
+        # (a numpy view of dof_island): keep the hits where two other MjData hold their own pointer too.
+        others = [mujoco.MjData(model) for _ in range(2)]
+        for other in others:
+            mujoco.mj_forward(model, other)  # (the island arrays are laid out in the arena by the forward pass)
+        verified = [time_off + 8 * int(k) for k in ptr_hits
+                    if all(np.frombuffer(ctypes.string_at(o._address + time_off + 8 * int(k), 8), np.uint64)[0]
+                           == np.uint64(o.dof_island.ctypes.data) for o in others)]
+        if not verified:
             return None
-        return nefc_off, nisland_off, time_off + 8 * int(ptr_hits[0]), time_off
+        return nefc_off, nisland_off, verified[0], time_off
     except Exception:  # pragma: no cover - any surprise means: use the Python path
         return None
 
