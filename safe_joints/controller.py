@@ -43,13 +43,14 @@ class AccelerationController(SubstepHook):
         bounds = np.empty((2, n))
         bounds[0], bounds[1] = -np.inf, np.inf
         tree = sel.tree_dofs
+        block_dofs = np.concatenate([sel.dof_adr, tree]).astype(np.intp)  # G then C
         self.arrays = ControlArrays(
             accel=np.zeros(model.nv), implicit=loop.implicit_diagonal.copy(), dofs=sel.dof_adr, tree=tree,
-            others=np.setdiff1d(np.arange(model.nv), np.concatenate([sel.dof_adr, tree])).astype(np.intp),
+            others=np.setdiff1d(np.arange(model.nv), block_dofs).astype(np.intp),
             qadr=sel.qpos_adr, acts=sel.actuator_ids, actuators=sel.actuators, bounds=bounds,
             force=np.zeros(model.nv), work=np.zeros((4, model.nv)), mass=np.zeros((model.nv, model.nv)),
-            block_dofs=np.concatenate([sel.dof_adr, tree]).astype(np.intp),
-            block=np.zeros((n + tree.size, n + tree.size)), block_rhs=np.zeros(n + tree.size),
+            block_dofs=block_dofs, block=np.zeros((block_dofs.size, block_dofs.size)),
+            block_rhs=np.zeros(block_dofs.size),
             ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
             passive=data.qfrc_passive, qfrc_actuator=data.qfrc_actuator, qfrc_gravcomp=data.qfrc_gravcomp,
             qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl)
