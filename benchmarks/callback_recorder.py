@@ -15,6 +15,11 @@ controls. For each recorded env it
   state (``h d``: the damping Euler/implicitfast treat implicitly, 0 under RK4), replacing its
   previous contribution, so the joints' accelerations change by exactly ``w`` at every stage.
 
+``--contacts-off`` adds, for the envs it names (default Pusher-v5), a run of the same env with MuJoCo's
+contacts disabled (``mjDSBL_CONTACT`` set before wrapping): Pusher-v5's arm can press on the table
+harder than its +-2 N m motors can resist, a force outside the ``|w| <= wbar`` the guarantee assumes,
+and the extra row shows the guarantee itself with that force taken away.
+
 Script: the must-show numbers (robust wrapper, ``wbar`` = ``--frac`` x ``max_wbar``, the wrapper
 settings of ``train/configs/<env>.yaml``; a policy alternating random and full-acceleration pushes
 toward a limit)::
@@ -151,18 +156,26 @@ def _config_wrapper(env_id):
     return dict(load_config(env_id).wrapper)
 
 
-def make_env(env_id: str, frac: float, recorders: Recorders, seed: int = 0):
-    """The robust wrapper on ``env_id`` with its recorder (build every env before :meth:`Recorders.install`:
-    MuJoCo's model compiler runs ``mjcb_control`` on an internal ``mjData`` that a Python callback
-    cannot be handed, and the bindings then raise)."""
+def _made(env_id: str, contacts: bool):
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers SafeJoints/*
+
+    env = gym.make(env_id)
+    if not contacts:  # before wrapping: the wrapper reads the disable flags when it is built
+        env.unwrapped.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return env
+
+
+def make_env(env_id: str, frac: float, recorders: Recorders, seed: int = 0, contacts: bool = True):
+    """The robust wrapper on ``env_id`` (``contacts`` False: MuJoCo's contacts disabled) with its recorder
+    (build every env before :meth:`Recorders.install`: MuJoCo's model compiler runs ``mjcb_control`` on an
+    internal ``mjData`` that a Python callback cannot be handed, and the bindings then raise)."""
     from safe_joints import SafeJointsWrapper, max_wbar
 
     kwargs = _config_wrapper(env_id)
-    env = gym.make(env_id)
-    probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
+    env = _made(env_id, contacts)
+    probe = SafeJointsWrapper(_made(env_id, contacts), **kwargs)
     wbar = frac * max_wbar(probe.bound_limits, probe.dt)
     env = SafeJointsWrapper(env, method="robust", wbar=wbar, **kwargs)
     rec = recorders.add(Recorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
@@ -218,17 +231,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frac", type=float, default=0.5, help="wbar as a fraction of max_wbar (default 0.5)")
     parser.add_argument("--envs", default=",".join(ENVS))
     parser.add_argument("--seeds", default="0,1", help="even seeds: uniform w, odd: w toward the limit")
+    parser.add_argument("--contacts-off", default=None,
+                        help="envs of --envs (comma-separated; '' for none) also run with contacts disabled "
+                             "(default: Pusher-v5 when it is in --envs)")
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
     env_ids = args.envs.split(",")
+    if args.contacts_off is None:
+        no_contact = [e for e in env_ids if e == "Pusher-v5"]
+    else:
+        no_contact = [e for e in args.contacts_off.split(",") if e]
+    unknown = sorted(set(no_contact) - set(env_ids))
+    if unknown:
+        parser.error(f"--contacts-off must name envs of --envs {env_ids}. Got: {unknown}")
     seeds = [int(s) for s in args.seeds.split(",")]
     recorders = Recorders()
-    runs = [(env_id, seed, *make_env(env_id, args.frac, recorders, seed)) for env_id in env_ids for seed in seeds]
+    variants = [(env_id, True) for env_id in env_ids] + [(env_id, False) for env_id in no_contact]
+    runs = [(env_id + ("" if contacts else " (no contact)"), seed,
+             *make_env(env_id, args.frac, recorders, seed, contacts))
+            for env_id, contacts in variants for seed in seeds]
     command = shlex.join(["benchmarks/callback_recorder.py", *(sys.argv[1:] if argv is None else argv)])
     print(f"# command: python {command}")
     print(f"# robust wrapper, wbar = {args.frac} x max_wbar, train/configs wrapper settings; the recorder is "
           f"mujoco.set_mjcb_control's callback, injects |w| <= wbar and counts violations per substep")
-    print(f"{'env':<26} {'w':<8} {'steps':>7} {'calls/step':>10} {'expect':>6} {'viol':>5} {'viol_sub':>8} "
+    print(f"{'env':<28} {'w':<8} {'steps':>7} {'calls/step':>10} {'expect':>6} {'viol':>5} {'viol_sub':>8} "
           f"{'saturated':>9} {'viol_sat':>8} {'wrap_viol':>9} {'time_err':>8} {'s':>6}")
     print("# viol: joint x substep violations the recorder saw; viol_sat: those within 10 steps after a step whose "
           "controls saturated; wrap_viol: the wrapper's own count")
@@ -238,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         for env_id, seed, env, rec in runs:
             r = run_env(env, rec, args.steps, seed)
             failed |= r["violations"] > 0 or r["steps_with_other_count"] > 0
-            print(f"{env_id:<26} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
+            print(f"{env_id:<28} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
                   f"{r['expected_per_step']:>6} {r['violations']:>5} {r['violating_substeps']:>8} "
                   f"{r['saturated_steps']:>9} {r['violations_within_10_steps_of_saturation']:>8} "
                   f"{r['wrapper_violations']:>9} {r['time_errors']:>8} "

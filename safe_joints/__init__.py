@@ -26,6 +26,7 @@ from .errors import (
     ModelChangedError,
     ParameterError,
     SafeJointsError,
+    SlowPathWarning,
     StateError,
     UnsupportedEnvError,
 )
@@ -75,6 +76,7 @@ __all__ = [
     "ConcurrentStepError",
     "Constraint",
     "DisturbanceBoundWarning",
+    "SlowPathWarning",
     "DisturbanceTooLargeError",
     "JointLimits",
     "LifecycleError",

@@ -8,6 +8,7 @@ compiled RK4 stages with Python substep hooks; otherwise the hooks run from Pyth
 from __future__ import annotations
 
 import ctypes
+import warnings
 from typing import Any, NamedTuple
 
 import mujoco
@@ -16,10 +17,12 @@ import numpy as np
 from . import _dispatch, _flat, _mjlib, _stages
 from ._arrays import AccelForce, CountLimits, StateLog
 from ._hooks import SubstepHook, is_empty
+from .errors import SlowPathWarning
 
 __all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan"]
 
 NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
+_SLOW_PATH_WARNED = [False]  # SlowPathWarning is issued once per process
 _NO_COUNT = CountLimits(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool), 0.0)  # zero joints: not counted
 
 
@@ -36,11 +39,21 @@ class CompiledStep(NamedTuple):
     described: tuple  # the other hooks with compiled work (begin_compiled / end_compiled)
 
 
+def _warn_slow_path() -> None:
+    if not _SLOW_PATH_WARNED[0]:
+        _SLOW_PATH_WARNED[0] = True
+        warnings.warn(SlowPathWarning(
+            "the compiled substep loop needs the byte offsets of nefc, nisland, dof_island and time in mjData. Got: "
+            f"none found on MuJoCo {mujoco.__version__}; every step runs the Python path (correct, slower)"),
+            stacklevel=4)
+
+
 def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> CompiledStep | None:
     """The compiled step of ``loop`` (a SubstepLoop) for ``hooks`` and their ``works``, or None when the
     whole step cannot run compiled: every hook's work must be described (a controller, at most one
     force term before it with at most one sampler, at most one other state log)."""
     if _mjlib.OFFSETS is None:
+        _warn_slow_path()
         return None
     controller = force = sample = draws = log = None
     for hook, work in zip(hooks, works):

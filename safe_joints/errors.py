@@ -18,6 +18,7 @@ __all__ = [
     "ModelChangedError",
     "LifecycleError",
     "DisturbanceBoundWarning",
+    "SlowPathWarning",
     "ConcurrentStepError",
 ]
 
@@ -60,6 +61,11 @@ class LifecycleError(SafeJointsError):
 
 class DisturbanceBoundWarning(UserWarning):
     """A disturbance attached to the same env can exceed the ``wbar`` the bounds are robust to."""
+
+
+class SlowPathWarning(UserWarning):
+    """The compiled substep loop is unavailable in this process (the struct offsets it reads from ``mjData``
+    were not found on this MuJoCo build): every step runs the Python reference path, correct but slower."""
 
 
 class ConcurrentStepError(SafeJointsError):

@@ -159,6 +159,21 @@ def test_an_independent_recorder_counts_every_call_and_no_violation(env_id):
     assert result["violations"] == 0 and result["wrapper_violations"] == 0
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pusher_without_contacts_never_saturates_nor_violates_under_the_recorder(seed):
+    """Table contacts are Pusher-v5's only force beyond its motors: with MuJoCo's contacts disabled, random and
+    full-acceleration pushes toward the limits under the recorder's disturbance (uniform, seed 0; toward the
+    limit, seed 1) never saturate a motor and never leave the nominal limits."""
+    recorders = recorder_module.Recorders()
+    env, rec = recorder_module.make_env("Pusher-v5", 0.5, recorders, seed=seed, contacts=False)
+    assert env.unwrapped.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    recorders.install()
+    result = recorder_module.run_env(env, rec, 1200, seed=seed)  # three 200-step blocks of pushes
+    assert result["calls"] == 1200 * 5 and result["steps_with_other_count"] == 0
+    assert result["saturated_steps"] == 0
+    assert result["violations"] == 0 and result["wrapper_violations"] == 0
+
+
 def test_the_dispatcher_adopts_a_new_callback_and_survives_its_removal():
     raw = gym.make("Reacher-v5")
     other = mujoco.MjModel.from_xml_string('<mujoco><option integrator="RK4"/><worldbody><body><joint type="hinge"/>'
