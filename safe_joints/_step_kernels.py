@@ -36,7 +36,8 @@ def project_action(unit, s, c, accel):
     ``unit * ddq_max`` into ``[lower, upper]``; True: map [-1, 1] affinely onto it. Fills
     ``c.bounds`` (lower, upper), ``accel`` (``(n,)``, rad/s²) and the controller's step buffers:
     ``c.accel[dofs] = accel``, ``c.ctrl_sum = 0``. Returns
-    ``(intervention, recovering, status)``: the normalised size ``‖accel - desired‖ / ‖ddq_max‖``,
+    ``(intervention, recovering, status)``: the normalised size ``‖accel - unit ddq_max‖ / ‖ddq_max‖`` of the
+    change (clipping ``unit`` to [-1, 1] included: a native control beyond ``ddq_max`` is changed too),
     whether a joint is in Algorithm 4's recovery, and 0, or ``1 + j`` if ``unit[j]`` is not finite,
     or ``-1 - j`` if joint ``j``'s state is not finite.
     """
@@ -58,12 +59,12 @@ def project_action(unit, s, c, accel):
         p = q - s.half_h * dq if s.limited[j] else 0.0
         dd = P[3, j]
         lb, ub, cl, cu = joint_bounds(p, dq, P[0, j], P[1, j], P[2, j], dd, s.dt, W[j * stride], s.method)
+        desired = u * dd  # the command as given: clipping it to ddq_max below is part of the intervention
         u = min(max(u, -1.0), 1.0)
-        desired = u * dd
         if s.scale:
             a = lb + 0.5 * (u + 1.0) * (ub - lb)
         else:
-            a = min(max(desired, lb), ub)
+            a = min(max(u * dd, lb), ub)
         c.bounds[0, j] = lb
         c.bounds[1, j] = ub
         accel[j] = a

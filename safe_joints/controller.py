@@ -27,10 +27,12 @@ class AccelerationController(SubstepHook):
     it can reach (see :func:`safe_joints._mjc.substep_controls`). Pass-through actuators keep the
     controls the env step was given.
 
-    Call :meth:`command` before each env step. During the step it records, per substep, the joint
-    positions and velocities after integration (``q_log``, ``dq_log``: ``(frame_skip, n)``) and
-    whether a control hit its range (``saturated``), and it writes the mean control applied over
-    the step into the array given to :meth:`command` (so the env's control cost sees it).
+    Before each env step the command is written into :attr:`arrays` (``accel``, ``bounds``: by
+    :func:`~safe_joints._step_kernels.project_action`) and :meth:`arm` is called. During the step it
+    records, per substep, the joint positions and velocities after integration (``q_log``,
+    ``dq_log``: ``(frame_skip, n)``) and whether a control hit its range (``saturated``), and it
+    writes the mean control applied over the step into the array given to :meth:`arm` (so the
+    env's control cost sees it).
     Its work is described as data (:meth:`compiled_work`), so the whole step runs compiled
     whenever the other hooks' work is described too (:mod:`safe_joints._stages`).
     """
@@ -74,24 +76,10 @@ class AccelerationController(SubstepHook):
             mocap_pos=np.zeros((model.nmocap, 3)), mocap_quat=np.zeros((model.nmocap, 4)),
             data_mocap_pos=data.mocap_pos, data_mocap_quat=data.mocap_quat, usable=not energy)
 
-    def command(self, accel: np.ndarray | None, step_ctrl: np.ndarray | None = None,
-                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-        """Hold the joint acceleration ``accel`` (rad/s², ``(n,)``) over the coming env step.
-
-        ``bounds`` (lower, upper): the interval the realised acceleration should stay in when an
-        impact saturates the actuators (default: unbounded). ``accel=None`` keeps what
-        :func:`~safe_joints._step_kernels.project_action` wrote into :attr:`arrays` (bounds included).
-        """
-        c = self.arrays
-        if accel is not None:
-            c.bounds[0], c.bounds[1] = (-np.inf, np.inf) if bounds is None else bounds
-            c.accel[c.dofs] = accel
-            c.ctrl_sum[:] = 0.0
-        self.arm(step_ctrl)
-
     def arm(self, step_ctrl: np.ndarray | None) -> None:
-        """:meth:`command` for the command already in :attr:`arrays` (what the wrapper's compiled
-        :func:`~safe_joints._begin_step.begin_step` wrote): the step's logs and counters start anew."""
+        """Hold the command in :attr:`arrays` (what the wrapper's compiled
+        :func:`~safe_joints._begin_step.begin_step` wrote) over the coming env step, writing the step's mean
+        control into ``step_ctrl`` (``(nu,)``, or None): the step's logs and counters start anew."""
         if step_ctrl is not self._step_ctrl:
             self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
@@ -127,7 +115,7 @@ class AccelerationController(SubstepHook):
         return self._work
 
     def step_ctrl_array(self) -> np.ndarray:
-        """The array :meth:`command` was given for the step's mean control (``(0,)`` if none)."""
+        """The array :meth:`arm` was given for the step's mean control (``(0,)`` if none)."""
         return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
 
     def finish_compiled(self, applies: int, saturated: bool, violations: int = -1) -> None:

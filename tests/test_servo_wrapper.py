@@ -10,6 +10,8 @@ hook, reading ``MjData`` after every substep), disturbances from :class:`envs.Di
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from servo_models import (
@@ -242,6 +244,50 @@ def test_native_mode_passes_the_gripper_controls_through(tmp_path):
         for ctrl in rec.ctrl0:
             np.testing.assert_array_equal(ctrl[2:], action[2:])
         assert rec.violations() == 0
+
+
+def _free_space_accel(env, ctrl):
+    """MuJoCo's own acceleration of every dof for controls ``ctrl`` at the env's current state, in free
+    space (contacts and joint limits disabled on a copy of the model), as the integrator realises it:
+    ``(qvel' - qvel) / h`` after one ``mj_step`` of a copy under Euler/implicitfast (implicit damping
+    included), ``qacc`` of ``mj_forward`` under RK4."""
+    import mujoco
+
+    m = copy.deepcopy(env.unwrapped.model)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    d = mujoco.MjData(m)
+    src = env.unwrapped.data
+    d.qpos[:], d.qvel[:], d.act[:], d.ctrl[:] = src.qpos, src.qvel, src.act, ctrl
+    if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
+        mujoco.mj_forward(m, d)
+        return d.qacc.copy()
+    mujoco.mj_step(m, d)
+    return (d.qvel - src.qvel) / m.opt.timestep
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
+@pytest.mark.parametrize("child", ["fingers", "pendulum"])
+def test_native_accelerations_with_other_tree_dofs_match_mujocos_own(tmp_path, integrator, child):
+    """action="native", position servos on an arm whose forearm carries other dofs (finger servos passing
+    through, or an unactuated pendulum): for controls whose acceleration the bounds leave unchanged,
+    info["acceleration"] (the compiled native conversion) equals MuJoCo's own free-space acceleration of
+    the arm's joints for those controls (1e-9 rad/s², computed on a copy, sharing no code)."""
+    extra = dict(child=FINGERS, extra_actuators=FINGER_SERVOS) if child == "fingers" else dict(child=PENDULUM)
+    xml = arm_xml(integrator=integrator, actuator="position", joint='damping="1"', **extra)
+    env = _env(tmp_path, xml)
+    wrapped = SafeJointsWrapper(env, dq_max=ARM_DQ_MAX, joints=list(JOINTS), action="native")
+    wrapped.reset(seed=3)
+    rng = np.random.default_rng(3)
+    dofs = wrapped.selection.dof_adr
+    compared = 0
+    for _ in range(80):
+        action = np.concatenate([_holding_targets(env, rng, 0.002), rng.uniform(0, 0.04, env.unwrapped.model.nu - 2)])
+        expected = _free_space_accel(env, action)[dofs]
+        _, _, _, _, info = wrapped.step(action)
+        if info["intervention"] == 0.0:
+            compared += 1
+            np.testing.assert_allclose(info["acceleration"], expected, rtol=0, atol=ACCEL_TOL)
+    assert compared > 30 and wrapped.loop.compiled_steps == 80
 
 
 # ------------------------------ compiled vs Python loops
