@@ -100,7 +100,7 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
         force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
         draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
         log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
-        rk4=not loop.semi_implicit, stages=loop._stages_per_step(), snapshot=controller.snapshot,
+        rk4=not loop.semi_implicit, stages=_stages.stages_per_step(loop.model), snapshot=controller.snapshot,
         count=controller.count_limits if controller.count_limits is not None else _NO_COUNT)
     sample = sample if sample is not None else _stages.no_draws
     context = loop._registration.context if loop._registration is not None else NO_CONTEXT

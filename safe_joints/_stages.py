@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import mujoco
 import numpy as np
 from numba import carray, cfunc, njit, types
 
@@ -49,7 +50,7 @@ from ._step_kernels import (
 from .actuators import ActuatorModel
 
 __all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",
-           "run_substeps", "stage_work"]
+           "run_substeps", "stage_work", "stages_per_step"]
 
 # Context slots: flags and counters, then addresses/sizes of the force's arrays, then
 # (address, rows, cols) of every ControlArrays field in field order.
@@ -160,6 +161,11 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
         _flat.fill(ctx, arrays, _CONTROLS_AT)
         ctx[_FLAGS] |= CONTROLS
     return True
+
+
+def stages_per_step(model: mujoco.MjModel) -> int:
+    """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
+    return 0 if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
 
 
 def python_context(ctx: np.ndarray, function_address: int) -> None:

@@ -14,8 +14,9 @@ substep, so that controls and applied forces can be computed from the *current* 
 
 When every hook describes its work as data (:meth:`SubstepHook.compiled_work`) the whole env step
 runs compiled (:func:`safe_joints._stages.run_substeps`); otherwise, under RK4, the stage work
-alone may be compiled, else every hook runs from Python. A user's ``mjcb_control`` runs at every
-stage before the hooks (``mj_step1`` calls it before the hooks under Euler/implicitfast). One env
+alone may be compiled, else every hook runs from Python (:mod:`safe_joints._python_step`). A user's
+``mjcb_control`` runs at every stage before the hooks (``mj_step1`` calls it before the hooks under
+Euler/implicitfast). One env
 must not be stepped from two threads at once: the second raises
 :class:`~safe_joints.errors.ConcurrentStepError`.
 
@@ -24,14 +25,14 @@ With no hook attached the loop calls ``mj_step`` exactly like the original metho
 
 from __future__ import annotations
 
-import ctypes
 from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
-from . import _dispatch, _plans, _stages
+from . import _dispatch, _plans
 from ._hooks import CompiledWork, SubstepHook
+from ._python_step import PythonStages, bypassed_error, rk4_step, semi_implicit_step
 from .actuators import implicit_diagonal
 from .errors import ConcurrentStepError, UnsupportedEnvError
 
@@ -42,7 +43,6 @@ _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_RK4): "RK4",
     int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
 }
-_STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64)
 
 
 def _mujoco_env(env: Any) -> Any:
@@ -94,8 +94,6 @@ class SubstepLoop:
         self.semi_implicit = self.integrator != "RK4"
         self.hooks: list[SubstepHook] = []
         self._original = unwrapped._step_mujoco_simulation
-        self._substep = 0
-        self._stage = 0
         self._implicit_key: tuple | None = None
         self._implicit = np.zeros(self.model.nv)
         self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
@@ -106,12 +104,11 @@ class SubstepLoop:
         self._plan_key: tuple = ()
         self._fast: _FastStep | None = None  # the cached compiled step
         self._registration: _dispatch.Registration | None = None
-        self._python_stage = _STAGE_FUNCTION(self._stage_from_python)  # kept referenced: MuJoCo calls it
-        self._stage_error: BaseException | None = None
+        self._python_stages = PythonStages(self)  # the RK4 stage callback of hooks run from Python
         unwrapped._step_mujoco_simulation = self._simulate
 
-    _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stage", "_stage_error",
-                  "_mp", "_dp", "_data_ctrl")
+    _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stages", "_mp", "_dp",
+                  "_data_ctrl")
 
     def __getstate__(self) -> dict[str, Any]:
         """Copies and pickles leave out the step token, the ctypes callback, the dispatcher slot, the view of
@@ -126,8 +123,7 @@ class SubstepLoop:
         self._busy = [True]
         self._forget_plan()
         self._registration = None
-        self._python_stage = _STAGE_FUNCTION(self._stage_from_python)
-        self._stage_error = None
+        self._python_stages = PythonStages(self)
 
     def refresh(self) -> None:
         """Follow the env after it replaced its ``MjModel``/``MjData`` or changed ``opt.integrator``: the
@@ -280,80 +276,10 @@ class SubstepLoop:
                     self._run_compiled(self._fast, n_frames)
                     return
         if self.semi_implicit:
-            for k in range(n_frames):
-                mujoco.mj_step1(m, d)
-                for hook in hooks:
-                    hook.begin_substep(m, d, k)
-                for hook in hooks:
-                    hook.apply(m, d)
-                mujoco.mj_step2(m, d)
-                for hook in hooks:
-                    hook.end_substep(m, d, k)
+            semi_implicit_step(m, d, hooks, n_frames)
         else:
-            self._rk4_from_python(hooks, works, n_frames)
+            rk4_step(self, self._python_stages, hooks, works, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
     def _raise_bypassed(self, missed: int, n_frames: int) -> None:
-        raise ConcurrentStepError(
-            f"mjcb_control must not be replaced while a step runs (mujoco.set_mjcb_control from another thread). "
-            f"Got: {missed} of {n_frames} substeps ran without the substep hooks")
-
-    def _rk4_from_python(self, hooks: tuple, works: tuple | None, n_frames: int) -> None:
-        """RK4 substeps from Python: stage work compiled if the hooks allow it, else from Python."""
-        m, d = self.model, self.data
-        if self._registration is None:
-            self._registration = _dispatch.Registration(self)
-        context = self._registration.context
-        self._forget_plan()  # this step refills the context: a cached compiled step must fill it again
-        plan = None if works is None else _plans.stage_plan(self, hooks, works)
-        if plan is None:
-            _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
-            begin = ()
-        else:
-            controller, keep = plan
-            if not _stages.fill_context(context, None if controller is None else controller.arrays, *keep):
-                _stages.python_context(context, ctypes.cast(self._python_stage, ctypes.c_void_p).value)
-                plan, begin = None, ()
-            else:
-                begin = hooks
-        self._stage_error = None
-        self._registration.enter(d._address)
-        try:
-            for k in range(n_frames):
-                self._substep, self._stage = k, 0
-                for hook in begin:
-                    hook.begin_substep(m, d, k)
-                before = int(context[_stages.STAGES_SLOT])
-                mujoco.mj_step(m, d)
-                if self._stage_error is not None:
-                    raise self._stage_error
-                if int(context[_stages.STAGES_SLOT]) - before != self._stages_per_step():
-                    self._raise_bypassed(1, n_frames)
-                if plan is not None and plan[0] is not None:
-                    plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
-                for hook in hooks:
-                    hook.end_substep(m, d, k)
-        finally:
-            self._registration.leave()
-            self._stage_error = None
-
-    def _stage_from_python(self, mp: int, dp: int, context: int) -> None:
-        """A stage of an RK4 step with Python hooks (called by the dispatcher through ctypes)."""
-        if self._stage_error is not None:
-            return
-        try:
-            m, d = self.model, self.data
-            if self._stage == 0:
-                for hook in self.hooks:
-                    hook.begin_substep(m, d, self._substep)
-            self._stage += 1
-            for hook in self.hooks:
-                hook.apply(m, d)
-        except BaseException as exc:  # raised after mj_step returns (an exception cannot cross MuJoCo's C frames)
-            self._stage_error = exc
-
-    def _stages_per_step(self) -> int:
-        """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
-        return 0 if self.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
-
-
+        raise bypassed_error(missed, n_frames)
