@@ -12,16 +12,19 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+import mujoco
 import numpy as np
 from numba import njit
 
+from . import _flat
 from ._arrays import ControlArrays, ForwardSnapshot, ProjectionSetup
-from ._mjc import NATIVE_SINGULAR, project_native
+from ._mjc import NATIVE_SINGULAR, native_accel, project_native
 from ._mjlib import _JIT
 from ._model_watch import WatchTable, first_changed
-from ._step_kernels import project_action
+from ._step_kernels import entry_point, project_action
 
-__all__ = ["MODEL_CHANGED", "NATIVE_SINGULAR", "StepSetup", "begin_step"]
+__all__ = ["MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_native_from_python",
+           "begin_step"]
 
 MODEL_CHANGED = 1 << 29  # status of begin_step: a watched model field differs from its snapshot (nothing written)
 
@@ -102,4 +105,48 @@ def begin_step(act, s, out):
     for j in range(n):
         out[0, j] = b[0, j]
         out[1, j] = b[1, j]
+    return intervention, recovering, status
+
+
+class BeginEntry(NamedTuple):
+    """How the wrapper calls :func:`begin_step` for one build: ``begin[action.dtype](action, argument, out)``."""
+
+    begin: dict  # np.dtype(float32 / float64) -> begin_step's compiled entry point for such actions
+    argument: Any  # the StepSetup as one flat int64 array (safe_joints._flat: no unboxing; it points into
+    # the setup's arrays, so the caller keeps the setup referenced), or the setup itself
+
+
+def begin_entry(setup: StepSetup, action_shape: tuple) -> BeginEntry:
+    """The entry points of :func:`begin_step` for ``setup`` and float32/float64 actions of ``action_shape``
+    (compiled now if needed; :func:`~safe_joints._step_kernels.entry_point`: no per-call typing)."""
+    flat = _flat.flatten(setup)
+    if flat is None:
+        kernel, argument = begin_step, setup
+    else:
+        kernel, argument = _flat.flat_call(begin_step, 3, 1, flat[0]), flat[1]
+    out = np.zeros((3, setup.unit.shape[0]))
+    begin = {np.dtype(t): entry_point(kernel, np.zeros(action_shape, t), argument, out)
+             for t in (np.float32, np.float64)}
+    return BeginEntry(begin, argument)
+
+
+def begin_native_from_python(act: np.ndarray, s: StepSetup, model: mujoco.MjModel, data: mujoco.MjData,
+                             out: np.ndarray) -> tuple[float, bool, int]:
+    """:func:`begin_step` for native actions with the forward stages called from Python (the reference
+    path, taken while ``SubstepLoop.compiled`` is False): the same checks in the same order, the same
+    outputs and status codes; the conversion and projection are the compiled
+    :func:`~safe_joints._mjc.native_accel` and :func:`~safe_joints._step_kernels.project_action`."""
+    if first_changed(s.watch.fields, s.watch.saved) >= 0:
+        return 0.0, False, MODEL_CHANGED
+    bad = np.flatnonzero(~np.isfinite(act))
+    if bad.size:
+        return 0.0, False, 1 + int(bad[0])
+    s.ctrl[:] = act
+    mujoco.mj_fwdPosition(model, data)  # mass matrix, bias and passive forces at the current state (mj_step1
+    mujoco.mj_fwdVelocity(model, data)  # would also call a user's mjcb_control once more)
+    data.ctrl[:] = act  # the pass-through actuators' forces on the controlled trees
+    if not native_accel(s.mp, s.dp, s.controls, s.ctrl, s.ddq_max, s.unit):
+        return 0.0, False, NATIVE_SINGULAR
+    intervention, recovering, status = project_action(s.unit, s.projection, s.controls, out[2])
+    out[:2] = s.controls.bounds
     return intervention, recovering, status

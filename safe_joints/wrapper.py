@@ -9,11 +9,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _begin_step, _bounds_kernel, _flat, _mjc, _step_kernels
+from . import _begin_step, _bounds_kernel, _step_kernels
 from ._arrays import CountLimits, ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._hooked import HookedWrapper
-from ._model_watch import ModelWatch, first_changed
+from ._model_watch import ModelWatch
+from ._wrapper_setup import check_wbar, disturbance_excess, limits_for_bounds
 from .bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from .controller import AccelerationController
 from .dynamics import select_joints
@@ -22,14 +23,12 @@ from .errors import (
     ActionError,
     ConcurrentStepError,
     DisturbanceBoundWarning,
-    DisturbanceTooLargeError,
     LimitsError,
     ModelChangedError,
     ParameterError,
 )
-from .limits import JointLimits
 from .substeps import SubstepLoop
-from .viability import is_viable, max_wbar
+from .viability import is_viable
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -169,15 +168,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
         self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
-        self.bound_limits = self._limits_for_bounds()
-        if self.method == "robust" and self.wbar.any():
-            cap = max_wbar(self.bound_limits, self.dt)
-            bad = np.flatnonzero(self.wbar > cap * (1 + 1e-12))
-            if bad.size:
-                j = int(bad[0])
-                raise DisturbanceTooLargeError(
-                    f"wbar must be at most {cap[j]:.10g} for joint {sel.names[j]!r} (max_wbar of the limits "
-                    f"narrowed by h*dq_max/2 and the margins, dt = {self.dt}). Got: {self.wbar[j]:.10g}")
+        self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
+                                              self.position_margin, self.velocity_margin)
+        if self.method == "robust":
+            check_wbar(self.wbar, self.bound_limits, self.dt, sel.names)
         self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
         self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
                                            half_h=self._half_h, method=_METHOD_CODES[self.method],
@@ -200,7 +194,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._native = self.action_mode == "native"
         self._n = n
         self._ctrl = np.zeros(model.nu)
-        self._unit = np.zeros(n)
         self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
         self._watch.snapshot()
 
@@ -210,39 +203,16 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             self.loop.refresh()
             self._build()
 
-    def _limits_for_bounds(self) -> JointLimits:
-        lim, sel = self.joint_limits, self.selection
-        dq_max = lim.dq_max - self.velocity_margin
-        margin = self._half_h * dq_max + self.position_margin
-        # Unlimited joints: a virtual range so wide that position never binds (q is passed as 0).
-        far = 100.0 * (lim.dq_max**2 / lim.ddq_max + lim.dq_max * self.loop.dt + lim.ddq_max * self.loop.dt**2 + 1.0)
-        q_min = np.where(sel.limited, lim.q_min + margin, -far)
-        q_max = np.where(sel.limited, lim.q_max - margin, far)
-        bad = np.flatnonzero(q_min >= q_max)
-        if bad.size:
-            j = int(bad[0])
-            raise LimitsError(f"the position range of joint {sel.names[j]!r} must exceed "
-                              f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. "
-                              f"Got: {lim.q_range[j]:.4g}")
-        return JointLimits(q_min, q_max, dq_max, lim.ddq_max)
-
     def _check_disturbances(self) -> None:
         """Warn (:class:`DisturbanceBoundWarning`, once per set of values) when the disturbance hooks on
         the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
         add up to more than ``wbar`` on a controlled joint."""
-        total = np.zeros(self.loop.model.nv)
-        for hook in self.loop.hooks:
-            probe = getattr(hook, "disturbance_bound", None)
-            if probe is not None:
-                dofs, bound = probe()
-                np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
-        applied = total[self.selection.dof_adr]
-        bad = np.flatnonzero(applied > self.wbar * (1 + 1e-12))
-        key = tuple((int(j), float(applied[j]), float(self.wbar[j])) for j in bad)
+        excess = disturbance_excess(self.loop.hooks, self.loop.model.nv, self.selection.dof_adr, self.wbar)
+        key = tuple((int(j), float(bound), float(self.wbar[int(j)])) for j, bound in excess)
         if key and key not in self._warned:
             self._warned.add(key)
-            got = ", ".join(f"joint {self.selection.names[j]!r}: {applied[j]:.6g} > {self.wbar[j]:.6g} rad/s²"
-                            for j in bad)
+            got = ", ".join(f"joint {self.selection.names[j]!r}: {bound:.6g} > {wbar:.6g} rad/s²"
+                            for j, bound, wbar in key)
             warnings.warn(DisturbanceBoundWarning(
                 "the disturbance attached to the same env must be at most wbar for the guarantee to hold. Got: "
                 f"{got}"), stacklevel=3)
@@ -284,8 +254,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         return obs, info
 
     def _commanded(self, action: Any) -> np.ndarray:
-        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
-        checked by :func:`~safe_joints._begin_step.begin_step`, or :meth:`_python_native`)."""
+        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is checked
+        by :func:`~safe_joints._begin_step.begin_step` or
+        :func:`~safe_joints._begin_step.begin_native_from_python`)."""
         try:
             act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -294,19 +265,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ActionError(f"action must have shape {self._action_shape}. Got: shape {act.shape}")
         return act
 
-    def _project_native(self, ctrl: np.ndarray, accel: np.ndarray) -> tuple[float, bool, int]:
-        """Native controls → the accelerations they would give now → projected (``accel``, rad/s²), from
-        Python (the compiled path does the same in :func:`safe_joints._mjc.project_native`)."""
-        import mujoco
-
-        m, d, ctl = self.loop.model, self.loop.data, self.controller
-        mujoco.mj_fwdPosition(m, d)  # mass matrix, bias and passive forces at the current state (mj_step1
-        mujoco.mj_fwdVelocity(m, d)  # would also call a user's mjcb_control once more)
-        d.ctrl[:] = ctrl  # the pass-through actuators' forces on the controlled trees
-        if not _mjc.native_accel(m._address, d._address, ctl.arrays, ctrl, self.joint_limits.ddq_max, self._unit):
-            return 0.0, False, _mjc.NATIVE_SINGULAR
-        return _step_kernels.project_action(self._unit, self._projection, ctl.arrays, accel)
-
     def _compiled(self) -> tuple:
         """``(begin, argument, count)``: :func:`~safe_joints._begin_step.begin_step` for float32 and float64
         actions (a dict by dtype) with its :class:`~safe_joints._begin_step.StepSetup` as one flat array
@@ -314,37 +272,15 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         their entry points (:func:`~safe_joints._step_kernels.entry_point`: no per-call typing). Bound to
         the arrays of the last :meth:`_build` (which clears them)."""
         if self._kernels is None:
-            m, d, ctl, lim = self.loop.model, self.loop.data, self.controller, self.joint_limits
-            self._setup = setup = _begin_step.step_setup(
-                self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, lim.ddq_max, ctl.snapshot,
-                self._native, m._address, d._address)  # referenced: the flat array points into it
-            flat = _flat.flatten(setup)
-            if flat is None:
-                kernel, argument = _begin_step.begin_step, setup
-            else:
-                kernel, argument = _flat.flat_call(_begin_step.begin_step, 3, 1, flat[0]), flat[1]
-            out = np.zeros((3, self._n))
-            begin = {np.dtype(t): _step_kernels.entry_point(kernel, np.zeros(self._action_shape, t), argument, out)
-                     for t in (np.float32, np.float64)}
+            m, d, ctl = self.loop.model, self.loop.data, self.controller
+            self._setup = setup = _begin_step.step_setup(  # referenced: the flat argument points into it
+                self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, self.joint_limits.ddq_max,
+                ctl.snapshot, self._native, m._address, d._address)
+            entry = _begin_step.begin_entry(setup, self._action_shape)
             count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
                                               *ctl.count_limits)
-            self._kernels = (begin, argument, count)
+            self._kernels = (entry.begin, entry.argument, count)
         return self._kernels
-
-    def _python_native(self, action: Any) -> tuple[np.ndarray, np.ndarray | None, float, bool, int]:
-        """Native actions with the loop running from Python (``loop.compiled`` False, the reference path):
-        ``(act, out, intervention, recovering, status)`` as :func:`~safe_joints._begin_step.begin_step` gives."""
-        act = self._commanded(action)
-        table = self._watch.table
-        if first_changed(table.fields, table.saved) >= 0:  # first, as in the compiled path
-            return act, None, 0.0, False, _begin_step.MODEL_CHANGED
-        if not np.isfinite(act).all():
-            raise ActionError(f"action must be finite. Got: {act}")
-        out = np.empty((3, self._n))
-        self._ctrl[:] = act
-        intervention, recovering, status = self._project_native(act, out[2])
-        out[:2] = self.controller.arrays.bounds
-        return act, out, intervention, recovering, status
 
     def step(self, action: Any):
         if self._closed:
@@ -370,8 +306,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).
         begin, argument, count = self._kernels or self._compiled()
         ctl, ctrl, native = self.controller, self._ctrl, self._native
-        if native and not self.loop.compiled:
-            action, out, intervention, recovering, status = self._python_native(action)
+        if native and not self.loop.compiled:  # the reference path: forward stages from Python
+            action, out = self._commanded(action), np.empty((3, self._n))
+            intervention, recovering, status = _begin_step.begin_native_from_python(
+                action, self._setup, self.loop.model, self.loop.data, out)
         else:
             kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
                       and action.flags.c_contiguous else None)
@@ -404,7 +342,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     def _raise_for(self, status: int, act: np.ndarray) -> None:
         if status == _begin_step.MODEL_CHANGED:
             self._raise_changed()
-        if status == _mjc.NATIVE_SINGULAR:
+        if status == _begin_step.NATIVE_SINGULAR:
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
                               f"matrix at q = {self.joint_state()[0]}")
         if status > 0:
