@@ -145,6 +145,17 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
     Raises:
         ParameterError: bad disturbance spec or joint names; ``alpha`` without known limits.
         UnsupportedEnvError: not a MuJoCo env, or an unsupported integrator.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import envs
+        >>> env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.3})
+        >>> env.bound  # 0.3 ddq_max, rad/s²
+        array([3.])
+        >>> obs, info = env.reset(seed=0)
+        >>> info = env.step(env.action_space.sample())[4]
+        >>> info["disturbance"].shape  # (frame_skip, n)
+        (10, 1)
     """
 
     def __init__(

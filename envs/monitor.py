@@ -128,6 +128,17 @@ class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstr
 
     A copy (``copy.deepcopy``, pickling) is a monitor built anew around the copied env, with the
     running totals of the original.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> from envs import SubstepViolationMonitor
+        >>> env = SubstepViolationMonitor(gym.make("Reacher-v5"), dq_max=5.0)
+        >>> obs, info = env.reset(seed=0)
+        >>> for _ in range(50):  # full torque on both joints: the elbow soon spins past 5 rad/s
+        ...     info = env.step(np.ones(2))[4]
+        >>> env.total_substeps, env.total_violations > 0
+        (100, True)
     """
 
     def __init__(

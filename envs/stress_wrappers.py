@@ -119,6 +119,13 @@ class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         armature_scale: factor ``> 0`` for every dof's ``armature`` in the true model.
 
     Restored on :meth:`close` (the gears; the hook is removed).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> from envs import ModelMismatchWrapper
+        >>> env = ModelMismatchWrapper(gym.make("Reacher-v5"), mass_scale=1.2)
+        >>> float(env.true_model.body_mass[1] / env.unwrapped.model.body_mass[1])
+        1.2
     """
 
     def __init__(
@@ -205,6 +212,14 @@ class ObservationNoiseWrapper(gym.ObservationWrapper, gym.utils.RecordConstructo
         env: any env with a ``Box`` observation space.
         sigma: standard deviation, scalar or one value per observation entry (``>= 0``), in the
             units of the observation.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> from envs import ObservationNoiseWrapper
+        >>> env = ObservationNoiseWrapper(gym.make("Reacher-v5"), sigma=0.01)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape
+        (10,)
     """
 
     def __init__(self, env: gym.Env, sigma: Any) -> None:
@@ -237,6 +252,19 @@ class ActionDelayWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: any env with a ``Box`` action space.
         delay: number of steps ``k >= 0``.
         initial_action: action executed before the first delayed one arrives.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import numpy as np
+        >>> from envs import ActionDelayWrapper
+        >>> env = ActionDelayWrapper(gym.make("Reacher-v5"), delay=1)
+        >>> obs, info = env.reset(seed=0)
+        >>> _ = env.step(np.ones(2, np.float32))  # executes the initial (zero) action
+        >>> env.unwrapped.data.ctrl.tolist()
+        [0.0, 0.0]
+        >>> _ = env.step(np.zeros(2, np.float32))  # executes the previous step's action
+        >>> env.unwrapped.data.ctrl.tolist()
+        [1.0, 1.0]
     """
 
     def __init__(self, env: gym.Env, delay: int, initial_action: Any = None) -> None:

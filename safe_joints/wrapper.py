@@ -107,20 +107,26 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     farther than the margin to reach a nominal limit; how much room a model needs is measured, not
     proven.
 
-    Domain randomisation: ``reset`` re-reads the model when what the bounds and the controller are built
-    from changed since the last build (``opt.timestep``, ``frame_skip``, the integrator and disable flags,
-    actuator types, gear, gains, control and force ranges, joint ranges, dof damping,
-    ``env.unwrapped.joint_limits``, or a replaced ``env.unwrapped.model``/``data``): the joint selection,
-    limits (an estimated ``ddq_max`` is estimated again), bounds and controller are rebuilt, so change
-    the model before or inside ``reset``. Masses, inertias and armature need no rebuild (the inverse
-    dynamics reads the mass matrix at every substep). During an episode ``step`` checks the model and
-    data objects, those scalars and arrays (one compiled byte comparison, before anything is written)
-    and raises :class:`~safe_joints.ModelChangedError` when one changed. After ``close()``, ``step``
-    and ``reset`` raise :class:`~safe_joints.LifecycleError`.
+    Domain randomisation (change the model before or inside ``reset``): ``reset`` re-reads the model
+    when what the bounds and the controller are built from changed (timestep, ``frame_skip``,
+    integrator, flags, actuators, joint ranges, damping, ``joint_limits``, a replaced
+    ``model``/``data``; masses and inertias need no rebuild: the inverse dynamics reads the mass
+    matrix at every substep). During an episode ``step`` raises :class:`~safe_joints.ModelChangedError`
+    naming what changed; after ``close()`` ``step`` and ``reset`` raise
+    :class:`~safe_joints.LifecycleError`. ``copy.deepcopy`` and pickling give a protected copy (a
+    wrapper built anew around the copied inner env, which Gymnasium rebuilds: reset it). Details:
+    ``docs/api.md``.
 
-    ``copy.deepcopy`` and pickling (``cloudpickle`` included) give a protected copy: a wrapper built
-    anew with the same arguments around the copied inner env (Gymnasium rebuilds its MuJoCo envs from
-    their constructor arguments, so the copy of such an env starts from its initial state: reset it).
+    Example:
+        >>> import gymnasium as gym
+        >>> from safe_joints import SafeJointsWrapper
+        >>> env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=5.0, wbar=1.0)
+        >>> env.action_space  # accelerations as fractions of ddq_max
+        Box(-1.0, 1.0, (2,), float32)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> info["violations"], info["acc_bounds"].shape
+        (0, (2, 2))
     """
 
     _stale_hook_types = (AccelerationController,)  # one per loop: a copied one is stale
