@@ -40,7 +40,7 @@ from safe_joints._hooked import HookedWrapper, StaleHook
 from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
 
 from .disturbances import Disturbance, compiled_draws, draw_step, make_disturbance, sample_substep
-from .joint_selection import JointSelection, limits_of_selection
+from .joint_selection import JointIndices, limits_of_selection
 
 __all__ = ["DisturbanceWrapper"]
 
@@ -168,7 +168,7 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
         gym.utils.RecordConstructorArgs.__init__(self, disturbance=disturbance, joints=joints)
         gym.Wrapper.__init__(self, env)
         self.loop = SubstepLoop.attach(env)
-        self.selection = JointSelection.from_model(self.loop.model, joints)
+        self.selection = JointIndices.from_model(self.loop.model, joints)
         self.disturbance = make_disturbance(disturbance)
         limits = limits_of_selection(env, self.selection)
         self._ddq_max = None if limits is None else np.asarray(limits.ddq_max)

@@ -1,9 +1,11 @@
-"""Which joints of a MuJoCo model a wrapper acts on, and where their state lives.
+"""Which joints of a MuJoCo model a monitor or a disturbance acts on, and where their state lives.
 
-:class:`JointSelection` resolves joint names (or, by default, the joints driven by the model's
-joint-transmission actuators, in actuator order) to the indices a substep hook needs:
-``qpos`` address, ``dof`` address and nominal position range. Only 1-dof joints (hinge, slide) can
-be selected.
+:class:`JointIndices` resolves joint names (or, by default, the joints driven by the model's
+joint-transmission actuators, in actuator order: :func:`safe_joints.selection.actuated_joint_ids`,
+the wrapper's default too) to the indices a substep hook needs: ``qpos`` address, ``dof`` address
+and nominal position range. Any hinge/slide joint can be named, actuated or not, whatever its
+actuator (unlike :func:`safe_joints.select_joints`, which picks the joints the wrapper *controls*
+and checks their actuators).
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import mujoco
 import numpy as np
 
 from safe_joints.errors import ParameterError, UnsupportedEnvError
+from safe_joints.selection import actuated_joint_ids
 
-__all__ = ["JointSelection", "actuated_joint_ids", "limits_of_selection"]
+__all__ = ["JointIndices", "actuated_joint_ids", "limits_of_selection"]
 
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 
@@ -26,23 +29,8 @@ def _joint_name(model: mujoco.MjModel, joint_id: int) -> str:
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint_id) or f"joint{joint_id}"
 
 
-def actuated_joint_ids(model: mujoco.MjModel) -> list[int]:
-    """Ids of the hinge/slide joints driven by joint-transmission actuators, in actuator order.
-
-    A joint driven by several actuators appears once, at its first actuator.
-    """
-    ids: list[int] = []
-    for a in range(model.nu):
-        if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
-            continue
-        j = int(model.actuator_trnid[a, 0])
-        if int(model.jnt_type[j]) in _ONE_DOF and j not in ids:
-            ids.append(j)
-    return ids
-
-
 @dataclass(frozen=True)
-class JointSelection:
+class JointIndices:
     """``n`` selected 1-dof joints of a model.
 
     Attributes:
@@ -67,7 +55,7 @@ class JointSelection:
         return len(self.names)
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, joints: Sequence[str] | None = None) -> JointSelection:
+    def from_model(cls, model: mujoco.MjModel, joints: Sequence[str] | None = None) -> JointIndices:
         """Select ``joints`` (names) of ``model``, or its actuated hinge/slide joints when None.
 
         Raises:
@@ -111,7 +99,7 @@ class JointSelection:
         )
 
 
-def limits_of_selection(env: Any, selection: JointSelection) -> Any | None:
+def limits_of_selection(env: Any, selection: JointIndices) -> Any | None:
     """The ``safe_joints.JointLimits`` of the selected joints, from ``env.unwrapped.joint_limits``.
 
     ``joint_limits`` describes the actuated joints in actuator order; returns None when the env

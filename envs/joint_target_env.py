@@ -33,7 +33,7 @@ from .actuators import (
     joint_torque_limit,
     servo_target_shortfall,
 )
-from .joint_selection import JointSelection, actuated_joint_ids
+from .joint_selection import JointIndices, actuated_joint_ids
 from .torque_check import TorqueCheck, check_ddq_max, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv"]
@@ -136,13 +136,13 @@ class JointTargetEnv(MujocoEnv):
             return int(np.size(dq_max))
         return len(actuated_joint_ids(model))
 
-    def _select(self, xml_file: str, joints: Sequence[str] | None, n: int) -> JointSelection:
+    def _select(self, xml_file: str, joints: Sequence[str] | None, n: int) -> JointIndices:
         m = self.model
         got = f"{m.nu} actuators on {len(actuated_joint_ids(m))} joints in {xml_file!r}"
         want = f"xml_file must define {n} motors or position servos on {n} distinct limited joints"
         if joints is None and len(actuated_joint_ids(m)) != n:
             raise ParameterError(f"{want}. Got: {got}")
-        selection = JointSelection.from_model(m, joints)
+        selection = JointIndices.from_model(m, joints)
         if selection.n != n or not np.all(selection.limited):
             raise ParameterError(f"{want}. Got: {got}")
         actuators = []

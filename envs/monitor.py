@@ -21,7 +21,7 @@ from safe_joints._hooked import HookedWrapper, StaleHook
 from safe_joints.errors import ParameterError
 from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
 
-from .joint_selection import JointSelection, limits_of_selection
+from .joint_selection import JointIndices, limits_of_selection
 
 __all__ = ["SubstepViolationMonitor"]
 
@@ -54,7 +54,7 @@ def _count(q, dq, lo, hi, dq_max, tolerance, per_joint):
 class _ViolationCounter(SubstepHook):
     """Records the end state of every substep; :meth:`evaluate` counts the violations among them."""
 
-    def __init__(self, selection: JointSelection, dq_max: np.ndarray, tolerance: float) -> None:
+    def __init__(self, selection: JointIndices, dq_max: np.ndarray, tolerance: float) -> None:
         self.qpos_ids = np.asarray(selection.qpos_ids, dtype=np.intp)
         self.dof_ids = np.asarray(selection.dof_ids, dtype=np.intp)
         self.lo, self.hi = selection.ranges[:, 0].copy(), selection.ranges[:, 1].copy()
@@ -154,7 +154,7 @@ class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstr
         if not (isinstance(tolerance, (int, float)) and tolerance >= 0 and np.isfinite(tolerance)):
             raise ParameterError(f"tolerance must be a finite number >= 0. Got: {tolerance!r}")
         self.loop = SubstepLoop.attach(env)
-        self.selection = JointSelection.from_model(self.loop.model, joints)
+        self.selection = JointIndices.from_model(self.loop.model, joints)
         self.dq_max = self._velocity_limits(env, dq_max)
         self._counter = _ViolationCounter(self.selection, self.dq_max, float(tolerance))
         self.loop.add(self._counter)

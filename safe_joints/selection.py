@@ -24,7 +24,7 @@ import numpy as np
 from .actuators import ActuatorModel, actuator_model, check_diagonal
 from .errors import ParameterError, UnsupportedEnvError
 
-__all__ = ["JointSelection", "select_joints"]
+__all__ = ["JointSelection", "actuated_joint_ids", "select_joints"]
 
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _MOMENT_SAMPLES = 4  # configurations at which pass-through actuators' moment arms are probed
@@ -83,6 +83,13 @@ def _joint_actuators(model: mujoco.MjModel, default: bool) -> dict[int, list[int
             continue
         by_joint.setdefault(j, []).append(a)
     return by_joint
+
+
+def actuated_joint_ids(model: mujoco.MjModel) -> list[int]:
+    """Ids of the hinge/slide joints driven by joint-transmission actuators, in actuator order (a joint
+    driven by several actuators appears once, at its first): the default selection of the wrapper and
+    of the monitors and disturbances in ``envs``."""
+    return list(_joint_actuators(model, default=False))
 
 
 def _chosen(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | None,

@@ -28,7 +28,7 @@ import numpy as np
 from PIL import Image
 
 import envs
-from envs.joint_selection import JointSelection, limits_of_selection
+from envs.joint_selection import JointIndices, limits_of_selection
 from safe_joints.errors import ParameterError, SafeJointsError
 
 from .video_panel import PanelLimits, PanelState, draw_panel, violating
@@ -167,7 +167,7 @@ class ShownJoints(NamedTuple):
     """The joints a view's panel shows: ``limits`` (drawn) and ``selection`` (where their state is)."""
 
     limits: PanelLimits
-    selection: JointSelection
+    selection: JointIndices
 
 
 def panel_limits(env: Any) -> ShownJoints:
@@ -177,7 +177,7 @@ def panel_limits(env: Any) -> ShownJoints:
     if layer is not None:
         selection, dq_max = layer.selection, np.asarray(layer.dq_max, dtype=np.float64)
     else:
-        selection = JointSelection.from_model(env.unwrapped.model)
+        selection = JointIndices.from_model(env.unwrapped.model)
         limits = limits_of_selection(env, selection)
         dq_max = np.full(selection.n, np.inf) if limits is None else np.asarray(limits.dq_max, dtype=np.float64)
     return ShownJoints(PanelLimits(selection.names, selection.ranges[:, 0], selection.ranges[:, 1], dq_max), selection)
