@@ -421,18 +421,42 @@ def test_scale_projection_maps_the_action_box_onto_the_bounds(env_id):
 @pytest.mark.parametrize("env_id", ["Pusher-v5", "Reacher-v5"])
 def test_clip_projection_clips_the_scaled_action(env_id):
     """projection="clip": a = clip(u * ddq_max, lower, upper); out-of-box actions are clipped to ±1
-    first; the intervention is ||a - u ddq_max|| / ||ddq_max||."""
+    first; the intervention is ||a - u ddq_max|| / ||ddq_max|| with the action as given (the clip to ±1
+    is a change too)."""
     wrapped, _ = wrap(env_id, recorder=False)
     _state_with_nonzero_bounds(wrapped, seed=5)
     ddq_max = wrapped.joint_limits.ddq_max
     n = ddq_max.shape[0]
-    for u in (np.ones(n), -np.ones(n), np.linspace(-1, 1, n), np.full(n, 0.3)):
+    for u in (np.ones(n), -np.ones(n), np.linspace(-1, 1, n), np.full(n, 0.3), np.full(n, 1.5), np.linspace(-3, 2, n)):
         _, _, _, _, info = wrapped.step(u)
         lower, upper = info["acc_bounds"]
         assert np.all(lower <= upper)
-        np.testing.assert_allclose(info["acceleration"], np.clip(u * ddq_max, lower, upper), rtol=0, atol=1e-12)
+        expected_accel = np.clip(np.clip(u, -1, 1) * ddq_max, lower, upper)
+        np.testing.assert_allclose(info["acceleration"], expected_accel, rtol=0, atol=1e-12)
         expected = np.linalg.norm(info["acceleration"] - u * ddq_max) / np.linalg.norm(ddq_max)
         assert info["intervention"] == pytest.approx(expected, rel=1e-9, abs=1e-15)
+
+
+def test_a_native_control_beyond_ddq_max_is_an_intervention():
+    """Native mode, Reacher-v5 at rest: full torque accelerates the joints beyond the estimated ddq_max
+    (MuJoCo's own qacc on a copy says by how much); the wrapper clips it and says so."""
+    import mujoco
+
+    wrapped = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX, action="native")
+    wrapped.reset(seed=0)
+    u = wrapped.unwrapped
+    m, d = u.model, mujoco.MjData(u.model)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = u.data.qpos, u.data.qvel, 1.0
+    mujoco.mj_forward(m, d)
+    native = d.qacc[wrapped.selection.dof_adr]
+    ddq_max = wrapped.joint_limits.ddq_max
+    assert np.any(np.abs(native) > ddq_max)
+    _, _, _, _, info = wrapped.step(np.ones(2, np.float32))
+    lower, upper = info["acc_bounds"]
+    np.testing.assert_allclose(info["acceleration"], np.clip(np.clip(native, -ddq_max, ddq_max), lower, upper),
+                               rtol=0, atol=1e-9)
+    expected = np.linalg.norm(info["acceleration"] - native) / np.linalg.norm(ddq_max)
+    assert expected > 0.1 and info["intervention"] == pytest.approx(expected, rel=1e-9)
 
 
 # ------------------------------ unlimited joint, subsets
