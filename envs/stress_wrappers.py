@@ -124,7 +124,7 @@ class ModelMismatchWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         >>> import gymnasium as gym
         >>> from envs import ModelMismatchWrapper
         >>> env = ModelMismatchWrapper(gym.make("Reacher-v5"), mass_scale=1.2)
-        >>> float(env.true_model.body_mass[1] / env.unwrapped.model.body_mass[1])
+        >>> round(float(env.true_model.body_mass[1] / env.unwrapped.model.body_mass[1]), 9)
         1.2
     """
 

@@ -134,7 +134,8 @@ def begin_native_from_python(act: np.ndarray, s: StepSetup, model: mujoco.MjMode
                              out: np.ndarray) -> tuple[float, bool, int]:
     """:func:`begin_step` for native actions with the forward stages called from Python (the reference
     path, taken while ``SubstepLoop.compiled`` is False): the same checks in the same order, the same
-    outputs and status codes; the conversion and projection are the compiled
+    outputs and status codes (it fills no :class:`~safe_joints._arrays.ForwardSnapshot`: the Python
+    substeps recompute the forward stages); the conversion and projection are the compiled
     :func:`~safe_joints._mjc.native_accel` and :func:`~safe_joints._step_kernels.project_action`."""
     if first_changed(s.watch.fields, s.watch.saved) >= 0:
         return 0.0, False, MODEL_CHANGED
@@ -142,6 +143,8 @@ def begin_native_from_python(act: np.ndarray, s: StepSetup, model: mujoco.MjMode
     if bad.size:
         return 0.0, False, 1 + int(bad[0])
     s.ctrl[:] = act
+    mujoco.mj_checkPos(model, data)  # as the compiled path: MuJoCo's reset of a diverged state first
+    mujoco.mj_checkVel(model, data)
     mujoco.mj_fwdPosition(model, data)  # mass matrix, bias and passive forces at the current state (mj_step1
     mujoco.mj_fwdVelocity(model, data)  # would also call a user's mjcb_control once more)
     data.ctrl[:] = act  # the pass-through actuators' forces on the controlled trees

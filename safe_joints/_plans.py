@@ -19,7 +19,7 @@ from ._arrays import AccelForce, CountLimits, StateLog
 from ._hooks import SubstepHook, is_empty
 from .errors import SlowPathWarning
 
-__all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan"]
+__all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan", "warn_if_slow"]
 
 NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
 _SLOW_PATH_WARNED = [False]  # SlowPathWarning is issued once per process
@@ -39,13 +39,16 @@ class CompiledStep(NamedTuple):
     described: tuple  # the other hooks with compiled work (begin_compiled / end_compiled)
 
 
-def _warn_slow_path() -> None:
-    if not _SLOW_PATH_WARNED[0]:
+def warn_if_slow(stacklevel: int) -> None:
+    """Issue :class:`~safe_joints.SlowPathWarning` (once per process) when the compiled loop is unavailable
+    (:data:`safe_joints._mjlib.OFFSETS` not found); ``stacklevel`` as for :func:`warnings.warn`, counted from
+    the caller of this function."""
+    if _mjlib.OFFSETS is None and not _SLOW_PATH_WARNED[0]:
         _SLOW_PATH_WARNED[0] = True
         warnings.warn(SlowPathWarning(
             "the compiled substep loop needs the byte offsets of nefc, nisland, dof_island and time in mjData. Got: "
             f"none found on MuJoCo {mujoco.__version__}; every step runs the Python path (correct, slower)"),
-            stacklevel=4)
+            stacklevel=stacklevel + 1)
 
 
 def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> CompiledStep | None:
@@ -53,7 +56,6 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
     whole step cannot run compiled: every hook's work must be described (a controller, at most one
     force term before it with at most one sampler, at most one other state log)."""
     if _mjlib.OFFSETS is None:
-        _warn_slow_path()
         return None
     controller = force = sample = draws = log = None
     for hook, work in zip(hooks, works):

@@ -74,7 +74,21 @@ def project_action(unit, s, c, accel):
         norm += dd * dd
         if cu == RECOVERY:
             recovering = True
-    return math.sqrt(change / norm), recovering, 0
+    intervention = math.sqrt(change / norm)
+    if not math.isfinite(intervention):  # an action so large that its square overflowed: the same, scaled
+        intervention = _scaled_intervention(unit, accel, P[3], math.sqrt(norm))
+    return intervention, recovering, 0
+
+
+@njit(**_JIT, inline="always")
+def _scaled_intervention(unit, accel, ddq_max, norm):
+    """``‖accel - unit ddq_max‖ / norm`` without overflow for any finite ``unit`` (each term is
+    ``(ddq_max_j / norm) (accel_j / ddq_max_j - unit_j)``, at most ``|accel_j / ddq_max_j - unit_j|``,
+    summed by hypot)."""
+    total = 0.0
+    for j in range(unit.shape[0]):
+        total = math.hypot(total, ddq_max[j] / norm * (accel[j] / ddq_max[j] - unit[j]))
+    return total
 
 
 @njit(**_JIT)

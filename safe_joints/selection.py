@@ -87,8 +87,9 @@ def _joint_actuators(model: mujoco.MjModel, default: bool) -> dict[int, list[int
 
 def actuated_joint_ids(model: mujoco.MjModel) -> list[int]:
     """Ids of the hinge/slide joints driven by joint-transmission actuators, in actuator order (a joint
-    driven by several actuators appears once, at its first): the default selection of the wrapper and
-    of the monitors and disturbances in ``envs``."""
+    driven by several actuators appears once, at its first): the joints and order of the wrapper's
+    default selection (:func:`select_joints` also refuses an actuated ball or free joint, which this skips)
+    and of the monitors and disturbances in ``envs``."""
     return list(_joint_actuators(model, default=False))
 
 

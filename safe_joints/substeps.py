@@ -16,8 +16,7 @@ When every hook describes its work as data (:meth:`SubstepHook.compiled_work`) t
 runs compiled (:func:`safe_joints._stages.run_substeps`); otherwise, under RK4, the stage work
 alone may be compiled, else every hook runs from Python (:mod:`safe_joints._python_step`). A user's
 ``mjcb_control`` runs at every stage before the hooks (``mj_step1`` calls it before the hooks under
-Euler/implicitfast). One env
-must not be stepped from two threads at once: the second raises
+Euler/implicitfast). One env must not be stepped from two threads at once: the second raises
 :class:`~safe_joints.errors.ConcurrentStepError`.
 
 With no hook attached the loop calls ``mj_step`` exactly like the original method.

@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from . import _begin_step, _bounds_kernel, _step_kernels
+from . import _begin_step, _bounds_kernel, _plans, _step_kernels
 from ._arrays import CountLimits, ProjectionSetup
 from ._checks import as_nonnegative, as_wbar
 from ._hooked import HookedWrapper
@@ -149,6 +149,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._options = dict(wbar=wbar, dq_max=dq_max, ddq_max=ddq_max, joints=joints,
                              position_margin=position_margin, velocity_margin=velocity_margin)
         self.loop = SubstepLoop.attach(env)
+        _plans.warn_if_slow(stacklevel=2)  # (pointing at the caller's construction of the wrapper)
         if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
             raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
                                  "controls). Got: a second SafeJointsWrapper on the same env")

@@ -170,6 +170,7 @@ def test_pusher_without_contacts_never_saturates_nor_violates_under_the_recorder
     recorders.install()
     result = recorder_module.run_env(env, rec, 1200, seed=seed)  # three 200-step blocks of pushes
     assert result["calls"] == 1200 * 5 and result["steps_with_other_count"] == 0
+    assert result["time_errors"] == 0 and result["max_w_over_wbar"] > 0.99  # the disturbance was injected (at wbar)
     assert result["saturated_steps"] == 0
     assert result["violations"] == 0 and result["wrapper_violations"] == 0
 

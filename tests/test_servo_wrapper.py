@@ -317,11 +317,12 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
     assert fast.loop.compiled_steps == 200 and slow.loop.compiled_steps == 0
 
 
-@pytest.mark.parametrize("integrator", ["implicitfast", "RK4"])
+@pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
 def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrator):
     """Native mode (servo targets, finger servos passing through): the compiled native setup
-    (``_mjc.project_native``) and the Python path (``loop.compiled = False``) give the same
-    projected accelerations and trajectory over 100 steps."""
+    (``_mjc.project_native``) and the Python path (``loop.compiled = False``:
+    ``_begin_step.begin_native_from_python``) give the same projected accelerations, bounds,
+    interventions, recovery flags and trajectory over 100 steps."""
     xml = arm_xml(integrator=integrator, actuator="position", joint='frictionloss="0.1"', child=FINGERS,
                   extra_actuators=FINGER_SERVOS)
     fast = SafeJointsWrapper(_env(tmp_path, xml, "fast.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS), action="native")
@@ -334,7 +335,10 @@ def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrato
     for _ in range(100):
         action = rng.uniform(low, high)
         out_f, out_s = fast.step(action), slow.step(action)
-        np.testing.assert_allclose(out_f[4]["acceleration"], out_s[4]["acceleration"], rtol=0, atol=1e-12)
+        info_f, info_s = out_f[4], out_s[4]
+        for key in ("acceleration", "acc_bounds", "intervention"):
+            np.testing.assert_allclose(info_f[key], info_s[key], rtol=0, atol=1e-12, err_msg=key)
+        assert info_f["recovering"] == info_s["recovering"] and info_f["saturated"] == info_s["saturated"]
         np.testing.assert_allclose(out_f[0], out_s[0], rtol=0, atol=1e-12)
     assert fast.loop.compiled_steps == 100 and slow.loop.compiled_steps == 0
 

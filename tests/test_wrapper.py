@@ -408,13 +408,16 @@ def test_scale_projection_maps_the_action_box_onto_the_bounds(env_id):
     wrapped, _ = wrap(env_id, recorder=False, projection="scale")
     _state_with_nonzero_bounds(wrapped, seed=4)
     n = wrapped.action_space.shape[0]
-    for u in (-np.ones(n), np.ones(n), np.zeros(n), np.linspace(-1, 1, n)):
+    ddq_max = wrapped.joint_limits.ddq_max
+    for u in (-np.ones(n), np.ones(n), np.zeros(n), np.linspace(-1, 1, n), np.full(n, 1.5), np.linspace(-3, 2, n)):
         lower, upper = wrapped.current_bounds()
         _, _, _, _, info = wrapped.step(u)
         np.testing.assert_allclose(info["acc_bounds"][0], lower, rtol=0, atol=1e-12)
         np.testing.assert_allclose(info["acc_bounds"][1], upper, rtol=0, atol=1e-12)
-        expected = lower + (u + 1.0) / 2.0 * (upper - lower)
+        expected = lower + (np.clip(u, -1, 1) + 1.0) / 2.0 * (upper - lower)  # out-of-box actions clipped first
         np.testing.assert_allclose(info["acceleration"], expected, rtol=0, atol=1e-12)
+        change = np.linalg.norm(info["acceleration"] - u * ddq_max) / np.linalg.norm(ddq_max)  # clip included
+        assert info["intervention"] == pytest.approx(change, rel=1e-9, abs=1e-15)
     assert np.any(upper - lower > 1e-3)  # not a collapsed interval
 
 
@@ -435,6 +438,20 @@ def test_clip_projection_clips_the_scaled_action(env_id):
         np.testing.assert_allclose(info["acceleration"], expected_accel, rtol=0, atol=1e-12)
         expected = np.linalg.norm(info["acceleration"] - u * ddq_max) / np.linalg.norm(ddq_max)
         assert info["intervention"] == pytest.approx(expected, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("projection", ["clip", "scale"])
+def test_the_intervention_of_a_huge_action_is_finite(projection):
+    """Actions whose square overflows (1e200, the largest float64) give a finite, exact intervention."""
+    wrapped = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX, projection=projection)
+    wrapped.reset(seed=0)
+    ddq_max = wrapped.joint_limits.ddq_max
+    for u in (np.array([1e200, 0.0]), np.array([1.7e308, -1.7e308])):
+        _, _, _, _, info = wrapped.step(u)
+        assert np.all(np.abs(info["acceleration"]) <= ddq_max)
+        scale = ddq_max / np.linalg.norm(ddq_max)
+        expected = np.linalg.norm(scale * (info["acceleration"] / ddq_max - u) / 1e300) * 1e300  # (no overflow)
+        assert np.isfinite(info["intervention"]) and info["intervention"] == pytest.approx(expected, rel=1e-12)
 
 
 def test_a_native_control_beyond_ddq_max_is_an_intervention():
