@@ -183,7 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {target:>6.2f}x  {verdict}",
               flush=True)
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
-                       f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs")
+                       f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs, ratio of the fastest blocks "
+                       f"{min(t_wrapped) / min(t_raw):.2f}x")
+    # (the verdict is on the medians; the fastest blocks' ratio shows what a load on the machine hid)
     print("# block spread (min-max):")
     print("\n".join(spreads))
     if args.baseline:
