@@ -12,19 +12,17 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-import mujoco
 import numpy as np
 from numba import njit
 
 from . import _flat
 from ._arrays import ControlArrays, ForwardSnapshot, ProjectionSetup
-from ._mjc import NATIVE_SINGULAR, native_accel, project_native
+from ._mjc import NATIVE_SINGULAR, project_native
 from ._mjlib import _JIT
 from ._model_watch import WatchTable, first_changed
 from ._step_kernels import entry_point, project_action
 
-__all__ = ["MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_native_from_python",
-           "begin_step"]
+__all__ = ["MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_step"]
 
 MODEL_CHANGED = 1 << 29  # status of begin_step: a watched model field differs from its snapshot (nothing written)
 
@@ -129,27 +127,3 @@ def begin_entry(setup: StepSetup, action_shape: tuple) -> BeginEntry:
              for t in (np.float32, np.float64)}
     return BeginEntry(begin, argument)
 
-
-def begin_native_from_python(act: np.ndarray, s: StepSetup, model: mujoco.MjModel, data: mujoco.MjData,
-                             out: np.ndarray) -> tuple[float, bool, int]:
-    """:func:`begin_step` for native actions with the forward stages called from Python (the reference
-    path, taken while ``SubstepLoop.compiled`` is False): the same checks in the same order, the same
-    outputs and status codes (it fills no :class:`~safe_joints._arrays.ForwardSnapshot`: the Python
-    substeps recompute the forward stages); the conversion and projection are the compiled
-    :func:`~safe_joints._mjc.native_accel` and :func:`~safe_joints._step_kernels.project_action`."""
-    if first_changed(s.watch.fields, s.watch.saved) >= 0:
-        return 0.0, False, MODEL_CHANGED
-    bad = np.flatnonzero(~np.isfinite(act))
-    if bad.size:
-        return 0.0, False, 1 + int(bad[0])
-    s.ctrl[:] = act
-    mujoco.mj_checkPos(model, data)  # as the compiled path: MuJoCo's reset of a diverged state first
-    mujoco.mj_checkVel(model, data)
-    mujoco.mj_fwdPosition(model, data)  # mass matrix, bias and passive forces at the current state (mj_step1
-    mujoco.mj_fwdVelocity(model, data)  # would also call a user's mjcb_control once more)
-    data.ctrl[:] = act  # the pass-through actuators' forces on the controlled trees
-    if not native_accel(s.mp, s.dp, s.controls, s.ctrl, s.ddq_max, s.unit):
-        return 0.0, False, NATIVE_SINGULAR
-    intervention, recovering, status = project_action(s.unit, s.projection, s.controls, out[2])
-    out[:2] = s.controls.bounds
-    return intervention, recovering, status

@@ -60,10 +60,11 @@ def check_wbar(wbar: np.ndarray, bound_limits: JointLimits, dt: float, names: Se
             f"narrowed by h*dq_max/2 and the margins, dt = {dt}). Got: {wbar[j]:.10g}")
 
 
-def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray, wbar: np.ndarray) -> np.ndarray:
-    """``(k, 2)``: joint index and summed bound (rad/s²) of each controlled joint where the hooks that
-    declare a disturbance (a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``) add up
-    to more than its ``wbar``; ``(0, 2)`` when none does."""
+def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray,
+                       wbar: np.ndarray) -> tuple[tuple[int, float], ...]:
+    """``(joint index, summed bound rad/s²)`` of each controlled joint where the hooks that declare a
+    disturbance (a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``) add up to more
+    than its ``wbar``; empty when none does."""
     total = np.zeros(nv)
     for hook in hooks:
         probe = getattr(hook, "disturbance_bound", None)
@@ -72,4 +73,4 @@ def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray, wbar: np.n
             np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
     applied = total[dof_adr]
     bad = np.flatnonzero(applied > wbar * (1 + 1e-12))
-    return np.column_stack([bad, applied[bad]])
+    return tuple((int(j), float(applied[j])) for j in bad)

@@ -215,7 +215,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
         add up to more than ``wbar`` on a controlled joint."""
         excess = disturbance_excess(self.loop.hooks, self.loop.model.nv, self.selection.dof_adr, self.wbar)
-        key = tuple((int(j), float(bound), float(self.wbar[int(j)])) for j, bound in excess)
+        key = tuple((j, bound, float(self.wbar[j])) for j, bound in excess)
         if key and key not in self._warned:
             self._warned.add(key)
             got = ", ".join(f"joint {self.selection.names[j]!r}: {bound:.6g} > {wbar:.6g} rad/s²"
@@ -261,9 +261,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         return obs, info
 
     def _commanded(self, action: Any) -> np.ndarray:
-        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is checked
-        by :func:`~safe_joints._begin_step.begin_step` or
-        :func:`~safe_joints._begin_step.begin_native_from_python`)."""
+        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
+        checked by :func:`~safe_joints._begin_step.begin_step`)."""
         try:
             act = np.array(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -313,18 +312,13 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).
         begin, argument, count = self._kernels or self._compiled()
         ctl, ctrl, native = self.controller, self._ctrl, self._native
-        if native and not self.loop.compiled:  # the reference path: forward stages from Python
-            action, out = self._commanded(action), np.empty((3, self._n))
-            intervention, recovering, status = _begin_step.begin_native_from_python(
-                action, self._setup, self.loop.model, self.loop.data, out)
-        else:
-            kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
-                      and action.flags.c_contiguous else None)
-            if kernel is None:  # another type, dtype or memory layout: converted (a copy)
-                action = self._commanded(action)
-                kernel = begin[action.dtype]
-            out = np.empty((3, self._n))
-            intervention, recovering, status = kernel(action, argument, out)
+        kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
+                  and action.flags.c_contiguous else None)
+        if kernel is None:  # another type, dtype or memory layout: converted (a copy)
+            action = self._commanded(action)
+            kernel = begin[action.dtype]
+        out = np.empty((3, self._n))
+        intervention, recovering, status = kernel(action, argument, out)
         if status:
             self._raise_for(status, action)
         ctl.arm(ctrl)

@@ -319,10 +319,10 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
 
 @pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
 def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrator):
-    """Native mode (servo targets, finger servos passing through): the compiled native setup
-    (``_mjc.project_native``) and the Python path (``loop.compiled = False``:
-    ``_begin_step.begin_native_from_python``) give the same projected accelerations, bounds,
-    interventions, recovery flags and trajectory over 100 steps."""
+    """Native mode (servo targets, finger servos passing through): the wholly compiled step (its first
+    substep reusing the forward stages of ``_mjc.project_native`` where the state is unchanged) and the
+    Python loop (``loop.compiled = False``: every stage recomputed) give the same projected accelerations,
+    bounds, interventions, recovery flags and trajectory over 100 steps."""
     xml = arm_xml(integrator=integrator, actuator="position", joint='frictionloss="0.1"', child=FINGERS,
                   extra_actuators=FINGER_SERVOS)
     fast = SafeJointsWrapper(_env(tmp_path, xml, "fast.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS), action="native")

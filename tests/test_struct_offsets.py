@@ -61,11 +61,12 @@ def test_the_mjoption_offsets_are_found_stable_and_read_the_scalars():
         assert np.frombuffer(ctypes.string_at(model._address + offset, size), dtype=code)[0] == value, name
 
 
-def test_a_wrapped_rk4_env_steps_compiled_and_without_a_slow_path_warning():
-    env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=5.0)
-    env.reset(seed=0)
+def test_a_wrapped_rk4_env_steps_compiled_and_without_a_slow_path_warning(monkeypatch):
+    monkeypatch.setattr(_plans, "_SLOW_PATH_WARNED", [False])  # an earlier warning must not hide this one
     with warnings.catch_warnings():
-        warnings.simplefilter("error", SlowPathWarning)
+        warnings.simplefilter("error", SlowPathWarning)  # raised at construction, if at all
+        env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=5.0)
+        env.reset(seed=0)
         for _ in range(3):
             env.step(np.zeros(env.action_space.shape, np.float32))
     assert env.loop.compiled_steps == 3

@@ -285,8 +285,8 @@ def test_non_finite_action(pusher, pusher_native, mode, bad):
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_non_finite_native_action_touches_nothing(compiled):
-    """The compiled native conversion checks finiteness before it writes or computes anything; so does its
-    Python twin (``loop.compiled = False``: ``_begin_step.begin_native_from_python``): the same error either way."""
+    """The compiled native conversion checks finiteness before it writes or computes anything, whether the
+    loop then runs compiled or from Python (``loop.compiled = False``): the same error either way."""
     wrapped = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, action="native")
     wrapped.reset(seed=0)
     wrapped.loop.compiled = compiled
