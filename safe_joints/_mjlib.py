@@ -80,54 +80,83 @@ def _int32_pointer(typingctx, addr):
     return types.CPointer(types.int32)(types.intp), codegen
 
 
+# Probe model for the offsets: three boxes that can rest on the floor (one constraint island each when
+# they do) and one that never touches anything, so that the number of islands differs from every
+# other count in mjData's header (trees awake, bodies awake, contacts, constraints...).
+_PROBE_XML = """<mujoco><option gravity="0 0 0"/><worldbody><geom type="plane" size="5 5 .1"/>
+  <body pos="0 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body>
+  <body pos="1 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body>
+  <body pos="2 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body>
+  <body pos="3 0 3"><freejoint/><geom type="box" size=".1 .1 .1"/></body></worldbody></mujoco>"""
+
+
+def _bytes(data: mujoco.MjData, offset: int, size: int) -> bytes:
+    return ctypes.string_at(data._address + offset, size)
+
+
+def _probe_datas(model: mujoco.MjModel) -> list[mujoco.MjData]:
+    """Forwarded MjData of the probe model with 1, 2 and 3 boxes on the floor (the others lifted)."""
+    datas = []
+    for on_floor in (1, 2, 3):
+        data = mujoco.MjData(model)
+        for box in range(on_floor, 3):
+            data.qpos[7 * box + 2] = 1.0  # lifted: no contact, no island
+        mujoco.mj_forward(model, data)
+        datas.append(data)
+    return datas
+
+
 def _find_offsets() -> tuple[int, int, int, int] | None:
     """Byte offsets in ``mjData`` of ``nefc``, ``nisland``, the ``dof_island`` pointer and ``time``.
 
     The compiled loop reads them to see, inside a substep, whether a controlled dof is in a
-    constraint island. They are found on a probe model with a contact by searching the struct for
-    known values, and verified; None (use the Python path) if anything does not match.
+    constraint island. The header's layout changes between MuJoCo releases (4.2 inserted the
+    effective-metric sizes between ``nefc`` and ``nisland``), so nothing is assumed but the order
+    ``ncon, ne, nf, nl, nefc`` and that the counts lie before ``time``: each field is found on probe
+    data by searching the struct for its known values, and kept only where it is the single match
+    on all probes (with different values); None (use the Python path) if anything does not match.
     """
-    xml = """<mujoco><worldbody><geom type="plane" size="1 1 .1"/>
-             <body pos="0 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body></worldbody></mujoco>"""
     try:
-        model = mujoco.MjModel.from_xml_string(xml)
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        if data.nisland < 1 or data.nefc < 1:
+        model = mujoco.MjModel.from_xml_string(_PROBE_XML)
+        datas = _probe_datas(model)
+        if [d.nisland for d in datas] != [1, 2, 3] or min(d.nefc for d in datas) < 1:
             return None
+        data = datas[0]
         saved, sentinel = data.time, 123456.789012345
         data.time = sentinel
         pattern = np.float64(sentinel).tobytes()
         time_off, base = None, 0
         while time_off is None and base < (1 << 22):
-            chunk = ctypes.string_at(data._address + base, 4096 + 8)
+            chunk = _bytes(data, base, 4096 + 8)
             i = chunk.find(pattern)
             while i != -1 and (base + i) % 8:
                 i = chunk.find(pattern, i + 1)
             time_off = None if i == -1 else base + i
             base += 4096
         data.time = saved
-        if time_off is None:
+        if time_off is None or any(_bytes(d, time_off, 8) != np.float64(d.time).tobytes() for d in datas[1:]):
             return None
-        head = np.frombuffer(ctypes.string_at(data._address + time_off - 256, 256), dtype=np.int32)
-        signature = np.array([data.ncon, data.ne, data.nf, data.nl, data.nefc], dtype=np.int32)
-        hits = [k for k in range(len(head) - 5) if (head[k:k + 5] == signature).all()]
-        if len(hits) != 1:
+        window = 512  # bytes before `time` searched for the counts (about 40 int fields in MuJoCo 4.2)
+        heads = [np.frombuffer(_bytes(d, time_off - window, window), dtype=np.int32) for d in datas]
+
+        def single_match(values: list[np.ndarray]) -> int | None:
+            width = len(values[0])
+            hits = [k for k in range(window // 4 - width + 1)
+                    if all((head[k:k + width] == v).all() for head, v in zip(heads, values))]
+            return time_off - window + 4 * hits[0] if len(hits) == 1 else None
+
+        counts = single_match([np.array([d.ncon, d.ne, d.nf, d.nl, d.nefc], np.int32) for d in datas])
+        nisland_off = single_match([np.array([d.nisland], np.int32) for d in datas])
+        if counts is None or nisland_off is None or not counts < nisland_off < time_off:
             return None
-        nefc_off = time_off - 256 + 4 * (hits[0] + 4)
-        nisland_off = nefc_off + 44
-        if int(np.frombuffer(ctypes.string_at(data._address + nisland_off, 4), np.int32)[0]) != data.nisland:
-            return None
-        tail = np.frombuffer(ctypes.string_at(data._address + time_off, 1 << 16), dtype=np.uint64)
+        nefc_off = counts + 16
+        tail = np.frombuffer(_bytes(data, time_off, 1 << 16), dtype=np.uint64)
         ptr_hits = np.flatnonzero(tail == np.uint64(data.dof_island.ctypes.data))
         # The window can reach past the struct into heap memory that happens to hold the same address
-        # (a numpy view of dof_island): keep the hits where two other MjData hold their own pointer too.
-        others = [mujoco.MjData(model) for _ in range(2)]
-        for other in others:
-            mujoco.mj_forward(model, other)  # (the island arrays are laid out in the arena by the forward pass)
+        # (a numpy view of dof_island): keep the hits where the other MjData hold their own pointer too.
         verified = [time_off + 8 * int(k) for k in ptr_hits
-                    if all(np.frombuffer(ctypes.string_at(o._address + time_off + 8 * int(k), 8), np.uint64)[0]
-                           == np.uint64(o.dof_island.ctypes.data) for o in others)]
+                    if all(np.frombuffer(_bytes(o, time_off + 8 * int(k), 8), np.uint64)[0]
+                           == np.uint64(o.dof_island.ctypes.data) for o in datas[1:])]
         if not verified:
             return None
         return nefc_off, nisland_off, verified[0], time_off
