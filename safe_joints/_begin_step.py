@@ -22,7 +22,7 @@ from ._mjlib import _JIT
 from ._model_watch import WatchTable, first_changed
 from ._step_kernels import entry_point, project_action
 
-__all__ = ["MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_step"]
+__all__ = ["ACTION_DTYPES", "MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_step"]
 
 MODEL_CHANGED = 1 << 29  # status of begin_step: a watched model field differs from its snapshot (nothing written)
 
@@ -109,21 +109,37 @@ def begin_step(act, s, out):
 class BeginEntry(NamedTuple):
     """How the wrapper calls :func:`begin_step` for one build: ``begin[action.dtype](action, argument, out)``."""
 
-    begin: dict  # np.dtype(float32 / float64) -> begin_step's compiled entry point for such actions
+    begin: dict  # np.dtype(float32 / float64) -> begin_step's compiled entry point for such actions (compiled
+    # on first use: each takes ~10 s of numba compilation per process, and most processes only see one dtype)
     argument: Any  # the StepSetup as one flat int64 array (safe_joints._flat: no unboxing; it points into
     # the setup's arrays, so the caller keeps the setup referenced), or the setup itself
 
 
+ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # the actions begin_step takes as they are
+
+
+class _EntriesByDtype(dict):
+    """``np.dtype -> entry point`` of :data:`ACTION_DTYPES`, each compiled at its first lookup with ``[]``
+    (``get`` does not compile)."""
+
+    def __init__(self, kernel: Any, argument: Any, action_shape: tuple, n: int) -> None:
+        super().__init__()
+        self._kernel, self._argument, self._shape, self._n = kernel, argument, action_shape, n
+
+    def __missing__(self, dtype: np.dtype) -> Any:
+        if dtype not in ACTION_DTYPES:
+            raise KeyError(dtype)
+        entry = entry_point(self._kernel, np.zeros(self._shape, dtype), self._argument, np.zeros((3, self._n)))
+        self[dtype] = entry
+        return entry
+
+
 def begin_entry(setup: StepSetup, action_shape: tuple) -> BeginEntry:
     """The entry points of :func:`begin_step` for ``setup`` and float32/float64 actions of ``action_shape``
-    (compiled now if needed; :func:`~safe_joints._step_kernels.entry_point`: no per-call typing)."""
+    (compiled at their first use; :func:`~safe_joints._step_kernels.entry_point`: no per-call typing)."""
     flat = _flat.flatten(setup)
     if flat is None:
         kernel, argument = begin_step, setup
     else:
         kernel, argument = _flat.flat_call(begin_step, 3, 1, flat[0]), flat[1]
-    out = np.zeros((3, setup.unit.shape[0]))
-    begin = {np.dtype(t): entry_point(kernel, np.zeros(action_shape, t), argument, out)
-             for t in (np.float32, np.float64)}
-    return BeginEntry(begin, argument)
-
+    return BeginEntry(_EntriesByDtype(kernel, argument, action_shape, setup.unit.shape[0]), argument)

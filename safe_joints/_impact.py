@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from ._mjlib import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint
-from ._step_kernels import solve_small
+from ._step_kernels import copy_into, solve_small
 from ._trees import realised_accel
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
@@ -23,12 +23,12 @@ def forward_without_applied(mp, dp, c):
     """A forward solve (actuation, smooth dynamics, constraints) of the current controls with
     ``qfrc_applied`` (the disturbance channel) left out, restored afterwards (``c.work[2]`` keeps it)."""
     work = c.work
-    work[2, :] = c.qfrc_applied
+    copy_into(work[2], c.qfrc_applied)
     c.qfrc_applied[:] = 0.0
     mj_fwdActuation(mp, dp)
     mj_fwdAcceleration(mp, dp)
     mj_fwdConstraint(mp, dp)
-    c.qfrc_applied[:] = work[2, :]
+    copy_into(c.qfrc_applied, work[2])
 
 
 @njit(**_JIT)
@@ -67,9 +67,9 @@ def _accept_if_better(mp, dp, c, candidate, best, score, a, e, a_try, e_try):
     _realised(mp, dp, c, a_try)
     trial_score = _excess(a_try, c.bounds, e_try)
     if trial_score < score:
-        best[:] = candidate
-        a[:] = a_try
-        e[:] = e_try
+        copy_into(best, candidate)
+        copy_into(a, a_try)
+        copy_into(e, e_try)
         return trial_score, True
     return score, False
 
@@ -97,7 +97,7 @@ def keep_accelerations_in_bounds(mp, dp, c, first, second):
             width = hi[j] - lo[j]
             # a finite-difference step of 0.1 % of the control range (of the control if unlimited)
             step = 1e-3 * (width if np.isfinite(width) else max(1.0, abs(u[j])))
-            trial[:] = u
+            copy_into(trial, u)
             trial[j] = u[j] + step if u[j] + step <= hi[j] else u[j] - step
             _set_controls(c.ctrl, c.acts, trial)
             _realised(mp, dp, c, a_try)

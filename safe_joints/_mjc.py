@@ -29,7 +29,7 @@ from ._mjlib import (
     mj_invConstraint,
     mj_mulM,
 )
-from ._step_kernels import project_action, solve_in_place
+from ._step_kernels import copy_into, project_action, solve_in_place
 from ._trees import (
     continuous_qacc,
     controlled_torque,
@@ -48,7 +48,10 @@ __all__ = ["NATIVE_SINGULAR", "OFFSETS", "forward_is_current", "island_of", "nat
 NATIVE_SINGULAR = 1 << 30  # status of project_native: the controlled joints' inertia is singular
 
 
-@njit(**_INLINE)
+# Called, not inlined: _controls (the constrained path) uses it three times, and numba's inlining retypes
+# the body at each use (seconds of compilation per process); a call passing `c` costs ~0.2 µs, next to
+# that path's constraint solves.
+@njit(**_JIT)
 def _write_controls(mp, dp, c, constrained):
     """``ctrl[acts]`` = the controls whose joint torque is :func:`~safe_joints._trees.controlled_torque`
     for ``a = c.work[3]`` (through :func:`~safe_joints.actuators.control_for_torque`, so servos get
@@ -237,12 +240,13 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     mj_fwdPosition(mp, dp)
     mj_fwdVelocity(mp, dp)
     if snapshot.usable:
-        snapshot.qpos[:] = c.qpos
-        snapshot.qvel[:] = c.qvel
-        snapshot.mocap_pos[:] = snapshot.data_mocap_pos
-        snapshot.mocap_quat[:] = snapshot.data_mocap_quat
+        copy_into(snapshot.qpos, c.qpos)
+        copy_into(snapshot.qvel, c.qvel)
+        for b in range(snapshot.mocap_pos.shape[0]):
+            copy_into(snapshot.mocap_pos[b], snapshot.data_mocap_pos[b])
+            copy_into(snapshot.mocap_quat[b], snapshot.data_mocap_quat[b])
         snapshot.fresh[0] = 1
-    c.ctrl[:] = ctrl
+    copy_into(c.ctrl, ctrl)
     if not native_accel(mp, dp, c, ctrl, ddq_max, unit):
         return 0.0, False, NATIVE_SINGULAR
     return project_action(unit, s, c, accel)

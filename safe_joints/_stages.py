@@ -44,6 +44,7 @@ from ._mjlib import f64_pointer as _f64
 from ._mjlib import i32_pointer as _i32
 from ._mjlib import i64_pointer as _i64
 from ._step_kernels import (
+    copy_into,
     count_violations,
     entry_point,  # noqa: F401 - re-exported for the substep loop
 )
@@ -70,7 +71,8 @@ class LoopPlan(NamedTuple):
     controls: ControlArrays  # the controller's arrays
     q_log: np.ndarray  # (K, n) controlled joints' positions after each substep
     dq_log: np.ndarray  # (K, n) and velocities
-    step_ctrl: np.ndarray  # (nu,) receives the step's mean control on the controlled actuators, or (0,)
+    step_ctrl: np.ndarray  # (nu,) the step's controls, copied into data.ctrl first; receives the step's mean
+    #                        control on the controlled actuators at the end. Or (0,): data.ctrl is set by the caller
     force: AccelForce  # the disturbance force (unused unless has_force)
     damping: np.ndarray  # (nv,) h d the integrator treats implicitly (0 under RK4)
     has_force: bool
@@ -204,7 +206,8 @@ def _log(qadr, dofs, qpos, qvel, q, dq, row):
 @njit(**_JIT)
 def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     """Run ``n_frames`` substeps of the env at ``mp``/``dp`` as :class:`LoopPlan` ``plan`` says, then
-    ``mj_rnePostConstraint`` (as Gymnasium's loop does).
+    ``mj_rnePostConstraint`` (as Gymnasium's loop does). First ``data.ctrl = plan.step_ctrl`` (when it has
+    ``nu`` entries: the caller wrote the step's controls there).
 
     Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``),
     the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
@@ -216,6 +219,8 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     joints).
     """
     c = plan.controls
+    if plan.step_ctrl.shape[0] > 0:
+        copy_into(c.ctrl, plan.step_ctrl)
     if plan.rk4:
         ctx[_STAGES] = ctx[_SATURATED] = ctx[_APPLIES] = 0
         carray(_i64(entry), (1,))[0] = dp

@@ -25,6 +25,15 @@ def entry_point(function: Any, *args: Any) -> Any:
 
 
 @njit(**_JIT, inline="always")
+def copy_into(dst, src):
+    """``dst[:] = src`` for 1-D arrays of one length, as a loop. Kernels use it instead of a slice
+    assignment, for which numba compiles a formatted shape-mismatch error: about 3 s of compilation
+    per process and array rank (numba 0.68), paid by every process that steps a wrapped env."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(**_JIT, inline="always")
 def project_action(unit, s, c, accel):
     """Bounds for the current state of the controlled joints and the projected acceleration.
 

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from ._mjlib import _JIT, mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
-from ._step_kernels import solve_small
+from ._step_kernels import copy_into, solve_small
 
 _INLINE = dict(_JIT, inline="always")
 
@@ -208,7 +208,7 @@ def converge_tree(mp, dp, c):
             trial = _tree_residual(mp, dp, c, g_try)
             if trial < score:
                 score = trial
-                g[:] = g_try
+                copy_into(g, g_try)
                 improved = True
                 break
             scale *= 0.5

@@ -62,6 +62,7 @@ class _FastStep(NamedTuple):
     works: tuple  # what their compiled_work returned then
     n_frames: int
     step: _plans.CompiledStep  # (it keeps the arrays its flat argument points at alive)
+    ctrl_source: np.ndarray | None  # the plan's step controls, which the compiled step copies into data.ctrl
 
 
 class SubstepLoop:
@@ -218,10 +219,9 @@ class SubstepLoop:
         try:
             fast = self._fast
             if fast is not None and n_frames == fast.n_frames and self._reuse(fast, hooks):
-                self._data_ctrl[:] = ctrl
                 if not self.semi_implicit:
                     _dispatch.install()
-                self._run_compiled(fast, n_frames)
+                self._run_compiled(fast, ctrl, n_frames)
             else:
                 self._step(ctrl, n_frames)
         finally:
@@ -240,8 +240,13 @@ class SubstepLoop:
                 return False
         return not _plans.python_callback()
 
-    def _run_compiled(self, fast: _FastStep, n_frames: int) -> None:
-        """The wholly compiled step ``fast`` (``mj_rnePostConstraint`` included), controls already in ``data.ctrl``."""
+    def _run_compiled(self, fast: _FastStep, ctrl: np.ndarray, n_frames: int) -> None:
+        """The wholly compiled step ``fast`` (``mj_rnePostConstraint`` included) with the controls ``ctrl``."""
+        source = fast.ctrl_source
+        if source is None:
+            self._data_ctrl[:] = ctrl
+        elif ctrl is not source:  # (the wrapper hands the env its own array: then nothing is copied here)
+            source[:] = ctrl  # the compiled step copies it into data.ctrl
         step = fast.step
         described = step.described
         for hook in described:
@@ -270,9 +275,10 @@ class SubstepLoop:
                 if key != self._plan_key:
                     self._plan_key, self._plan_works = key, works  # the works keep the ids in the key from being reused
                     step = _plans.compiled_step(self, hooks, works, n_frames)
-                    self._fast = None if step is None else _FastStep(hooks, works, n_frames, step)
+                    self._fast = None if step is None else _FastStep(
+                        hooks, works, n_frames, step, step.plan.step_ctrl if step.plan.step_ctrl.shape[0] else None)
                 if self._fast is not None:
-                    self._run_compiled(self._fast, n_frames)
+                    self._run_compiled(self._fast, ctrl, n_frames)
                     return
         if self.semi_implicit:
             semi_implicit_step(m, d, hooks, n_frames)

@@ -260,6 +260,15 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         info["reset_viable"] = viable
         return obs, info
 
+    def _entry_for(self, action: Any, begin: dict) -> tuple:
+        """``(action, begin_step entry)`` for an action the step's fast lookup did not take: a C-contiguous
+        float32/float64 array of the action shape as it is (its entry compiled at first use), any other
+        action converted by :meth:`_commanded`."""
+        if not (type(action) is np.ndarray and action.dtype in _begin_step.ACTION_DTYPES
+                and action.shape == self._action_shape and action.flags.c_contiguous):
+            action = self._commanded(action)
+        return action, begin[action.dtype]
+
     def _commanded(self, action: Any) -> np.ndarray:
         """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
         checked by :func:`~safe_joints._begin_step.begin_step`)."""
@@ -289,6 +298,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         return self._kernels
 
     def step(self, action: Any):
+        # Runs at every env step: checks, one compiled call, the env's step (see benchmarks/bench_wrapper.py).
         if self._closed:
             self._check_open("step")
         if not self._watch.same_objects():
@@ -299,7 +309,34 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
                                       "while another thread's step of the same env was running") from None
         try:
-            return self._step(action)
+            begin, argument, count = self._kernels or self._compiled()
+            ctl, ctrl = self.controller, self._ctrl
+            kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
+                      and action.flags.c_contiguous else None)
+            if kernel is None:  # first use of this dtype, or another type, dtype or memory layout
+                action, kernel = self._entry_for(action, begin)
+            out = np.empty((3, self._n))
+            intervention, recovering, status = kernel(action, argument, out)
+            if status:
+                self._raise_for(status, action)
+            ctl.arm(ctrl)
+            try:
+                obs, reward, terminated, truncated, info = self.env.step(ctrl)
+            finally:
+                ctl.active = False
+                if self._native:
+                    ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+            violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
+            if violations < 0:
+                violations = count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
+            info["cost"] = 1.0 if violations else 0.0
+            info["violations"] = violations
+            info["intervention"] = intervention
+            info["acc_bounds"] = out[:2]  # one view: rows lower, upper (unpacks like a tuple)
+            info["acceleration"] = out[2]
+            info["saturated"] = ctl.saturated
+            info["recovering"] = recovering
+            return obs, reward, terminated, truncated, info
         finally:
             self._stepping.append(True)
 
@@ -307,38 +344,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         change = self._watch.change() or "a watched model field changed while it was being checked"
         raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                 f"it). Got: {change}")
-
-    def _step(self, action: Any):
-        # Runs at every env step: one compiled call before the env's step (see benchmarks/bench_wrapper.py).
-        begin, argument, count = self._kernels or self._compiled()
-        ctl, ctrl, native = self.controller, self._ctrl, self._native
-        kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
-                  and action.flags.c_contiguous else None)
-        if kernel is None:  # another type, dtype or memory layout: converted (a copy)
-            action = self._commanded(action)
-            kernel = begin[action.dtype]
-        out = np.empty((3, self._n))
-        intervention, recovering, status = kernel(action, argument, out)
-        if status:
-            self._raise_for(status, action)
-        ctl.arm(ctrl)
-        try:
-            obs, reward, terminated, truncated, info = self.env.step(ctrl)
-        finally:
-            ctl.active = False
-            if native:
-                ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
-        violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
-        if violations < 0:
-            violations = count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
-        info["cost"] = 1.0 if violations else 0.0
-        info["violations"] = violations
-        info["intervention"] = intervention
-        info["acc_bounds"] = out[:2]  # one view: rows lower, upper (unpacks like a tuple)
-        info["acceleration"] = out[2]
-        info["saturated"] = ctl.saturated
-        info["recovering"] = recovering
-        return obs, reward, terminated, truncated, info
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
         if status == _begin_step.MODEL_CHANGED:
