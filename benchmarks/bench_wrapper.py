@@ -6,8 +6,13 @@ uniform draw ``u`` in [-1, 1]^nu per step: the raw env gets the control ``u`` sc
 ctrlrange, the wrapped env ``u`` itself in acceleration mode and the same control in native mode).
 After a warm-up block (numba compilation), ``--reps`` blocks of ``--steps`` steps alternate
 raw/wrapped (ABBA order, so a drift of the machine's load biases neither); the table reports the
-median µs per step of each and their ratio. Only ``env.step`` is timed (resets at episode ends are
-excluded from both).
+median µs per step of each, their ratio, and the median of the per-rep ratios (``paired``: each
+rep's raw and wrapped blocks run back to back), on which the verdict is. The paired ratio is the
+one that survives a host whose speed jumps between two levels: on the 2-core VMs used here the raw
+Pusher-v5 step ran at 37 µs or at 51-55 µs, switching every few seconds
+(``/tmp`` probe of 60 blocks of 500 steps), so medians of blocks taken seconds apart can mix the
+two levels while a pair is almost always within one. Only ``env.step`` is timed (resets at episode
+ends are excluded from both).
 
 Targets (wrapped/raw): Pusher-v5 acceleration <= 1.20, Pusher-v5 native <= 1.30, Reacher-v5
 (RK4, stages compiled in MuJoCo's control callback) <= 1.30, SafeJoints/PandaReach-v0 (position servos,
@@ -170,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# command: python {shlex.join(['benchmarks/bench_wrapper.py', *(sys.argv[1:] if argv is None else argv)])}")
     print(f"# {reps} interleaved blocks x {steps} steps per variant after {warmup} warm-up steps; medians of "
           f"µs per env.step")
-    print(f"{'env':<24} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7} {'target':>7}  verdict")
+    print(f"{'env':<24} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7} {'paired':>7} {'target':>7}  "
+          f"verdict (on paired)")
     failed = False
     spreads = []
     for env_id, dq_max, mode, target in CASES:
@@ -178,14 +184,15 @@ def main(argv: list[str] | None = None) -> int:
             continue
         raw_us, wrapped_us, t_raw, t_wrapped = bench_case(env_id, dq_max, mode, reps, steps, warmup)
         ratio = wrapped_us / raw_us
-        verdict = "PASS" if ratio <= target else "FAIL"
+        paired = float(np.median(np.array(t_wrapped) / np.array(t_raw)))  # each rep's blocks ran back to back
+        verdict = "PASS" if paired <= target else "FAIL"
         failed |= verdict == "FAIL"
-        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {target:>6.2f}x  {verdict}",
-              flush=True)
+        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {paired:>6.2f}x "
+              f"{target:>6.2f}x  {verdict}", flush=True)
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
                        f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs, ratio of the fastest blocks "
                        f"{min(t_wrapped) / min(t_raw):.2f}x")
-    # (the verdict is on the medians; the fastest blocks' ratio shows what a load on the machine hid)
+    # (the fastest blocks' ratio shows what a load on the machine hid)
     print("# block spread (min-max):")
     print("\n".join(spreads))
     if args.baseline:

@@ -550,8 +550,8 @@ def test_bench_wrapper_quick_prints_the_table():
     (the numbers themselves are not checked: the quick run is too short to be meaningful)."""
     out = _run_script("benchmarks/bench_wrapper.py", "--quick")
     assert "benchmarks/bench_wrapper.py --quick" in out
-    row = re.compile(r"^(\S+)\s+(\S+)\s+(\d+(\.\d+)?)\s+(\d+(\.\d+)?)\s+(\d+\.\d+)x\s+(\d+\.\d+)x\s+(PASS|FAIL)\s*$",
-                     re.M)  # env, mode, raw µs, wrapped µs, ratio, target, verdict
+    row = re.compile(r"^(\S+)\s+(\S+)\s+(\d+(\.\d+)?)\s+(\d+(\.\d+)?)\s+(\d+\.\d+)x\s+(\d+\.\d+)x\s+(\d+\.\d+)x\s+"
+                     r"(PASS|FAIL)\s*$", re.M)  # env, mode, raw µs, wrapped µs, ratio, paired ratio, target, verdict
     rows = row.findall(out)
     assert [(r[0], r[1]) for r in rows] == [("Pusher-v5", "acceleration"), ("Pusher-v5", "native"),
                                             ("Reacher-v5", "acceleration"),
