@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -85,3 +87,13 @@ def test_reach_reference_quick():
     rows = dict(re.findall(r"^(pd_clipped_robust|pd_target_none)\s+100\s+\S+\s+\S+\s+(\d+)$", proc.stdout, re.M))
     assert rows["pd_clipped_robust"] == "0" and int(rows["pd_target_none"]) > 0
     assert re.search(r"unavoidable cost of any limit-respecting policy: \d+\.\d per episode", proc.stdout)
+
+
+@pytest.mark.slow  # a fresh process compiles the substep kernels: ~45 s
+def test_cold_start_prints_the_seconds_to_the_first_step():
+    proc = _run("cold_start.py", "--env", "Pusher-v5")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    row = re.search(r"^Pusher-v5\s+current\s+(\d+\.\d)\s+(\d+\.\d)\s+(\d+\.\d)\s+(\d+\.\d)\s*$", proc.stdout, re.M)
+    assert row is not None, proc.stdout
+    import_s, build_s, first_step_s, total_s = map(float, row.groups())
+    assert first_step_s > 0 and abs(import_s + build_s + first_step_s - total_s) < 0.25
