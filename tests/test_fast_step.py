@@ -266,3 +266,30 @@ def test_the_model_watch_names_the_first_changed_field_tails_included():
     fields_now[0][12] ^= 0x80
     fields_now[1][3] ^= 4  # a word of the second field
     assert first_changed(table, saved) == 1
+
+
+class _ReplacePassThrough(gym.ActionWrapper):
+    """Between the safety wrapper and the env: hands the env a new array whose first control is replaced."""
+
+    def __init__(self, env: gym.Env, value: float) -> None:
+        super().__init__(env)
+        self.value = value
+
+    def action(self, action):
+        out = np.array(action, dtype=np.float64)
+        out[0] = self.value
+        return out
+
+
+def test_controls_changed_by_an_inner_wrapper_reach_the_simulation_on_the_compiled_step():
+    """The compiled step copies the wrapper's own control array into data.ctrl; a control array that an
+    inner wrapper replaced must be the one simulated (here the pass-through shoulder-pan motor's)."""
+    inner = _ReplacePassThrough(gym.make("Pusher-v5"), value=0.3)
+    env = SafeJointsWrapper(inner, dq_max=1.0, ddq_max=5.0, joints=list(range(1, 7)))  # joint 0 passes through
+    env.reset(seed=0)
+    data, rng = env.unwrapped.data, np.random.default_rng(0)
+    for k in range(6):
+        inner.value = 0.05 * (k + 1)
+        env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        assert data.ctrl[0] == inner.value
+    assert env.loop.compiled_steps >= 5
