@@ -20,6 +20,10 @@ contacts disabled (``mjDSBL_CONTACT`` set before wrapping): Pusher-v5's arm can 
 harder than its +-2 N m motors can resist, a force outside the ``|w| <= wbar`` the guarantee assumes,
 and the extra row shows the guarantee itself with that force taken away.
 
+After the table, a line per run with a violation describes its first one: the joint, its velocity
+at the ends of the substep in which it left the limits, and the constraint torques (contacts, joint
+limits) MuJoCo applied in that substep, beside the most torque the motors can give.
+
 Script: the must-show numbers (robust wrapper, ``wbar`` = ``--frac`` x ``max_wbar``, the wrapper
 settings of ``train/configs/<env>.yaml``; a policy alternating random and full-acceleration pushes
 toward a limit)::
@@ -73,6 +77,8 @@ class Recorder:
         self.time_errors = 0
         self.active = False  # set around env.step: reset's mj_forward also calls mjcb_control
         self.outside_calls = 0
+        self.prev_dq = np.zeros(self.dofs.shape)  # the controlled joints' velocities at the previous substep end
+        self.first_violation: dict | None = None  # where the first violation happened (see check_state)
 
     def episode_start(self):
         """Call after every ``env.reset`` (MuJoCo zeroed ``qfrc_applied``)."""
@@ -85,6 +91,12 @@ class Recorder:
         bad = (q > self.hi + _TOL) | (q < self.lo - _TOL) | (np.abs(dq) > self.dq_max + _TOL)
         self.violations += int(bad.sum())
         self.violating_substeps += int(bad.any())
+        if bad.any() and self.first_violation is None:
+            j = int(np.flatnonzero(bad)[0])
+            # qfrc_constraint is still the one of the substep that just ended (the next mj_step2 replaces it)
+            self.first_violation = dict(substep=self.substeps, joint=j, dq_before=float(self.prev_dq[j]),
+                                        dq_after=float(dq[j]), constraint=self.data.qfrc_constraint[self.dofs].copy())
+        self.prev_dq[:] = dq
 
     def __call__(self, m, d):
         d = self.data
@@ -222,7 +234,7 @@ def run_env(env, rec: Recorder, steps: int, seed: int = 0) -> dict:
             "violating_substeps": rec.violating_substeps, "saturated_steps": saturated,
             "violations_within_10_steps_of_saturation": near_saturation,
             "wrapper_violations": wrapper_violations, "time_errors": rec.time_errors, "max_w_over_wbar": rec.max_w,
-            "mode": rec.mode, "seconds": seconds}
+            "mode": rec.mode, "seconds": seconds, "first_violation": rec.first_violation}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,9 +272,12 @@ def main(argv: list[str] | None = None) -> int:
           "controls saturated; wrap_viol: the wrapper's own count")
     recorders.install()
     failed = False
+    firsts = []
     try:
         for env_id, seed, env, rec in runs:
             r = run_env(env, rec, args.steps, seed)
+            if r["first_violation"] is not None:
+                firsts.append((env_id, r["mode"], env, r["first_violation"]))
             failed |= r["violations"] > 0 or r["steps_with_other_count"] > 0
             print(f"{env_id:<28} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
                   f"{r['expected_per_step']:>6} {r['violations']:>5} {r['violating_substeps']:>8} "
@@ -271,6 +286,15 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['seconds']:>6.1f}", flush=True)
     finally:
         mujoco.set_mjcb_control(None)
+    for env_id, mode, env, first in firsts:
+        names, m = env.selection.names, env.unwrapped.model
+        acts = env.selection.actuator_ids
+        reach = np.abs(m.actuator_ctrlrange[acts] * m.actuator_gear[acts, :1]).max()  # (motors: gear x control)
+        j = first["joint"]
+        forces = ", ".join(f"{name} {f:+.2f}" for name, f in zip(names, first["constraint"]) if abs(f) > 0.005)
+        print(f"# first violation, {env_id} {mode}: substep {first['substep']}, {names[j]} velocity "
+              f"{first['dq_before']:+.3f} -> {first['dq_after']:+.3f} rad/s within that substep; its constraint "
+              f"torques (N m): {forces or 'none'}; the motors reach {reach:g} N m at most")
     return 1 if failed else 0
 
 
