@@ -84,6 +84,7 @@ class Recorder:
         """Call after every ``env.reset`` (MuJoCo zeroed ``qfrc_applied``)."""
         self.added[:] = 0.0
         self._start_time = None
+        self.prev_dq[:] = self.data.qvel[self.dofs]  # (the reset state: the first substep starts there)
 
     def check_state(self):
         """Count violations of the current state (substep ends, and the last one of a run)."""
@@ -93,7 +94,8 @@ class Recorder:
         self.violating_substeps += int(bad.any())
         if bad.any() and self.first_violation is None:
             j = int(np.flatnonzero(bad)[0])
-            # qfrc_constraint is still the one of the substep that just ended (the next mj_step2 replaces it)
+            # qfrc_constraint is still the one of the substep that just ended (Euler/implicitfast: the next
+            # mj_step2 replaces it; under RK4 it is the last stage's)
             self.first_violation = dict(substep=self.substeps, joint=j, dq_before=float(self.prev_dq[j]),
                                         dq_after=float(dq[j]), constraint=self.data.qfrc_constraint[self.dofs].copy())
         self.prev_dq[:] = dq

@@ -44,9 +44,9 @@ print(json.dumps({{"code": safe_joints.__file__, "import": t1 - t0, "build": t2 
 
 def _start(code: str, env_id: str, cpu: int | None) -> subprocess.Popen:
     command = [sys.executable, "-c", _CHILD.format(code=code, env_id=env_id)]
-    if cpu is not None and hasattr(os, "sched_setaffinity"):
-        command = ["taskset", "-c", str(cpu), *command]
-    return subprocess.Popen(command, cwd=code, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))  # in the child, before it runs
+    return subprocess.Popen(command, cwd=code, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=pin)
 
 
 def _result(proc: subprocess.Popen, code: str) -> dict:
@@ -64,13 +64,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", action="append", help=f"env id (repeatable; default: {', '.join(ENVS)})")
     parser.add_argument("--baseline", help="directory of other code measured at the same time")
     args = parser.parse_args(argv)
-    two_cpus = hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) >= 2
+    cpus = sorted(os.sched_getaffinity(0))[:2] if hasattr(os, "sched_getaffinity") else []
     print(f"# command: python {shlex.join(['benchmarks/cold_start.py', *(sys.argv[1:] if argv is None else argv)])}")
     print(f"{'env':<12} {'code':<10} {'import_s':>8} {'build_s':>8} {'first_step_s':>12} {'total_s':>8}")
     for env_id in args.env or ENVS:
         codes = [("current", str(REPO))] + ([("baseline", args.baseline)] if args.baseline else [])
-        cpus = [0, 1] if two_cpus and len(codes) == 2 else [None] * len(codes)
-        procs = [(name, code, _start(code, env_id, cpu)) for (name, code), cpu in zip(codes, cpus)]
+        pinned = cpus if len(cpus) == 2 and len(codes) == 2 else [None] * len(codes)
+        procs = [(name, code, _start(code, env_id, cpu)) for (name, code), cpu in zip(codes, pinned)]
         for name, code, proc in procs:
             r = _result(proc, code)
             total = r["import"] + r["build"] + r["first_step"]

@@ -106,12 +106,28 @@ def _probe_datas(model: mujoco.MjModel) -> list[mujoco.MjData]:
     return datas
 
 
+def _find_pointer(datas: list[mujoco.MjData], start: int, limit: int = 8192) -> int | None:
+    """Offset of the ``dof_island`` pointer: the first 8-byte word from ``start`` that holds each data's own
+    ``dof_island`` address. Read 512 bytes at a time, stopping at the first match (about 1 kB after
+    ``time`` in MuJoCo 4.x), never more than ``limit`` bytes: reading far past the struct's end could
+    leave its memory mapping, a crash no exception handler sees."""
+    for base in range(start, start + limit, 512):
+        words = np.frombuffer(_bytes(datas[0], base, 512), dtype=np.uint64)
+        for k in np.flatnonzero(words == np.uint64(datas[0].dof_island.ctypes.data)):
+            at = base + 8 * int(k)
+            if all(np.frombuffer(_bytes(o, at, 8), np.uint64)[0] == np.uint64(o.dof_island.ctypes.data)
+                   for o in datas[1:]):
+                return at
+    return None
+
+
 def _find_offsets() -> tuple[int, int, int, int] | None:
     """Byte offsets in ``mjData`` of ``nefc``, ``nisland``, the ``dof_island`` pointer and ``time``.
 
     The compiled loop reads them to see, inside a substep, whether a controlled dof is in a
-    constraint island. The header's layout changes between MuJoCo releases (4.2 inserted the
-    effective-metric sizes between ``nefc`` and ``nisland``), so nothing is assumed but the order
+    constraint island. The header's layout changes between MuJoCo releases (4.1 added
+    ``nefmconK`` among the effective-metric sizes between ``nefc`` and ``nisland``, which moved
+    ``nisland`` from ``nefc + 44`` to ``nefc + 48``), so nothing is assumed but the order
     ``ncon, ne, nf, nl, nefc`` and that the counts lie before ``time``: each field is found on probe
     data by searching the struct for its known values, and kept only where it is the single match
     on all probes (with different values); None (use the Python path) if anything does not match.
@@ -136,7 +152,7 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
         data.time = saved
         if time_off is None or any(_bytes(d, time_off, 8) != np.float64(d.time).tobytes() for d in datas[1:]):
             return None
-        window = 512  # bytes before `time` searched for the counts (about 40 int fields in MuJoCo 4.2)
+        window = 512  # bytes before `time` searched: the 26 int fields from ncon on, and the solver statistics
         heads = [np.frombuffer(_bytes(d, time_off - window, window), dtype=np.int32) for d in datas]
 
         def single_match(values: list[np.ndarray]) -> int | None:
@@ -150,16 +166,10 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
         if counts is None or nisland_off is None or not counts < nisland_off < time_off:
             return None
         nefc_off = counts + 16
-        tail = np.frombuffer(_bytes(data, time_off, 1 << 16), dtype=np.uint64)
-        ptr_hits = np.flatnonzero(tail == np.uint64(data.dof_island.ctypes.data))
-        # The window can reach past the struct into heap memory that happens to hold the same address
-        # (a numpy view of dof_island): keep the hits where the other MjData hold their own pointer too.
-        verified = [time_off + 8 * int(k) for k in ptr_hits
-                    if all(np.frombuffer(_bytes(o, time_off + 8 * int(k), 8), np.uint64)[0]
-                           == np.uint64(o.dof_island.ctypes.data) for o in datas[1:])]
-        if not verified:
+        island_off = _find_pointer(datas, time_off)
+        if island_off is None:
             return None
-        return nefc_off, nisland_off, verified[0], time_off
+        return nefc_off, nisland_off, island_off, time_off
     except Exception:  # pragma: no cover - any surprise means: use the Python path
         return None
 

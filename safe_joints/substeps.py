@@ -242,13 +242,12 @@ class SubstepLoop:
 
     def _run_compiled(self, fast: _FastStep, ctrl: np.ndarray, n_frames: int) -> None:
         """The wholly compiled step ``fast`` (``mj_rnePostConstraint`` included) with the controls ``ctrl``."""
-        source = fast.ctrl_source
-        if source is None:
-            self._data_ctrl[:] = ctrl
-        elif ctrl is not source:  # (the wrapper hands the env its own array: then nothing is copied here)
-            source[:] = ctrl  # the compiled step copies it into data.ctrl
-        step = fast.step
+        source, step = fast.ctrl_source, fast.step
         described = step.described
+        if source is None or described:  # hooks' begin_compiled may read data.ctrl: it must hold ctrl already
+            self._data_ctrl[:] = ctrl
+        if source is not None and ctrl is not source:  # (the wrapper hands the env its own array: no copy)
+            source[:] = ctrl  # the compiled step copies it into data.ctrl
         for hook in described:
             hook.begin_compiled(self.model, self.data, n_frames)
         saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,

@@ -293,3 +293,24 @@ def test_controls_changed_by_an_inner_wrapper_reach_the_simulation_on_the_compil
         env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         assert data.ctrl[0] == inner.value
     assert env.loop.compiled_steps >= 5
+
+
+@pytest.mark.parametrize("env_id,kwargs", CASES)
+def test_hooks_see_the_steps_controls_in_data_ctrl_at_begin_compiled(env_id, kwargs):
+    """A hook's begin_compiled runs before the compiled step: data.ctrl must already hold the controls the
+    env was handed (acceleration mode: all 0 here, not the last substep's controls of the step before)."""
+    env = _wrapped(env_id, kwargs)
+    monitor = SubstepViolationMonitor(env, dq_max=10.0)
+    hook = next(h for h in env.loop.hooks if h is not env.controller)
+    seen, begin = [], hook.begin_compiled
+
+    def recording(model, data, n_frames):
+        seen.append(data.ctrl.copy())
+        begin(model, data, n_frames)
+
+    hook.begin_compiled = recording
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        monitor.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        assert np.any(env.unwrapped.data.ctrl != 0.0)  # the controller's controls of the last substep
+    assert len(seen) >= 4 and all(np.all(ctrl == 0.0) for ctrl in seen)
