@@ -176,10 +176,7 @@ class ModelWatch:
         """Whether the model, data, joint limits and ``frame_skip`` are those of the last :meth:`snapshot`
         (and the mjOption scalars, when the table does not hold them); the arrays are :func:`first_changed`'s."""
         u, st = self.env, self._state
-        if u.model is not st.model or u.data is not st.data or u.frame_skip != st.frame_skip:
-            return False
-        limits = getattr(u, "joint_limits", None)  # (_same_limits inlined: this runs at every step)
-        return ((limits is st.limits or limits == st.limits)
+        return (u.model is st.model and u.data is st.data and u.frame_skip == st.frame_skip and self._same_limits(st)
                 and (_OPTION_OFFSETS is not None or _scalars(st.opt, st.frame_skip) == st.scalars))
 
     def change(self) -> str | None:

@@ -260,12 +260,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         info["reset_viable"] = viable
         return obs, info
 
-    def _entry_for(self, action: Any, begin: dict) -> tuple:
-        """``(action, begin_step entry)`` for an action the step's fast lookup did not take: a C-contiguous
-        float32/float64 array of the action shape as it is (its entry compiled at first use), any other
-        action converted by :meth:`_commanded`."""
-        if not (type(action) is np.ndarray and action.dtype in _begin_step.ACTION_DTYPES
-                and action.shape == self._action_shape and action.flags.c_contiguous):
+    def _entry_for(self, action: Any, begin: dict, usable: bool) -> tuple:
+        """``(action, begin_step entry)`` for an action the step's fast lookup did not take: a ``usable``
+        array (C-contiguous, of the action shape) of float32/float64 as it is (its entry compiled at first
+        use), any other action converted by :meth:`_commanded`."""
+        if not (usable and action.dtype in _begin_step.ACTION_DTYPES):
             action = self._commanded(action)
         return action, begin[action.dtype]
 
@@ -311,10 +310,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         try:
             begin, argument, count = self._kernels or self._compiled()
             ctl, ctrl = self.controller, self._ctrl
-            kernel = (begin.get(action.dtype) if type(action) is np.ndarray and action.shape == self._action_shape
-                      and action.flags.c_contiguous else None)
+            usable = type(action) is np.ndarray and action.shape == self._action_shape and action.flags.c_contiguous
+            kernel = begin.get(action.dtype) if usable else None
             if kernel is None:  # first use of this dtype, or another type, dtype or memory layout
-                action, kernel = self._entry_for(action, begin)
+                action, kernel = self._entry_for(action, begin, usable)
             out = np.empty((3, self._n))
             intervention, recovering, status = kernel(action, argument, out)
             if status:
