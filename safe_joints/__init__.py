@@ -37,6 +37,7 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .calibrate import WbarCalibration, calibrate_wbar
     from .dynamics import estimate_ddq_max, select_joints
     from .env_limits import resolve_joint_limits
+    from .impacts import ImpactMargin, estimate_impact_margin, impact_amplification
     from .substeps import SubstepHook, SubstepLoop
     from .wrapper import SafeJointsWrapper
 
@@ -49,6 +50,9 @@ _LAZY = {
     "estimate_ddq_max": "dynamics",
     "select_joints": "dynamics",
     "resolve_joint_limits": "env_limits",
+    "ImpactMargin": "impacts",
+    "estimate_impact_margin": "impacts",
+    "impact_amplification": "impacts",
     "SubstepHook": "substeps",
     "SubstepLoop": "substeps",
     "SafeJointsWrapper": "wrapper",
@@ -77,6 +81,7 @@ __all__ = [
     "Constraint",
     "DisturbanceBoundWarning",
     "DisturbanceTooLargeError",
+    "ImpactMargin",
     "JointLimits",
     "LifecycleError",
     "LimitsError",
@@ -95,6 +100,8 @@ __all__ = [
     "calibrate_wbar",
     "check_dt",
     "estimate_ddq_max",
+    "estimate_impact_margin",
+    "impact_amplification",
     "is_viable",
     "max_wbar",
     "resolve_joint_limits",

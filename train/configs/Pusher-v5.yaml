@@ -1,18 +1,21 @@
 # Pusher-v5 has no velocity or acceleration limits of its own: dq_max (rad/s) is set here, and
 # ddq_max is estimated from the motors (safe_joints.estimate_ddq_max). dt = 0.05 s, 100-step
 # episodes. Native-action mode: --action native.
-# The arm can press on the table with forces far beyond the ±2 N·m motors. The margins keep the
-# wrapper's bounds 0.1 rad inside the nominal position limits and 0.5 rad/s below dq_max on every
-# joint, room for those contacts; violations are still counted against the nominal limits
-# (jnt_range and dq_max). With them, PPO (3 seeds x 100k steps, README) had 0 violations. With
-# margins on the four distal joints only (enough for a random policy, benchmarks/wrapper_safety.py),
-# one seed of three had 101 violating substeps, all on the upper-arm roll: learned policies press
-# on the table harder than random ones.
+# When a finger hits the table, the contact stops it within one 10 ms substep with forces far
+# beyond the ±2 N·m motors, and the impact can leave a light joint (the rolls, the wrist) faster
+# than it went: up to 2.9 times the bound on the joints' velocities, over the contact states of
+# `python benchmarks/impact_margin.py` (3 seeds x 20k steps of random controls; the largest factor
+# is the wrist roll's, docs/theory.md "Impacts"). velocity_margin = (1 - 1/2.9) dq_max, rounded
+# up, keeps every joint within dq_max after any of those impacts: the bounds hold |dq| <= 0.34.
+# position_margin keeps the bounds 0.1 rad inside jnt_range, room for the braking after an impact.
+# Violations are still counted against the nominal limits (jnt_range and dq_max). With 0.5 rad/s
+# (measured, not derived) the callback recorder had 3 / 15 violating substeps in 20k steps and
+# PPO 0 (docs/results.md).
 timesteps: 1000000
 wrapper:
   dq_max: 1.0
   position_margin: 0.1   # rad (scalar or per joint, actuator order)
-  velocity_margin: 0.5   # rad/s
+  velocity_margin: 0.66  # rad/s: benchmarks/impact_margin.py's 0.656, rounded up
 ppo:
   n_steps: 500
   batch_size: 100

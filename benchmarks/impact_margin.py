@@ -1,0 +1,76 @@
+"""The velocity margin that no sampled impact can push past ``dq_max``, per env.
+
+For each env, :func:`safe_joints.estimate_impact_margin` runs ``--steps`` env steps of uniformly
+random controls (per seed), and at every substep that ends with a contact on the arm computes how
+much an inelastic impact there can amplify the joint velocities (the larger of a frictionless and
+a sticking impact; ``docs/theory.md``, "Impacts"). The table gives, per joint, the largest
+amplification over all seeds, and the margin ``(1 - 1 / max F) dq_max`` that keeps every joint
+within ``dq_max`` after any of the sampled impacts. ``dq_max`` is the env's own
+(``env.unwrapped.joint_limits``) or ``train/configs/<env>.yaml``'s ``wrapper.dq_max``.
+
+    python benchmarks/impact_margin.py                         # Pusher-v5, 3 seeds x 20000 steps
+    python benchmarks/impact_margin.py --envs Pusher-v5,Reacher-v5,SafeJoints/PandaReach-v0
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402, F401  (registers SafeJoints/*)
+from safe_joints import estimate_impact_margin  # noqa: E402
+from train.config import load_config  # noqa: E402
+
+
+def _dq_max(env_id: str, env: gym.Env) -> np.ndarray:
+    limits = getattr(env.unwrapped, "joint_limits", None)
+    if limits is not None:
+        return limits.dq_max
+    configured = load_config(env_id).wrapper.get("dq_max")
+    if configured is None:
+        raise SystemExit(f"--envs: {env_id} has no dq_max of its own nor in train/configs")
+    return np.asarray(configured, dtype=float)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", default="Pusher-v5", help="comma-separated env ids (default Pusher-v5)")
+    parser.add_argument("--steps", type=int, default=20000, help="env steps per seed (default 20000)")
+    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    args = parser.parse_args(argv)
+    warnings.filterwarnings("ignore", message="Cannot cache compiled function")
+    print(f"# command: python {shlex.join(['benchmarks/impact_margin.py', *(sys.argv[1:] if argv is None else argv)])}")
+    for env_id in args.envs.split(","):
+        env = gym.make(env_id)
+        dq_max = _dq_max(env_id, env)
+        results, start = [], time.perf_counter()
+        for seed in (int(s) for s in args.seeds.split(",")):
+            result = estimate_impact_margin(env, dq_max, steps=args.steps, seed=seed)
+            results.append(result)
+            print(f"# {env_id} seed {seed}: {result.contact_substeps} of {result.substeps} substeps ended in contact, "
+                  f"scale {result.scale:.3f} ({time.perf_counter() - start:.0f} s)", flush=True)
+        env.close()
+        amplification = np.max([r.amplification for r in results], axis=0)
+        scale = min(1.0, 1.0 / float(amplification.max()))
+        margin = (1.0 - scale) * results[0].dq_max
+        print(f"{env_id}: largest amplification per joint over {len(results)} seeds x {args.steps} steps")
+        print(f"{'joint':<26} {'dq_max':>7} {'amplification':>13} {'margin':>7}  "
+              f"(margin: (1 - s) dq_max, one s for all joints)")
+        for name, limit, factor, m in zip(results[0].joints, results[0].dq_max, amplification, margin):
+            print(f"{name:<26} {limit:>7.3g} {factor:>13.3f} {m:>7.3f}")
+        print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.ceil(margin.max() * 100) / 100:.2f} rad/s "
+              f"(rounded up) keeps every joint within dq_max after the sampled impacts")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
