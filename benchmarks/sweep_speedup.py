@@ -36,6 +36,7 @@ def _worker(reps: int, steps: int) -> None:
 
     warnings.filterwarnings("ignore")
     import mujoco  # noqa: PLC0415
+
     import safe_joints  # noqa: PLC0415
     from train.safety_sweep import run_cell  # noqa: PLC0415 - the code under test's own sweep
 
