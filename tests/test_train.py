@@ -225,7 +225,7 @@ def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
     while not isinstance(safety, SafeJointsWrapper):
         safety = safety.env
     np.testing.assert_array_equal(safety.position_margin, np.full(7, 0.1))  # the YAML's room for table contacts
-    np.testing.assert_array_equal(safety.bound_limits.dq_max, np.full(7, 0.5))
+    np.testing.assert_allclose(safety.bound_limits.dq_max, np.full(7, 1.0 - 0.66))  # the YAML's impact margin
     env.reset(seed=0)
     for _ in range(5):
         *_, info = env.step(env.action_space.sample())
