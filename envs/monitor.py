@@ -27,11 +27,14 @@ __all__ = ["SubstepViolationMonitor"]
 
 
 @njit(cache=True)
-def _count(q, dq, lo, hi, dq_max, tolerance, per_joint):
-    """Violations among the ``(k, n)`` recorded states: ``per_joint`` (``(n,)`` int64) receives the
-    substeps each joint violated; returns ``(violating_substeps, max_position_overshoot,
-    max_velocity_overshoot)``. A joint without a range has ``lo, hi = -inf, inf`` (overshoot 0)."""
-    k, n = q.shape
+def _count(q, dq, k, lo, hi, dq_max, tolerance, per_joint, per_joint_total):
+    """Violations among the first ``k`` rows of the recorded states ``q``, ``dq`` (``(rows, n)``):
+    ``per_joint`` (``(n,)`` int64) receives the substeps each joint violated, and they are added to
+    ``per_joint_total``; returns ``(violations, violating_substeps, max_position_overshoot,
+    max_velocity_overshoot)``, ``violations`` the sum of ``per_joint`` (one kernel call a step: the
+    sum and the running total cost more as numpy calls than the count). A joint without a range has
+    ``lo, hi = -inf, inf`` (overshoot 0)."""
+    n = q.shape[1]
     violating = 0
     max_position = 0.0
     max_velocity = 0.0
@@ -48,7 +51,11 @@ def _count(q, dq, lo, hi, dq_max, tolerance, per_joint):
                 per_joint[j] += 1
                 any_joint = True
         violating += any_joint
-    return violating, max_position, max_velocity
+    violations = 0
+    for j in range(n):
+        violations += per_joint[j]
+        per_joint_total[j] += per_joint[j]
+    return violations, violating, max_position, max_velocity
 
 
 class _ViolationCounter(SubstepHook):
@@ -96,14 +103,15 @@ class _ViolationCounter(SubstepHook):
         self._dq[k] = data.qvel[self.dof_ids]
         self._row[0] = k + 1
 
-    def evaluate(self) -> tuple[np.ndarray, int, float, float]:
-        """``(per_joint, violating_substeps, max_position_overshoot, max_velocity_overshoot)`` of
-        the substeps recorded since :meth:`clear`."""
-        per_joint = np.zeros(len(self.dof_ids), dtype=np.int64)
-        k = self.substeps
-        violating, max_position, max_velocity = _count(self._q[:k], self._dq[:k], self.lo, self.hi, self.dq_max,
-                                                       self.tolerance, per_joint)
-        return per_joint, int(violating), float(max_position), float(max_velocity)
+    def evaluate(self, per_joint_total: np.ndarray) -> tuple[np.ndarray, int, int, float, float]:
+        """``(per_joint, violations, violating_substeps, max_position_overshoot, max_velocity_overshoot)``
+        of the substeps recorded since :meth:`clear`; ``per_joint`` (a new ``(n,)`` array) is also
+        added to ``per_joint_total``."""
+        per_joint = np.empty(len(self.dof_ids), dtype=np.int64)
+        violations, violating, max_position, max_velocity = _count(
+            self._q, self._dq, int(self._row[0]), self.lo, self.hi, self.dq_max, self.tolerance, per_joint,
+            per_joint_total)
+        return per_joint, violations, violating, max_position, max_velocity
 
 
 class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -231,21 +239,21 @@ class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstr
     def _collect(self, count_step: bool) -> dict[str, Any]:
         """This step's counts as an info dict, folded into the running totals; clears the counter."""
         counter = self._counter
-        per_joint, violating_substeps, max_position, max_velocity = counter.evaluate()
+        substeps = counter.substeps
+        per_joint, violations, violating_substeps, max_position, max_velocity = counter.evaluate(self.per_joint_total)
         step_info = {
-            "violations": int(per_joint.sum()),
+            "violations": violations,
             "violating_substeps": violating_substeps,
             "max_position_overshoot": max_position,
             "max_velocity_overshoot": max_velocity,
             "per_joint": per_joint,
-            "substeps": counter.substeps,
+            "substeps": substeps,
         }
-        self.total_violations += step_info["violations"]
+        self.total_violations += violations
         self.total_violating_substeps += violating_substeps
-        self.total_substeps += counter.substeps
+        self.total_substeps += substeps
         self.total_steps += int(count_step)
         self.steps_with_violation += int(violating_substeps > 0)
-        self.per_joint_total += per_joint
         self.max_position_overshoot = max(self.max_position_overshoot, max_position)
         self.max_velocity_overshoot = max(self.max_velocity_overshoot, max_velocity)
         counter.clear()
