@@ -1,9 +1,10 @@
 """The velocity margin that no sampled impact can push past ``dq_max``, per env.
 
 For each env, :func:`safe_joints.estimate_impact_margin` runs ``--steps`` env steps of uniformly
-random controls (per seed), and at every substep that ends with a contact on the arm computes how
-much an inelastic impact there can amplify the joint velocities (the larger of a frictionless and
-a sticking impact; ``docs/theory.md``, "Impacts"). The table gives, per joint, the largest
+random controls (per seed), and at every state reached with a contact on the arm's kinematic trees
+computes how much an inelastic impact there can amplify the joint velocities (over the contact
+subsets, frictionless and sticking; ``docs/theory.md``, "How large a velocity margin an impact
+needs"). The table gives, per joint, the largest
 amplification over all seeds, and the margin ``(1 - 1 / max F) dq_max`` that keeps every joint
 within ``dq_max`` after any of the sampled impacts. ``dq_max`` is the env's own
 (``env.unwrapped.joint_limits``) or ``train/configs/<env>.yaml``'s ``wrapper.dq_max``.
@@ -56,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         for seed in (int(s) for s in args.seeds.split(",")):
             result = estimate_impact_margin(env, dq_max, steps=args.steps, seed=seed)
             results.append(result)
-            print(f"# {env_id} seed {seed}: {result.contact_substeps} of {result.substeps} substeps ended in contact, "
+            print(f"# {env_id} seed {seed}: {result.contact_substeps} of {result.substeps} substeps had a contact "
+                  f"on the controlled joints' trees, "
                   f"scale {result.scale:.3f} ({time.perf_counter() - start:.0f} s)", flush=True)
         env.close()
         amplification = np.max([r.amplification for r in results], axis=0)
@@ -67,8 +69,9 @@ def main(argv: list[str] | None = None) -> int:
               f"(margin: (1 - s) dq_max, one s for all joints)")
         for name, limit, factor, m in zip(results[0].joints, results[0].dq_max, amplification, margin):
             print(f"{name:<26} {limit:>7.3g} {factor:>13.3f} {m:>7.3f}")
-        print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.ceil(margin.max() * 100) / 100:.2f} rad/s "
-              f"(rounded up) keeps every joint within dq_max after the sampled impacts")
+        rounded = np.ceil(margin * 100) / 100  # (a margin must stay below dq_max: s > 0, so it does)
+        print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.array2string(rounded, separator=', ')} rad/s "
+              f"(per joint, rounded up to 0.01) keeps every joint within dq_max after the sampled impacts")
     return 0
 
 
