@@ -5,8 +5,10 @@
 # beyond the ±2 N·m motors, and the impact can leave a light joint (the rolls, the wrist) faster
 # than it went: up to 2.9 times the bound on the joints' velocities, over the contact states of
 # `python benchmarks/impact_margin.py` (3 seeds x 20k steps of random controls; the largest factor
-# is the wrist roll's; docs/theory.md, "How large a velocity margin an impact needs"). velocity_margin = (1 - 1/2.9) dq_max, rounded
-# up, keeps every joint within dq_max after any of those impacts: the bounds hold |dq| <= 0.34.
+# is the wrist roll's; docs/theory.md, "How large a velocity margin an impact needs").
+# velocity_margin = (1 - 1/2.9) dq_max, rounded up, keeps every joint within dq_max after any of
+# those impacts: the bounds hold |dq| <= 0.34. With 0.5 a 1M-step sweep cell had 115 violating
+# substeps, with 0.66 none (docs/results.md).
 # position_margin keeps the bounds 0.1 rad inside jnt_range, room for the braking after an impact.
 # Violations are still counted against the nominal limits (jnt_range and dq_max). With 0.5 rad/s
 # (measured, not derived) the callback recorder had 3 / 15 violating substeps in 20k steps and
