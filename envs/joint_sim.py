@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from safe_joints import JointLimits, ParameterError, acc_bounds
-from safe_joints._checks import as_per_joint
+from safe_joints._checks import as_count, as_per_joint
 
 __all__ = ["DISTURBANCES", "COMMANDS", "VIOLATION_TOL", "RolloutResult", "rollout", "step_extremes"]
 
@@ -193,8 +193,7 @@ def rollout(
     """
     if not isinstance(limits, JointLimits):
         raise ParameterError(f"limits must be a safe_joints.JointLimits. Got: {type(limits).__name__}")
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ParameterError(f"steps must be a positive integer. Got: {steps!r}")
+    as_count("steps", steps)
     if not (callable(disturbance) or disturbance in DISTURBANCES):
         raise ParameterError(f"disturbance must be one of {DISTURBANCES} or a callable. Got: {disturbance!r}")
     if not (callable(command) or command in COMMANDS):

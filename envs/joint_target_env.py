@@ -23,6 +23,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
 from safe_joints import JointLimits
+from safe_joints._checks import as_count
 from safe_joints.actuators import implicit_diagonal
 from safe_joints.errors import ParameterError
 
@@ -91,8 +92,7 @@ class JointTargetEnv(MujocoEnv):
                                 default_camera_config=default_camera_config, reset_noise_scale=reset_noise_scale,
                                 target_margin=target_margin, reward_control_weight=reward_control_weight,
                                 joints=joints, dq_max=dq_max, ddq_max=ddq_max, **kwargs)
-        if not isinstance(frame_skip, (int, np.integer)) or isinstance(frame_skip, bool) or frame_skip < 1:
-            raise ParameterError(f"frame_skip must be a positive integer. Got: {frame_skip!r}")
+        as_count("frame_skip", frame_skip)
         for name, value, high in (
             ("reset_noise_scale", reset_noise_scale, 1.0),
             ("target_margin", target_margin, np.inf),

@@ -41,6 +41,14 @@ def broadcast_states(q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.broadcast_to(q, shape).copy(), np.broadcast_to(dq, shape).copy()
 
 
+def as_count(name: str, value: Any, minimum: int = 1) -> int:
+    """``value`` as an int ``>= minimum`` (0 or 1: a step count, a seed); a bool is not a count."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        what = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
+        raise ParameterError(f"{name} must be {what}. Got: {value!r}")
+    return int(value)
+
+
 def as_dt(dt: Any) -> float:
     if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, (int, float, np.integer, np.floating)):
         raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}")

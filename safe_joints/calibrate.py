@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ._checks import as_count
 from .admissible import limits_admitting
 from .errors import DisturbanceTooLargeError, ParameterError
 from .substeps import SubstepHook
@@ -204,8 +205,7 @@ class _Recorder(SubstepHook):
 
 
 def _check_args(steps: Any, margin: Any, seed: Any, policy: Any, wrapper_kwargs: dict[str, Any]) -> None:
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
-        raise ParameterError(f"steps must be a positive integer. Got: {steps!r}")
+    as_count("steps", steps)
     if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (np.isfinite(margin) and margin >= 1):
         raise ParameterError(f"margin must be a finite number >= 1. Got: {margin!r}")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
