@@ -42,13 +42,13 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
-from ._checks import as_per_joint
+from ._checks import as_count, as_per_joint
 from .actuators import implicit_diagonal
 from .errors import ParameterError
 from .selection import select_joints
@@ -85,9 +85,17 @@ class ImpactMargin:
     worst_qpos: np.ndarray | None
 
 
-def _tree_bodies(model: mujoco.MjModel, dofs: np.ndarray) -> np.ndarray:
-    """``(nbody,)`` bool: the bodies of the kinematic trees that contain one of ``dofs``."""
-    return np.isin(model.body_treeid, model.dof_treeid[dofs])
+class _ModelParts(NamedTuple):
+    """What :func:`_amplification` needs of the model, the same at every state (built once per call)."""
+
+    moved: np.ndarray  # (nbody,) bool: the bodies of the kinematic trees that contain one of the dofs
+    implicit: np.ndarray  # (nv,) the integrator's implicit diagonal (actuators.implicit_diagonal)
+    mass: np.ndarray  # (nv, nv) scratch for the dense inertia
+
+
+def _model_parts(model: mujoco.MjModel, dofs: np.ndarray) -> _ModelParts:
+    return _ModelParts(np.isin(model.body_treeid, model.dof_treeid[dofs]), implicit_diagonal(model),
+                       np.zeros((model.nv, model.nv)))
 
 
 def _contact_rows(model: mujoco.MjModel, data: mujoco.MjData, moved: np.ndarray) -> list[np.ndarray]:
@@ -125,14 +133,13 @@ def _as_dq_max(dq_max: Any, n: int) -> np.ndarray:
 
 
 def _amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray, dq_max: np.ndarray,
-                   moved: np.ndarray, full: np.ndarray) -> np.ndarray | None:
-    """``F`` of :func:`impact_amplification`, or None without a contact on the bodies ``moved``
-    (``full``: ``(nv, nv)`` scratch for the dense inertia)."""
-    rows = _contact_rows(model, data, moved)
+                   parts: _ModelParts) -> np.ndarray | None:
+    """``F`` of :func:`impact_amplification`, or None without a contact on the bodies ``parts.moved``."""
+    rows = _contact_rows(model, data, parts.moved)
     if not rows:
         return None
+    full, implicit = parts.mass, parts.implicit
     mujoco.mj_fullM(model, data, full)
-    implicit = implicit_diagonal(model)
     # MuJoCo solves the contact forces with M and applies the implicit damping after: both metrics
     metrics = [np.linalg.inv(full)] + ([np.linalg.inv(full + np.diag(implicit))] if implicit.any() else [])
     sticking = any(r.shape[0] > 1 for r in rows)
@@ -167,14 +174,8 @@ def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: Any, 
         raise ParameterError(f"dofs must be integer dof addresses in [0, {model.nv}). Got: {dofs!r}")
     dofs = as_array.astype(np.intp).reshape(-1)
     dq_max = _as_dq_max(dq_max, dofs.size)
-    factor = _amplification(model, data, dofs, dq_max, _tree_bodies(model, dofs), np.zeros((model.nv, model.nv)))
+    factor = _amplification(model, data, dofs, dq_max, _model_parts(model, dofs))
     return np.ones(dofs.size) if factor is None else factor
-
-
-def _as_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ParameterError(f"{name} must be a positive integer. Got: {value!r}")
-    return int(value)
 
 
 def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, steps: int = 20_000,
@@ -190,10 +191,9 @@ def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, ste
     (``mj_fwdPosition``) gives the contacts of the state reached, and :func:`impact_amplification`
     is taken there. Returns an :class:`ImpactMargin`; the module docstring says what the bound covers.
     """
-    steps = _as_positive_int("steps", steps)
-    episode_steps = _as_positive_int("episode_steps", episode_steps)
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError(f"seed must be a non-negative integer. Got: {seed!r}")
+    steps = as_count("steps", steps)
+    episode_steps = as_count("episode_steps", episode_steps)
+    seed = as_count("seed", seed, minimum=0)
     base = getattr(env, "unwrapped", None)
     model, data = getattr(base, "model", None), getattr(base, "data", None)
     if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
@@ -206,7 +206,7 @@ def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, ste
     low, high = model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
     unlimited = model.actuator_ctrllimited == 0
     low[unlimited], high[unlimited] = -1.0, 1.0  # (an unlimited control: a unit draw)
-    moved, full = _tree_bodies(model, dofs), np.zeros((model.nv, model.nv))
+    parts = _model_parts(model, dofs)
     amplification = np.ones(dofs.size)
     best_scale, worst_qpos, contacts = 1.0, None, 0
     env.reset(seed=seed)
@@ -220,7 +220,7 @@ def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, ste
             # (RK4); the position stage at the new qpos makes them this state's (the next mj_step
             # computes everything again, so the trajectory is unchanged)
             mujoco.mj_fwdPosition(model, data)
-            factor = _amplification(model, data, dofs, dq_max, moved, full)
+            factor = _amplification(model, data, dofs, dq_max, parts)
             if factor is None:
                 continue
             contacts += 1
