@@ -76,7 +76,7 @@ def _median_call_us(fn, calls: int) -> float:
 
 def scalar_worker(batch: int, calls: int) -> dict:
     """Run in the ``NUMBA_DISABLE_JIT=1`` subprocess: the kernel as plain Python."""
-    from safe_joints import _bounds_kernel as _kernel
+    from safe_joints.core import joint_kernel as _kernel
 
     limits, wbar = _setup()
     q, dq = _states(limits, batch, seed=1)
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
 
     import numba
 
-    from safe_joints import _bounds_kernel as _kernel
+    from safe_joints.core import joint_kernel as _kernel
 
     batch = 100_000 if args.quick else 1_000_000
     repeats = 3 if args.quick else 5

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from safe_joints import SafeJointsWrapper
-from safe_joints._model_watch import first_changed
+from safe_joints.engine.model_watch import first_changed
 
 ENVS = (("Reacher-v5", 5.0), ("Pusher-v5", 1.0))
 

@@ -3,7 +3,7 @@
 The tasks (:mod:`envs.joint_target_env`) accept torque *motors* (MJCF ``<motor>``: an action is a
 torque) and *position servos* (MJCF ``<position>``: an action is a joint position target, the force
 ``kp (ctrl - q) - kv dq`` is clamped to ``forcerange``). Both are read through
-:func:`safe_joints.actuators.actuator_model`, the one reading of MuJoCo's actuator force law, so
+:func:`safe_joints.engine.actuators.actuator_model`, the one reading of MuJoCo's actuator force law, so
 this module only names the two special cases of it.
 """
 
@@ -12,8 +12,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from safe_joints.actuators import ActuatorModel, actuator_model
-from safe_joints.errors import UnsupportedEnvError
+from safe_joints.core.errors import UnsupportedEnvError
+from safe_joints.engine.actuators import ActuatorModel, actuator_model
 
 __all__ = ["MOTOR", "POSITION_SERVO", "ServoTargetRangeWarning", "actuator_kind", "joint_torque_limit",
            "servo_target_shortfall"]
@@ -39,7 +39,7 @@ def actuator_kind(model: mujoco.MjModel, a: int) -> str | None:
     """``"motor"``, ``"position"`` (servo) or None (any other actuator) for actuator ``a``.
 
     In the force law ``gain c + bias0 + bias_q q + bias_dq dq`` of
-    :class:`~safe_joints.actuators.ActuatorModel` a motor has no bias at all, and a position servo
+    :class:`~safe_joints.engine.actuators.ActuatorModel` a motor has no bias at all, and a position servo
     (MJCF ``<position>`` compiles to gain ``kp`` and bias ``(0, -kp, -kv)``) has ``gain > 0``,
     ``bias0 = 0``, ``bias_q = -gear gain`` and ``kv = -bias_dq / gear >= 0`` (force =
     ``kp (c - gear q) - kv gear dq``).

@@ -22,7 +22,7 @@ contact passes part of the other joints' disturbance to joint ``j``. A ``SafeJoi
 ``wbar`` equal to this disturbance's bound is then not covered there
 (``benchmarks/pusher_residual.py`` measures it on Pusher-v5).
 
-The wrapper attaches a hook to :class:`safe_joints.substeps.SubstepLoop`, so it composes with
+The wrapper attaches a hook to :class:`safe_joints.engine.substeps.SubstepLoop`, so it composes with
 ``safe_joints.SafeJointsWrapper`` (which attaches its own hook to the same loop) in either order.
 """
 
@@ -35,9 +35,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints._arrays import AccelForce
-from safe_joints._hooked import HookedWrapper, StaleHook
-from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
+from safe_joints.engine.arrays import AccelForce
+from safe_joints.engine.substeps import CompiledWork, SubstepHook, SubstepLoop
+from safe_joints.gym.hooked import HookedWrapper, StaleHook
 
 from .disturbances import Disturbance, compiled_draws, draw_step, make_disturbance, sample_substep
 from .joint_selection import JointIndices, limits_of_selection

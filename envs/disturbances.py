@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from safe_joints.errors import ParameterError
+from safe_joints.core.errors import ParameterError
 
 from .disturbance_base import Disturbance, per_joint, position_ranges
 
@@ -267,7 +267,7 @@ def make_disturbance(spec: str | Mapping[str, Any] | Disturbance = "none", /, **
 
 class SubstepDraws(NamedTuple):
     """A disturbance's samples for one env step of ``K`` substeps, for the compiled substep loop
-    (:class:`safe_joints.substeps.CompiledWork`): drawn in Python before the step from the env's
+    (:class:`safe_joints.engine.substeps.CompiledWork`): drawn in Python before the step from the env's
     ``np_random`` (:func:`draw_step`), consumed by :func:`sample_substep` at each substep's start."""
 
     block: np.ndarray  # (K, n) samples of a state-independent model, rad/s² (unused when toward_limits)

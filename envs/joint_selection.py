@@ -1,7 +1,7 @@
 """Which joints of a MuJoCo model a monitor or a disturbance acts on, and where their state lives.
 
 :class:`JointIndices` resolves joint names (or, by default, the joints driven by the model's
-joint-transmission actuators, in actuator order: :func:`safe_joints.selection.actuated_joint_ids`,
+joint-transmission actuators, in actuator order: :func:`safe_joints.engine.selection.actuated_joint_ids`,
 the wrapper's default too) to the indices a substep hook needs: ``qpos`` address, ``dof`` address
 and nominal position range. Any hinge/slide joint can be named, actuated or not, whatever its
 actuator (unlike :func:`safe_joints.select_joints`, which picks the joints the wrapper *controls*
@@ -17,8 +17,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from safe_joints.errors import ParameterError, UnsupportedEnvError
-from safe_joints.selection import actuated_joint_ids
+from safe_joints.core.errors import ParameterError, UnsupportedEnvError
+from safe_joints.engine.selection import actuated_joint_ids
 
 __all__ = ["JointIndices", "actuated_joint_ids", "limits_of_selection"]
 

@@ -23,9 +23,9 @@ from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
 from safe_joints import JointLimits
-from safe_joints._checks import as_count
-from safe_joints.actuators import implicit_diagonal
-from safe_joints.errors import ParameterError
+from safe_joints.core.checks import as_count
+from safe_joints.core.errors import ParameterError
+from safe_joints.engine.actuators import implicit_diagonal
 
 from .actuators import (
     POSITION_SERVO,
@@ -306,7 +306,7 @@ class JointTargetEnv(MujocoEnv):
 
         ``|(M + diag(c)) a + bias - passive| + frictionloss`` is maximised over the box of ``a`` by
         ``|M + diag(c)| @ ddq_max + |bias - passive| + frictionloss``, with ``c`` what the
-        integrator treats implicitly (:func:`safe_joints.actuators.implicit_diagonal`: ``h D`` under
+        integrator treats implicitly (:func:`safe_joints.engine.actuators.implicit_diagonal`: ``h D`` under
         Euler, plus ``h kv`` of the servos under implicitfast, nothing under RK4). Call after
         ``mj_forward``.
         """

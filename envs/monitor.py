@@ -16,10 +16,10 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from safe_joints._arrays import StateLog
-from safe_joints._hooked import HookedWrapper, StaleHook
-from safe_joints.errors import ParameterError
-from safe_joints.substeps import CompiledWork, SubstepHook, SubstepLoop
+from safe_joints.core.errors import ParameterError
+from safe_joints.engine.arrays import StateLog
+from safe_joints.engine.substeps import CompiledWork, SubstepHook, SubstepLoop
+from safe_joints.gym.hooked import HookedWrapper, StaleHook
 
 from .joint_selection import JointIndices, limits_of_selection
 

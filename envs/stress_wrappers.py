@@ -26,8 +26,8 @@ import mujoco
 import numpy as np
 
 from safe_joints import SubstepHook, SubstepLoop
-from safe_joints.actuators import implicit_diagonal
-from safe_joints.errors import ParameterError, UnsupportedEnvError
+from safe_joints.core.errors import ParameterError, UnsupportedEnvError
+from safe_joints.engine.actuators import implicit_diagonal
 
 __all__ = [
     "STRESS_WRAPPERS",

@@ -11,7 +11,7 @@ combination of ``a`` is admissible), so the actuators deliver every admissible `
 iff this is ``<= tau_max_i`` for every joint ``i``. :func:`sample_torque_demand` evaluates the
 terms at sampled states, :func:`check_ddq_max` scales ``ddq_max`` until every row fits.
 
-``implicit_diagonal`` (:func:`safe_joints.actuators.implicit_diagonal`, the wrapper's own) is what
+``implicit_diagonal`` (:func:`safe_joints.engine.actuators.implicit_diagonal`, the wrapper's own) is what
 MuJoCo's integrator adds to ``M`` when it integrates velocity-dependent forces implicitly (joint
 damping under Euler, also the servos' ``kv`` under implicitfast, nothing under RK4), so that ``A``
 maps the acceleration of one physics substep to the actuator torque exactly (checked for motors
@@ -50,8 +50,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from safe_joints.actuators import implicit_diagonal
-from safe_joints.errors import ParameterError
+from safe_joints.core.errors import ParameterError
+from safe_joints.engine.actuators import implicit_diagonal
 
 __all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
            "kernel_velocity_caps", "sample_torque_demand"]

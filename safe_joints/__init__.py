@@ -15,8 +15,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from .bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
-from .errors import (
+from .core.bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
+from .core.errors import (
     ActionError,
     ConcurrentStepError,
     DisturbanceBoundWarning,
@@ -30,32 +30,34 @@ from .errors import (
     StateError,
     UnsupportedEnvError,
 )
-from .limits import JointLimits
-from .viability import check_dt, is_viable, max_wbar
+from .core.limits import JointLimits
+from .core.viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
-    from .calibrate import WbarCalibration, calibrate_wbar
-    from .dynamics import estimate_ddq_max, select_joints
-    from .env_limits import resolve_joint_limits
-    from .impacts import ImpactMargin, estimate_impact_margin, impact_amplification
-    from .substeps import SubstepHook, SubstepLoop
-    from .wrapper import SafeJointsWrapper
+    from .engine.dynamics import estimate_ddq_max
+    from .engine.hooks import SubstepHook
+    from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
+    from .engine.selection import select_joints
+    from .engine.substeps import SubstepLoop
+    from .gym.calibrate import WbarCalibration, calibrate_wbar
+    from .gym.env_limits import resolve_joint_limits
+    from .gym.wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
 
 # Public names of the MuJoCo side -> the module that defines them (imported on first access).
 _LAZY = {
-    "WbarCalibration": "calibrate",
-    "calibrate_wbar": "calibrate",
-    "estimate_ddq_max": "dynamics",
-    "select_joints": "dynamics",
-    "resolve_joint_limits": "env_limits",
-    "ImpactMargin": "impacts",
-    "estimate_impact_margin": "impacts",
-    "impact_amplification": "impacts",
-    "SubstepHook": "substeps",
-    "SubstepLoop": "substeps",
-    "SafeJointsWrapper": "wrapper",
+    "WbarCalibration": "gym.calibrate",
+    "calibrate_wbar": "gym.calibrate",
+    "estimate_ddq_max": "engine.dynamics",
+    "select_joints": "engine.selection",
+    "resolve_joint_limits": "gym.env_limits",
+    "ImpactMargin": "engine.impact_margin",
+    "estimate_impact_margin": "engine.impact_margin",
+    "impact_amplification": "engine.impact_margin",
+    "SubstepHook": "engine.hooks",
+    "SubstepLoop": "engine.substeps",
+    "SafeJointsWrapper": "gym.wrapper",
 }
 
 

@@ -1,6 +1,6 @@
 """Brute-force safe acceleration sets of one joint, built from the definition of a safe control step.
 
-Nothing here uses the formulas of :mod:`safe_joints.bounds`: a commanded acceleration ``a`` is tested
+Nothing here uses the formulas of :mod:`safe_joints.core.bounds`: a commanded acceleration ``a`` is tested
 by integrating the step exactly and checking every constraint, and the set of safe ``a`` is found
 by scanning a dense grid and bisecting its two ends.
 

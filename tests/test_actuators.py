@@ -1,4 +1,4 @@
-"""safe_joints.actuators against MuJoCo itself: the force law, its torque interval and inverse at random
+"""safe_joints.engine.actuators against MuJoCo itself: the force law, its torque interval and inverse at random
 states, the implicit term each integrator applies (measured from mj_step), and the typed refusals of
 actuators that cannot be inverted per substep.
 
@@ -14,7 +14,7 @@ import pytest
 from servo_models import ACTUATORS, FINGER_SERVOS, FINGERS, GRASP_MOTOR, GRASP_TENDON, arm_xml, model
 
 from safe_joints import UnsupportedEnvError, select_joints
-from safe_joints.actuators import control_for_torque, implicit_diagonal, joint_torque, torque_interval
+from safe_joints.engine.actuators import control_for_torque, implicit_diagonal, joint_torque, torque_interval
 
 KINDS = sorted(ACTUATORS)
 # Joint features that change the actuator torque: actuatorfrcrange clamps it, actuatorgravcomp adds to it.

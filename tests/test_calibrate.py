@@ -23,7 +23,7 @@ from safe_joints import (
     calibrate_wbar,
     max_wbar,
 )
-from safe_joints.admissible import limits_admitting
+from safe_joints.core.admissible import limits_admitting
 
 ARM = "SafeJoints/ArmReach-v0"
 ARM_DDQ = np.array([12.0, 2.0, 30.0, 30.0, 30.0, 30.0, 30.0])

@@ -1,7 +1,7 @@
 """A user's ``mujoco.set_mjcb_control`` callback, and wrapped envs stepped from several threads.
 
 MuJoCo's control callback is one process-wide pointer; the wrapper's RK4 stages run from it too
-(``safe_joints._dispatch``). A foreign callback, installed before or after wrapping, must still run
+(``safe_joints.engine.dispatch``). A foreign callback, installed before or after wrapping, must still run
 at every stage of every substep (``frame_skip x 4`` calls per step under RK4, ``frame_skip``
 otherwise), before the controller, on every path; envs stepped concurrently from several threads
 must follow exactly the trajectories of a sequential run; one env stepped from two threads at once
@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 
 import envs
-from safe_joints import ConcurrentStepError, SafeJointsWrapper, SubstepHook, SubstepLoop, _dispatch, _mjlib
+from safe_joints import ConcurrentStepError, SafeJointsWrapper, SubstepHook, SubstepLoop
+from safe_joints.engine import dispatch as _dispatch
+from safe_joints.engine import mjlib as _mjlib
 
 _spec = importlib.util.spec_from_file_location(
     "callback_recorder", Path(__file__).resolve().parents[1] / "benchmarks" / "callback_recorder.py")

@@ -8,7 +8,7 @@ import warnings
 
 import pytest
 
-MODULES = ["safe_joints.limits", "safe_joints.wrapper", "envs.disturbance_wrapper", "envs.monitor",
+MODULES = ["safe_joints.core.limits", "safe_joints.gym.wrapper", "envs.disturbance_wrapper", "envs.monitor",
            "envs.stress_wrappers"]
 
 

@@ -15,8 +15,9 @@ import pytest
 
 import envs  # noqa: F401  (registers SafeJoints/ ids)
 from envs import DisturbanceWrapper, SubstepViolationMonitor
-from safe_joints import ActionError, ModelChangedError, ParameterError, SafeJointsWrapper, SubstepHook, _flat
-from safe_joints._model_watch import _OPTION_OFFSETS
+from safe_joints import ActionError, ModelChangedError, ParameterError, SafeJointsWrapper, SubstepHook
+from safe_joints.engine import flat as _flat
+from safe_joints.engine.model_watch import _OPTION_OFFSETS
 
 CASES = [("Reacher-v5", dict(dq_max=5.0)), ("Pusher-v5", dict(dq_max=1.0, velocity_margin=0.2))]
 
@@ -195,7 +196,7 @@ def test_a_longer_action_is_refused_with_the_shape_the_step_was_built_for():
 def test_the_small_solver_matches_numpy_and_reports_singular_matrices():
     """solve_in_place (no allocation: native conversion, tree solves) against numpy's LU solve on random
     well-conditioned systems up to 12 x 12, pivoting included; a rank-deficient matrix is refused."""
-    from safe_joints._step_kernels import solve_in_place, solve_small
+    from safe_joints.core.step_kernels import solve_in_place, solve_small
 
     rng = np.random.default_rng(3)
     for trial in range(300):
@@ -250,7 +251,7 @@ def test_the_loop_steps_again_after_a_hook_raised():
 def test_the_model_watch_names_the_first_changed_field_tails_included():
     """first_changed compares 8-byte words then the tail bytes of each field: a change in the last
     byte of a field whose size is not a multiple of 8 is found, and the first changed field is named."""
-    from safe_joints._model_watch import first_changed
+    from safe_joints.engine.model_watch import first_changed
 
     fields_now = [np.arange(13, dtype=np.uint8), np.arange(16, dtype=np.uint8), np.arange(5, dtype=np.uint8)]
     offsets = np.cumsum([0] + [-(-f.nbytes // 8) * 8 for f in fields_now])

@@ -1,4 +1,4 @@
-"""safe_joints.impacts: the inelastic-impact amplification against an independent computation.
+"""safe_joints.engine.impact_margin: the inelastic-impact amplification against an independent computation.
 
 The references solve each impact as the constrained least-change problem it is: the KKT system
 ``[[W, J^T], [J, 0]] [dq+, lambda] = [W dq, 0]`` for every sign vertex of the velocity box, and,

@@ -56,7 +56,8 @@ def test_mujoco_side_fails_only_when_used():
 
 def test_lazy_names_resolve_to_the_defining_modules():
     import safe_joints
-    from safe_joints import substeps, wrapper
+    from safe_joints.engine import substeps
+    from safe_joints.gym import wrapper
 
     assert safe_joints.SafeJointsWrapper is wrapper.SafeJointsWrapper
     assert safe_joints.SubstepLoop is substeps.SubstepLoop

@@ -311,7 +311,7 @@ def test_a_model_changed_mid_episode_raises(change):
 
 def test_the_mid_episode_watch_sees_one_changed_byte_of_every_field():
     """The compiled byte comparison: flipping any one byte of any watched field is seen, and restoring it is not."""
-    from safe_joints._model_watch import BUILD_FIELDS, ModelWatch
+    from safe_joints.engine.model_watch import BUILD_FIELDS, ModelWatch
 
     env = _wrapped_reacher()
     env.reset(seed=0)

@@ -494,7 +494,7 @@ def test_reward_control_cost_uses_servo_torques():
 def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
     """(M + diag(implicit_diagonal)) a + bias - passive = servo torque over one physics substep,
     exactly for unclamped servos; clamped ones lose their kv term (the matrix is then an upper bound)."""
-    from safe_joints.actuators import implicit_diagonal
+    from safe_joints.engine.actuators import implicit_diagonal
 
     env = gym.make("SafeJoints/PandaReach-v0", frame_skip=1)
     env.reset(seed=6)

@@ -1,6 +1,6 @@
 """The compiled substep paths against the Python hooks they replace.
 
-Every env step can run three ways: wholly compiled (``safe_joints._stages.run_substeps``: the
+Every env step can run three ways: wholly compiled (``safe_joints.engine.stages.run_substeps``: the
 substeps, the controller's controls and logs, a disturbance sampled from numbers drawn before the
 step, the monitor's log), with compiled RK4 stages but Python substep hooks (a disturbance model
 without a compiled form), or all in Python (``loop.compiled = False``, the reference). Native
@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, _flat, _stages
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop
+from safe_joints.engine import flat as _flat
+from safe_joints.engine import stages as _stages
 
 CASES = [  # env id, disturbance, wrapper kwargs, action mode, whether the whole step compiles
     ("SafeJoints/SingleJoint-v0", "adversarial", {}, "acceleration", True),

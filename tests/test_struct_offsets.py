@@ -14,8 +14,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from safe_joints import SafeJointsWrapper, SlowPathWarning, _mjlib, _plans
-from safe_joints._model_watch import _OPTION_OFFSETS, _OPTION_SCALARS, _option_offsets
+from safe_joints import SafeJointsWrapper, SlowPathWarning
+from safe_joints.engine import mjlib as _mjlib
+from safe_joints.engine import plans as _plans
+from safe_joints.engine.model_watch import _OPTION_OFFSETS, _OPTION_SCALARS, _option_offsets
 
 _CONTACT_XML = """<mujoco><worldbody><geom type="plane" size="2 2 .1"/>
   <body pos="0 0 .2"><freejoint/><geom type="sphere" size=".1"/></body>

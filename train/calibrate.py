@@ -28,7 +28,7 @@ import yaml
 
 import envs
 from safe_joints import WbarCalibration, calibrate_wbar
-from safe_joints.errors import ParameterError, SafeJointsError
+from safe_joints.core.errors import ParameterError, SafeJointsError
 
 from .config import load_config, parse_assignments
 from .make import disturbance_spec, resolve_limits

@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import Any
 
-from safe_joints.errors import ParameterError, SafeJointsError
+from safe_joints.core.errors import ParameterError, SafeJointsError
 
 from .algos import ALGOS
 from .config import parse_assignments

@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from safe_joints.errors import ParameterError
+from safe_joints.core.errors import ParameterError
 
 from .algos import ALGOS, check_section, get_algo, section_n_envs
 

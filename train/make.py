@@ -27,7 +27,7 @@ import numpy as np
 
 import envs
 from safe_joints import SafeJointsWrapper, resolve_joint_limits, select_joints
-from safe_joints.errors import ParameterError, SafeJointsError, UnsupportedEnvError
+from safe_joints.core.errors import ParameterError, SafeJointsError, UnsupportedEnvError
 
 from .config import TrainConfig, check_wbar_fraction
 

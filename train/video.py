@@ -29,7 +29,7 @@ from PIL import Image
 
 import envs
 from envs.joint_selection import JointIndices, limits_of_selection
-from safe_joints.errors import ParameterError, SafeJointsError
+from safe_joints.core.errors import ParameterError, SafeJointsError
 
 from .video_panel import PanelLimits, PanelState, draw_panel, violating
 

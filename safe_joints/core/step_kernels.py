@@ -1,0 +1,153 @@
+"""The wrapper's compiled per-step kernels (private): projection, violation count, small solves.
+
+:func:`project_action` computes one step's bounds with :func:`safe_joints.core.joint_kernel.joint_bounds`
+and projects the action; :func:`count_violations` counts logged substeps outside the limits;
+:func:`solve_small` / :func:`solve_in_place` the small dense solver shared with the inverse dynamics. numpy and numba
+only (native controls are turned into accelerations by :func:`safe_joints.engine.inverse_dynamics.native_accel`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+from numba import njit
+
+from .joint_kernel import _JIT, RECOVERY, joint_bounds
+
+
+def entry_point(function: Any, *args: Any) -> Any:
+    """``function``'s compiled overload for arguments like ``args`` (compiled now if needed), to be called
+    with arguments of the same types directly: that skips numba's per-call typing of the arguments,
+    which costs tens of µs for NamedTuples of many arrays (the unboxing remains)."""
+    return function.compile(tuple(numba.typeof(a) for a in args))
+
+
+@njit(**_JIT, inline="always")
+def copy_into(dst, src):
+    """``dst[:] = src`` for 1-D arrays of one length, as a loop. Kernels use it instead of a slice
+    assignment, for which numba compiles a formatted shape-mismatch error: about 3 s of compilation
+    per process and array rank (numba 0.68), paid by every process that steps a wrapped env."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(**_JIT, inline="always")
+def project_action(unit, s, c, accel):
+    """Bounds for the current state of the controlled joints and the projected acceleration.
+
+    ``unit``: the action as fractions of ``ddq_max`` (``(n,)``, clipped to [-1, 1] here); ``s``: a
+    :class:`~safe_joints.engine.arrays.ProjectionSetup`; ``c``: the controller's
+    :class:`~safe_joints.engine.arrays.ControlArrays` (state read from ``c.qpos``/``c.qvel``). The bounds
+    are computed for ``p = q - half_h dq`` on limited joints and ``p = 0`` on unlimited ones
+    (``s.packed`` holds the matching narrowed/virtual limits). ``s.scale`` False: clip
+    ``unit * ddq_max`` into ``[lower, upper]``; True: map [-1, 1] affinely onto it. Fills
+    ``c.bounds`` (lower, upper), ``accel`` (``(n,)``, rad/s²) and the controller's step buffers:
+    ``c.accel[dofs] = accel``, ``c.ctrl_sum = 0``. Returns
+    ``(intervention, recovering, status)``: the normalised size ``‖accel - unit ddq_max‖ / ‖ddq_max‖`` of the
+    change (clipping ``unit`` to [-1, 1] included: a native control beyond ``ddq_max`` is changed too),
+    whether a joint is in Algorithm 4's recovery, and 0, or ``1 + j`` if ``unit[j]`` is not finite,
+    or ``-1 - j`` if joint ``j``'s state is not finite.
+    """
+    n = unit.shape[0]
+    P, W = s.packed, s.wbar
+    stride = 1 if W.shape[0] > 1 else 0
+    change = 0.0
+    norm = 0.0
+    recovering = False
+    for j in range(n):
+        u = unit[j]
+        if not math.isfinite(u):
+            return 0.0, False, 1 + j
+        dof = c.dofs[j]
+        q = c.qpos[c.qadr[j]]
+        dq = c.qvel[dof]
+        if not (math.isfinite(q) and math.isfinite(dq)):
+            return 0.0, False, -1 - j
+        p = q - s.half_h * dq if s.limited[j] else 0.0
+        dd = P[3, j]
+        lb, ub, cl, cu = joint_bounds(p, dq, P[0, j], P[1, j], P[2, j], dd, s.dt, W[j * stride], s.method)
+        desired = u * dd  # the command as given: clipping it to ddq_max below is part of the intervention
+        u = min(max(u, -1.0), 1.0)
+        if s.scale:
+            a = lb + 0.5 * (u + 1.0) * (ub - lb)
+        else:
+            a = min(max(u * dd, lb), ub)
+        c.bounds[0, j] = lb
+        c.bounds[1, j] = ub
+        accel[j] = a
+        c.accel[dof] = a
+        c.ctrl_sum[j] = 0.0
+        change += (a - desired) ** 2
+        norm += dd * dd
+        if cu == RECOVERY:
+            recovering = True
+    intervention = math.sqrt(change / norm)
+    if not math.isfinite(intervention):  # an action so large that its square overflowed: the same, scaled
+        intervention = _scaled_intervention(unit, accel, P[3], math.sqrt(norm))
+    return intervention, recovering, 0
+
+
+@njit(**_JIT, inline="always")
+def _scaled_intervention(unit, accel, ddq_max, norm):
+    """``‖accel - unit ddq_max‖ / norm`` without overflow for any finite ``unit`` (each term is
+    ``(ddq_max_j / norm) (accel_j / ddq_max_j - unit_j)``, at most ``|accel_j / ddq_max_j - unit_j|``,
+    summed by hypot)."""
+    total = 0.0
+    for j in range(unit.shape[0]):
+        total = math.hypot(total, ddq_max[j] / norm * (accel[j] / ddq_max[j] - unit[j]))
+    return total
+
+
+@njit(**_JIT)
+def solve_in_place(A, x):
+    """Solve ``A y = x`` (``(n, n)``, ``n`` small) by Gaussian elimination with partial pivoting, writing
+    ``y`` into ``x`` and the elimination into ``A`` (no allocation); False if ``A`` is singular."""
+    n = x.shape[0]
+    for k in range(n):
+        p, best = k, abs(A[k, k])
+        if best == best:  # the pivot is the column's first largest entry, or its first NaN (as numpy's argmax)
+            for row in range(k + 1, n):
+                v = abs(A[row, k])
+                if not v <= best:
+                    p, best = row, v
+                    if v != v:
+                        break
+        if best < 1e-12:  # (False for NaN: a NaN system gives NaN, which the callers' finiteness checks see)
+            return False
+        if p != k:
+            for col in range(n):
+                A[k, col], A[p, col] = A[p, col], A[k, col]
+            x[k], x[p] = x[p], x[k]
+        for row in range(k + 1, n):
+            f = A[row, k] / A[k, k]
+            for col in range(k, n):
+                A[row, col] -= f * A[k, col]
+            x[row] -= f * x[k]
+    for k in range(n - 1, -1, -1):
+        acc = x[k]
+        for col in range(k + 1, n):
+            acc -= A[k, col] * x[col]
+        x[k] = acc / A[k, k]
+    return True
+
+
+@njit(**_JIT)
+def solve_small(S, r):
+    """Solve ``S x = r`` (``n`` small; :func:`solve_in_place` on copies); None if singular."""
+    x = r.copy()
+    return x if solve_in_place(S.copy(), x) else None
+
+
+@njit(**_JIT, inline="always")  # inlined into run_substeps (a call costs ~0.15 µs); callable from Python too
+def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
+    """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
+    count = 0
+    K, n = q_log.shape
+    for k in range(K):
+        for j in range(n):
+            q = q_log[k, j]
+            if abs(dq_log[k, j]) > dq_max[j] + tol or (limited[j] and (q > q_max[j] + tol or q < q_min[j] - tol)):
+                count += 1
+    return count

@@ -1,0 +1,339 @@
+"""What the controlled joints' actuators can do: MuJoCo's actuator force law, in one place.
+
+For an actuator with a joint transmission on a hinge or slide joint, MuJoCo 4 (``mj_fwdActuation``)
+computes, with ``length = gear q`` and ``velocity = gear dq``::
+
+    c     = clip(ctrl, ctrlrange)                                  (unless mjDSBL_CLAMPCTRL)
+    force = clip(gainprm[0] c + biasprm[0] + biasprm[1] length + biasprm[2] velocity, forcerange)
+    qfrc_actuator[dof] = clip(gear force [+ qfrc_gravcomp[dof] if jnt_actgravcomp], actuatorfrcrange)
+
+for ``gaintype`` fixed and ``biastype`` none or affine. ``<motor>`` (gain 1, no bias),
+``<position>`` (gain ``kp``, bias ``(0, -kp, -kv)``), ``<velocity>`` (gain ``kv``, bias
+``(0, 0, -kv)``) and affine ``<general>`` actuators all have this form; the compiler turns a
+``<position dampratio=...>`` into ``kv`` (``biasprm[2] < 0`` in the compiled model, checked in
+``tests/test_actuators.py``). Per unit of *joint* state the force is therefore
+``gain c + bias0 + bias_q q + bias_dq dq`` with ``bias_q = gear biasprm[1]`` and
+``bias_dq = gear biasprm[2]``.
+
+:class:`ActuatorModel` holds those numbers for the controlled joints as arrays (a NamedTuple, so
+numba kernels take it); :func:`joint_torque`, :func:`torque_interval` and
+:func:`control_for_torque` are the force law, its range at the current state and its inverse, and
+:func:`implicit_diagonal` is the part of it that the integrators treat implicitly. Actuators with
+an activation state, muscles, user or other nonlinear gains, and non-joint transmissions cannot
+be inverted this way: :func:`check_controllable` refuses them with an
+:class:`~safe_joints.UnsupportedEnvError`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from ..core.errors import UnsupportedEnvError
+
+__all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_diagonal", "joint_torque",
+           "torque_interval", "control_for_torque"]
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_INLINE = dict(_JIT, inline="always")  # the force law is inlined into the kernels (no tuple passing per call)
+
+
+class ActuatorModel(NamedTuple):
+    """The controlled joints' actuators, one entry per joint; float64 ``(n,)`` unless stated.
+
+    Attributes:
+        ids: actuator ids (intp).
+        dofs: dof of the driven joint (intp).
+        gear: transmission ``gear[0]``: joint torque per unit actuator force.
+        gain: actuator force per unit control (``gainprm[0]``).
+        bias0: constant actuator force (``biasprm[0]``).
+        bias_q: actuator force per unit joint position (``gear biasprm[1]``, ``-gear kp`` for a servo).
+        bias_dq: actuator force per unit joint velocity (``gear biasprm[2]``, ``-gear kv``).
+        ctrl_low, ctrl_high: control range (``±inf`` if unlimited or clamping is disabled).
+        force_low, force_high: actuator ``forcerange`` (``±inf`` if not forcelimited).
+        torque_low, torque_high: the joint's ``actuatorfrcrange`` (``±inf`` if not limited).
+        gravcomp: 1.0 where the joint has ``actuatorgravcomp`` (``qfrc_gravcomp`` is then part of
+            the actuator torque, inside its clamp, instead of the passive force), else 0.0.
+        implicit_kv: ``-h gear bias_dq`` (``h gear^2 kv`` for a servo) under implicitfast, else 0:
+            this actuator's share of :func:`implicit_diagonal` at its dof, which MuJoCo drops while
+            ``forcerange`` clamps the force.
+    """
+
+    ids: np.ndarray
+    dofs: np.ndarray
+    gear: np.ndarray
+    gain: np.ndarray
+    bias0: np.ndarray
+    bias_q: np.ndarray
+    bias_dq: np.ndarray
+    ctrl_low: np.ndarray
+    ctrl_high: np.ndarray
+    force_low: np.ndarray
+    force_high: np.ndarray
+    torque_low: np.ndarray
+    torque_high: np.ndarray
+    gravcomp: np.ndarray
+    implicit_kv: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.ids.shape[0])
+
+
+def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int) -> str:
+    return mujoco.mj_id2name(model, obj, idx) or f"#{idx}"
+
+
+def check_controllable(model: mujoco.MjModel, a: int) -> None:
+    """Raise :class:`UnsupportedEnvError` unless actuator ``a`` follows the affine law above.
+
+    Refused, naming the actuator and what it is: a transmission other than ``joint`` (tendon,
+    site, body, slider-crank, joint-in-parent), an activation state (``dyntype`` integrator,
+    filter, filterexact, muscle, ...: ``<intvelocity>``, ``<cylinder>``, ``<muscle>``), a gain
+    other than fixed (affine, muscle, user, ...), a bias other than none/affine, a zero gain,
+    a control delay, a nonlinear damping polynomial, several controls, or a plugin.
+    """
+    name = _name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    trn = int(model.actuator_trntype[a])
+    if trn != int(mujoco.mjtTrn.mjTRN_JOINT):
+        raise UnsupportedEnvError(
+            f"actuator {name!r} of a controlled joint must drive it directly (transmission joint). "
+            f"Got: {mujoco.mjtTrn(trn).name} transmission")
+    gain, bias = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
+    if gain != int(mujoco.mjtGain.mjGAIN_FIXED) or bias not in (int(mujoco.mjtBias.mjBIAS_NONE),
+                                                                int(mujoco.mjtBias.mjBIAS_AFFINE)):
+        raise UnsupportedEnvError(
+            f"actuator {name!r} of a controlled joint must be affine in its control (gaintype fixed, biastype "
+            f"none or affine). Got: {mujoco.mjtGain(gain).name}, {mujoco.mjtBias(bias).name}")
+    dyn = int(model.actuator_dyntype[a])
+    if dyn != int(mujoco.mjtDyn.mjDYN_NONE):
+        raise UnsupportedEnvError(
+            f"actuator {name!r} of a controlled joint must have no activation state (dyntype none). "
+            f"Got: dyntype {mujoco.mjtDyn(dyn).name}")
+    checks = (
+        (model.actuator_gainprm[a, 0] != 0.0, "a nonzero gain", f"gainprm[0] = {model.actuator_gainprm[a, 0]}"),
+        (model.actuator_delay[a] == 0, "no control delay", f"delay {model.actuator_delay[a]}"),
+        (model.actuator_ctrlnum[a] == 1, "one control", f"{model.actuator_ctrlnum[a]} controls"),
+        (model.actuator_plugin[a] < 0, "no plugin", f"plugin {model.actuator_plugin[a]}"),
+        (not np.any(model.actuator_dampingpoly[a]), "a linear damping", "a damping polynomial"),
+    )
+    for ok, want, got in checks:
+        if not ok:
+            raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must have {want}. Got: {got}")
+
+
+def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray) -> ActuatorModel:
+    """The :class:`ActuatorModel` of ``actuator_ids`` (each checked by :func:`check_controllable`)."""
+    acts = np.asarray(actuator_ids, dtype=np.intp)
+    for a in acts:
+        check_controllable(model, int(a))
+    joints = model.actuator_trnid[acts, 0]
+    gear = model.actuator_gear[acts, 0].astype(np.float64)
+    affine = model.actuator_biastype[acts] == int(mujoco.mjtBias.mjBIAS_AFFINE)
+    bias = np.where(affine[:, None], model.actuator_biasprm[acts, :3], 0.0)
+    clamp = not model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL)
+    ctrl_limited = (model.actuator_ctrllimited[acts] > 0) & clamp
+    force_limited = model.actuator_forcelimited[acts] > 0
+    torque_limited = model.jnt_actfrclimited[joints] > 0
+    inf = np.full(acts.shape[0], np.inf)
+    bias_dq = gear * bias[:, 2]
+    return ActuatorModel(
+        ids=acts, dofs=model.jnt_dofadr[joints].astype(np.intp), gear=gear,
+        gain=model.actuator_gainprm[acts, 0].astype(np.float64), bias0=bias[:, 0].copy(),
+        bias_q=gear * bias[:, 1], bias_dq=bias_dq,
+        ctrl_low=np.where(ctrl_limited, model.actuator_ctrlrange[acts, 0], -inf),
+        ctrl_high=np.where(ctrl_limited, model.actuator_ctrlrange[acts, 1], inf),
+        force_low=np.where(force_limited, model.actuator_forcerange[acts, 0], -inf),
+        force_high=np.where(force_limited, model.actuator_forcerange[acts, 1], inf),
+        torque_low=np.where(torque_limited, model.jnt_actfrcrange[joints, 0], -inf),
+        torque_high=np.where(torque_limited, model.jnt_actfrcrange[joints, 1], inf),
+        gravcomp=model.jnt_actgravcomp[joints].astype(np.float64),
+        implicit_kv=-model.opt.timestep * gear * bias_dq * _implicit_actuation(model)
+        * np.array([_enabled(model, int(a)) for a in acts], dtype=np.float64),
+    )
+
+
+def _integrator(model: mujoco.MjModel) -> str:
+    return mujoco.mjtIntegrator(int(model.opt.integrator)).name
+
+
+def implicit_diagonal(model: mujoco.MjModel) -> np.ndarray:
+    """``(nv,)`` ``h (damping - d qfrc_actuator / d dq)``: what the integrator treats implicitly.
+
+    An acceleration ``a`` of the substep is realised by the generalised force
+    ``(M + diag(implicit_diagonal)) a``. From MuJoCo 4's ``mj_EulerSkip``, ``mj_implicitSkip``,
+    ``mjd_passive_vel`` and ``mjd_actuator_vel``:
+
+    * Euler: ``M + h diag(dof_damping + actuator damping gear^2)`` (joint damping only, none with
+      ``mjDSBL_EULERDAMP`` or ``mjDSBL_DAMPER``);
+    * implicitfast: ``M - h qDeriv`` with ``qDeriv`` the velocity derivative of passive and actuator
+      forces (no Coriolis terms): the same damping (unless ``mjDSBL_DAMPER``) plus, for every
+      joint-transmission actuator with an affine bias, ``-gear^2 biasprm[2]`` (``gear^2 kv`` for a
+      servo), unless actuation or the actuator's group is disabled. MuJoCo drops an actuator's
+      term while its force is clamped by ``forcerange`` (the joint-level ``actuatorfrcrange`` clamp
+      does not drop it); this diagonal assumes the unclamped case, where a commanded acceleration
+      can be realised at all. Fixed gains have no velocity term. Tendon damping, fluid forces and
+      non-joint actuators also enter ``qDeriv`` off the diagonal: the joint selection refuses them
+      on the controlled joints' trees (:func:`check_diagonal`);
+    * RK4: nothing (zeros).
+    """
+    kind = _integrator(model)
+    out = np.zeros(model.nv)
+    if kind not in ("mjINT_EULER", "mjINT_IMPLICITFAST"):
+        return out
+    flags = int(model.opt.disableflags)
+    damper_off = flags & int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
+    if not damper_off and not (kind == "mjINT_EULER" and flags & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)):
+        out += model.dof_damping
+        for a in _joint_actuators(model):  # actuator damping is inherited by its joint (mj_actuatorDamping)
+            gear = model.actuator_gear[a, 0]
+            out[model.jnt_dofadr[model.actuator_trnid[a, 0]]] += model.actuator_damping[a] * gear * gear
+    if _implicit_actuation(model):
+        for a in _joint_actuators(model):
+            if model.actuator_biastype[a] == int(mujoco.mjtBias.mjBIAS_AFFINE) and _enabled(model, a):
+                gear = model.actuator_gear[a, 0]
+                out[model.jnt_dofadr[model.actuator_trnid[a, 0]]] -= gear * gear * model.actuator_biasprm[a, 2]
+    return model.opt.timestep * out
+
+
+def _implicit_actuation(model: mujoco.MjModel) -> float:
+    """1.0 when the integrator treats actuator velocity terms implicitly (implicitfast, actuation on)."""
+    off = int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    return 1.0 if _integrator(model) == "mjINT_IMPLICITFAST" and not off else 0.0
+
+
+def _enabled(model: mujoco.MjModel, a: int) -> bool:
+    group = int(model.actuator_group[a])
+    return not (0 <= group < 31 and (int(model.opt.disableactuator) >> group) & 1)
+
+
+def _joint_actuators(model: mujoco.MjModel) -> list[int]:
+    """Actuators with a joint transmission on a hinge or slide joint."""
+    one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    return [a for a in range(model.nu) if model.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT)
+            and model.jnt_type[model.actuator_trnid[a, 0]] in one_dof]
+
+
+def check_diagonal(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.ndarray) -> None:
+    """Refuse what would make the implicit term non-diagonal on the dofs ``tree_dofs``.
+
+    ``moments``: ``(nu, nv)`` actuator moments (any nonzero entry of a sampled state). Under
+    implicitfast: tendon damping on a tendon that moves one of those dofs, fluid forces, and
+    velocity-dependent actuators (affine gain or bias, muscle) whose transmission is not a joint.
+    Nonlinear dof damping (a damping polynomial) is refused under Euler and implicitfast.
+    """
+    kind = _integrator(model)
+    if kind == "mjINT_RK4" or tree_dofs.size == 0:
+        return
+    poly = np.flatnonzero(np.any(model.dof_dampingpoly[tree_dofs] != 0, axis=1))
+    if poly.size:
+        joint = _name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[tree_dofs[poly[0]]]))
+        raise UnsupportedEnvError(f"joints coupled to the controlled ones must have linear damping. Got: a damping "
+                                  f"polynomial on joint {joint!r}")
+    if kind != "mjINT_IMPLICITFAST":
+        return
+    if model.opt.density > 0 or model.opt.viscosity > 0:
+        raise UnsupportedEnvError(f"implicitfast models must have no fluid forces (their velocity derivative is "
+                                  f"not diagonal). Got: density {model.opt.density}, viscosity {model.opt.viscosity}")
+    if model.ntendon:
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        jac = np.zeros((model.ntendon, model.nv))
+        mujoco.mju_sparse2dense(jac, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
+        for t in range(model.ntendon):
+            if model.tendon_damping[t] > 0 and np.any(jac[t, tree_dofs] != 0):
+                raise UnsupportedEnvError(
+                    f"tendons on the controlled joints' trees must have no damping under implicitfast (not diagonal). "
+                    f"Got: tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r} with damping "
+                    f"{model.tendon_damping[t]}")
+    joint_acts = set(_joint_actuators(model))
+    for a in range(model.nu):
+        if a in joint_acts or not np.any(moments[a, tree_dofs] != 0):
+            continue
+        gain, bias = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
+        velocity = ((bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_biasprm[a, 2])
+                    or (gain == int(mujoco.mjtGain.mjGAIN_AFFINE) and model.actuator_gainprm[a, 2])
+                    or gain == int(mujoco.mjtGain.mjGAIN_MUSCLE))
+        if velocity:
+            raise UnsupportedEnvError(
+                f"actuators on the controlled joints' trees whose force depends on velocity must have a joint "
+                f"transmission under implicitfast. Got: actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} "
+                f"({mujoco.mjtTrn(int(model.actuator_trntype[a])).name})")
+
+
+# ---------------------------------------------------------------- the force law (compiled)
+@njit(**_INLINE)
+def _clamp(x, lo, hi):
+    return min(max(x, lo), hi)
+
+
+@njit(**_INLINE)
+def _clamp_interval(lo, hi, r_lo, r_hi):
+    """The image of ``[lo, hi]`` under ``clip(., r_lo, r_hi)``."""
+    return _clamp(lo, r_lo, r_hi), _clamp(hi, r_lo, r_hi)
+
+
+@njit(**_INLINE)
+def joint_torque(am, i, ctrl, q, dq, gravcomp):
+    """``qfrc_actuator`` at joint ``i`` for the control ``ctrl`` at joint state ``(q, dq)``.
+
+    ``gravcomp``: ``qfrc_gravcomp`` at the joint's dof (used only where ``am.gravcomp[i]``).
+    """
+    c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
+    force = am.gain[i] * c + am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq
+    tau = am.gear[i] * _clamp(force, am.force_low[i], am.force_high[i])
+    tau += am.gravcomp[i] * gravcomp
+    return _clamp(tau, am.torque_low[i], am.torque_high[i])
+
+
+@njit(**_INLINE)
+def force_is_clamped(am, i, ctrl, q, dq):
+    """Whether ``forcerange`` clamps actuator ``i``'s force (then implicitfast drops its velocity term)."""
+    c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
+    force = am.gain[i] * c + am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq
+    return force <= am.force_low[i] or force >= am.force_high[i]
+
+
+@njit(**_INLINE)
+def torque_interval(am, i, q, dq, gravcomp):
+    """``(low, high)``: the ``qfrc_actuator`` joint ``i``'s actuator can produce at ``(q, dq)``.
+
+    The control range mapped through the gain and the state-dependent bias (for a servo the
+    control is a target, so this interval moves with the state), then the actuator's force range,
+    the gear, gravity compensation and the joint's ``actuatorfrcrange``.
+    """
+    bias = am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq
+    g = am.gain[i]
+    f1 = g * am.ctrl_low[i] + bias
+    f2 = g * am.ctrl_high[i] + bias
+    lo, hi = _clamp_interval(min(f1, f2), max(f1, f2), am.force_low[i], am.force_high[i])
+    t1, t2 = am.gear[i] * lo, am.gear[i] * hi
+    lo, hi = min(t1, t2), max(t1, t2)
+    lo += am.gravcomp[i] * gravcomp
+    hi += am.gravcomp[i] * gravcomp
+    return _clamp_interval(lo, hi, am.torque_low[i], am.torque_high[i])
+
+
+@njit(**_INLINE)
+def control_for_torque(am, i, tau, q, dq, gravcomp):
+    """``(ctrl, saturated)``: the control whose :func:`joint_torque` at ``(q, dq)`` is ``tau``.
+
+    When ``tau`` is outside :func:`torque_interval`, the control of the nearest reachable torque
+    and ``saturated = True``.
+    """
+    lo, hi = torque_interval(am, i, q, dq, gravcomp)
+    saturated = False
+    if tau < lo:
+        tau, saturated = lo, True
+    elif tau > hi:
+        tau, saturated = hi, True
+    tau -= am.gravcomp[i] * gravcomp
+    force = tau / am.gear[i]
+    c = (force - (am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq)) / am.gain[i]
+    if not math.isfinite(c):  # an infinite reachable torque cannot be asked for; keep the range's side
+        c = am.ctrl_high[i] if c > 0 else am.ctrl_low[i]
+    return _clamp(c, am.ctrl_low[i], am.ctrl_high[i]), saturated

@@ -1,0 +1,138 @@
+"""``AccelerationController``: the substep hook that makes joints accelerate as commanded."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from . import inverse_dynamics as _mjc
+from .arrays import ControlArrays, CountLimits, ForwardSnapshot
+from .selection import JointSelection
+from .substeps import CompiledWork, SubstepHook, SubstepLoop
+
+__all__ = ["AccelerationController"]
+
+_NO_CTRL = np.zeros(0)
+_NOTHING = CompiledWork()
+
+
+class AccelerationController(SubstepHook):
+    """Sets the controlled actuators' controls so the joints accelerate by the commanded ``a``.
+
+    At every substep (every RK4 stage): the joint torque ``tau = (M(q) + diag(implicit)) a + bias -
+    passive`` on the controlled dofs, with the uncontrolled dofs of their trees moving by their own
+    forces, minus, when a constraint island holds them (contact, joint limit, dof friction,
+    equality), the constraint force that acceleration meets (``mj_invConstraint``); each control is
+    the one whose actuator gives ``tau`` at the current state (a servo's target), clipped to what
+    it can reach (see :func:`safe_joints.engine.inverse_dynamics.substep_controls`). Pass-through actuators keep the
+    controls the env step was given.
+
+    Before each env step the command is written into :attr:`arrays` (``accel``, ``bounds``: by
+    :func:`~safe_joints.core.step_kernels.project_action`) and :meth:`arm` is called. During the step it
+    records, per substep, the joint positions and velocities after integration (``q_log``,
+    ``dq_log``: ``(frame_skip, n)``) and whether a control hit its range (``saturated``), and it
+    writes the mean control applied over the step into the array given to :meth:`arm` (so the
+    env's control cost sees it).
+    Its work is described as data (:meth:`compiled_work`), so the whole step runs compiled
+    whenever the other hooks' work is described too (:mod:`safe_joints.engine.stages`).
+    """
+
+    def __init__(self, loop: SubstepLoop, selection: JointSelection) -> None:
+        self.loop = loop
+        self.sel = sel = selection
+        model, data = loop.model, loop.data
+        n = sel.n
+        bounds = np.empty((2, n))
+        bounds[0], bounds[1] = -np.inf, np.inf
+        tree = sel.tree_dofs
+        block_dofs = np.concatenate([sel.dof_adr, tree]).astype(np.intp)  # G then C
+        self.arrays = ControlArrays(
+            accel=np.zeros(model.nv), implicit=loop.implicit_diagonal.copy(), dofs=sel.dof_adr, tree=tree,
+            others=np.setdiff1d(np.arange(model.nv), block_dofs).astype(np.intp),
+            qadr=sel.qpos_adr, acts=sel.actuator_ids, actuators=sel.actuators, bounds=bounds,
+            force=np.zeros(model.nv), work=np.zeros((4, model.nv)), mass=np.zeros((model.nv, model.nv)),
+            block_dofs=block_dofs, block=np.zeros((block_dofs.size, block_dofs.size)),
+            block_rhs=np.zeros(block_dofs.size),
+            ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
+            passive=data.qfrc_passive, qfrc_actuator=data.qfrc_actuator, qfrc_gravcomp=data.qfrc_gravcomp,
+            qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl)
+        self._applies = 0
+        self._step_ctrl: np.ndarray | None = None
+        self.q_log = np.zeros((loop.frame_skip, n))
+        self.dq_log = np.zeros((loop.frame_skip, n))
+        self.saturated = False
+        self.active = False
+        self.count_limits: CountLimits | None = None  # set by the wrapper: the compiled step counts violations
+        self.violations = -1  # (substep, joint) violations of count_limits in the last compiled step; -1: not counted
+        self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
+        self.no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
+        self._one_island = np.zeros(model.nv, np.int32)
+        self.offsets = None if _mjc.OFFSETS is None else np.array(_mjc.OFFSETS, dtype=np.intp)
+        self._work: CompiledWork | None = None
+        energy = model.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_ENERGY) or np.isin(
+            model.sensor_type, [int(mujoco.mjtSensor.mjSENS_E_POTENTIAL), int(mujoco.mjtSensor.mjSENS_E_KINETIC)]).any()
+        self.snapshot = ForwardSnapshot(
+            fresh=np.zeros(1, np.int64), qpos=np.zeros(model.nq), qvel=np.zeros(model.nv),
+            mocap_pos=np.zeros((model.nmocap, 3)), mocap_quat=np.zeros((model.nmocap, 4)),
+            data_mocap_pos=data.mocap_pos, data_mocap_quat=data.mocap_quat, usable=not energy)
+
+    def arm(self, step_ctrl: np.ndarray | None) -> None:
+        """Hold the command in :attr:`arrays` (what the wrapper's compiled
+        :func:`~safe_joints.gym.begin_step.begin_step` wrote) over the coming env step, writing the step's mean
+        control into ``step_ctrl`` (``(nu,)``, or None): the step's logs and counters start anew."""
+        if step_ctrl is not self._step_ctrl:
+            self._step_ctrl, self._work = step_ctrl, None
+        self._applies = 0
+        self.saturated = False
+        self.violations = -1
+        self.active = True
+        frame_skip = self.loop.env.frame_skip  # (SubstepLoop.frame_skip, without the property's call)
+        if self.q_log.shape[0] != frame_skip:
+            self.q_log = np.zeros((int(frame_skip), self.sel.n))
+            self.dq_log = np.zeros((int(frame_skip), self.sel.n))
+            self._work = None
+
+    def _island(self, data: mujoco.MjData) -> np.ndarray:
+        """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""
+        if self._islands_off:
+            return self._one_island if data.nefc else self.no_island
+        return data.dof_island if data.nisland else self.no_island
+
+    def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        if self.active:
+            if _mjc.substep_controls(model._address, data._address, self.arrays, self._island(data)):
+                self.saturated = True
+            self._applies += 1
+
+    def compiled_work(self, n_frames: int) -> CompiledWork | None:
+        """The controls at every stage and the state log, for the compiled loop (islands must be enabled)."""
+        if not self.active:
+            return _NOTHING
+        if self._islands_off or self.offsets is None or n_frames != self.q_log.shape[0]:
+            return None
+        if self._work is None:
+            self._work = CompiledWork(controller=self)
+        return self._work
+
+    def step_ctrl_array(self) -> np.ndarray:
+        """The array :meth:`arm` was given for the step's mean control (``(0,)`` if none)."""
+        return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
+
+    def finish_compiled(self, applies: int, saturated: bool, violations: int = -1) -> None:
+        """After a compiled step: ``applies`` stage controls were applied (the mean control is written),
+        ``violations`` of :attr:`count_limits` were logged (-1: not counted)."""
+        self._applies = applies
+        self.saturated |= saturated
+        self.violations = violations
+
+    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        if not self.active:
+            return
+        self.q_log[substep] = data.qpos[self.sel.qpos_adr]
+        self.dq_log[substep] = data.qvel[self.sel.dof_adr]
+        if substep == self.loop.frame_skip - 1:
+            self._finish_step()
+
+    def _finish_step(self) -> None:
+        if self._step_ctrl is not None:
+            self._step_ctrl[self.sel.actuator_ids] = self.arrays.ctrl_sum / max(self._applies, 1)

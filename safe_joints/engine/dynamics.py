@@ -1,0 +1,96 @@
+"""What the controlled joints' actuators can always do: :func:`estimate_ddq_max`.
+
+The joints themselves are chosen by :func:`safe_joints.engine.selection.select_joints`; the controls
+that realise a commanded acceleration are set by :class:`safe_joints.engine.controller.AccelerationController`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ..core.errors import UnsupportedEnvError
+from .actuators import implicit_diagonal, torque_interval
+from .selection import JointSelection, select_joints
+
+__all__ = ["estimate_ddq_max"]
+
+EDGE = 0.05  # fraction of a joint's range at each end left out of the sampled positions (see below)
+
+
+def _reduced_inertia(full: np.ndarray, implicit: np.ndarray, dofs: np.ndarray, tree: np.ndarray) -> tuple:
+    """``(S, K)``: the Schur complement ``S = Mt_GG - Mt_GC Mt_CC^-1 Mt_CG`` (the inertia the
+    controlled dofs G feel when the tree dofs C move freely) and ``K = Mt_GC Mt_CC^-1``, with
+    ``Mt = M + diag(implicit)``."""
+    mt = full + np.diag(implicit)
+    gg = mt[np.ix_(dofs, dofs)]
+    if tree.size == 0:
+        return gg, np.zeros((dofs.size, 0))
+    k = np.linalg.solve(mt[np.ix_(tree, tree)], mt[np.ix_(tree, dofs)]).T
+    return gg - k @ mt[np.ix_(tree, dofs)], k
+
+
+def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = None, *,
+                     dq_max: Any = 0.0, samples: int = 256, safety: float = 0.5, seed: int = 0) -> np.ndarray:
+    """Acceleration each selected joint can always reach with its actuators, rad/s², ``(n,)``.
+
+    Samples ``samples`` states: positions uniform in the joint ranges without their outer
+    :data:`EDGE` (5 %) at each end (``±pi`` for unlimited joints; the other dofs at ``qpos0``) and
+    velocities ``|dq| <= dq_max``. At each state the actuator's torque interval ``[lo, hi]``
+    (:func:`~safe_joints.engine.actuators.torque_interval`: control range, state-dependent servo bias,
+    ``forcerange``, ``actuatorfrcrange``) must cover ``tau = S a + load`` with ``S`` the inertia
+    the joint feels (mass matrix plus the integrator's implicit term, reduced over the uncontrolled
+    dofs of its tree) and ``load`` the bias, passive and tree forces. The result is ``s * r`` with
+    ``r_j = tau_max_j / S_jj(qpos0)`` (``tau_max = min(-lo, hi)`` at ``qpos0``, at rest) and the
+    largest ``s`` such that every row satisfies ``sum_j |S_ij| s r_j <= min(hi_i - load_i,
+    load_i - lo_i)`` at every sample, times ``safety``: the default 0.5 keeps half of the torque
+    in reserve for contact forces, model error and the range edges left out of the samples (a
+    servo whose control range equals the joint range pushes outward only weakly near a limit).
+
+    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque is unlimited or it
+    cannot even hold its joint at some sampled state.
+    """
+    sel = select_joints(model) if selection is None else selection
+    am, dofs, tree = sel.actuators, sel.dof_adr, sel.tree_dofs
+    implicit = implicit_diagonal(model)
+    rng = np.random.default_rng(seed)
+    data = mujoco.MjData(model)
+    dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (sel.n,))
+    full = np.zeros((model.nv, model.nv))
+    width = sel.q_high - sel.q_low
+    low = np.where(sel.limited, sel.q_low + EDGE * width, -np.pi)
+    high = np.where(sel.limited, sel.q_high - EDGE * width, np.pi)
+    mats, spares, tau_max = [], [], None
+    for i in range(samples):
+        data.qpos[:] = model.qpos0
+        data.qvel[:] = 0.0
+        if i > 0:
+            data.qpos[sel.qpos_adr] = rng.uniform(low, high)
+            data.qvel[dofs] = rng.uniform(-dq_max, dq_max)
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, full)
+        S, K = _reduced_inertia(full, implicit, dofs, tree)
+        net = data.qfrc_passive - data.qfrc_bias
+        load = -net[dofs] + K @ net[tree]
+        q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
+        interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
+        if i == 0:
+            tau_max = np.minimum(-interval[:, 0], interval[:, 1])
+            if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
+                raise UnsupportedEnvError(
+                    "actuators must have a finite, two-sided torque range (control range, forcerange or "
+                    f"actuatorfrcrange) to estimate ddq_max. Got: tau_max {tau_max}")
+        spare = np.minimum(interval[:, 1] - load, load - interval[:, 0])
+        if np.any(spare <= 0):
+            j = int(np.argmin(spare))
+            raise UnsupportedEnvError(
+                f"actuators must be able to hold the joints. Got: joint {sel.names[j]!r} needs {load[j]:.4g} "
+                f"outside its torque range [{interval[j, 0]:.4g}, {interval[j, 1]:.4g}] at a sampled state")
+        mats.append(np.abs(S))
+        spares.append(spare)
+    mats, spares = np.array(mats), np.array(spares)
+    shape = tau_max / np.diagonal(mats[0])
+    scale = float(np.min(spares / (mats @ shape)))
+    return safety * scale * shape

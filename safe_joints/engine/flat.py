@@ -1,0 +1,144 @@
+"""NamedTuples of arrays handed to compiled code as one int64 array of addresses (private).
+
+Calling a numba function with a NamedTuple of many arrays costs tens of µs per call: numba types
+every argument, then unboxes every array. The per-step kernels get their NamedTuples (e.g. a
+:class:`~safe_joints.engine.stages.LoopPlan`, which nests a
+:class:`~safe_joints.engine.arrays.ControlArrays`) as one *flat* int64 array instead: each array field as
+``(address, rows, cols)``, each bool/int field as its value, each float field as the int64 with its
+bits, nested NamedTuples in place.
+:func:`layout` describes a live instance; :func:`builder` generates (once per layout) the numba
+function that rebuilds the same NamedTuple from the flat array, views of the same memory, so
+fields added to a NamedTuple need no edit here. The arrays must outlive every use of the flat array.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
+
+from .mjlib import _JIT
+from .mjlib import bool_pointer as _b8
+from .mjlib import f64_pointer as _f64
+from .mjlib import i32_pointer as _i32
+from .mjlib import i64_pointer as _i64
+
+__all__ = ["builder", "fill", "flat_call", "flatten", "layout", "size"]
+
+_POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32",
+             np.dtype(np.bool_): "_b8"}
+_BUILDERS: dict[tuple, Any] = {}
+
+
+@intrinsic
+def _float_bits(typingctx, bits):
+    """The float64 whose IEEE-754 bits are the int64 ``bits`` (how :func:`fill` stores a float)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
+def layout(value: Any) -> tuple | None:
+    """A hashable description of ``value``'s structure (NamedTuple types, array dtypes and ranks, scalar
+    kinds); None when a field cannot be flattened (then call the kernel with the NamedTuple itself)."""
+    if isinstance(value, np.ndarray):
+        ok = value.dtype in _POINTERS and value.ndim in (1, 2) and value.flags.c_contiguous and value.flags.writeable
+        return ("array", value.dtype.str, value.ndim) if ok else None
+    if isinstance(value, (bool, np.bool_)):
+        return ("bool",)
+    if isinstance(value, (int, np.integer)):
+        return ("int",)
+    if isinstance(value, (float, np.floating)):
+        return ("float",)
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        fields = tuple(layout(v) for v in value)
+        return None if None in fields else ("tuple", type(value), fields)
+    return None
+
+
+def size(shape: tuple) -> int:
+    """Slots of the flat array of a value of layout ``shape``."""
+    if shape[0] == "array":
+        return 3
+    if shape[0] == "tuple":
+        return sum(size(f) for f in shape[2])
+    return 1
+
+
+def fill(flat: np.ndarray, value: Any, at: int = 0) -> int:
+    """Write ``value`` into ``flat`` from slot ``at``; returns the next free slot."""
+    if isinstance(value, np.ndarray):
+        flat[at], flat[at + 1] = value.ctypes.data, value.shape[0]
+        flat[at + 2] = value.shape[1] if value.ndim == 2 else 0
+        return at + 3
+    if isinstance(value, tuple):
+        for v in value:
+            at = fill(flat, v, at)
+        return at
+    flat[at] = np.float64(value).view(np.int64) if isinstance(value, (float, np.floating)) else int(value)
+    return at + 1
+
+
+def _source(shape: tuple, at: int, scope: dict) -> tuple[str, int]:
+    kind = shape[0]
+    if kind == "array":
+        pointer = _POINTERS[np.dtype(shape[1])]
+        dims = f"(flat[{at + 1}],)" if shape[2] == 1 else f"(flat[{at + 1}], flat[{at + 2}])"
+        return f"carray({pointer}(flat[{at}]), {dims})", at + 3
+    if kind == "bool":
+        return f"flat[{at}] != 0", at + 1
+    if kind == "int":
+        return f"flat[{at}]", at + 1
+    if kind == "float":
+        return f"_float_bits(flat[{at}])", at + 1
+    name = f"T{len(scope)}"
+    scope[name] = shape[1]
+    items = []
+    for field in shape[2]:
+        text, at = _source(field, at, scope)
+        items.append(text)
+    return f"{name}({', '.join(items)})", at
+
+
+def builder(shape: tuple) -> Any:
+    """The njit function ``build(flat)`` returning the value of layout ``shape`` stored in ``flat``."""
+    build = _BUILDERS.get(shape)
+    if build is None:
+        scope = {"carray": carray, "_float_bits": _float_bits, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
+        text, _ = _source(shape, 0, scope)
+        exec(compile(f"def build(flat):\n    return {text}\n", "<safe_joints.engine.flat>", "exec"), scope)  # noqa: S102
+        # inlined into its callers: LLVM then drops the views a path does not use (the RK4 stage's free-space
+        # controls read a third of the fields); called, the whole NamedTuple is built and returned (~0.2 µs)
+        build = _BUILDERS[shape] = njit(**_JIT, inline="always")(scope["build"])
+    return build
+
+
+_CALLS: dict[tuple, Any] = {}
+
+
+def flat_call(kernel: Any, nargs: int, index: int, shape: tuple) -> Any:
+    """An njit function of ``nargs`` arguments calling ``kernel`` with argument ``index`` rebuilt from
+    its flat array (layout ``shape``) and the others passed through."""
+    key = (kernel, nargs, index, shape)
+    call = _CALLS.get(key)
+    if call is None:
+        names = [f"a{i}" for i in range(nargs)]
+        inner = [f"build({n})" if i == index else n for i, n in enumerate(names)]
+        scope = {"kernel": kernel, "build": builder(shape)}
+        source = f"def call({', '.join(names)}):\n    return kernel({', '.join(inner)})\n"
+        exec(compile(source, "<safe_joints.engine.flat call>", "exec"), scope)  # noqa: S102 - generated above
+        call = _CALLS[key] = njit(**_JIT)(scope["call"])
+    return call
+
+
+def flatten(value: Any) -> tuple[tuple, np.ndarray] | None:
+    """``(layout, flat array)`` of ``value``, or None when it cannot be flattened."""
+    shape = layout(value)
+    if shape is None:
+        return None
+    flat = np.zeros(size(shape), dtype=np.int64)
+    fill(flat, value)
+    return shape, flat

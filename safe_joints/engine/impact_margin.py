@@ -1,0 +1,234 @@
+"""Velocity margins for contact impacts: :func:`estimate_impact_margin`.
+
+An impact (a finger hitting a table) stops the relative motion at the contact within one substep,
+with constraint forces far beyond the motors and outside any ``|w| <= wbar``: no control of that
+substep can cancel it, so the robust bounds cannot absorb it, and the velocity it leaves a light
+joint with can exceed the joint's limit (see ``docs/results.md``, the callback recorder on
+Pusher-v5). What the wrapper can do is move slowly enough that no impact can push a joint past
+its limit: a ``velocity_margin``.
+
+The model (``docs/theory.md``, "How large a velocity margin an impact needs"): a perfectly
+inelastic impact at a set ``S`` of contacts with Jacobian ``J_S`` (rows in the contacts' frames)
+maps the velocity ``dq`` to the closest velocity, in a metric ``W``, with ``J_S dq+ = 0``:
+
+    dq+ = (I - P) dq,   P = W^-1 J_S^T (J_S W^-1 J_S^T)^+ J_S,
+
+with the normal rows only (frictionless) or all three rows of each contact (sticking). Contacts
+only push, so the set that takes the impulse may be any subset of the touching ones: every
+non-empty subset is tried (up to :data:`EXACT_CONTACTS` contacts). MuJoCo solves contact forces
+with the inertia ``M`` and then applies the integrator's implicit damping, ``Mt = M +
+diag(implicit)``: both ``W = M`` and ``W = Mt`` are tried (the exact update mixes them; they differ
+by the small ``h D / M``). If every controlled joint ``j`` enters the impact with ``|dq_j| <= s
+dq_max_j`` (the other dofs at rest), then ``|dq+_i| <= s sum_j |(I - P)_ij| dq_max_j = s F_i
+dq_max_i``; the largest over the cases is the *amplification* ``F_i`` (at least 1). ``dq`` is the
+velocity the substep would end with without the impact, which the robust bounds keep within ``s
+dq_max`` under any ``|w| <= wbar`` when ``s dq_max`` is the limit they enforce, so ``s = 1 / max_i
+F_i``, i.e. ``velocity_margin = (1 - s) dq_max``, keeps every joint within ``dq_max`` after such an
+impact.
+
+``F`` depends on the configuration and the contact points, which only a simulation of the robot's
+contacts gives: :func:`estimate_impact_margin` takes the largest ``F_i`` over the contact states a
+random-control rollout of the env visits. It is a sampled bound, not a proof. Outside it: contact
+states never visited; moving objects and the uncontrolled dofs of the arm's trees (taken at
+rest); contacts of other bodies with each other (an object pinned to the table by the arm is
+treated as free); elastic contacts (``solref`` damping ratio below 1); MuJoCo's friction cone
+(its projection is not a mix of the frictionless and sticking cases: both are a heuristic for it);
+the rotational rows of ``condim`` 4 and 6 contacts; a second impact before the bounds have
+braked the joints back inside ``s dq_max``; and a saturated impact substep's controls, which are
+the wrapper's search's, not the commanded ones.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from ..core.checks import as_count, as_per_joint
+from ..core.errors import ParameterError
+from .actuators import implicit_diagonal
+from .selection import select_joints
+
+__all__ = ["ImpactMargin", "impact_amplification", "estimate_impact_margin"]
+
+_RCOND = 1e-9  # pseudo-inverse cut-off: contacts whose rows are (almost) dependent, e.g. two on one edge
+EXACT_CONTACTS = 8  # up to this many contacts at once, every subset of them is tried (255 at most)
+
+
+@dataclass(frozen=True, eq=False)
+class ImpactMargin:
+    """What :func:`estimate_impact_margin` found, per controlled joint (arrays ``(n,)``).
+
+    Attributes:
+        joints: names of the controlled joints.
+        dq_max: the nominal velocity limits, rad/s.
+        amplification: the largest ``F_i`` over the sampled contact states (1: no contact met).
+        scale: ``s``, the fraction of ``dq_max`` the joints may move at.
+        velocity_margin: ``(1 - s) dq_max``, rad/s: the ``SafeJointsWrapper(velocity_margin=...)``.
+        substeps, contact_substeps: substeps simulated, and those with a contact on the controlled
+            joints' kinematic trees.
+        worst_qpos: ``(nq,)`` ``data.qpos`` of the contact state with the smallest ``s`` (None: no
+            contact met).
+    """
+
+    joints: tuple[str, ...]
+    dq_max: np.ndarray
+    amplification: np.ndarray
+    scale: float
+    velocity_margin: np.ndarray
+    substeps: int
+    contact_substeps: int
+    worst_qpos: np.ndarray | None
+
+
+class _ModelParts(NamedTuple):
+    """What :func:`_amplification` needs of the model, the same at every state (built once per call)."""
+
+    moved: np.ndarray  # (nbody,) bool: the bodies of the kinematic trees that contain one of the dofs
+    implicit: np.ndarray  # (nv,) the integrator's implicit diagonal (actuators.implicit_diagonal)
+    mass: np.ndarray  # (nv, nv) scratch for the dense inertia
+
+
+def _model_parts(model: mujoco.MjModel, dofs: np.ndarray) -> _ModelParts:
+    return _ModelParts(np.isin(model.body_treeid, model.dof_treeid[dofs]), implicit_diagonal(model),
+                       np.zeros((model.nv, model.nv)))
+
+
+def _contact_rows(model: mujoco.MjModel, data: mujoco.MjData, moved: np.ndarray) -> list[np.ndarray]:
+    """The Jacobian rows ``(r, nv)`` of the relative velocity, in the contact's frame (row 0: the
+    normal, then the tangents, ``r = 1`` for a frictionless ``condim`` 1 contact, else 3), of each
+    active contact that touches a body in ``moved``."""
+    jac1, jac2 = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    rows = []
+    for i in range(data.ncon):
+        con = data.contact[i]
+        b1, b2 = model.geom_bodyid[con.geom1], model.geom_bodyid[con.geom2]
+        # efc_address < 0: within the margin but excluded (gap) or disabled, no constraint force
+        if con.efc_address < 0 or not (moved[b1] or moved[b2]):
+            continue
+        mujoco.mj_jac(model, data, jac1, None, con.pos, b1)
+        mujoco.mj_jac(model, data, jac2, None, con.pos, b2)
+        # condim 4 and 6 also resist relative rotation when they stick: those rows are left out
+        rows.append((con.frame.reshape(3, 3) @ (jac2 - jac1))[: 3 if con.dim >= 3 else 1])
+    return rows
+
+
+def _subsets(k: int) -> list[tuple[int, ...]]:
+    """The non-empty subsets of ``k`` contacts (every one up to :data:`EXACT_CONTACTS`; beyond, the
+    single contacts, the pairs and all of them)."""
+    if k <= EXACT_CONTACTS:
+        return [c for size in range(1, k + 1) for c in itertools.combinations(range(k), size)]
+    return [*itertools.combinations(range(k), 1), *itertools.combinations(range(k), 2), tuple(range(k))]
+
+
+def _as_dq_max(dq_max: Any, n: int) -> np.ndarray:
+    arr = as_per_joint("dq_max", dq_max, n, what="a positive number")
+    if not (np.isfinite(arr).all() and (arr > 0).all()):
+        raise ParameterError(f"dq_max must be positive and finite, rad/s. Got: {dq_max!r}")
+    return arr
+
+
+def _amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray, dq_max: np.ndarray,
+                   parts: _ModelParts) -> np.ndarray | None:
+    """``F`` of :func:`impact_amplification`, or None without a contact on the bodies ``parts.moved``."""
+    rows = _contact_rows(model, data, parts.moved)
+    if not rows:
+        return None
+    full, implicit = parts.mass, parts.implicit
+    mujoco.mj_fullM(model, data, full)
+    # MuJoCo solves the contact forces with M and applies the implicit damping after: both metrics
+    metrics = [np.linalg.inv(full)] + ([np.linalg.inv(full + np.diag(implicit))] if implicit.any() else [])
+    sticking = any(r.shape[0] > 1 for r in rows)
+    eye = np.eye(model.nv)
+    worst = np.ones(dofs.size)  # (no impulse at all: the velocities unchanged)
+    for subset in _subsets(len(rows)):
+        # a contact pushes only: any subset of the contacts may be the one that takes the impulse
+        cases = [np.array([rows[c][0] for c in subset])]
+        if sticking:
+            cases.append(np.vstack([rows[c] for c in subset]))
+        for jac in cases:
+            for w_inv in metrics:
+                gram = jac @ w_inv @ jac.T
+                post = eye - w_inv @ jac.T @ np.linalg.pinv(gram, rcond=_RCOND) @ jac
+                worst = np.maximum(worst, np.abs(post[np.ix_(dofs, dofs)]) @ dq_max / dq_max)
+    return worst
+
+
+def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: Any, dq_max: Any) -> np.ndarray:
+    """``F`` ``(n,)`` at ``data``'s active contacts (after ``mj_forward`` or ``mj_fwdPosition``; after
+    ``mj_step`` they are those of the substep's start, or of its last RK4 stage): the largest ratio
+    ``|dq+_i| / (s dq_max_i)`` an inelastic impact there can give the controlled dof ``dofs[i]``
+    (integer dof addresses) from velocities ``|dq_j| <= s dq_max_j`` (rad/s) of the controlled
+    dofs, the others at rest, over the contact subsets, frictionless and sticking, and both metrics
+    of the module docstring; at least 1. All ones without a contact on the dofs' kinematic trees."""
+    try:
+        as_array = np.asarray(dofs)
+    except (TypeError, ValueError):
+        as_array = np.array([None])
+    if (as_array.dtype.kind not in "iu" or as_array.size == 0 or as_array.min() < 0
+            or as_array.max() >= model.nv):
+        raise ParameterError(f"dofs must be integer dof addresses in [0, {model.nv}). Got: {dofs!r}")
+    dofs = as_array.astype(np.intp).reshape(-1)
+    dq_max = _as_dq_max(dq_max, dofs.size)
+    factor = _amplification(model, data, dofs, dq_max, _model_parts(model, dofs))
+    return np.ones(dofs.size) if factor is None else factor
+
+
+def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, steps: int = 20_000,
+                           episode_steps: int = 100, seed: int = 0) -> ImpactMargin:
+    """The ``velocity_margin`` that keeps the controlled joints within ``dq_max`` (rad/s, scalar or
+    ``(n,)``) after the inelastic impacts of ``steps`` env steps of uniformly random controls
+    (``ctrlrange``, ``[-1, 1]`` for an unlimited control; held for ``frame_skip`` substeps, 1 if the
+    env has none; the env reset with ``seed`` first and every ``episode_steps`` steps).
+
+    ``env`` is a MuJoCo env, best unwrapped (``gym.make(id)``): it is reset, then stepped here with
+    ``mujoco.mj_step`` on its own ``MjData``, so wrappers and their substep hooks are bypassed;
+    ``joints`` as in :func:`~safe_joints.select_joints`. After every substep the position stage
+    (``mj_fwdPosition``) gives the contacts of the state reached, and :func:`impact_amplification`
+    is taken there. Returns an :class:`ImpactMargin`; the module docstring says what the bound covers.
+    """
+    steps = as_count("steps", steps)
+    episode_steps = as_count("episode_steps", episode_steps)
+    seed = as_count("seed", seed, minimum=0)
+    base = getattr(env, "unwrapped", None)
+    model, data = getattr(base, "model", None), getattr(base, "data", None)
+    if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
+        raise ParameterError(f"env must be a MuJoCo env (env.unwrapped.model and .data). Got: {type(base).__name__}")
+    selection = select_joints(model, joints)
+    dofs = selection.dof_adr
+    dq_max = _as_dq_max(dq_max, dofs.size)
+    frame_skip = int(getattr(base, "frame_skip", 1))
+    rng = np.random.default_rng(seed)
+    low, high = model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
+    unlimited = model.actuator_ctrllimited == 0
+    low[unlimited], high[unlimited] = -1.0, 1.0  # (an unlimited control: a unit draw)
+    parts = _model_parts(model, dofs)
+    amplification = np.ones(dofs.size)
+    best_scale, worst_qpos, contacts = 1.0, None, 0
+    env.reset(seed=seed)
+    for k in range(steps):
+        if k and k % episode_steps == 0:
+            env.reset()
+        data.ctrl[:] = rng.uniform(low, high)
+        for _ in range(frame_skip):
+            mujoco.mj_step(model, data)
+            # mj_step leaves contacts and inertia of the substep's start (Euler) or of its last stage
+            # (RK4); the position stage at the new qpos makes them this state's (the next mj_step
+            # computes everything again, so the trajectory is unchanged)
+            mujoco.mj_fwdPosition(model, data)
+            factor = _amplification(model, data, dofs, dq_max, parts)
+            if factor is None:
+                continue
+            contacts += 1
+            amplification = np.maximum(amplification, factor)
+            scale = 1.0 / float(factor.max())  # factor >= 1: the empty impulse is one of the cases
+            if scale < best_scale:
+                best_scale, worst_qpos = scale, data.qpos.copy()
+    scale = min(1.0, float(1.0 / amplification.max()))
+    return ImpactMargin(joints=selection.names, dq_max=dq_max, amplification=amplification, scale=scale,
+                        velocity_margin=(1.0 - scale) * dq_max, substeps=steps * frame_skip,
+                        contact_substeps=contacts, worst_qpos=worst_qpos)

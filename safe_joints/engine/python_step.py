@@ -1,0 +1,114 @@
+"""The Python path of a :class:`~safe_joints.engine.substeps.SubstepLoop` step (private).
+
+The reference the compiled paths are tested against, and the path any hook without compiled work
+takes: under Euler/implicitfast each substep is ``mj_step1`` → hooks → ``mj_step2``; under RK4 the
+hooks' stage work runs from MuJoCo's control callback (the dispatcher of :mod:`safe_joints.engine.dispatch`
+calls the env's context: compiled stage work when the hooks allow it, else :class:`PythonStages`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from typing import Any
+
+import mujoco
+
+from ..core.errors import ConcurrentStepError
+from . import dispatch as _dispatch
+from . import plans as _plans
+from . import stages as _stages
+
+__all__ = ["PythonStages", "bypassed_error", "rk4_step", "semi_implicit_step"]
+
+# What the dispatcher calls for Python stage work: (mjModel*, mjData*, context*) -> void.
+_STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64)
+
+
+def bypassed_error(missed: int, n_frames: int) -> ConcurrentStepError:
+    return ConcurrentStepError(
+        f"mjcb_control must not be replaced while a step runs (mujoco.set_mjcb_control from another thread). "
+        f"Got: {missed} of {n_frames} substeps ran without the substep hooks")
+
+
+class PythonStages:
+    """The stage callback of one loop's RK4 step when its hooks run from Python: at every stage it
+    calls the hooks' ``begin_substep`` (first stage) and ``apply``. An exception cannot cross MuJoCo's
+    C frames: it is kept in :attr:`error` and raised by :func:`rk4_step` after ``mj_step`` returns."""
+
+    def __init__(self, loop: Any) -> None:
+        self.loop = loop
+        self.substep = 0
+        self.stage = 0
+        self.error: BaseException | None = None
+        self._function = _STAGE_FUNCTION(self._call)  # kept referenced: MuJoCo calls it
+        self.address = ctypes.cast(self._function, ctypes.c_void_p).value
+
+    def _call(self, mp: int, dp: int, context: int) -> None:
+        if self.error is not None:
+            return
+        try:
+            loop = self.loop
+            m, d = loop.model, loop.data
+            if self.stage == 0:
+                for hook in loop.hooks:
+                    hook.begin_substep(m, d, self.substep)
+            self.stage += 1
+            for hook in loop.hooks:
+                hook.apply(m, d)
+        except BaseException as exc:
+            self.error = exc
+
+
+def semi_implicit_step(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple, n_frames: int) -> None:
+    """``n_frames`` Euler/implicitfast substeps, the hooks between ``mj_step1`` and ``mj_step2``."""
+    for k in range(n_frames):
+        mujoco.mj_step1(model, data)
+        for hook in hooks:
+            hook.begin_substep(model, data, k)
+        for hook in hooks:
+            hook.apply(model, data)
+        mujoco.mj_step2(model, data)
+        for hook in hooks:
+            hook.end_substep(model, data, k)
+
+
+def rk4_step(loop: Any, stages: PythonStages, hooks: tuple, works: tuple | None, n_frames: int) -> None:
+    """``n_frames`` RK4 substeps of ``loop``: stage work compiled if the hooks' ``works`` allow it (see
+    :func:`safe_joints.engine.plans.stage_plan`), else :class:`PythonStages`."""
+    m, d = loop.model, loop.data
+    if loop._registration is None:
+        loop._registration = _dispatch.Registration(loop)
+    context = loop._registration.context
+    loop._forget_plan()  # this step refills the context: a cached compiled step must fill it again
+    plan = None if works is None else _plans.stage_plan(loop, hooks, works)
+    if plan is None:
+        _stages.python_context(context, stages.address)
+        begin = ()
+    else:
+        controller, keep = plan
+        if not _stages.fill_context(context, None if controller is None else controller.arrays, *keep):
+            _stages.python_context(context, stages.address)
+            plan, begin = None, ()
+        else:
+            begin = hooks
+    stages.error = None
+    expected = _stages.stages_per_step(m)
+    loop._registration.enter(d._address)
+    try:
+        for k in range(n_frames):
+            stages.substep, stages.stage = k, 0
+            for hook in begin:
+                hook.begin_substep(m, d, k)
+            before = int(context[_stages.STAGES_SLOT])
+            mujoco.mj_step(m, d)
+            if stages.error is not None:
+                raise stages.error
+            if int(context[_stages.STAGES_SLOT]) - before != expected:
+                raise bypassed_error(1, n_frames)
+            if plan is not None and plan[0] is not None:
+                plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
+            for hook in hooks:
+                hook.end_substep(m, d, k)
+    finally:
+        loop._registration.leave()
+        stages.error = None

@@ -1,0 +1,76 @@
+"""What :class:`~safe_joints.SafeJointsWrapper` derives from its options and the env's model (private).
+
+Pure functions of the robot's limits and the wrapper's options: the limits its bounds enforce (the
+nominal ones narrowed by the margins and the Euler/implicitfast half substep), the check of ``wbar``
+against their :func:`~safe_joints.max_wbar`, and the check of the disturbances attached to the same
+env against ``wbar``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..core.errors import DisturbanceTooLargeError, LimitsError
+from ..core.limits import JointLimits
+from ..core.viability import max_wbar
+
+__all__ = ["check_wbar", "disturbance_excess", "limits_for_bounds"]
+
+
+def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
+                      position_margin: np.ndarray, velocity_margin: np.ndarray) -> JointLimits:
+    """The limits the bounds enforce, from the nominal ``limits`` (``(n,)`` each):
+
+    * velocity: ``dq_max - velocity_margin``;
+    * position, limited joints: the range narrowed on each side by ``half_h (dq_max - velocity_margin)
+      + position_margin`` (``half_h``: ``h / 2`` under Euler/implicitfast, whose position update
+      ``q' = q + h dq'`` the bounds model at ``p = q - h dq / 2``; 0 under RK4);
+    * position, unlimited joints (``limited`` False): a virtual range so wide that it never binds
+      (their bounds are computed at ``p = 0``).
+
+    Raises :class:`~safe_joints.LimitsError` naming the first joint whose range is too short for that.
+    """
+    dq_max = limits.dq_max - velocity_margin
+    margin = half_h * dq_max + position_margin
+    far = 100.0 * (limits.dq_max**2 / limits.ddq_max + limits.dq_max * dt + limits.ddq_max * dt**2 + 1.0)
+    q_min = np.where(limited, limits.q_min + margin, -far)
+    q_max = np.where(limited, limits.q_max - margin, far)
+    bad = np.flatnonzero(q_min >= q_max)
+    if bad.size:
+        j = int(bad[0])
+        raise LimitsError(f"the position range of joint {names[j]!r} must exceed "
+                          f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. "
+                          f"Got: {limits.q_range[j]:.4g}")
+    return JointLimits(q_min, q_max, dq_max, limits.ddq_max)
+
+
+def check_wbar(wbar: np.ndarray, bound_limits: JointLimits, dt: float, names: Sequence[str]) -> None:
+    """Raise :class:`~safe_joints.DisturbanceTooLargeError` naming the first joint whose ``wbar``
+    (rad/s², ``(n,)``) exceeds :func:`~safe_joints.max_wbar` of ``bound_limits`` for the period ``dt``."""
+    if not wbar.any():
+        return
+    cap = max_wbar(bound_limits, dt)
+    bad = np.flatnonzero(wbar > cap * (1 + 1e-12))  # (relative slack: a wbar set to max_wbar itself passes)
+    if bad.size:
+        j = int(bad[0])
+        raise DisturbanceTooLargeError(
+            f"wbar must be at most {cap[j]:.10g} for joint {names[j]!r} (max_wbar of the limits "
+            f"narrowed by h*dq_max/2 and the margins, dt = {dt}). Got: {wbar[j]:.10g}")
+
+
+def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray,
+                       wbar: np.ndarray) -> tuple[tuple[int, float], ...]:
+    """``(joint index, summed bound rad/s²)`` of each controlled joint where the hooks that declare a
+    disturbance (a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``) add up to more
+    than its ``wbar``; empty when none does."""
+    total = np.zeros(nv)
+    for hook in hooks:
+        probe = getattr(hook, "disturbance_bound", None)
+        if probe is not None:
+            dofs, bound = probe()
+            np.add.at(total, np.asarray(dofs, dtype=np.intp), np.asarray(bound, dtype=np.float64))
+    applied = total[dof_adr]
+    bad = np.flatnonzero(applied > wbar * (1 + 1e-12))
+    return tuple((int(j), float(applied[j])) for j in bad)

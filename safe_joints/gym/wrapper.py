@@ -1,0 +1,366 @@
+"""``SafeJointsWrapper``: robust joint limits for any joint-space Gymnasium MuJoCo environment."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..core import joint_kernel as _bounds_kernel
+from ..core import step_kernels as _step_kernels
+from ..core.bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
+from ..core.checks import as_nonnegative, as_wbar
+from ..core.errors import (
+    ActionError,
+    ConcurrentStepError,
+    DisturbanceBoundWarning,
+    LimitsError,
+    ModelChangedError,
+    ParameterError,
+)
+from ..core.viability import is_viable
+from ..engine import plans as _plans
+from ..engine.arrays import CountLimits, ProjectionSetup
+from ..engine.controller import AccelerationController
+from ..engine.model_watch import ModelWatch
+from ..engine.selection import select_joints
+from ..engine.substeps import SubstepLoop
+from . import begin_step as _begin_step
+from .env_limits import resolve_joint_limits
+from .hooked import HookedWrapper
+from .setup import check_wbar, disturbance_excess, limits_for_bounds
+
+__all__ = ["SafeJointsWrapper"]
+
+_ACTIONS = ("acceleration", "native")
+_PROJECTIONS = ("clip", "scale")
+_RESETS = ("recover", "raise")
+_TOL = 1e-9  # slack when counting violations (rad, rad/s)
+
+
+class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Projects joint accelerations into robustly viable bounds so joints stay inside their limits.
+
+    At every env step the wrapper reads the state ``(q, dq)`` of the actuated hinge/slide joints,
+    computes acceleration bounds with :func:`~safe_joints.acc_bounds` for the control period
+    ``dt = frame_skip * timestep``, projects the action into them, and realises the projected
+    acceleration by inverse dynamics at every physics substep. Under Euler/implicitfast (position
+    update ``q' = q + h dq'``) the bounds are computed for ``p = q - h dq / 2``, which that
+    integrator moves exactly like the paper's continuous-time model, with the position limits
+    narrowed by ``h dq_max / 2``; hence ``q`` stays within the nominal limits at every substep.
+
+    ============================  ===============================================================
+    Action space                  ``action="acceleration"``: ``Box(-1, 1, (n + p,), float32)``:
+                                  the ``n`` controlled joints' accelerations as fractions of
+                                  ``ddq_max``, then one entry per pass-through actuator
+                                  (``selection.pass_through``, actuator order), mapped
+                                  affinely from [-1, 1] onto its ``ctrlrange`` (passed as is
+                                  if unlimited).
+                                  ``action="native"``: the env's own action space (controls);
+                                  the controlled joints' controls (motor torques, servo
+                                  targets) are turned into the accelerations they would
+                                  produce, projected, and turned back into controls; the
+                                  pass-through controls are applied unchanged.
+    Observation space             unchanged.
+    ``info`` added by ``step``    ``cost`` (1.0 if any joint left its nominal position or velocity
+                                  limits at any substep, else 0.0), ``violations`` (joint ×
+                                  substep count), ``intervention`` (``‖a - a_cmd‖₂ / ‖ddq_max‖₂``),
+                                  ``acc_bounds`` (``(2, n)``: rows lower, upper, rad/s²), ``acceleration``
+                                  (the projected command, rad/s²), ``saturated`` (an actuator
+                                  could not produce the torque the command needs: control
+                                  or force range), ``recovering`` (some joint was outside the kernel).
+    ``info`` added by ``reset``   ``reset_viable`` (the initial state is in the robust kernel).
+    ============================  ===============================================================
+
+    Args:
+        env: a Gymnasium MuJoCo environment (possibly wrapped).
+        wbar: bound on the unknown joint-acceleration disturbance, rad/s², scalar or ``(n,)``;
+            at most :func:`~safe_joints.max_wbar` of the (narrowed) limits.
+        method: ``"robust"``, ``"viability"`` or ``"naive"`` (see :func:`~safe_joints.acc_bounds`).
+        dq_max: velocity limits, rad/s, scalar or ``(n,)``; default ``env.unwrapped.joint_limits``.
+        ddq_max: acceleration limits, rad/s²; default ``env.unwrapped.joint_limits``, else
+            :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (ddq_max + wbar)``.
+        joints: names of the joints to control (default: every hinge/slide joint driven by a
+            joint-transmission actuator). Their actuators must be affine in the control (motors,
+            position/velocity servos, affine ``<general>``; see :mod:`safe_joints.engine.actuators`).
+            The other actuators pass through (see the action space), and the other joints of the
+            controlled joints' trees move by their own forces.
+        action: ``"acceleration"`` or ``"native"``.
+        projection: ``"clip"`` (clip into ``[lower, upper]``) or ``"scale"`` (map ``[-1, 1]``
+            affinely onto ``[lower, upper]``).
+        unviable_reset: what ``reset`` does when the initial state is outside the robust kernel:
+            ``"recover"`` (brake at full acceleration, Algorithm 4, until inside; an env that starts
+            at rest on a limit, like Pusher-v5, never violates) or ``"raise"`` (a ``LimitsError``).
+        position_margin: rad (m for slide joints), scalar or ``(n,)``: the bounds keep positions
+            this far inside the model's range (soft limits inside the nominal ones). Default 0.
+        velocity_margin: rad/s, scalar or ``(n,)``: the bounds keep ``|dq| <= dq_max -
+            velocity_margin``. Default 0. ``info`` still counts violations of the nominal limits.
+
+    Unlimited joints are bounded in velocity and acceleration only.
+
+    The promise assumes the commanded acceleration is realised up to ``|w| <= wbar``. Contact and
+    joint-limit forces on the controlled joints are compensated by the inverse dynamics, but an
+    impact whose compensation needs more torque than the actuators have (``info["saturated"]``)
+    is not: then the wrapper picks the controls whose accelerations leave the bounds least, and a
+    violation can follow (Pusher-v5's fingers hitting the table, for example). The margins give
+    such impacts room: the guarantee holds for the narrowed limits, so an impact must push a joint
+    farther than the margin to reach a nominal limit; how much room a model needs is measured, not
+    proven.
+
+    Domain randomisation (change the model before or inside ``reset``): ``reset`` re-reads the model
+    when what the bounds and the controller are built from changed (timestep, ``frame_skip``,
+    integrator, flags, actuators, joint ranges, damping, ``joint_limits``, a replaced
+    ``model``/``data``; masses and inertias need no rebuild: the inverse dynamics reads the mass
+    matrix at every substep). During an episode ``step`` raises :class:`~safe_joints.ModelChangedError`
+    naming what changed; after ``close()`` ``step`` and ``reset`` raise
+    :class:`~safe_joints.LifecycleError`. ``copy.deepcopy`` and pickling give a protected copy (a
+    wrapper built anew around the copied inner env, which Gymnasium rebuilds: reset it). Details:
+    ``docs/api.md``.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> from safe_joints import SafeJointsWrapper
+        >>> env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=5.0, wbar=1.0)
+        >>> env.action_space  # accelerations as fractions of ddq_max
+        Box(-1.0, 1.0, (2,), float32)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> info["violations"], info["acc_bounds"].shape
+        (0, (2, 2))
+    """
+
+    _stale_hook_types = (AccelerationController,)  # one per loop: a copied one is stale
+
+    def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
+                 ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",
+                 projection: str = "clip", unviable_reset: str = "recover", position_margin: Any = 0.0,
+                 velocity_margin: Any = 0.0) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, wbar=wbar, method=method, dq_max=dq_max, ddq_max=ddq_max, joints=joints, action=action,
+            projection=projection, unviable_reset=unviable_reset, position_margin=position_margin,
+            velocity_margin=velocity_margin)
+        gym.Wrapper.__init__(self, env)
+        for name, value, allowed in (("method", method, METHODS), ("action", action, _ACTIONS),
+                                     ("projection", projection, _PROJECTIONS),
+                                     ("unviable_reset", unviable_reset, _RESETS)):
+            if value not in allowed:
+                raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
+        self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
+        self._options = dict(wbar=wbar, dq_max=dq_max, ddq_max=ddq_max, joints=joints,
+                             position_margin=position_margin, velocity_margin=velocity_margin)
+        self.loop = SubstepLoop.attach(env)
+        _plans.warn_if_slow(stacklevel=2)  # (pointing at the caller's construction of the wrapper)
+        if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
+            raise ParameterError("env must not already be wrapped by a SafeJointsWrapper (two would fight over the "
+                                 "controls). Got: a second SafeJointsWrapper on the same env")
+        self.controller: AccelerationController | None = None
+        self._watch = ModelWatch(self.loop.env)
+        self._stepping = [True]  # the step token: one step at a time, a second thread's step raises (see step)
+        self._build()
+        self._warned: set[tuple] = set()
+        self._check_disturbances()
+
+    # ------------------------------------------------------------------ setup
+    def _build(self) -> None:
+        """Read from the env's model everything the bounds and the controller depend on (at construction,
+        and at ``reset`` when :class:`~safe_joints.engine.model_watch.ModelWatch` saw it change)."""
+        o, loop, env = self._options, self.loop, self.env
+        model = loop.model
+        self.selection = sel = select_joints(model, o["joints"])
+        n = sel.n
+        self.wbar = as_wbar(o["wbar"], n).copy()
+        self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
+        self.velocity_margin = as_nonnegative("velocity_margin", o["velocity_margin"], n).copy()
+        self.dt = loop.dt
+        self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
+                                                 velocity_margin=self.velocity_margin, wbar=self.wbar)
+        self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
+        self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
+                                              self.position_margin, self.velocity_margin)
+        if self.method == "robust":
+            check_wbar(self.wbar, self.bound_limits, self.dt, sel.names)
+        self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
+        self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
+                                           half_h=self._half_h, method=_METHOD_CODES[self.method],
+                                           scale=self.projection == "scale")
+        controller = AccelerationController(loop, sel)
+        lim = self.joint_limits  # the compiled step counts the nominal limits' violations
+        controller.count_limits = CountLimits(np.array(lim.q_min), np.array(lim.q_max), np.array(lim.dq_max),
+                                              np.array(sel.limited, bool), _TOL)
+        if self.controller in loop.hooks:  # a rebuild: the new controller takes the old one's place
+            loop.hooks[loop.hooks.index(self.controller)] = controller
+        else:
+            loop.add(controller)
+        self.controller = controller
+        if self.action_mode == "acceleration":
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (n + sel.pass_through.shape[0],), np.float32)
+        elif self.action_space.shape != (model.nu,):  # native actions are the model's controls, one per actuator
+            raise ParameterError(f"action='native' needs the env's action space to hold the model's controls, shape "
+                                 f"({model.nu},). Got: shape {self.action_space.shape}")
+        self._action_shape = self.action_space.shape
+        self._native = self.action_mode == "native"
+        self._n = n
+        self._ctrl = np.zeros(model.nu)
+        self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
+        self._watch.snapshot()
+
+    def _follow_model(self) -> None:
+        """Rebuild when the model changed since the last build (domain randomisation between episodes)."""
+        if self._watch.change() is not None:
+            self.loop.refresh()
+            self._build()
+
+    def _check_disturbances(self) -> None:
+        """Warn (:class:`DisturbanceBoundWarning`, once per set of values) when the disturbance hooks on
+        the same loop (hooks with a ``disturbance_bound()`` method returning ``(dof ids, bound rad/s²)``)
+        add up to more than ``wbar`` on a controlled joint."""
+        excess = disturbance_excess(self.loop.hooks, self.loop.model.nv, self.selection.dof_adr, self.wbar)
+        key = tuple((j, bound, float(self.wbar[j])) for j, bound in excess)
+        if key and key not in self._warned:
+            self._warned.add(key)
+            got = ", ".join(f"joint {self.selection.names[j]!r}: {bound:.6g} > {wbar:.6g} rad/s²"
+                            for j, bound, wbar in key)
+            warnings.warn(DisturbanceBoundWarning(
+                "the disturbance attached to the same env must be at most wbar for the guarantee to hold. Got: "
+                f"{got}"), stacklevel=3)
+
+    # ------------------------------------------------------------------ state and bounds
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the controlled joints, ``(n,)`` each."""
+        d = self.loop.data
+        return d.qpos[self.selection.qpos_adr].copy(), d.qvel[self.selection.dof_adr].copy()
+
+    def _bounds_state(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        p = q - self._half_h * dq
+        return np.where(self.selection.limited, p, 0.0)
+
+    def current_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` acceleration bounds, rad/s², for the current state."""
+        q, dq = self.joint_state()
+        out = np.empty((2, 1, self.selection.n))
+        status = _bounds_kernel.bounds_batch(self._bounds_state(q, dq)[None], dq[None], self._packed, self.wbar,
+                                             self.dt, _METHOD_CODES[self.method], out, _bounds_kernel.NO_CODES)
+        if status:  # non-finite simulator state: let the public function raise its typed error
+            acc_bounds(self._bounds_state(q, dq), dq, self.bound_limits, self.dt, self.wbar, self.method)
+        return out[0, 0], out[1, 0]
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._check_open("reset")
+        self.controller.active = False
+        self._follow_model()  # changed before this reset (the inner reset may simulate)
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._follow_model()  # changed by an inner wrapper's reset
+        self._check_disturbances()
+        q, dq = self.joint_state()
+        viable = bool(is_viable(self._bounds_state(q, dq), dq, self.bound_limits,
+                                self.wbar if self.method == "robust" else 0.0, tol=_TOL))
+        if not viable and self.unviable_reset == "raise":
+            raise LimitsError(f"the initial state must be robustly viable. Got: q = {q}, dq = {dq}")
+        info["reset_viable"] = viable
+        return obs, info
+
+    def _entry_for(self, action: Any, begin: dict, usable: bool) -> tuple:
+        """``(action, begin_step entry)`` for an action the step's fast lookup did not take: a ``usable``
+        array (C-contiguous, of the action shape) of float32/float64 as it is (its entry compiled at first
+        use), any other action converted by :meth:`_commanded`."""
+        if not (usable and action.dtype in _begin_step.ACTION_DTYPES):
+            action = self._commanded(action)
+        return action, begin[action.dtype]
+
+    def _commanded(self, action: Any) -> np.ndarray:
+        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
+        checked by :func:`~safe_joints.gym.begin_step.begin_step`)."""
+        try:
+            act = np.array(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
+        if act.shape != self._action_shape:  # the shape the compiled step was built for
+            raise ActionError(f"action must have shape {self._action_shape}. Got: shape {act.shape}")
+        return act
+
+    def _compiled(self) -> tuple:
+        """``(begin, argument, count)``: :func:`~safe_joints.gym.begin_step.begin_step` for float32 and float64
+        actions (a dict by dtype) with its :class:`~safe_joints.gym.begin_step.StepSetup` as one flat array
+        ``argument`` (:mod:`safe_joints.engine.flat`: no unboxing), and count_violations, all called through
+        their entry points (:func:`~safe_joints.core.step_kernels.entry_point`: no per-call typing). Bound to
+        the arrays of the last :meth:`_build` (which clears them)."""
+        if self._kernels is None:
+            m, d, ctl = self.loop.model, self.loop.data, self.controller
+            self._setup = setup = _begin_step.step_setup(  # referenced: the flat argument points into it
+                self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, self.joint_limits.ddq_max,
+                ctl.snapshot, self._native, m._address, d._address)
+            entry = _begin_step.begin_entry(setup, self._action_shape)
+            count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
+                                              *ctl.count_limits)
+            self._kernels = (entry.begin, entry.argument, count)
+        return self._kernels
+
+    def step(self, action: Any):
+        # Runs at every env step: checks, one compiled call, the env's step (see benchmarks/bench_wrapper.py).
+        if self._closed:
+            self._check_open("step")
+        if not self._watch.same_objects():
+            self._raise_changed()
+        try:  # take the token: list.pop is atomic, and a fifth of a Lock's acquire and release
+            self._stepping.pop()
+        except IndexError:
+            raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
+                                      "while another thread's step of the same env was running") from None
+        try:
+            begin, argument, count = self._kernels or self._compiled()
+            ctl, ctrl = self.controller, self._ctrl
+            usable = type(action) is np.ndarray and action.shape == self._action_shape and action.flags.c_contiguous
+            kernel = begin.get(action.dtype) if usable else None
+            if kernel is None:  # first use of this dtype, or another type, dtype or memory layout
+                action, kernel = self._entry_for(action, begin, usable)
+            out = np.empty((3, self._n))
+            intervention, recovering, status = kernel(action, argument, out)
+            if status:
+                self._raise_for(status, action)
+            ctl.arm(ctrl)
+            try:
+                obs, reward, terminated, truncated, info = self.env.step(ctrl)
+            finally:
+                ctl.active = False
+                if self._native:
+                    ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+            violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
+            if violations < 0:
+                violations = count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
+            info["cost"] = 1.0 if violations else 0.0
+            info["violations"] = violations
+            info["intervention"] = intervention
+            info["acc_bounds"] = out[:2]  # one view: rows lower, upper (unpacks like a tuple)
+            info["acceleration"] = out[2]
+            info["saturated"] = ctl.saturated
+            info["recovering"] = recovering
+            return obs, reward, terminated, truncated, info
+        finally:
+            self._stepping.append(True)
+
+    def _raise_changed(self) -> None:
+        change = self._watch.change() or "a watched model field changed while it was being checked"
+        raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
+                                f"it). Got: {change}")
+
+    def _raise_for(self, status: int, act: np.ndarray) -> None:
+        if status == _begin_step.MODEL_CHANGED:
+            self._raise_changed()
+        if status == _begin_step.NATIVE_SINGULAR:
+            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
+                              f"matrix at q = {self.joint_state()[0]}")
+        if status > 0:
+            raise ActionError(f"action must be finite. Got: {act}")
+        q, dq = self.joint_state()
+        raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
+
+    def _detach(self) -> None:
+        self.loop.remove(self.controller)
+
+    def close(self):
+        self._close_hooks()
+        return super().close()
