@@ -196,7 +196,7 @@ def test_a_longer_action_is_refused_with_the_shape_the_step_was_built_for():
 def test_the_small_solver_matches_numpy_and_reports_singular_matrices():
     """solve_in_place (no allocation: native conversion, tree solves) against numpy's LU solve on random
     well-conditioned systems up to 12 x 12, pivoting included; a rank-deficient matrix is refused."""
-    from safe_joints.core.step_kernels import solve_in_place, solve_small
+    from safe_joints.core.linalg import solve_in_place, solve_small
 
     rng = np.random.default_rng(3)
     for trial in range(300):

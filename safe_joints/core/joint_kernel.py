@@ -13,13 +13,14 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import CACHED as _JIT
+
 # Constraint codes (mirrored by safe_joints.core.bounds.Constraint).
 POSITION, VELOCITY, VIABILITY, ACCELERATION, RECOVERY = 0, 1, 2, 3, 4
 # Method codes.
 ROBUST, VIABILITY_METHOD, NAIVE = 0, 1, 2
 TOL = 1e-9  # relative slack for rounding on the kernel boundary
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(**_JIT)

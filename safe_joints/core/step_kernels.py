@@ -1,36 +1,18 @@
-"""The wrapper's compiled per-step kernels (private): projection, violation count, small solves.
+"""The wrapper's compiled per-step kernels: projection and violation count.
 
 :func:`project_action` computes one step's bounds with :func:`safe_joints.core.joint_kernel.joint_bounds`
-and projects the action; :func:`count_violations` counts logged substeps outside the limits;
-:func:`solve_small` / :func:`solve_in_place` the small dense solver shared with the inverse dynamics. numpy and numba
+and projects the action; :func:`count_violations` counts logged substeps outside the limits. numpy and numba
 only (native controls are turned into accelerations by :func:`safe_joints.engine.inverse_dynamics.native_accel`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
-import numba
 from numba import njit
 
-from .joint_kernel import _JIT, RECOVERY, joint_bounds
-
-
-def entry_point(function: Any, *args: Any) -> Any:
-    """``function``'s compiled overload for arguments like ``args`` (compiled now if needed), to be called
-    with arguments of the same types directly: that skips numba's per-call typing of the arguments,
-    which costs tens of µs for NamedTuples of many arrays (the unboxing remains)."""
-    return function.compile(tuple(numba.typeof(a) for a in args))
-
-
-@njit(**_JIT, inline="always")
-def copy_into(dst, src):
-    """``dst[:] = src`` for 1-D arrays of one length, as a loop. Kernels use it instead of a slice
-    assignment, for which numba compiles a formatted shape-mismatch error: about 3 s of compilation
-    per process and array rank (numba 0.68), paid by every process that steps a wrapped env."""
-    for i in range(dst.shape[0]):
-        dst[i] = src[i]
+from .jit import CACHED as _JIT
+from .joint_kernel import RECOVERY, joint_bounds
 
 
 @njit(**_JIT, inline="always")
@@ -100,44 +82,8 @@ def _scaled_intervention(unit, accel, ddq_max, norm):
     return total
 
 
-@njit(**_JIT)
-def solve_in_place(A, x):
-    """Solve ``A y = x`` (``(n, n)``, ``n`` small) by Gaussian elimination with partial pivoting, writing
-    ``y`` into ``x`` and the elimination into ``A`` (no allocation); False if ``A`` is singular."""
-    n = x.shape[0]
-    for k in range(n):
-        p, best = k, abs(A[k, k])
-        if best == best:  # the pivot is the column's first largest entry, or its first NaN (as numpy's argmax)
-            for row in range(k + 1, n):
-                v = abs(A[row, k])
-                if not v <= best:
-                    p, best = row, v
-                    if v != v:
-                        break
-        if best < 1e-12:  # (False for NaN: a NaN system gives NaN, which the callers' finiteness checks see)
-            return False
-        if p != k:
-            for col in range(n):
-                A[k, col], A[p, col] = A[p, col], A[k, col]
-            x[k], x[p] = x[p], x[k]
-        for row in range(k + 1, n):
-            f = A[row, k] / A[k, k]
-            for col in range(k, n):
-                A[row, col] -= f * A[k, col]
-            x[row] -= f * x[k]
-    for k in range(n - 1, -1, -1):
-        acc = x[k]
-        for col in range(k + 1, n):
-            acc -= A[k, col] * x[col]
-        x[k] = acc / A[k, k]
-    return True
 
 
-@njit(**_JIT)
-def solve_small(S, r):
-    """Solve ``S x = r`` (``n`` small; :func:`solve_in_place` on copies); None if singular."""
-    x = r.copy()
-    return x if solve_in_place(S.copy(), x) else None
 
 
 @njit(**_JIT, inline="always")  # inlined into run_substeps (a call costs ~0.15 µs); callable from Python too

@@ -34,11 +34,11 @@ import numpy as np
 from numba import njit
 
 from ..core.errors import UnsupportedEnvError
+from ..core.jit import CACHED as _JIT
 
 __all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_diagonal", "joint_torque",
            "torque_interval", "control_for_torque"]
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
 _INLINE = dict(_JIT, inline="always")  # the force law is inlined into the kernels (no tuple passing per call)
 
 

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import mujoco
 import numpy as np
 
 from . import inverse_dynamics as _mjc
 from .arrays import ControlArrays, CountLimits, ForwardSnapshot
+from .hooks import CompiledWork, SubstepHook
 from .selection import JointSelection
-from .substeps import CompiledWork, SubstepHook, SubstepLoop
+
+if TYPE_CHECKING:
+    from .substeps import SubstepLoop
 
 __all__ = ["AccelerationController"]
 

@@ -34,8 +34,8 @@ import numpy as np
 from numba import carray, cfunc, types
 from numba.extending import intrinsic
 
+from . import context as _context
 from . import mjlib as _mjlib
-from . import stages as _stages
 
 __all__ = ["Registration", "install"]
 
@@ -64,7 +64,7 @@ def _call_stage(typingctx, fn, mp, dp, at):
 
 def _compile() -> Any:
     header_at, table_at = HEADER.ctypes.data, TABLE.ctypes.data
-    stages_slot, function_slot, size = _stages.STAGES_SLOT, _stages.STAGE_FUNCTION_SLOT, _stages.CONTEXT_SIZE
+    stages_slot, function_slot, size = _context.STAGES, _context.STAGE_FUNCTION, _context.CONTEXT_SIZE
     call_control = _mjlib.call_control
     i64 = _mjlib.i64_pointer
 
@@ -126,7 +126,7 @@ class Registration:
     def __init__(self, owner: object) -> None:
         from ..core.errors import UnsupportedEnvError
 
-        self.context = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
+        self.context = np.zeros(_context.CONTEXT_SIZE, dtype=np.int64)
         with _LOCK:
             if _FREE:
                 slot = _FREE.pop()

@@ -20,7 +20,7 @@ from llvmlite import ir
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
-from .mjlib import _JIT
+from ..core.jit import UNCACHED as _JIT
 from .mjlib import bool_pointer as _b8
 from .mjlib import f64_pointer as _f64
 from .mjlib import i32_pointer as _i32

@@ -11,11 +11,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..core.step_kernels import copy_into, solve_small
-from .mjlib import _JIT, mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint
-from .trees import realised_accel
+from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.linalg import copy_into, principal_block, solve_small
+from .mjlib import mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_mulM
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
+
+
+@njit(**_JIT)
+def realised_accel(mp, dp, c):
+    """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
+    forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
+    mj_mulM(mp, dp, c.force.ctypes.data, c.qacc.ctypes.data)
+    T = c.block_dofs
+    principal_block(c.block, c.mass, c.implicit, T)
+    r = np.empty(T.shape[0])
+    for i in range(T.shape[0]):
+        r[i] = c.force[T[i]]
+    return solve_small(c.block, r)
 
 
 @njit(**_JIT)
@@ -35,7 +48,7 @@ def forward_without_applied(mp, dp, c):
 def _realised(mp, dp, c, out):
     """Accelerations (``out``, ``(n,)``) the current controls give the controlled dofs this substep:
     :func:`forward_without_applied`, then the integrator's implicit step on the controlled trees
-    (:func:`~safe_joints.engine.trees.realised_accel`; needs ``c.mass`` of the substep). ``c``: a
+    (:func:`realised_accel`; needs ``c.mass`` of the substep). ``c``: a
     :class:`~safe_joints.engine.arrays.ControlArrays`."""
     forward_without_applied(mp, dp, c)
     a = realised_accel(mp, dp, c)

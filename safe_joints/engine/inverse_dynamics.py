@@ -15,11 +15,12 @@ import math
 import numpy as np
 from numba import carray, njit
 
-from ..core.step_kernels import copy_into, project_action, solve_in_place
+from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.linalg import copy_into, principal_block, solve_in_place
+from ..core.step_kernels import project_action
 from .actuators import control_for_torque, force_is_clamped, joint_torque
 from .impact_controls import forward_without_applied, keep_accelerations_in_bounds
 from .mjlib import (
-    _JIT,
     OFFSETS,
     _int32_pointer,
     _load_i32,
@@ -35,7 +36,6 @@ from .trees import (
     continuous_qacc,
     controlled_torque,
     converge_tree,
-    fill_block,
     fill_mass,
     tree_accel,
 )
@@ -185,7 +185,7 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
     n = c.dofs.shape[0]
     if c.tree.shape[0] > 0:
         mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (G's torques come from joint_torque)
-    fill_block(c)
+    principal_block(c.block, c.mass, c.implicit, c.block_dofs)
     T, S, f = c.block_dofs, c.block, c.block_rhs  # scratch: no allocation per step
     for i in range(T.shape[0]):
         d = T[i]

@@ -59,10 +59,6 @@ mj_checkVel = _function("mj_checkVel", 2)
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
 CONTROL_CALLBACK_AT = ctypes.addressof(CONTROL_CALLBACK)  # compiled code reads the pointer there
 
-# No on-disk cache: functions that call MuJoCo through ctypes cannot be cached by numba.
-_JIT = dict(cache=False, nogil=True, error_model="numpy")
-
-
 @intrinsic
 def _load_i32(typingctx, addr):
     """The int32 stored at address ``addr``."""

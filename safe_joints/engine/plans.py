@@ -15,7 +15,8 @@ import mujoco
 import numpy as np
 
 from ..core.errors import SlowPathWarning
-from . import dispatch as _dispatch
+from ..core.jit import entry_point
+from . import context
 from . import flat as _flat
 from . import mjlib as _mjlib
 from . import stages as _stages
@@ -24,7 +25,7 @@ from .hooks import SubstepHook, is_empty
 
 __all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan", "warn_if_slow"]
 
-NO_CONTEXT = np.zeros(_stages.CONTEXT_SIZE, dtype=np.int64)
+NO_CONTEXT = np.zeros(context.CONTEXT_SIZE, dtype=np.int64)
 _SLOW_PATH_WARNED = [False]  # SlowPathWarning is issued once per process
 _NO_COUNT = CountLimits(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool), 0.0)  # zero joints: not counted
 
@@ -91,10 +92,9 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
     if controller is None or controller.q_log.shape[0] != n_frames:
         return None
     nv = loop.model.nv
-    if loop._registration is None and not loop.semi_implicit:
-        loop._registration = _dispatch.Registration(loop)
-    if not loop.semi_implicit and not _stages.fill_context(
-            loop._registration.context, controller.arrays, force, loop.implicit_diagonal,
+    registration = None if loop.semi_implicit else loop.registration()
+    if registration is not None and not _stages.fill_context(
+            registration.context, controller.arrays, force, loop.implicit_diagonal,
             loop.data.qfrc_applied, controller.no_island, controller.offsets):
         return None
     no_log = StateLog(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros((0, 0)), np.zeros((0, 0)),
@@ -105,19 +105,19 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
         force=force if force is not None else AccelForce(np.zeros(nv), np.zeros(nv), np.zeros(nv)),
         draws=draws if sample is not None else np.zeros(0), has_draws=sample is not None,
         log=log if log is not None else no_log, no_island=controller.no_island, offsets=controller.offsets,
-        rk4=not loop.semi_implicit, stages=_stages.stages_per_step(loop.model), snapshot=controller.snapshot,
+        rk4=not loop.semi_implicit, stages=context.stages_per_step(loop.model), snapshot=controller.snapshot,
         count=controller.count_limits if controller.count_limits is not None else _NO_COUNT)
     sample = sample if sample is not None else _stages.no_draws
-    context = loop._registration.context if loop._registration is not None else NO_CONTEXT
+    ctx = registration.context if registration is not None else NO_CONTEXT
     flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays
     if flat is None:
         kernel, argument = _stages.run_substeps, plan
     else:
         kernel, argument = _flat.flat_call(_stages.run_substeps, 7, 3, flat[0]), flat[1]
-    entry = loop._registration.entry if loop._registration is not None else 0
-    run = _stages.entry_point(kernel, loop._mp, loop._dp, n_frames, argument, sample, context, entry)
+    entry = registration.entry if registration is not None else 0
+    run = entry_point(kernel, loop.model._address, loop.data._address, n_frames, argument, sample, ctx, entry)
     return CompiledStep(
-        plan=plan, argument=argument, run=run, sample=sample, context=context, entry=entry, controller=controller,
+        plan=plan, argument=argument, run=run, sample=sample, context=ctx, entry=entry, controller=controller,
         described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not is_empty(w)))
 
 

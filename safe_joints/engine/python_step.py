@@ -14,9 +14,8 @@ from typing import Any
 import mujoco
 
 from ..core.errors import ConcurrentStepError
-from . import dispatch as _dispatch
-from . import plans as _plans
-from . import stages as _stages
+from . import context
+from .stages import fill_context
 
 __all__ = ["PythonStages", "bypassed_error", "rk4_step", "semi_implicit_step"]
 
@@ -72,43 +71,42 @@ def semi_implicit_step(model: mujoco.MjModel, data: mujoco.MjData, hooks: tuple,
             hook.end_substep(model, data, k)
 
 
-def rk4_step(loop: Any, stages: PythonStages, hooks: tuple, works: tuple | None, n_frames: int) -> None:
-    """``n_frames`` RK4 substeps of ``loop``: stage work compiled if the hooks' ``works`` allow it (see
-    :func:`safe_joints.engine.plans.stage_plan`), else :class:`PythonStages`."""
-    m, d = loop.model, loop.data
-    if loop._registration is None:
-        loop._registration = _dispatch.Registration(loop)
-    context = loop._registration.context
-    loop._forget_plan()  # this step refills the context: a cached compiled step must fill it again
-    plan = None if works is None else _plans.stage_plan(loop, hooks, works)
+def rk4_step(model: mujoco.MjModel, data: mujoco.MjData, registration: Any, stages: PythonStages, hooks: tuple,
+             plan: tuple | None, n_frames: int) -> None:
+    """``n_frames`` RK4 substeps with the hooks' stage work compiled when ``plan`` (from
+    :func:`safe_joints.engine.plans.stage_plan`) is given, else run by ``stages`` (:class:`PythonStages`).
+    ``registration``: the loop's :class:`~safe_joints.engine.dispatch.Registration` (its context is
+    refilled here, so the caller drops any cached compiled step first)."""
+    m, d = model, data
+    ctx = registration.context
     if plan is None:
-        _stages.python_context(context, stages.address)
+        context.python_context(ctx, stages.address)
         begin = ()
     else:
         controller, keep = plan
-        if not _stages.fill_context(context, None if controller is None else controller.arrays, *keep):
-            _stages.python_context(context, stages.address)
+        if not fill_context(ctx, None if controller is None else controller.arrays, *keep):
+            context.python_context(ctx, stages.address)
             plan, begin = None, ()
         else:
             begin = hooks
     stages.error = None
-    expected = _stages.stages_per_step(m)
-    loop._registration.enter(d._address)
+    expected = context.stages_per_step(m)
+    registration.enter(d._address)
     try:
         for k in range(n_frames):
             stages.substep, stages.stage = k, 0
             for hook in begin:
                 hook.begin_substep(m, d, k)
-            before = int(context[_stages.STAGES_SLOT])
+            before = int(ctx[context.STAGES])
             mujoco.mj_step(m, d)
             if stages.error is not None:
                 raise stages.error
-            if int(context[_stages.STAGES_SLOT]) - before != expected:
+            if int(ctx[context.STAGES]) - before != expected:
                 raise bypassed_error(1, n_frames)
             if plan is not None and plan[0] is not None:
-                plan[0].finish_compiled(_stages.applies(context), _stages.saturated(context))
+                plan[0].finish_compiled(context.applies(ctx), context.saturated(ctx))
             for hook in hooks:
                 hook.end_substep(m, d, k)
     finally:
-        loop._registration.leave()
+        registration.leave()
         stages.error = None

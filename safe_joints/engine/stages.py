@@ -21,21 +21,35 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import mujoco
 import numpy as np
 from numba import carray, cfunc, njit, types
 
-from ..core.step_kernels import (
-    copy_into,
-    count_violations,
-    entry_point,  # noqa: F401 - re-exported for the substep loop
-)
+from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.linalg import copy_into
+from ..core.step_kernels import count_violations
 from . import flat as _flat
 from . import inverse_dynamics as _mjc
-from .actuators import ActuatorModel
 from .arrays import AccelForce, ControlArrays, CountLimits, ForwardSnapshot, StateLog
+from .context import (
+    APPLIES,
+    CONTEXT_SIZE,
+    CONTROLS,
+    CONTROLS_AT,
+    FLAGS,
+    FORCE,
+    NO_ISLAND,
+    NV,
+    OFFSETS,
+    QFRC_APPLIED,
+    SATURATED,
+    STAGE_FUNCTION,
+    STAGES,
+    W_ACCEL,
+    W_ADDED,
+    W_DAMPING,
+    W_FORCE,
+)
 from .mjlib import (
-    _JIT,
     CONTROL_CALLBACK_AT,
     call_control,
     load_f64,
@@ -51,19 +65,7 @@ from .mjlib import f64_pointer as _f64
 from .mjlib import i32_pointer as _i32
 from .mjlib import i64_pointer as _i64
 
-__all__ = ["CONTEXT_SIZE", "STAGES_SLOT", "STAGE_FUNCTION_SLOT", "LoopPlan", "fill_context", "python_context",
-           "run_substeps", "stage_work", "stages_per_step"]
-
-# Context slots: flags and counters, then addresses/sizes of the force's arrays, then
-# (address, rows, cols) of every ControlArrays field in field order.
-(_STAGES, _STAGE_FUNCTION, _FLAGS, _SATURATED, _APPLIES, _NV, _NO_ISLAND, _OFFSETS, _QFRC_APPLIED, _W_ACCEL,
- _W_FORCE, _W_ADDED, _W_DAMPING) = range(13)
-_CONTROLS_AT = 13
-# 3 slots per array field (safe_joints.engine.flat), the nested ActuatorModel's fields in place of its own
-CONTEXT_SIZE = _CONTROLS_AT + 3 * (len(ControlArrays._fields) - 1 + len(ActuatorModel._fields))
-FORCE, CONTROLS = 1, 2  # _FLAGS bits
-STAGES_SLOT, STAGE_FUNCTION_SLOT = _STAGES, _STAGE_FUNCTION  # read and written by the dispatcher
-
+__all__ = ["LoopPlan", "fill_context", "no_draws", "run_substeps", "stage_work"]
 
 class LoopPlan(NamedTuple):
     """Everything :func:`run_substeps` does in one env step (arrays of a model with ``nv`` dofs, ``nu``
@@ -116,18 +118,18 @@ def _compile_stage(shape: tuple) -> Any:
     @cfunc(types.void(types.int64, types.int64, types.int64), error_model="numpy")
     def stage(mp, dp, at):
         ctx = carray(_i64(at), (CONTEXT_SIZE,))
-        flags, nv = ctx[_FLAGS], ctx[_NV]
+        flags, nv = ctx[FLAGS], ctx[NV]
         if flags & FORCE:
-            force = AccelForce(carray(_f64(ctx[_W_ACCEL]), (nv,)), carray(_f64(ctx[_W_FORCE]), (nv,)),
-                               carray(_f64(ctx[_W_ADDED]), (nv,)))
-            replace_accel_force(mp, dp, force, carray(_f64(ctx[_W_DAMPING]), (nv,)),
-                                carray(_f64(ctx[_QFRC_APPLIED]), (nv,)))
+            force = AccelForce(carray(_f64(ctx[W_ACCEL]), (nv,)), carray(_f64(ctx[W_FORCE]), (nv,)),
+                               carray(_f64(ctx[W_ADDED]), (nv,)))
+            replace_accel_force(mp, dp, force, carray(_f64(ctx[W_DAMPING]), (nv,)),
+                                carray(_f64(ctx[QFRC_APPLIED]), (nv,)))
         if flags & CONTROLS:
-            offsets = carray(_i64(ctx[_OFFSETS]), (4,))
-            island = _mjc.island_of(dp, offsets, carray(_i32(ctx[_NO_ISLAND]), (nv,)))
-            if _mjc.substep_controls(mp, dp, build(ctx[_CONTROLS_AT:]), island):
-                ctx[_SATURATED] = 1
-            ctx[_APPLIES] += 1
+            offsets = carray(_i64(ctx[OFFSETS]), (4,))
+            island = _mjc.island_of(dp, offsets, carray(_i32(ctx[NO_ISLAND]), (nv,)))
+            if _mjc.substep_controls(mp, dp, build(ctx[CONTROLS_AT:]), island):
+                ctx[SATURATED] = 1
+            ctx[APPLIES] += 1
 
     return stage
 
@@ -142,7 +144,7 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
     must run from Python). Without ``arrays`` only an already compiled callback can be used. The
     arrays must stay alive while the context is registered."""
     shape = None if arrays is None else _flat.layout(arrays)
-    if arrays is not None and (shape is None or _CONTROLS_AT + _flat.size(shape) > CONTEXT_SIZE):
+    if arrays is not None and (shape is None or CONTROLS_AT + _flat.size(shape) > CONTEXT_SIZE):
         return False
     if shape is None:
         if not _STAGES_BY_LAYOUT:
@@ -153,43 +155,17 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
         if stage is None:
             stage = _STAGES_BY_LAYOUT[shape] = _compile_stage(shape)
     ctx[:] = 0
-    ctx[_STAGE_FUNCTION] = stage.address
-    ctx[_NV], ctx[_QFRC_APPLIED] = qfrc_applied.shape[0], qfrc_applied.ctypes.data
-    ctx[_NO_ISLAND], ctx[_OFFSETS] = no_island.ctypes.data, offsets.ctypes.data
+    ctx[STAGE_FUNCTION] = stage.address
+    ctx[NV], ctx[QFRC_APPLIED] = qfrc_applied.shape[0], qfrc_applied.ctypes.data
+    ctx[NO_ISLAND], ctx[OFFSETS] = no_island.ctypes.data, offsets.ctypes.data
     if force is not None:
-        ctx[_W_ACCEL], ctx[_W_FORCE] = force.accel.ctypes.data, force.force.ctypes.data
-        ctx[_W_ADDED], ctx[_W_DAMPING] = force.added.ctypes.data, damping.ctypes.data
-        ctx[_FLAGS] |= FORCE
+        ctx[W_ACCEL], ctx[W_FORCE] = force.accel.ctypes.data, force.force.ctypes.data
+        ctx[W_ADDED], ctx[W_DAMPING] = force.added.ctypes.data, damping.ctypes.data
+        ctx[FLAGS] |= FORCE
     if arrays is not None:
-        _flat.fill(ctx, arrays, _CONTROLS_AT)
-        ctx[_FLAGS] |= CONTROLS
+        _flat.fill(ctx, arrays, CONTROLS_AT)
+        ctx[FLAGS] |= CONTROLS
     return True
-
-
-def stages_per_step(model: mujoco.MjModel) -> int:
-    """Control callbacks per RK4 ``mj_step``: 4, none when actuation is disabled (MuJoCo skips it)."""
-    return 0 if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION) else 4
-
-
-def python_context(ctx: np.ndarray, function_address: int) -> None:
-    """Fill ``ctx`` so that the dispatcher calls the C-callable ``void(mp, dp, ctx)`` at ``function_address``
-    (a ctypes callback running Python stage hooks)."""
-    ctx[:] = 0
-    ctx[_STAGE_FUNCTION] = function_address
-
-
-def reset_counters(ctx: np.ndarray) -> None:
-    ctx[_STAGES] = ctx[_SATURATED] = ctx[_APPLIES] = 0
-
-
-def saturated(ctx: np.ndarray) -> bool:
-    """Whether a control saturated in the stages since the counters were reset."""
-    return bool(ctx[_SATURATED])
-
-
-def applies(ctx: np.ndarray) -> int:
-    """Compiled stage controls applied since the counters were reset."""
-    return int(ctx[_APPLIES])
 
 
 @njit(**_JIT)
@@ -223,7 +199,7 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     if plan.step_ctrl.shape[0] > 0:
         copy_into(c.ctrl, plan.step_ctrl)
     if plan.rk4:
-        ctx[_STAGES] = ctx[_SATURATED] = ctx[_APPLIES] = 0
+        ctx[STAGES] = ctx[SATURATED] = ctx[APPLIES] = 0
         carray(_i64(entry), (1,))[0] = dp
     n = c.dofs.shape[0]
     log = plan.log
@@ -236,9 +212,9 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
         if plan.has_draws:
             sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
         if plan.rk4:
-            before = ctx[_STAGES]
+            before = ctx[STAGES]
             mj_step(mp, dp)
-            if ctx[_STAGES] - before != plan.stages:
+            if ctx[STAGES] - before != plan.stages:
                 missed += 1
         else:
             if k == 0 and current:  # the rest of mj_step1: sensors, then the control callback
@@ -260,8 +236,8 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     applies = n_frames
     if plan.rk4:
         carray(_i64(entry), (1,))[0] = 0
-        saturated |= ctx[_SATURATED] != 0
-        applies = ctx[_APPLIES]
+        saturated |= ctx[SATURATED] != 0
+        applies = ctx[APPLIES]
     if plan.step_ctrl.shape[0] > 0:
         for i in range(n):  # controls are summed at every stage
             plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applies, 1)

@@ -203,6 +203,13 @@ class SubstepLoop:
             self.hooks.remove(hook)
 
     # ------------------------------------------------------------------ the loop
+    def registration(self) -> _dispatch.Registration:
+        """This loop's slot in the process-wide control-callback dispatcher (created on first use; RK4
+        only): its context is where the stage work of a step is described."""
+        if self._registration is None:
+            self._registration = _dispatch.Registration(self)
+        return self._registration
+
     def _forget_plan(self) -> None:
         """Drop the cached compiled step (the next step decides again from the hooks' work)."""
         self._plan_key, self._fast = (), None
@@ -283,7 +290,10 @@ class SubstepLoop:
         if self.semi_implicit:
             semi_implicit_step(m, d, hooks, n_frames)
         else:
-            rk4_step(self, self._python_stages, hooks, works, n_frames)
+            registration = self.registration()
+            self._forget_plan()  # rk4_step refills the context: a cached compiled step must fill it again
+            plan = None if works is None else _plans.stage_plan(self, hooks, works)
+            rk4_step(m, d, registration, self._python_stages, hooks, plan, n_frames)
         mujoco.mj_rnePostConstraint(m, d)
 
     def _raise_bypassed(self, missed: int, n_frames: int) -> None:

@@ -19,8 +19,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..core.step_kernels import copy_into, solve_small
-from .mjlib import _JIT, mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
+from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.linalg import copy_into, solve_small
+from .mjlib import mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
 
 _INLINE = dict(_JIT, inline="always")
 
@@ -96,30 +97,6 @@ def controlled_torque(mp, dp, c, constrained, tau):
     if constrained:
         for i in range(c.dofs.shape[0]):
             tau[i] -= c.qfrc_constraint[c.dofs[i]]
-
-
-@njit(**_JIT, inline="always")
-def fill_block(c):
-    """``c.block`` = the block of ``M + diag(implicit)`` of the dofs ``c.block_dofs`` (G then C), from
-    ``c.mass``."""
-    T, S = c.block_dofs, c.block
-    for i in range(T.shape[0]):
-        for j in range(T.shape[0]):
-            S[i, j] = c.mass[T[i], T[j]]
-        S[i, i] += c.implicit[T[i]]
-
-
-@njit(**_JIT)
-def realised_accel(mp, dp, c):
-    """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
-    forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
-    mj_mulM(mp, dp, c.force.ctypes.data, c.qacc.ctypes.data)
-    fill_block(c)
-    T = c.block_dofs
-    r = np.empty(T.shape[0])
-    for i in range(T.shape[0]):
-        r[i] = c.force[T[i]]
-    return solve_small(c.block, r)
 
 
 @njit(**_JIT)

@@ -15,11 +15,12 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from ..core.step_kernels import entry_point, project_action
+from ..core.jit import UNCACHED as _JIT
+from ..core.jit import entry_point
+from ..core.step_kernels import project_action
 from ..engine import flat as _flat
 from ..engine.arrays import ControlArrays, ForwardSnapshot, ProjectionSetup
 from ..engine.inverse_dynamics import NATIVE_SINGULAR, project_native
-from ..engine.mjlib import _JIT
 from ..engine.model_watch import WatchTable, first_changed
 
 __all__ = ["ACTION_DTYPES", "MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_step"]
@@ -136,7 +137,7 @@ class _EntriesByDtype(dict):
 
 def begin_entry(setup: StepSetup, action_shape: tuple) -> BeginEntry:
     """The entry points of :func:`begin_step` for ``setup`` and float32/float64 actions of ``action_shape``
-    (compiled at their first use; :func:`~safe_joints.core.step_kernels.entry_point`: no per-call typing)."""
+    (compiled at their first use; :func:`~safe_joints.core.jit.entry_point`: no per-call typing)."""
     flat = _flat.flatten(setup)
     if flat is None:
         kernel, argument = begin_step, setup

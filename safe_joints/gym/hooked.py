@@ -1,6 +1,6 @@
 """The life cycle of a wrapper that attaches substep hooks: copies, pickles and ``close`` (private).
 
-A wrapper that puts a :class:`~safe_joints.engine.substeps.SubstepHook` on an env's
+A wrapper that puts a :class:`~safe_joints.engine.hooks.SubstepHook` on an env's
 :class:`~safe_joints.engine.substeps.SubstepLoop` holds references to that env's ``MjModel``/``MjData``.
 ``copy.deepcopy`` and pickling copy the wrapped env by other means: Gymnasium's MuJoCo envs are
 ``EzPickle`` and are rebuilt from their constructor arguments (a new model, data and no loop), other
@@ -21,7 +21,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..core.errors import LifecycleError
-from ..engine.substeps import SubstepHook
+from ..engine.hooks import SubstepHook
 
 __all__ = ["HookedWrapper", "StaleHook"]
 

@@ -21,6 +21,7 @@ from ..core.errors import (
     ModelChangedError,
     ParameterError,
 )
+from ..core.jit import entry_point
 from ..core.viability import is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
@@ -286,7 +287,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         """``(begin, argument, count)``: :func:`~safe_joints.gym.begin_step.begin_step` for float32 and float64
         actions (a dict by dtype) with its :class:`~safe_joints.gym.begin_step.StepSetup` as one flat array
         ``argument`` (:mod:`safe_joints.engine.flat`: no unboxing), and count_violations, all called through
-        their entry points (:func:`~safe_joints.core.step_kernels.entry_point`: no per-call typing). Bound to
+        their entry points (:func:`~safe_joints.core.jit.entry_point`: no per-call typing). Bound to
         the arrays of the last :meth:`_build` (which clears them)."""
         if self._kernels is None:
             m, d, ctl = self.loop.model, self.loop.data, self.controller
@@ -294,7 +295,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, self.joint_limits.ddq_max,
                 ctl.snapshot, self._native, m._address, d._address)
             entry = _begin_step.begin_entry(setup, self._action_shape)
-            count = _step_kernels.entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
+            count = entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
                                               *ctl.count_limits)
             self._kernels = (entry.begin, entry.argument, count)
         return self._kernels
