@@ -31,16 +31,19 @@ from .core.errors import (
     UnsupportedEnvError,
 )
 from .core.limits import JointLimits
+from .core.status import StepStatus, decode_status
 from .core.viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
+    from .engine.arrays import AccelForce, StateLog
     from .engine.dynamics import estimate_ddq_max
-    from .engine.hooks import SubstepHook
+    from .engine.hooks import CompiledWork, SubstepHook
     from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
     from .engine.selection import select_joints
     from .engine.substeps import SubstepLoop
     from .gym.calibrate import WbarCalibration, calibrate_wbar
     from .gym.env_limits import resolve_joint_limits
+    from .gym.hooked import HookedWrapper, StaleHook
     from .gym.wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
@@ -56,6 +59,12 @@ _LAZY = {
     "estimate_impact_margin": "engine.impact_margin",
     "impact_amplification": "engine.impact_margin",
     "SubstepHook": "engine.hooks",
+    # the extension API: what a user's own disturbance or monitor wrapper is built from (see envs/)
+    "CompiledWork": "engine.hooks",
+    "AccelForce": "engine.arrays",
+    "StateLog": "engine.arrays",
+    "HookedWrapper": "gym.hooked",
+    "StaleHook": "gym.hooked",
     "SubstepLoop": "engine.substeps",
     "SafeJointsWrapper": "gym.wrapper",
 }
@@ -75,24 +84,30 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "METHODS",
     "AccBounds",
-    "ActiveConstraints",
+    "AccelForce",
     "ActionError",
+    "ActiveConstraints",
+    "CompiledWork",
     "ConcurrentStepError",
     "Constraint",
     "DisturbanceBoundWarning",
     "DisturbanceTooLargeError",
+    "HookedWrapper",
     "ImpactMargin",
     "JointLimits",
     "LifecycleError",
     "LimitsError",
+    "METHODS",
     "ModelChangedError",
     "ParameterError",
     "SafeJointsError",
     "SafeJointsWrapper",
     "SlowPathWarning",
+    "StaleHook",
     "StateError",
+    "StateLog",
+    "StepStatus",
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
@@ -101,6 +116,7 @@ __all__ = [
     "acc_bounds_with_active",
     "calibrate_wbar",
     "check_dt",
+    "decode_status",
     "estimate_ddq_max",
     "estimate_impact_margin",
     "impact_amplification",

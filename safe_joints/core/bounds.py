@@ -34,6 +34,7 @@ from . import joint_kernel as _kernel
 from .checks import as_dt, as_limits, as_state, as_wbar, broadcast_states
 from .errors import ParameterError
 from .limits import JointLimits
+from .status import StepStatus, decode_status
 from .viability import check_dt, check_wbar, max_wbar
 
 __all__ = ["AccBounds", "ActiveConstraints", "Constraint", "METHODS", "acc_bounds", "acc_bounds_with_active"]
@@ -97,7 +98,7 @@ def _wbar_array(wbar: Any, n: int) -> np.ndarray:
 
 def _raise_for(status: int, q: np.ndarray, dq: np.ndarray, w: np.ndarray, limits: JointLimits, dt: float,
                method: str) -> None:
-    if status >= 2**40:
+    if decode_status(status).kind == StepStatus.WBAR_OUT_OF_RANGE:
         w = np.broadcast_to(w, (limits.n,))
         as_wbar(w, limits.n)
         check_wbar(limits, dt, w)

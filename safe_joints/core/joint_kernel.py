@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from .jit import CACHED as _JIT
+from .status import DQ_NOT_FINITE, Q_NOT_FINITE, WBAR_OUT_OF_RANGE
 
 # Constraint codes (mirrored by safe_joints.core.bounds.Constraint).
 POSITION, VELOCITY, VIABILITY, ACCELERATION, RECOVERY = 0, 1, 2, 3, 4
@@ -102,25 +103,26 @@ def bounds_batch(Q, DQ, P, W, dt, method, out, codes):
     ``(2, m, n)``) for a ``(m, n)`` batch of states.
 
     ``P`` is ``(5, n)``: rows ``q_min, q_max, dq_max, ddq_max, wbar_max``; ``W`` holds ``wbar``,
-    shape ``(n,)`` or ``(1,)``. Returns 0 when every input is valid, ``1 + k`` when ``Q.flat[k]``
-    is not finite, ``-1 - k`` when ``DQ.flat[k]`` is not, and ``2**40 + j`` when ``W`` is out of
-    ``[0, wbar_max]`` at joint ``j`` (the caller builds the message).
+    shape ``(n,)`` or ``(1,)``. Returns a :mod:`~safe_joints.core.status` code: 0 when every input is
+    valid, ``Q_NOT_FINITE | k`` when ``Q.flat[k]`` is not finite, ``DQ_NOT_FINITE | k`` when ``DQ.flat[k]``
+    is not, ``WBAR_OUT_OF_RANGE | j`` when ``W`` is out of ``[0, wbar_max]`` at joint ``j`` (the caller
+    builds the message).
     """
     m, n = Q.shape
     stride = 1 if W.shape[0] > 1 else 0
     for j in range(n):
         w = W[j * stride]
         if not (w >= 0.0 and w <= P[4, j]):
-            return 2**40 + j
+            return WBAR_OUT_OF_RANGE | j
     want = codes.size > 0
     for i in range(m):
         for j in range(n):
             q = Q[i, j]
             dq = DQ[i, j]
             if not math.isfinite(q):
-                return 1 + i * n + j
+                return Q_NOT_FINITE | (i * n + j)
             if not math.isfinite(dq):
-                return -1 - (i * n + j)
+                return DQ_NOT_FINITE | (i * n + j)
             lb, ub, cl, cu = joint_bounds(q, dq, P[0, j], P[1, j], P[2, j], P[3, j], dt, W[j * stride], method)
             out[0, i, j] = lb
             out[1, i, j] = ub

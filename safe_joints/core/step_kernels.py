@@ -13,6 +13,7 @@ from numba import njit
 
 from .jit import CACHED as _JIT
 from .joint_kernel import RECOVERY, joint_bounds
+from .status import ACTION_NOT_FINITE, DQ_NOT_FINITE, Q_NOT_FINITE
 
 
 @njit(**_JIT, inline="always")
@@ -29,8 +30,9 @@ def project_action(unit, s, c, accel):
     ``c.accel[dofs] = accel``, ``c.ctrl_sum = 0``. Returns
     ``(intervention, recovering, status)``: the normalised size ``‖accel - unit ddq_max‖ / ‖ddq_max‖`` of the
     change (clipping ``unit`` to [-1, 1] included: a native control beyond ``ddq_max`` is changed too),
-    whether a joint is in Algorithm 4's recovery, and 0, or ``1 + j`` if ``unit[j]`` is not finite,
-    or ``-1 - j`` if joint ``j``'s state is not finite.
+    whether a joint is in Algorithm 4's recovery, and a :mod:`~safe_joints.core.status` code: 0, or
+    ``ACTION_NOT_FINITE | j`` if ``unit[j]`` is not finite, ``Q_NOT_FINITE | j`` / ``DQ_NOT_FINITE | j`` if
+    joint ``j``'s state is not.
     """
     n = unit.shape[0]
     P, W = s.packed, s.wbar
@@ -41,12 +43,12 @@ def project_action(unit, s, c, accel):
     for j in range(n):
         u = unit[j]
         if not math.isfinite(u):
-            return 0.0, False, 1 + j
+            return 0.0, False, ACTION_NOT_FINITE | j
         dof = c.dofs[j]
         q = c.qpos[c.qadr[j]]
         dq = c.qvel[dof]
         if not (math.isfinite(q) and math.isfinite(dq)):
-            return 0.0, False, -1 - j
+            return 0.0, False, (Q_NOT_FINITE if not math.isfinite(q) else DQ_NOT_FINITE) | j
         p = q - s.half_h * dq if s.limited[j] else 0.0
         dd = P[3, j]
         lb, ub, cl, cu = joint_bounds(p, dq, P[0, j], P[1, j], P[2, j], dd, s.dt, W[j * stride], s.method)

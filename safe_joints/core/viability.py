@@ -11,6 +11,7 @@ It equals the discrete-time kernel (control held for ``dt``) when ``wbar`` is ad
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,7 @@ from .errors import DisturbanceTooLargeError, LimitsError
 from .joint_kernel import viable_batch
 from .limits import JointLimits
 
-__all__ = ["is_viable", "max_wbar", "check_dt"]
+__all__ = ["check_dt", "check_wbar", "is_viable", "max_wbar"]
 
 
 def check_dt(limits: JointLimits, dt: float) -> None:
@@ -80,16 +81,24 @@ def max_wbar(limits: JointLimits, dt: float) -> np.ndarray:
     return result.copy()
 
 
-def check_wbar(limits: JointLimits, dt: float, wbar: np.ndarray) -> None:
-    """Raise :class:`DisturbanceTooLargeError` when ``wbar`` exceeds :func:`max_wbar`."""
+def check_wbar(limits: JointLimits, dt: float, wbar: np.ndarray, names: Sequence[str] | None = None) -> None:
+    """Raise :class:`DisturbanceTooLargeError` naming the first joint whose ``wbar`` (rad/s², ``(n,)``)
+    exceeds :func:`max_wbar` of ``limits`` for the period ``dt`` (relative slack 1e-12: a ``wbar`` set
+    to ``max_wbar`` itself passes). ``names``: the joints' names, given by the wrapper, whose
+    ``limits`` are the nominal ones narrowed by ``h dq_max / 2`` and the margins (the message says so)."""
+    if not wbar.any():
+        return
     bound = max_wbar(limits, dt)
     bad = np.flatnonzero(wbar > bound * (1.0 + 1e-12))
     if bad.size:
         j = int(bad[0])
+        if names is None:
+            raise DisturbanceTooLargeError(
+                f"wbar must be at most max_wbar(limits, dt) = {bound[j]:.10g} at joint {j} (dt = {dt}). "
+                f"Got: {wbar[j]:.10g}")
         raise DisturbanceTooLargeError(
-            f"wbar must be at most max_wbar(limits, dt) = {bound[j]:.10g} at joint {j} (dt = {dt}). "
-            f"Got: {wbar[j]:.10g}"
-        )
+            f"wbar must be at most {bound[j]:.10g} for joint {names[j]!r} (max_wbar of the limits "
+            f"narrowed by h*dq_max/2 and the margins, dt = {dt}). Got: {wbar[j]:.10g}")
 
 
 def is_viable(q: Any, dq: Any, limits: JointLimits, wbar: Any = 0.0, *, tol: float = 0.0) -> np.ndarray:

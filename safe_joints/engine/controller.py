@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from ..core.status import NOT_COUNTED
 from . import inverse_dynamics as _mjc
 from .arrays import ControlArrays, CountLimits, ForwardSnapshot
 from .hooks import CompiledWork, SubstepHook
@@ -68,7 +69,7 @@ class AccelerationController(SubstepHook):
         self.saturated = False
         self.active = False
         self.count_limits: CountLimits | None = None  # set by the wrapper: the compiled step counts violations
-        self.violations = -1  # (substep, joint) violations of count_limits in the last compiled step; -1: not counted
+        self.violations = NOT_COUNTED  # (substep, joint) violations of count_limits in the last compiled step
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
         self.no_island = np.full(model.nv, -1, np.int32)  # read-only inputs of substep_controls
         self._one_island = np.zeros(model.nv, np.int32)
@@ -89,7 +90,7 @@ class AccelerationController(SubstepHook):
             self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
         self.saturated = False
-        self.violations = -1
+        self.violations = NOT_COUNTED
         self.active = True
         frame_skip = self.loop.env.frame_skip  # (SubstepLoop.frame_skip, without the property's call)
         if self.q_log.shape[0] != frame_skip:
@@ -123,7 +124,7 @@ class AccelerationController(SubstepHook):
         """The array :meth:`arm` was given for the step's mean control (``(0,)`` if none)."""
         return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
 
-    def finish_compiled(self, applies: int, saturated: bool, violations: int = -1) -> None:
+    def finish_compiled(self, applies: int, saturated: bool, violations: int = NOT_COUNTED) -> None:
         """After a compiled step: ``applies`` stage controls were applied (the mean control is written),
         ``violations`` of :attr:`count_limits` were logged (-1: not counted)."""
         self._applies = applies

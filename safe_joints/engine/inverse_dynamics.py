@@ -17,6 +17,7 @@ from numba import carray, njit
 
 from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
 from ..core.linalg import copy_into, principal_block, solve_in_place
+from ..core.status import ACTION_NOT_FINITE, NATIVE_SINGULAR
 from ..core.step_kernels import project_action
 from .actuators import control_for_torque, force_is_clamped, joint_torque
 from .impact_controls import forward_without_applied, keep_accelerations_in_bounds
@@ -42,10 +43,9 @@ from .trees import (
 
 _INLINE = dict(_JIT, inline="always")
 
-__all__ = ["NATIVE_SINGULAR", "OFFSETS", "forward_is_current", "island_of", "native_accel", "project_native",
+__all__ = ["OFFSETS", "forward_is_current", "island_of", "native_accel", "project_native",
            "substep_controls"]
 
-NATIVE_SINGULAR = 1 << 30  # status of project_native: the controlled joints' inertia is singular
 
 
 # Called, not inlined: _controls (the constrained path) uses it three times, and numba's inlining retypes
@@ -229,12 +229,12 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     controlled trees come from it. The state is recorded in the
     :class:`~safe_joints.engine.arrays.ForwardSnapshot` ``snapshot`` (when usable) so that the step's first
     Euler/implicitfast substep can skip those stages. Returns project_action's
-    ``(intervention, recovering, status)``, status ``1 + i`` when ``ctrl[i]`` is not finite (checked
-    first: nothing is computed or written then), :data:`NATIVE_SINGULAR` when the controlled joints'
+    ``(intervention, recovering, status)``, status ``ACTION_NOT_FINITE | i`` when ``ctrl[i]`` is not finite
+    (checked first: nothing is computed or written then), ``NATIVE_SINGULAR`` when the controlled joints'
     inertia is singular."""
     for i in range(ctrl.shape[0]):
         if not math.isfinite(ctrl[i]):
-            return 0.0, False, 1 + i
+            return 0.0, False, ACTION_NOT_FINITE | i
     mj_checkPos(mp, dp)
     mj_checkVel(mp, dp)
     mj_fwdPosition(mp, dp)

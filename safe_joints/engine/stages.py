@@ -26,6 +26,7 @@ from numba import carray, cfunc, njit, types
 
 from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
 from ..core.linalg import copy_into
+from ..core.status import NOT_COUNTED
 from ..core.step_kernels import count_violations
 from . import flat as _flat
 from . import inverse_dynamics as _mjc
@@ -242,7 +243,7 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
         for i in range(n):  # controls are summed at every stage
             plan.step_ctrl[c.acts[i]] = c.ctrl_sum[i] / max(applies, 1)
     mj_rnePostConstraint(mp, dp)
-    violations = -1
+    violations = NOT_COUNTED
     lim = plan.count
     if lim.limited.shape[0] > 0:
         violations = count_violations(plan.q_log, plan.dq_log, lim.q_min, lim.q_max, lim.dq_max, lim.limited, lim.tol)

@@ -17,15 +17,15 @@ from numba import njit
 
 from ..core.jit import UNCACHED as _JIT
 from ..core.jit import entry_point
-from ..core.step_kernels import project_action
+from ..core.status import ACTION_NOT_FINITE, MODEL_CHANGED
+from ..core.step_kernels import count_violations, project_action
 from ..engine import flat as _flat
 from ..engine.arrays import ControlArrays, ForwardSnapshot, ProjectionSetup
-from ..engine.inverse_dynamics import NATIVE_SINGULAR, project_native
+from ..engine.inverse_dynamics import project_native
 from ..engine.model_watch import WatchTable, first_changed
 
-__all__ = ["ACTION_DTYPES", "MODEL_CHANGED", "NATIVE_SINGULAR", "BeginEntry", "StepSetup", "begin_entry", "begin_step"]
+__all__ = ["ACTION_DTYPES", "StepKernels", "StepSetup", "begin_step", "step_kernels"]
 
-MODEL_CHANGED = 1 << 29  # status of begin_step: a watched model field differs from its snapshot (nothing written)
 
 
 class StepSetup(NamedTuple):
@@ -65,21 +65,21 @@ def begin_step(act, s, out):
     """Check the model, turn the action ``act`` into the step's command, project it.
 
     In order, returning at the first failure with nothing written: the watched model fields equal
-    their snapshot (else status :data:`MODEL_CHANGED`); every entry of ``act`` is finite (else
-    ``1 + i``). Then, acceleration mode: ``s.ctrl`` = 0 but the pass-through actuators, whose
-    entries (after the ``n`` joints') are clipped to [-1, 1] and mapped onto their control range,
-    and the joints' entries are projected by :func:`~safe_joints.core.step_kernels.project_action`;
-    native mode: ``s.ctrl = act``, then :func:`~safe_joints.engine.inverse_dynamics.project_native` (status
-    :data:`NATIVE_SINGULAR` for a singular inertia). ``out`` (``(3, n)``) receives the bounds
-    (rows 0 and 1, rad/s²) and the projected acceleration (row 2). Returns
-    ``(intervention, recovering, status)``, status 0 on success (``-1 - j``: joint ``j``'s state is
-    not finite).
+    their snapshot (else status ``MODEL_CHANGED``); every entry of ``act`` is finite (else
+    ``ACTION_NOT_FINITE | i``; codes of :mod:`safe_joints.core.status`). Then, acceleration mode:
+    ``s.ctrl`` = 0 but the pass-through actuators, whose entries (after the ``n`` joints') are clipped
+    to [-1, 1] and mapped onto their control range, and the joints' entries are projected by
+    :func:`~safe_joints.core.step_kernels.project_action`; native mode: ``s.ctrl = act``, then
+    :func:`~safe_joints.engine.inverse_dynamics.project_native` (status ``NATIVE_SINGULAR`` for a
+    singular inertia). ``out`` (``(3, n)``) receives the bounds (rows 0 and 1, rad/s²) and the
+    projected acceleration (row 2). Returns ``(intervention, recovering, status)``, status 0 on
+    success (``Q_NOT_FINITE | j`` / ``DQ_NOT_FINITE | j``: joint ``j``'s state is not finite).
     """
     if first_changed(s.watch.fields, s.watch.saved) >= 0:
         return 0.0, False, MODEL_CHANGED
     for i in range(act.shape[0]):
         if not math.isfinite(act[i]):
-            return 0.0, False, 1 + i
+            return 0.0, False, ACTION_NOT_FINITE | i
     n = s.unit.shape[0]
     accel = out[2]
     if s.native:
@@ -92,7 +92,7 @@ def begin_step(act, s, out):
         for k in range(s.pass_through.shape[0]):
             u = act[n + k]  # read once: checked again, in case another thread wrote the caller's array meanwhile
             if not math.isfinite(u):
-                return 0.0, False, 1 + n + k
+                return 0.0, False, ACTION_NOT_FINITE | (n + k)
             low, high = s.pass_low[k], s.pass_high[k]
             if math.isfinite(low) and math.isfinite(high):
                 u = low + 0.5 * (min(max(u, -1.0), 1.0) + 1.0) * (high - low)
@@ -107,13 +107,19 @@ def begin_step(act, s, out):
     return intervention, recovering, status
 
 
-class BeginEntry(NamedTuple):
-    """How the wrapper calls :func:`begin_step` for one build: ``begin[action.dtype](action, argument, out)``."""
+class StepKernels(NamedTuple):
+    """The compiled calls of one wrapped step, bound to the arrays of one build.
+
+    ``begin[action.dtype](action, argument, out)`` is :func:`begin_step`; ``count(q_log, dq_log,
+    *count_limits)`` is :func:`~safe_joints.core.step_kernels.count_violations` (used when the compiled
+    loop did not count the step's substeps).
+    """
 
     begin: dict  # np.dtype(float32 / float64) -> begin_step's compiled entry point for such actions (compiled
     # on first use: each takes ~10 s of numba compilation per process, and most processes only see one dtype)
     argument: Any  # the StepSetup as one flat int64 array (safe_joints.engine.flat: no unboxing; it points into
     # the setup's arrays, so the caller keeps the setup referenced), or the setup itself
+    count: Any  # count_violations' entry point for the controller's logs
 
 
 ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))  # the actions begin_step takes as they are
@@ -135,12 +141,14 @@ class _EntriesByDtype(dict):
         return entry
 
 
-def begin_entry(setup: StepSetup, action_shape: tuple) -> BeginEntry:
+def step_kernels(setup: StepSetup, action_shape: tuple, controller: Any) -> StepKernels:
     """The entry points of :func:`begin_step` for ``setup`` and float32/float64 actions of ``action_shape``
-    (compiled at their first use; :func:`~safe_joints.core.jit.entry_point`: no per-call typing)."""
+    (compiled at their first use) and of ``count_violations`` for ``controller``'s logs
+    (:func:`~safe_joints.core.jit.entry_point`: no per-call typing)."""
     flat = _flat.flatten(setup)
     if flat is None:
         kernel, argument = begin_step, setup
     else:
         kernel, argument = _flat.flat_call(begin_step, 3, 1, flat[0]), flat[1]
-    return BeginEntry(_EntriesByDtype(kernel, argument, action_shape, setup.unit.shape[0]), argument)
+    count = entry_point(count_violations, controller.q_log, controller.dq_log, *controller.count_limits)
+    return StepKernels(_EntriesByDtype(kernel, argument, action_shape, setup.unit.shape[0]), argument, count)

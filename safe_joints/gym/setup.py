@@ -12,11 +12,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..core.errors import DisturbanceTooLargeError, LimitsError
+from ..core.errors import LimitsError
 from ..core.limits import JointLimits
-from ..core.viability import max_wbar
 
-__all__ = ["check_wbar", "disturbance_excess", "limits_for_bounds"]
+__all__ = ["disturbance_excess", "limits_for_bounds"]
 
 
 def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
@@ -44,20 +43,6 @@ def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.nda
                           f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. "
                           f"Got: {limits.q_range[j]:.4g}")
     return JointLimits(q_min, q_max, dq_max, limits.ddq_max)
-
-
-def check_wbar(wbar: np.ndarray, bound_limits: JointLimits, dt: float, names: Sequence[str]) -> None:
-    """Raise :class:`~safe_joints.DisturbanceTooLargeError` naming the first joint whose ``wbar``
-    (rad/s², ``(n,)``) exceeds :func:`~safe_joints.max_wbar` of ``bound_limits`` for the period ``dt``."""
-    if not wbar.any():
-        return
-    cap = max_wbar(bound_limits, dt)
-    bad = np.flatnonzero(wbar > cap * (1 + 1e-12))  # (relative slack: a wbar set to max_wbar itself passes)
-    if bad.size:
-        j = int(bad[0])
-        raise DisturbanceTooLargeError(
-            f"wbar must be at most {cap[j]:.10g} for joint {names[j]!r} (max_wbar of the limits "
-            f"narrowed by h*dq_max/2 and the margins, dt = {dt}). Got: {wbar[j]:.10g}")
 
 
 def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray,

@@ -10,7 +10,6 @@ import gymnasium as gym
 import numpy as np
 
 from ..core import joint_kernel as _bounds_kernel
-from ..core import step_kernels as _step_kernels
 from ..core.bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from ..core.checks import as_nonnegative, as_wbar
 from ..core.errors import (
@@ -21,8 +20,8 @@ from ..core.errors import (
     ModelChangedError,
     ParameterError,
 )
-from ..core.jit import entry_point
-from ..core.viability import is_viable
+from ..core.status import NOT_COUNTED, StepStatus, decode_status
+from ..core.viability import check_wbar, is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
 from ..engine.controller import AccelerationController
@@ -32,7 +31,7 @@ from ..engine.substeps import SubstepLoop
 from . import begin_step as _begin_step
 from .env_limits import resolve_joint_limits
 from .hooked import HookedWrapper
-from .setup import check_wbar, disturbance_excess, limits_for_bounds
+from .setup import disturbance_excess, limits_for_bounds
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -182,7 +181,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
                                               self.position_margin, self.velocity_margin)
         if self.method == "robust":
-            check_wbar(self.wbar, self.bound_limits, self.dt, sel.names)
+            check_wbar(self.bound_limits, self.dt, self.wbar, sel.names)
         self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
         self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
                                            half_h=self._half_h, method=_METHOD_CODES[self.method],
@@ -205,7 +204,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._native = self.action_mode == "native"
         self._n = n
         self._ctrl = np.zeros(model.nu)
-        self._kernels: tuple | None = None  # compiled entry points bound to the arrays built here: resolved again
+        # compiled entry points bound to the arrays built here: resolved again at the next step
+        self._kernels: _begin_step.StepKernels | None = None
         self._watch.snapshot()
 
     def _follow_model(self) -> None:
@@ -283,21 +283,15 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ActionError(f"action must have shape {self._action_shape}. Got: shape {act.shape}")
         return act
 
-    def _compiled(self) -> tuple:
-        """``(begin, argument, count)``: :func:`~safe_joints.gym.begin_step.begin_step` for float32 and float64
-        actions (a dict by dtype) with its :class:`~safe_joints.gym.begin_step.StepSetup` as one flat array
-        ``argument`` (:mod:`safe_joints.engine.flat`: no unboxing), and count_violations, all called through
-        their entry points (:func:`~safe_joints.core.jit.entry_point`: no per-call typing). Bound to
-        the arrays of the last :meth:`_build` (which clears them)."""
+    def _compiled(self) -> _begin_step.StepKernels:
+        """The step's compiled calls (:class:`~safe_joints.gym.begin_step.StepKernels`), bound to the
+        arrays of the last :meth:`_build` (which clears them)."""
         if self._kernels is None:
             m, d, ctl = self.loop.model, self.loop.data, self.controller
             self._setup = setup = _begin_step.step_setup(  # referenced: the flat argument points into it
                 self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, self.joint_limits.ddq_max,
                 ctl.snapshot, self._native, m._address, d._address)
-            entry = _begin_step.begin_entry(setup, self._action_shape)
-            count = entry_point(_step_kernels.count_violations, ctl.q_log, ctl.dq_log,
-                                              *ctl.count_limits)
-            self._kernels = (entry.begin, entry.argument, count)
+            self._kernels = _begin_step.step_kernels(setup, self._action_shape, ctl)
         return self._kernels
 
     def step(self, action: Any):
@@ -312,14 +306,14 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: SafeJointsWrapper.step "
                                       "while another thread's step of the same env was running") from None
         try:
-            begin, argument, count = self._kernels or self._compiled()
+            kernels = self._kernels or self._compiled()
             ctl, ctrl = self.controller, self._ctrl
             usable = type(action) is np.ndarray and action.shape == self._action_shape and action.flags.c_contiguous
-            kernel = begin.get(action.dtype) if usable else None
-            if kernel is None:  # first use of this dtype, or another type, dtype or memory layout
-                action, kernel = self._entry_for(action, begin, usable)
+            begin = kernels.begin.get(action.dtype) if usable else None
+            if begin is None:  # first use of this dtype, or another type, dtype or memory layout
+                action, begin = self._entry_for(action, kernels.begin, usable)
             out = np.empty((3, self._n))
-            intervention, recovering, status = kernel(action, argument, out)
+            intervention, recovering, status = begin(action, kernels.argument, out)
             if status:
                 self._raise_for(status, action)
             ctl.arm(ctrl)
@@ -330,8 +324,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 if self._native:
                     ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
             violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
-            if violations < 0:
-                violations = count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
+            if violations == NOT_COUNTED:
+                violations = kernels.count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
             info["cost"] = 1.0 if violations else 0.0
             info["violations"] = violations
             info["intervention"] = intervention
@@ -349,12 +343,14 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                 f"it). Got: {change}")
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
-        if status == _begin_step.MODEL_CHANGED:
+        """Raise the typed error for a non-zero :mod:`~safe_joints.core.status` code of ``begin_step``."""
+        kind = decode_status(status).kind
+        if kind == StepStatus.MODEL_CHANGED:
             self._raise_changed()
-        if status == _begin_step.NATIVE_SINGULAR:
+        if kind == StepStatus.NATIVE_SINGULAR:
             raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
                               f"matrix at q = {self.joint_state()[0]}")
-        if status > 0:
+        if kind == StepStatus.ACTION_NOT_FINITE:
             raise ActionError(f"action must be finite. Got: {act}")
         q, dq = self.joint_state()
         raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
