@@ -173,7 +173,7 @@ def test_a_flattened_namedtuple_is_rebuilt_as_views_of_the_same_arrays():
     value = _Outer(np.arange(3.0), True, 7, _Inner(np.arange(6).reshape(2, 3), np.zeros((2, 2), np.int32)),
                    np.array([True, False]))
     shape, flat = _flat.flatten(value)
-    assert _flat.flat_call(_touch, 1, 0, shape)(flat) == 10 + 1 + 2 + 7 + 5 + 1 + 2
+    assert _flat.flat_call(_touch, "t", shape)(flat) == 10 + 1 + 2 + 7 + 5 + 1 + 2
     assert value.x[0] == 10.0 and value.inner.m[1, 1] == 5 and value.b[1]  # written through
     assert _flat.flatten(value._replace(k="1.5")) is None  # strings are not flattened
     assert _flat.flatten(value._replace(x=np.arange(6.0)[::2])) is None  # nor non-contiguous arrays
@@ -194,7 +194,7 @@ def _scalar_fields(t):
                                1.7976931348623157e308])
 def test_float_fields_are_flattened_bit_exactly(a):
     shape, flat = _flat.flatten(_Scalars(a, np.float64(-3.25), -2))
-    got = _flat.flat_call(_scalar_fields, 1, 0, shape)(flat)
+    got = _flat.flat_call(_scalar_fields, "t", shape)(flat)
     assert np.array([got[0]]).tobytes() == np.array([a]).tobytes() and got[1:] == (-3.25, -2)
 
 

@@ -13,6 +13,7 @@ fields added to a NamedTuple need no edit here. The arrays must outlive every us
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import numpy as np
@@ -119,14 +120,17 @@ def builder(shape: tuple) -> Any:
 _CALLS: dict[tuple, Any] = {}
 
 
-def flat_call(kernel: Any, nargs: int, index: int, shape: tuple) -> Any:
-    """An njit function of ``nargs`` arguments calling ``kernel`` with argument ``index`` rebuilt from
-    its flat array (layout ``shape``) and the others passed through."""
-    key = (kernel, nargs, index, shape)
+def flat_call(kernel: Any, flat_argument: str, shape: tuple) -> Any:
+    """An njit function with ``kernel``'s parameters calling ``kernel`` with its parameter named
+    ``flat_argument`` rebuilt from a flat array (layout ``shape``) and the others passed through."""
+    key = (kernel, flat_argument, shape)
     call = _CALLS.get(key)
     if call is None:
-        names = [f"a{i}" for i in range(nargs)]
-        inner = [f"build({n})" if i == index else n for i, n in enumerate(names)]
+        names = list(inspect.signature(kernel.py_func).parameters)
+        if flat_argument not in names:
+            raise TypeError(f"flat_argument must be a parameter of {kernel.py_func.__name__}{tuple(names)}. "
+                            f"Got: {flat_argument!r}")
+        inner = [f"build({n})" if n == flat_argument else n for n in names]
         scope = {"kernel": kernel, "build": builder(shape)}
         source = f"def call({', '.join(names)}):\n    return kernel({', '.join(inner)})\n"
         exec(compile(source, "<safe_joints.engine.flat call>", "exec"), scope)  # noqa: S102 - generated above

@@ -23,15 +23,25 @@ from . import stages as _stages
 from .arrays import AccelForce, CountLimits, StateLog
 from .hooks import SubstepHook, is_empty
 
-__all__ = ["CompiledStep", "compiled_step", "python_callback", "stage_plan", "warn_if_slow"]
+__all__ = ["CompiledStep", "StepOutcome", "compiled_step", "python_callback", "stage_plan", "warn_if_slow"]
 
 NO_CONTEXT = np.zeros(context.CONTEXT_SIZE, dtype=np.int64)
 _SLOW_PATH_WARNED = [False]  # SlowPathWarning is issued once per process
 _NO_COUNT = CountLimits(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool), 0.0)  # zero joints: not counted
 
 
+class StepOutcome(NamedTuple):
+    """What a wholly compiled step reports."""
+
+    saturated: bool  # a control saturated at some substep or stage
+    missed: int  # substeps that ran without the env's stage work (mjcb_control replaced meanwhile)
+    applies: int  # stage controls applied (summed into the step's mean controls)
+    violations: int  # (substep, joint) entries outside the count limits, or NOT_COUNTED
+
+
 class CompiledStep(NamedTuple):
-    """How :class:`SubstepLoop` runs a wholly compiled step (cached while the hooks' work is the same)."""
+    """How :class:`SubstepLoop` runs a wholly compiled step (cached while the hooks' work is the same);
+    call it with the step's ``n_frames``."""
 
     plan: Any  # the safe_joints.engine.stages.LoopPlan (its arrays stay referenced here)
     argument: Any  # what the kernel gets for it: the plan's flat array (safe_joints.engine.flat) or the plan
@@ -41,6 +51,13 @@ class CompiledStep(NamedTuple):
     entry: int  # address of this env's row of the dispatcher's table (0 under Euler/implicitfast)
     controller: Any  # the AccelerationController
     described: tuple  # the other hooks with compiled work (begin_compiled / end_compiled)
+    model_address: int  # the env's mjModel / mjData (fixed for the life of the structs)
+    data_address: int
+
+    def __call__(self, n_frames: int) -> StepOutcome:
+        """Run ``n_frames`` substeps without returning to Python (``mj_rnePostConstraint`` included)."""
+        return StepOutcome(*self.run(self.model_address, self.data_address, n_frames, self.argument, self.sample,
+                                     self.context, self.entry))
 
 
 def warn_if_slow(stacklevel: int) -> None:
@@ -113,12 +130,13 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
     if flat is None:
         kernel, argument = _stages.run_substeps, plan
     else:
-        kernel, argument = _flat.flat_call(_stages.run_substeps, 7, 3, flat[0]), flat[1]
+        kernel, argument = _flat.flat_call(_stages.run_substeps, "plan", flat[0]), flat[1]
     entry = registration.entry if registration is not None else 0
     run = entry_point(kernel, loop.model._address, loop.data._address, n_frames, argument, sample, ctx, entry)
     return CompiledStep(
         plan=plan, argument=argument, run=run, sample=sample, context=ctx, entry=entry, controller=controller,
-        described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not is_empty(w)))
+        described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not is_empty(w)),
+        model_address=loop.model._address, data_address=loop.data._address)
 
 
 

@@ -99,7 +99,6 @@ class SubstepLoop:
         self._implicit = np.zeros(self.model.nv)
         self.compiled = True  # False: every hook runs from Python (the reference the compiled paths are tested against)
         self.compiled_steps = 0  # env steps that ran wholly compiled
-        self._mp, self._dp = self.model._address, self.data._address  # fixed for the life of the structs
         self._data_ctrl = self.data.ctrl  # a view of mjData's (fixed) memory: each access would make a new one
         self._busy = [True]  # the step token (see _simulate)
         self._plan_key: tuple = ()
@@ -108,8 +107,7 @@ class SubstepLoop:
         self._python_stages = PythonStages(self)  # the RK4 stage callback of hooks run from Python
         unwrapped._step_mujoco_simulation = self._simulate
 
-    _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stages", "_mp", "_dp",
-                  "_data_ctrl")
+    _TRANSIENT = ("_busy", "_plan_key", "_plan_works", "_fast", "_registration", "_python_stages", "_data_ctrl")
 
     def __getstate__(self) -> dict[str, Any]:
         """Copies and pickles leave out the step token, the ctypes callback, the dispatcher slot, the view of
@@ -119,7 +117,6 @@ class SubstepLoop:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._mp, self._dp = self.model._address, self.data._address
         self._data_ctrl = self.data.ctrl
         self._busy = [True]
         self._forget_plan()
@@ -143,7 +140,6 @@ class SubstepLoop:
         self.semi_implicit = self.integrator != "RK4"
         self._implicit_key = None
         self._implicit = np.zeros(model.nv)
-        self._mp, self._dp = model._address, self.data._address
         self._data_ctrl = self.data.ctrl
         self._forget_plan()  # compiled steps hold the old structs' addresses and arrays
 
@@ -258,14 +254,13 @@ class SubstepLoop:
             source[:] = ctrl  # the compiled step copies it into data.ctrl
         for hook in described:
             hook.begin_compiled(self.model, self.data, n_frames)
-        saturated, missed, applies, violations = step.run(self._mp, self._dp, n_frames, step.argument, step.sample,
-                                                          step.context, step.entry)
+        outcome = step(n_frames)
         self.compiled_steps += 1
-        step.controller.finish_compiled(applies, saturated, violations)
+        step.controller.finish_compiled(outcome.applies, outcome.saturated, outcome.violations)
         for hook in described:
             hook.end_compiled(self.model, self.data, n_frames)
-        if missed:
-            self._raise_bypassed(missed, n_frames)
+        if outcome.missed:
+            self._raise_bypassed(outcome.missed, n_frames)
 
     def _step(self, ctrl: np.ndarray, n_frames: int) -> None:
         m, d = self.model, self.data

@@ -149,6 +149,6 @@ def step_kernels(setup: StepSetup, action_shape: tuple, controller: Any) -> Step
     if flat is None:
         kernel, argument = begin_step, setup
     else:
-        kernel, argument = _flat.flat_call(begin_step, 3, 1, flat[0]), flat[1]
+        kernel, argument = _flat.flat_call(begin_step, "s", flat[0]), flat[1]
     count = entry_point(count_violations, controller.q_log, controller.dq_log, *controller.count_limits)
     return StepKernels(_EntriesByDtype(kernel, argument, action_shape, setup.unit.shape[0]), argument, count)
