@@ -42,9 +42,23 @@ def test_subpackage_inits_import_nothing(imports):
         "safe_joints.core": set(), "safe_joints.engine": set(), "safe_joints.gym": set()}
 
 
-def test_every_module_is_under_300_lines():
-    long = {str(p.relative_to(ROOT)): n for p in PACKAGE.rglob("*.py")
-            if (n := len(p.read_text().splitlines())) > 360}
+def _code_lines(path: pathlib.Path) -> int:
+    """Lines of ``path`` outside docstrings (a class's documentation is not implementation)."""
+    import ast
+
+    source = path.read_text()
+    doc = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(
+                    first.value.value, str):
+                doc.update(range(first.lineno, first.end_lineno + 1))
+    return len(source.splitlines()) - len(doc)
+
+
+def test_every_module_has_at_most_300_lines_of_code():
+    long = {str(p.relative_to(ROOT)): n for p in PACKAGE.rglob("*.py") if (n := _code_lines(p)) > 300}
     assert long == {}
 
 

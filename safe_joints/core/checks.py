@@ -11,6 +11,7 @@ from .limits import JointLimits
 
 
 def as_limits(limits: Any) -> JointLimits:
+    """``limits`` itself if it is a :class:`JointLimits`, else :class:`LimitsError`."""
     if not isinstance(limits, JointLimits):
         raise LimitsError(f"limits must be a safe_joints.JointLimits. Got: {type(limits).__name__}")
     return limits
@@ -50,6 +51,7 @@ def as_count(name: str, value: Any, minimum: int = 1) -> int:
 
 
 def as_dt(dt: Any) -> float:
+    """``dt`` (s) as a positive finite float, else :class:`ParameterError`."""
     if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, (int, float, np.integer, np.floating)):
         raise ParameterError(f"dt must be a positive finite number of seconds. Got: {dt!r}")
     value = float(dt)
@@ -85,6 +87,7 @@ def as_wbar(wbar: Any, n: int) -> np.ndarray:
 
 
 def as_tolerance(name: str, tol: Any) -> float:
+    """``tol`` as a finite float >= 0, else :class:`ParameterError` naming ``name``."""
     if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (int, float, np.integer, np.floating)):
         raise ParameterError(f"{name} must be a finite number >= 0. Got: {tol!r}")
     value = float(tol)

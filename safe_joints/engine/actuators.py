@@ -81,6 +81,7 @@ class ActuatorModel(NamedTuple):
 
     @property
     def n(self) -> int:
+        """Number of actuators described."""
         return int(self.ids.shape[0])
 
 

@@ -105,6 +105,7 @@ class AccelerationController(SubstepHook):
         return data.dof_island if data.nisland else self.no_island
 
     def apply(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Write the controls that realise the armed acceleration at this stage (Python path)."""
         if self.active:
             if _mjc.substep_controls(model._address, data._address, self.arrays, self._island(data)):
                 self.saturated = True
@@ -132,6 +133,7 @@ class AccelerationController(SubstepHook):
         self.violations = violations
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        """Log the controlled joints' state after the substep (Python path)."""
         if not self.active:
             return
         self.q_log[substep] = data.qpos[self.sel.qpos_adr]

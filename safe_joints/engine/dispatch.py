@@ -88,6 +88,7 @@ def _compile() -> Any:
 
 
 def dispatcher_address() -> int:
+    """Address of the compiled dispatcher (compiled on first call): what ``mjcb_control`` points at."""
     global _DISPATCHER
     if _DISPATCHER is None:
         with _LOCK:
@@ -146,6 +147,7 @@ class Registration:
         TABLE[self.slot, 0] = data_address
 
     def leave(self) -> None:
+        """Stop routing the dispatcher's calls to this context."""
         TABLE[self.slot, 0] = 0
 
     @property

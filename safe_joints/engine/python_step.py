@@ -24,6 +24,7 @@ _STAGE_FUNCTION = ctypes.CFUNCTYPE(None, ctypes.c_int64, ctypes.c_int64, ctypes.
 
 
 def bypassed_error(missed: int, n_frames: int) -> ConcurrentStepError:
+    """The error for ``missed`` of ``n_frames`` substeps that ran without the hooks' stage work."""
     return ConcurrentStepError(
         f"mjcb_control must not be replaced while a step runs (mujoco.set_mjcb_control from another thread). "
         f"Got: {missed} of {n_frames} substeps ran without the substep hooks")

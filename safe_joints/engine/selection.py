@@ -61,6 +61,7 @@ class JointSelection:
 
     @property
     def n(self) -> int:
+        """Number of controlled joints."""
         return len(self.names)
 
 

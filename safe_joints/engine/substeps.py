@@ -158,14 +158,17 @@ class SubstepLoop:
     # ------------------------------------------------------------------ properties
     @property
     def timestep(self) -> float:
+        """Physics substep ``h``, s."""
         return float(self.model.opt.timestep)
 
     @property
     def frame_skip(self) -> int:
+        """Substeps per environment step ``K``."""
         return int(self.env.frame_skip)
 
     @property
     def dt(self) -> float:
+        """Control period ``K h``, s."""
         return self.timestep * self.frame_skip
 
     @property
@@ -195,6 +198,7 @@ class SubstepLoop:
             self.hooks.append(hook)
 
     def remove(self, hook: SubstepHook) -> None:
+        """Detach ``hook`` (nothing happens if it is not attached)."""
         if hook in self.hooks:
             self.hooks.remove(hook)
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from ..core.admissible import limits_admitting
@@ -93,6 +94,7 @@ class WbarCalibration:
 
     @property
     def all_admissible(self) -> bool:
+        """Whether every joint's recommended ``wbar`` is admissible (at most its ``max_wbar``)."""
         return bool(np.all(self.admissible))
 
     def problems(self) -> list[str]:
@@ -133,6 +135,7 @@ class WbarCalibration:
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:
+        """The calibration as JSON-ready data (NaN written as null); :meth:`from_dict` reads it back."""
         data: dict[str, Any] = {"joints": list(self.joints), "dt": self.dt, "timestep": self.timestep,
                                 "integrator": self.integrator, "steps": self.steps, "substeps": self.substeps,
                                 "margin": self.margin, "excluded": self.excluded,
@@ -143,15 +146,18 @@ class WbarCalibration:
         return data
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as indented JSON text."""
         return json.dumps(self.to_dict(), indent=2)
 
     def save(self, path: str | Path) -> Path:
+        """Write :meth:`to_json` to ``path``; returns the path."""
         path = Path(path)
         path.write_text(self.to_json() + "\n")
         return path
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WbarCalibration:
+        """The calibration :meth:`to_dict` wrote; :class:`~safe_joints.ParameterError` for other data."""
         try:
             arrays = {name: np.array([np.nan if x is None else x for x in data[name]], dtype=np.float64)
                       for name in _ARRAYS}
@@ -195,10 +201,12 @@ class _Recorder(SubstepHook):
         self.saturated = np.zeros(frame_skip, dtype=bool)
         self.done = 0
 
-    def begin_substep(self, model, data, substep: int) -> None:
+    def begin_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        """Record the joints' velocities before the substep."""
         self.before[substep] = data.qvel[self.dofs]
 
-    def end_substep(self, model, data, substep: int) -> None:
+    def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
+        """Record the joints' velocities after the substep and whether a control saturated."""
         self.after[substep] = data.qvel[self.dofs]
         self.saturated[substep] = self.controller.saturated  # sticky within a step
         self.done = substep + 1

@@ -13,7 +13,6 @@ from ..core import joint_kernel as _bounds_kernel
 from ..core.bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
 from ..core.checks import as_nonnegative, as_wbar
 from ..core.errors import (
-    ActionError,
     ConcurrentStepError,
     DisturbanceBoundWarning,
     LimitsError,
@@ -29,6 +28,7 @@ from ..engine.model_watch import ModelWatch
 from ..engine.selection import select_joints
 from ..engine.substeps import SubstepLoop
 from . import begin_step as _begin_step
+from .actions import entry_for, status_error
 from .env_limits import resolve_joint_limits
 from .hooked import HookedWrapper
 from .setup import disturbance_excess, limits_for_bounds
@@ -201,7 +201,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             raise ParameterError(f"action='native' needs the env's action space to hold the model's controls, shape "
                                  f"({model.nu},). Got: shape {self.action_space.shape}")
         self._action_shape = self.action_space.shape
-        self._native = self.action_mode == "native"
         self._n = n
         self._ctrl = np.zeros(model.nu)
         # compiled entry points bound to the arrays built here: resolved again at the next step
@@ -238,18 +237,29 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         p = q - self._half_h * dq
         return np.where(self.selection.limited, p, 0.0)
 
-    def current_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(lower, upper)`` acceleration bounds, rad/s², for the current state."""
+    def current_bounds(self) -> np.ndarray:
+        """The acceleration bounds for the current state, rad/s²: a ``(2, n)`` array, rows lower and upper
+        (``lower, upper = wrapper.current_bounds()``), the shape of ``info["acc_bounds"]``."""
         q, dq = self.joint_state()
         out = np.empty((2, 1, self.selection.n))
         status = _bounds_kernel.bounds_batch(self._bounds_state(q, dq)[None], dq[None], self._packed, self.wbar,
                                              self.dt, _METHOD_CODES[self.method], out, _bounds_kernel.NO_CODES)
         if status:  # non-finite simulator state: let the public function raise its typed error
             acc_bounds(self._bounds_state(q, dq), dq, self.bound_limits, self.dt, self.wbar, self.method)
-        return out[0, 0], out[1, 0]
+        return out[:, 0]
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and check that its initial state is robustly viable.
+
+        Follows model changes made before or during the inner reset (rebuilding what the build read),
+        re-checks the attached disturbances against ``wbar``, and adds ``info["reset_viable"]``. With
+        ``unviable_reset="raise"`` an initial state outside the robust viability kernel raises
+        :class:`~safe_joints.LimitsError`; otherwise the bounds recover from it (Algorithm 4).
+
+        Returns:
+            ``(observation, info)`` of the inner env.
+        """
         self._check_open("reset")
         self.controller.active = False
         self._follow_model()  # changed before this reset (the inner reset may simulate)
@@ -264,25 +274,6 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         info["reset_viable"] = viable
         return obs, info
 
-    def _entry_for(self, action: Any, begin: dict, usable: bool) -> tuple:
-        """``(action, begin_step entry)`` for an action the step's fast lookup did not take: a ``usable``
-        array (C-contiguous, of the action shape) of float32/float64 as it is (its entry compiled at first
-        use), any other action converted by :meth:`_commanded`."""
-        if not (usable and action.dtype in _begin_step.ACTION_DTYPES):
-            action = self._commanded(action)
-        return action, begin[action.dtype]
-
-    def _commanded(self, action: Any) -> np.ndarray:
-        """The action as a new float64 C-contiguous array of the action space's shape (finiteness is
-        checked by :func:`~safe_joints.gym.begin_step.begin_step`)."""
-        try:
-            act = np.array(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
-        if act.shape != self._action_shape:  # the shape the compiled step was built for
-            raise ActionError(f"action must have shape {self._action_shape}. Got: shape {act.shape}")
-        return act
-
     def _compiled(self) -> _begin_step.StepKernels:
         """The step's compiled calls (:class:`~safe_joints.gym.begin_step.StepKernels`), bound to the
         arrays of the last :meth:`_build` (which clears them)."""
@@ -290,11 +281,31 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             m, d, ctl = self.loop.model, self.loop.data, self.controller
             self._setup = setup = _begin_step.step_setup(  # referenced: the flat argument points into it
                 self._watch.table, self._projection, ctl.arrays, self._ctrl, self.selection, self.joint_limits.ddq_max,
-                ctl.snapshot, self._native, m._address, d._address)
+                ctl.snapshot, self.action_mode == "native", m._address, d._address)
             self._kernels = _begin_step.step_kernels(setup, self._action_shape, ctl)
         return self._kernels
 
-    def step(self, action: Any):
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Project ``action`` into the step's acceleration bounds and step the env with the controls that
+        realise it at every physics substep.
+
+        Args:
+            action: the policy's action, shape of :attr:`action_space` (acceleration mode: fractions of
+                ``ddq_max`` for the controlled joints, then pass-through controls in [-1, 1]; native mode:
+                the env's own controls).
+
+        Returns:
+            ``(observation, reward, terminated, truncated, info)`` of the inner env; ``info`` adds
+            ``cost``, ``violations``, ``intervention``, ``acc_bounds`` (``(2, n)`` rad/s²),
+            ``acceleration`` (``(n,)`` rad/s²), ``saturated`` and ``recovering``.
+
+        Raises:
+            ActionError: a non-finite action or one of another shape.
+            LimitsError: a non-finite simulator state, a singular joint-space inertia (native mode).
+            ModelChangedError: a watched model field changed during the episode.
+            ConcurrentStepError: a step of the same env from another thread.
+            LifecycleError: the wrapper was closed.
+        """
         # Runs at every env step: checks, one compiled call, the env's step (see benchmarks/bench_wrapper.py).
         if self._closed:
             self._check_open("step")
@@ -311,7 +322,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             usable = type(action) is np.ndarray and action.shape == self._action_shape and action.flags.c_contiguous
             begin = kernels.begin.get(action.dtype) if usable else None
             if begin is None:  # first use of this dtype, or another type, dtype or memory layout
-                action, begin = self._entry_for(action, kernels.begin, usable)
+                action, begin = entry_for(action, kernels.begin, usable, self._action_shape)
             out = np.empty((3, self._n))
             intervention, recovering, status = begin(action, kernels.argument, out)
             if status:
@@ -321,7 +332,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 obs, reward, terminated, truncated, info = self.env.step(ctrl)
             finally:
                 ctl.active = False
-                if self._native:
+                if self.action_mode == "native":
                     ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
             violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
             if violations == NOT_COUNTED:
@@ -347,17 +358,13 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         kind = decode_status(status).kind
         if kind == StepStatus.MODEL_CHANGED:
             self._raise_changed()
-        if kind == StepStatus.NATIVE_SINGULAR:
-            raise LimitsError("the joint-space inertia of the controlled joints must be invertible. Got: a singular "
-                              f"matrix at q = {self.joint_state()[0]}")
-        if kind == StepStatus.ACTION_NOT_FINITE:
-            raise ActionError(f"action must be finite. Got: {act}")
-        q, dq = self.joint_state()
-        raise LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
+        raise status_error(kind, act, *self.joint_state())
 
     def _detach(self) -> None:
         self.loop.remove(self.controller)
 
-    def close(self):
+    def close(self) -> None:
+        """Detach the controller from the env's substep loop and close the inner env; later
+        ``step``/``reset`` calls raise :class:`~safe_joints.LifecycleError`."""
         self._close_hooks()
         return super().close()
