@@ -5,9 +5,10 @@ joints), sampled once per physics substep and held constant within it. Every mod
 ``|w| <= bound`` element-wise, the assumption of the robust bounds.
 
 Size convention: give either ``wbar`` (absolute, rad/s², scalar or one value per joint) or
-``alpha`` (a fraction of the joints' acceleration limits: ``wbar = alpha * ddq_max``, element-wise,
-which needs the limits; :class:`~envs.DisturbanceWrapper` takes them from
-``env.unwrapped.joint_limits``). The paper's experiments use ``alpha = 0.33``.
+``wbar_fraction`` (a fraction of the joints' acceleration limits: ``wbar = wbar_fraction * ddq_max``,
+element-wise, which needs the limits; :class:`~envs.DisturbanceWrapper` takes them from
+``env.unwrapped.joint_limits``). The paper's experiments use ``wbar_fraction = 0.33`` (its alpha).
+The old keyword ``alpha`` is refused with a :class:`ParameterError` naming ``wbar_fraction``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,19 @@ import numpy as np
 from safe_joints.core.checks import as_per_joint
 from safe_joints.core.errors import ParameterError
 
-__all__ = ["Disturbance", "per_joint", "position_ranges"]
+__all__ = ["Disturbance", "per_joint", "position_ranges", "refuse_renamed"]
+
+#: old keyword -> (new keyword, what the new one is); see :func:`refuse_renamed`
+RENAMED = {"alpha": ("wbar_fraction", "the disturbance bound as a fraction of ddq_max")}
+
+
+def refuse_renamed(params: Any, renamed: dict[str, tuple[str, str]] = RENAMED) -> None:
+    """Raise :class:`ParameterError` when ``params`` (a mapping of keywords or settings) uses an old name,
+    e.g. ``"alpha was renamed: pass wbar_fraction (the disturbance bound as a fraction of ddq_max). Got:
+    alpha=0.3"``."""
+    for old, (new, what) in renamed.items():
+        if old in params:
+            raise ParameterError(f"{old} was renamed: pass {new} ({what}). Got: {old}={params[old]!r}")
 
 
 def per_joint(name: str, value: Any, n: int, *, low: float = 0.0, high: float = np.inf) -> np.ndarray:
@@ -46,8 +59,8 @@ class Disturbance:
 
     Args:
         wbar: disturbance bound, rad/s², scalar or ``(n,)``, ``>= 0``.
-        alpha: bound as a fraction of ``ddq_max`` (``wbar = alpha * ddq_max``), in ``[0, 1)``.
-            Give one of ``wbar`` / ``alpha``.
+        wbar_fraction: bound as a fraction of ``ddq_max`` (``wbar = wbar_fraction * ddq_max``), in
+            ``[0, 1)``. Give one of ``wbar`` / ``wbar_fraction``.
 
     Lifecycle: :meth:`reset` at every episode start (fixes ``n`` and the bound, draws
     per-episode parameters from ``rng``), then :meth:`sample` once per physics substep.
@@ -56,14 +69,18 @@ class Disturbance:
     name: ClassVar[str] = ""
     needs_bound: ClassVar[bool] = True
 
-    def __init__(self, wbar: Any = None, alpha: Any = None) -> None:
-        if self.needs_bound and (wbar is None) == (alpha is None):
+    def __new__(cls, *args: Any, **kwargs: Any) -> Disturbance:
+        refuse_renamed(kwargs)  # before __init__, whose signature no longer has the old names
+        return super().__new__(cls)
+
+    def __init__(self, wbar: Any = None, wbar_fraction: Any = None) -> None:
+        if self.needs_bound and (wbar is None) == (wbar_fraction is None):
             raise ParameterError(
-                f"{self.name} disturbance must be given exactly one of wbar (rad/s²) or alpha (fraction of "
-                f"ddq_max). Got: wbar={wbar!r}, alpha={alpha!r}"
+                f"{self.name} disturbance must be given exactly one of wbar (rad/s²) or wbar_fraction (fraction "
+                f"of ddq_max). Got: wbar={wbar!r}, wbar_fraction={wbar_fraction!r}"
             )
         self.wbar = wbar
-        self.alpha = alpha
+        self.wbar_fraction = wbar_fraction
         self._bound: np.ndarray | None = None
 
     # ------------------------------------------------------------------ configuration
@@ -74,16 +91,17 @@ class Disturbance:
         return {"type": self.name, **{k: getattr(self, k) for k in params if k != "self"}}
 
     def configure(self, n_joints: int, ddq_max: Any = None) -> None:
-        """Fix the number of joints and resolve the bound (``alpha`` needs ``ddq_max``, ``(n,)``)."""
+        """Fix the number of joints and resolve the bound (``wbar_fraction`` needs ``ddq_max``, ``(n,)``)."""
         n = int(n_joints)
-        if self.alpha is not None:
+        if self.wbar_fraction is not None:
             if ddq_max is None:
                 raise ParameterError(
-                    f"alpha must come with known acceleration limits (env.unwrapped.joint_limits). Got: "
-                    f"alpha={self.alpha!r} for an env without joint_limits; give wbar in rad/s² instead"
+                    f"wbar_fraction must come with known acceleration limits (env.unwrapped.joint_limits). Got: "
+                    f"wbar_fraction={self.wbar_fraction!r} for an env without joint_limits; give wbar in rad/s² "
+                    f"instead"
                 )
-            alpha = per_joint("alpha", self.alpha, n, high=np.nextafter(1.0, 0.0))
-            self._bound = alpha * per_joint("ddq_max", ddq_max, n)
+            fraction = per_joint("wbar_fraction", self.wbar_fraction, n, high=np.nextafter(1.0, 0.0))
+            self._bound = fraction * per_joint("ddq_max", ddq_max, n)
         elif self.wbar is not None:
             self._bound = per_joint("wbar", self.wbar, n)
         else:

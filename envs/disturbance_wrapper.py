@@ -133,9 +133,9 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
         env: a Gymnasium ``MujocoEnv`` (any wrappers around it), integrator Euler, implicitfast
             or RK4.
         disturbance: a :class:`~envs.disturbances.Disturbance`, a type name or a spec dict for
-            :func:`~envs.make_disturbance` (e.g. ``{"type": "uniform", "alpha": 0.33}``).
+            :func:`~envs.make_disturbance` (e.g. ``{"type": "uniform", "wbar_fraction": 0.33}``).
         joints: names of the disturbed hinge/slide joints; default: the actuated ones, in
-            actuator order. ``alpha`` specs need ``env.unwrapped.joint_limits`` to cover them.
+            actuator order. ``wbar_fraction`` specs need ``env.unwrapped.joint_limits`` to cover them.
 
     ``info`` gains ``"disturbance"``: the ``w`` of each substep of the step, rad/s², shape
     ``(frame_skip, n)``, and ``"disturbance_bound"``: the bound, ``(n,)``. Samples are drawn from
@@ -143,13 +143,14 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
     pickling) is a wrapper built anew with the same arguments around the copied env.
 
     Raises:
-        ParameterError: bad disturbance spec or joint names; ``alpha`` without known limits.
+        ParameterError: bad disturbance spec or joint names; ``wbar_fraction`` without known limits.
         UnsupportedEnvError: not a MuJoCo env, or an unsupported integrator.
 
     Example:
         >>> import gymnasium as gym
         >>> import envs
-        >>> env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.3})
+        >>> spec = {"type": "uniform", "wbar_fraction": 0.3}
+        >>> env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), spec)
         >>> env.bound  # 0.3 ddq_max, rad/s²
         array([3.])
         >>> obs, info = env.reset(seed=0)

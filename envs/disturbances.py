@@ -2,10 +2,10 @@
 
 Each model is a :class:`~envs.disturbance_base.Disturbance`: sampled once per physics substep,
 held constant within it, ``|w| <= bound`` element-wise. Give its size as ``wbar`` (absolute,
-rad/s², scalar or per joint) or ``alpha`` (``wbar = alpha * ddq_max``, needs the joint limits;
-the paper uses ``alpha = 0.33``).
+rad/s², scalar or per joint) or ``wbar_fraction`` (``wbar = wbar_fraction * ddq_max``, needs the joint
+limits; the paper uses 0.33, its alpha).
 
-Build one by name: ``make_disturbance("uniform", alpha=0.33)`` or
+Build one by name: ``make_disturbance("uniform", wbar_fraction=0.33)`` or
 ``make_disturbance({"type": "uniform", "wbar": 3.3})``. Unbounded "what if the model is wrong"
 stress tests are environment modifications instead: see :mod:`envs.stress_wrappers`.
 """
@@ -21,7 +21,7 @@ from numba import njit
 
 from safe_joints.core.errors import ParameterError
 
-from .disturbance_base import Disturbance, per_joint, position_ranges
+from .disturbance_base import Disturbance, per_joint, position_ranges, refuse_renamed
 
 __all__ = [
     "DISTURBANCES",
@@ -91,7 +91,7 @@ class UniformDisturbance(_Drawn):
 
 
 class ConstantDisturbance(_Drawn):
-    """A fixed vector ``w = value`` (rad/s²). The bound is ``wbar``/``alpha`` if given, else ``|value|``.
+    """A fixed vector ``w = value`` (rad/s²). The bound is ``wbar``/``wbar_fraction`` if given, else ``|value|``.
 
     Raises :class:`ParameterError` at configuration when ``|value|`` exceeds the bound.
     """
@@ -99,16 +99,17 @@ class ConstantDisturbance(_Drawn):
     name = "constant"
     needs_bound = False
 
-    def __init__(self, value: Any, wbar: Any = None, alpha: Any = None) -> None:
-        if wbar is not None and alpha is not None:
-            raise ParameterError(f"constant disturbance must have at most one of wbar, alpha. Got: {wbar}, {alpha}")
-        super().__init__(wbar=wbar, alpha=alpha)
+    def __init__(self, value: Any, wbar: Any = None, wbar_fraction: Any = None) -> None:
+        if wbar is not None and wbar_fraction is not None:
+            raise ParameterError(f"constant disturbance must have at most one of wbar, wbar_fraction. Got: {wbar}, "
+                                 f"{wbar_fraction}")
+        super().__init__(wbar=wbar, wbar_fraction=wbar_fraction)
         self.value = value
 
     def configure(self, n_joints: int, ddq_max: Any = None) -> None:
         n = int(n_joints)
         value = per_joint("value", self.value, n, low=-np.inf)
-        if self.wbar is None and self.alpha is None:
+        if self.wbar is None and self.wbar_fraction is None:
             self._bound = np.abs(value)
         else:
             super().configure(n, ddq_max)
@@ -125,8 +126,8 @@ class WorstCaseDisturbance(_Drawn):
 
     name = "worst_case"
 
-    def __init__(self, wbar: Any = None, alpha: Any = None, sign: int = 1) -> None:
-        super().__init__(wbar=wbar, alpha=alpha)
+    def __init__(self, wbar: Any = None, wbar_fraction: Any = None, sign: int = 1) -> None:
+        super().__init__(wbar=wbar, wbar_fraction=wbar_fraction)
         if sign not in (1, -1):
             raise ParameterError(f"sign must be +1 or -1. Got: {sign!r}")
         self.sign = sign
@@ -156,8 +157,8 @@ class ImpulseDisturbance(_Drawn):
 
     name = "impulse"
 
-    def __init__(self, wbar: Any = None, alpha: Any = None, probability: float = 0.05) -> None:
-        super().__init__(wbar=wbar, alpha=alpha)
+    def __init__(self, wbar: Any = None, wbar_fraction: Any = None, probability: float = 0.05) -> None:
+        super().__init__(wbar=wbar, wbar_fraction=wbar_fraction)
         if not (isinstance(probability, (int, float)) and 0.0 <= probability <= 1.0):
             raise ParameterError(f"probability must be a number in [0, 1]. Got: {probability!r}")
         self.probability = probability
@@ -180,8 +181,8 @@ class PeriodicDisturbance(Disturbance):
 
     name = "periodic"
 
-    def __init__(self, wbar: Any = None, alpha: Any = None, frequency: float = 1.0, phase: Any = None) -> None:
-        super().__init__(wbar=wbar, alpha=alpha)
+    def __init__(self, wbar: Any = None, wbar_fraction: Any = None, frequency: float = 1.0, phase: Any = None) -> None:
+        super().__init__(wbar=wbar, wbar_fraction=wbar_fraction)
         if not (isinstance(frequency, (int, float)) and np.isfinite(frequency) and frequency > 0):
             raise ParameterError(f"frequency must be a positive number of Hz. Got: {frequency!r}")
         self.frequency = frequency
@@ -207,8 +208,8 @@ class GaussianDisturbance(_Drawn):
 
     name = "gaussian"
 
-    def __init__(self, wbar: Any = None, alpha: Any = None, sigma: Any = None) -> None:
-        super().__init__(wbar=wbar, alpha=alpha)
+    def __init__(self, wbar: Any = None, wbar_fraction: Any = None, sigma: Any = None) -> None:
+        super().__init__(wbar=wbar, wbar_fraction=wbar_fraction)
         self.sigma = sigma
 
     def _check(self, n):
@@ -252,6 +253,7 @@ def make_disturbance(spec: str | Mapping[str, Any] | Disturbance = "none", /, **
             raise ParameterError(f"disturbance spec must have a 'type' key. Got: keys {sorted(spec)}")
         params = {**{k: v for k, v in spec.items() if k != "type"}, **params}
         spec = spec["type"]
+    refuse_renamed(params)
     if not isinstance(spec, str) or spec not in DISTURBANCES:
         raise ParameterError(f"disturbance type must be one of {sorted(DISTURBANCES)}. Got: {spec!r}")
     cls = DISTURBANCES[spec]

@@ -221,17 +221,18 @@ def test_cli_writes_json_and_training_takes_it(tmp_path, capsys):
     from train.make import make_env, prepare
     from train.run import build_parser, config_from_args
 
-    out = tmp_path / "calibration.json"
-    assert cli.main(["--env", ARM, "--stress", "mismatch=0.2", "--steps", "150", "--out", str(out)]) == 0
+    out = tmp_path / "cal" / "calibration.json"  # --out is a folder; the file inside has a fixed name
+    assert cli.main(["--env", ARM, "--stress", "mismatch=0.2", "--steps", "150", "--out", str(out.parent)]) == 0
     printed = capsys.readouterr().out
     assert "recommended" in printed and "max_wbar" in printed and f"wrote {out}" in printed
     wbar = cli.wbar_from_calibration(out)
+    assert cli.wbar_from_calibration(out.parent) == wbar  # the --out folder names the same file
     cal = WbarCalibration.from_json(out)
     assert list(wbar) == list(cal.joints) and cal.steps == 150 and cal.max_abs_w.min() > 0
-    args = build_parser("ppo").parse_args(["--env", ARM, "--disturbance", "none", "--wbar-from", str(out),
+    args = build_parser("ppo").parse_args(["--env", ARM, "--disturbance", "none", "--wbar-from", str(out.parent),
                                       "--out", str(tmp_path), "--n-envs", "1"])
     cfg = prepare(config_from_args(args))
-    assert cfg.wrapper_wbar == wbar and np.allclose(cfg.limits["wbar"], cal.recommended_wbar)
+    assert cfg.wbar == wbar and np.allclose(cfg.limits["wbar"], cal.recommended_wbar)
     env = make_env(cfg, sb3_monitor=False)
     safety = env
     while not isinstance(safety, SafeJointsWrapper):
@@ -248,7 +249,7 @@ def test_cli_errors(tmp_path, capsys):
     with pytest.raises(ParameterError, match=r"--stress mismatch= must be a number\. Got: 'mismatch=big'"):
         cli.parse_stress("mismatch=big")
     assert cli.parse_stress("{type: action_delay, delay: 2}") == {"type": "action_delay", "delay": 2}
-    assert cli.main(["--env", ARM, "--steps", "0", "--out", str(tmp_path / "x.json")]) == 2
+    assert cli.main(["--env", ARM, "--steps", "0", "--out", str(tmp_path / "x")]) == 2
     assert "steps must be a positive integer" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     env = gym.make(ARM)
@@ -258,14 +259,17 @@ def test_cli_errors(tmp_path, capsys):
         cli.wbar_from_calibration(bad)
 
 
-def test_wrapper_wbar_setting_errors():
+def test_wbar_setting_errors():
     from train.config import load_config
     from train.make import resolve_limits
 
-    with pytest.raises(ParameterError, match=r"wrapper_wbar must map joint names to finite wbar >= 0 \(rad/s²\)\. "
+    with pytest.raises(ParameterError, match=r"wbar must map joint names to finite wbar >= 0 \(rad/s², absolute; .*"
                                              r"Got: \{'s0': -1.0\}"):
-        load_config(ARM, {"wrapper_wbar": {"s0": -1.0}})
-    cfg = load_config(ARM, {"wrapper_wbar": {"s0": 1.0}})
-    with pytest.raises(ParameterError, match=r"wrapper_wbar must give every controlled joint .*Got: no value for "
+        load_config(ARM, {"wbar": {"s0": -1.0}})
+    with pytest.raises(ParameterError, match=r"wrapper_wbar was renamed: pass wbar \(the robust wrapper's absolute "
+                                             r"per-joint bound, \{joint: rad/s\^2\}\)\. Got: wrapper_wbar=\{'s0': 1.0\}"):
+        load_config(ARM, {"wrapper_wbar": {"s0": 1.0}})
+    cfg = load_config(ARM, {"wbar": {"s0": 1.0}})
+    with pytest.raises(ParameterError, match=r"wbar must give every controlled joint .*Got: no value for "
                                              r"\['s1', 'e0', 'e1', 'w0', 'w1', 'w2'\]"):
         resolve_limits(cfg)

@@ -21,12 +21,12 @@ BOUNDED_SPECS = [
     {"type": "constant", "value": [0.3, -1.0, 0.0], "wbar": 1.0},
     {"type": "worst_case", "wbar": 1.5},
     {"type": "worst_case", "wbar": 1.5, "sign": -1},
-    {"type": "adversarial", "alpha": 0.33},
+    {"type": "adversarial", "wbar_fraction": 0.33},
     {"type": "impulse", "wbar": 2.0, "probability": 0.3},
     {"type": "periodic", "wbar": [1.0, 2.0, 3.0], "frequency": 2.0},
-    {"type": "periodic", "alpha": 0.1, "frequency": 0.5, "phase": 1.0},
+    {"type": "periodic", "wbar_fraction": 0.1, "frequency": 0.5, "phase": 1.0},
     {"type": "gaussian", "wbar": 1.0, "sigma": 3.0},
-    {"type": "gaussian", "alpha": [0.1, 0.2, 0.3]},
+    {"type": "gaussian", "wbar_fraction": [0.1, 0.2, 0.3]},
 ]
 DDQ_MAX = np.array([10.0, 20.0, 30.0])
 RANGES = np.array([[-2.0, 2.0], [-1.0, 3.0], [-np.inf, np.inf]])
@@ -56,11 +56,11 @@ def test_samples_never_exceed_bound(spec, seed, q, dq, t):
         assert np.all(np.abs(w) <= bound)
 
 
-def test_alpha_is_a_fraction_of_ddq_max():
-    d = make_disturbance("uniform", alpha=0.33)
+def test_wbar_fraction_is_a_fraction_of_ddq_max():
+    d = make_disturbance("uniform", wbar_fraction=0.33)
     d.configure(3, DDQ_MAX)
     assert np.allclose(d.bound, 0.33 * DDQ_MAX)
-    env = DisturbanceWrapper(gym.make("SafeJoints/ArmReach-v0"), {"type": "worst_case", "alpha": 0.33})
+    env = DisturbanceWrapper(gym.make("SafeJoints/ArmReach-v0"), {"type": "worst_case", "wbar_fraction": 0.33})
     _, info = env.reset(seed=0)
     assert np.allclose(info["disturbance_bound"], 0.33 * env.unwrapped.joint_limits.ddq_max)
     _, _, _, _, info = env.step(env.action_space.sample())
@@ -104,7 +104,7 @@ def test_config_round_trips():
         d = make_disturbance(spec)
         assert make_disturbance(d.config).config == d.config
         assert d.config["type"] == spec["type"]
-    assert make_disturbance("uniform", wbar=1.0).config == {"type": "uniform", "wbar": 1.0, "alpha": None}
+    assert make_disturbance("uniform", wbar=1.0).config == {"type": "uniform", "wbar": 1.0, "wbar_fraction": None}
     assert make_disturbance({"type": "uniform", "wbar": 1.0}, wbar=2.0).wbar == 2.0
 
 
@@ -114,11 +114,11 @@ def test_config_round_trips():
         (lambda: make_disturbance("brownian", wbar=1.0), r"disturbance type must be one of \[.*'uniform'"),
         (
             lambda: make_disturbance("uniform", wbar=1.0, sigma=1.0),
-            r"keys must be among \['wbar', 'alpha'\]. Got: unknown key 'sigma'",
+            r"keys must be among \['wbar', 'wbar_fraction'\]. Got: unknown key 'sigma'",
         ),
         (lambda: make_disturbance({"wbar": 1.0}), "must have a 'type' key"),
         (lambda: make_disturbance("uniform"), "exactly one of wbar"),
-        (lambda: make_disturbance("uniform", wbar=1.0, alpha=0.1), "exactly one of wbar"),
+        (lambda: make_disturbance("uniform", wbar=1.0, wbar_fraction=0.1), "exactly one of wbar"),
         (lambda: make_disturbance("impulse", wbar=1.0, probability=2.0), "probability must be a number in"),
         (lambda: make_disturbance("periodic", wbar=1.0, frequency=0.0), "frequency must be a positive"),
         (lambda: make_disturbance("worst_case", wbar=1.0, sign=0), "sign must be"),
@@ -128,8 +128,10 @@ def test_config_round_trips():
             lambda: make_disturbance("uniform", wbar=[1.0, 2.0]).configure(3),
             r"wbar must be a scalar or have shape \(3,\)",
         ),
-        (lambda: make_disturbance("uniform", alpha=1.0).configure(3, DDQ_MAX), "alpha must be finite and within"),
-        (lambda: make_disturbance("uniform", alpha=0.1).configure(3), "alpha must come with known acceleration limits"),
+        (lambda: make_disturbance("uniform", wbar_fraction=1.0).configure(3, DDQ_MAX),
+         "wbar_fraction must be finite and within"),
+        (lambda: make_disturbance("uniform", wbar_fraction=0.1).configure(3),
+         "wbar_fraction must come with known acceleration limits"),
         (lambda: make_disturbance("constant", value=2.0, wbar=1.0).configure(1), r"\|value\| <= wbar"),
         (lambda: make_disturbance("uniform", wbar=1.0).bound, "must be reset"),
     ],
@@ -139,9 +141,24 @@ def test_config_errors(call, match):
         call()
 
 
+_RENAMED = r"alpha was renamed: pass wbar_fraction \(the disturbance bound as a fraction of ddq_max\)\. Got: alpha=0\.3"
+
+
+@pytest.mark.parametrize("call", [
+    lambda: make_disturbance("uniform", alpha=0.3),
+    lambda: make_disturbance({"type": "impulse", "alpha": 0.3}),
+    lambda: envs.UniformDisturbance(alpha=0.3),
+    lambda: envs.ConstantDisturbance(1.0, alpha=0.3),
+    lambda: DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.3}),
+])
+def test_the_old_alpha_names_wbar_fraction(call):
+    with pytest.raises(ParameterError, match=_RENAMED):
+        call()
+
+
 def test_wrapper_config_errors():
-    with pytest.raises(ParameterError, match="alpha must come with known acceleration limits"):
-        DisturbanceWrapper(gym.make("Pusher-v5"), {"type": "uniform", "alpha": 0.3})
+    with pytest.raises(ParameterError, match="wbar_fraction must come with known acceleration limits"):
+        DisturbanceWrapper(gym.make("Pusher-v5"), {"type": "uniform", "wbar_fraction": 0.3})
     with pytest.raises(ParameterError, match="joints must name joints of the model"):
         DisturbanceWrapper(gym.make("Pusher-v5"), "none", joints=["elbow"])
     with pytest.raises(safe_joints.UnsupportedEnvError):
@@ -249,7 +266,7 @@ def test_composes_with_safe_joints_wrapper(outer):
     command leaves exactly the disturbance as the joint acceleration (Euler, one substep)."""
     base = gym.make("SafeJoints/ArmReach-v0", frame_skip=1)
     wbar = 0.2 * base.unwrapped.joint_limits.ddq_max
-    spec = {"type": "uniform", "alpha": 0.2}
+    spec = {"type": "uniform", "wbar_fraction": 0.2}
     if outer == "disturbance":
         env = DisturbanceWrapper(safe_joints.SafeJointsWrapper(base, wbar=wbar), spec)
     else:

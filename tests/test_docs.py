@@ -307,6 +307,18 @@ def test_train_signatures_match_the_code():
 # torch into this process): ``build_parser()`` where the command has it, else ``main`` up to its
 # ``parse_args`` call, which is intercepted, so that nothing runs.
 _COMMAND = re.compile(r"\bpython3?[ \t]+(?:-m[ \t]+([A-Za-z_][\w.]*\w)|([\w./-]+\.py))(?![\w.])")
+# ``safe-joints <subcommand>`` and ``python -m train <subcommand>``: the module of train/__main__.py's SUBCOMMANDS
+_SUBCOMMAND = re.compile(r"(?:(?<![\w-])safe-joints|\bpython3?[ \t]+-m[ \t]+train)[ \t]+([a-z][\w-]*)")
+
+
+def subcommand_modules() -> dict[str, str]:
+    """``{subcommand: train module}`` of ``safe-joints``, read from train/__main__.py's source."""
+    for node in ast.parse((ROOT / "train" / "__main__.py").read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.AnnAssign) and getattr(node.target, "id", None) == "SUBCOMMANDS":
+            return {name: f"train.{module}" for name, (module, _) in ast.literal_eval(node.value).items()}
+    raise AssertionError("train/__main__.py must define SUBCOMMANDS")
+
+
 _SHELL_OPERATOR = re.compile(r"^[();<>|&]+$")
 _FLAG = re.compile(r"^(--[A-Za-z0-9][\w-]*)(?:=.*)?$")
 COMMAND_SOURCES = [README, *DOCS, *(p for folder in ("examples", "benchmarks", "train")
@@ -347,9 +359,17 @@ def documented_commands(piece: str) -> list[tuple[str, list[str]]]:
     """``(module or script path, flags)`` of every command line in ``piece`` (``\\`` continuations joined)
     whose module or script belongs to this repository."""
     out = []
+    subcommands = subcommand_modules()
     for line in re.sub(r"\\[ \t]*\n[ \t]*", " ", piece).splitlines():
-        matches = list(_COMMAND.finditer(line))
+        matches = [m for m in _COMMAND.finditer(line) if m.group(1) != "train"] + list(_SUBCOMMAND.finditer(line))
+        matches.sort(key=lambda m: m.start())
         for match, following in zip(matches, [*matches[1:], None]):
+            if match.re is _SUBCOMMAND:
+                # an unknown subcommand is kept as a target that names no module (test_documented_flags_exist)
+                target = subcommands.get(match.group(1), f"safe-joints {match.group(1)}")
+                words = _arguments(line[match.end():following.start() if following else None])
+                out.append((target, [m.group(1) for word in words if (m := _FLAG.match(word))]))
+                continue
             module, script = match.groups()
             target = module or script
             if not (ROOT / target.split(".")[0] if module else ROOT / target).exists():
@@ -448,8 +468,26 @@ def test_documented_commands_are_found():
     assert ("README.md", "train.quickstart", []) in _all_documented_commands()
 
 
+def test_documented_subcommands_are_found():
+    piece = ("```bash\n$ safe-joints train --algo sac \\\n    --env X && safe-joints sweep --envs A,B --steps 10\n"
+             "python -m train calibrate --out runs/c | tee log   # --not-a-flag\n```\n"
+             "``safe-joints video --shadows --size 64`` and ``python -m train.evaluate RUN --episodes 5``, "
+             "the ``safe-joints`` command, ``safe-joints nosuch --x 1``")
+    assert documented_commands(piece) == [
+        ("train.run", ["--algo", "--env"]),
+        ("train.safety_sweep", ["--envs", "--steps"]),
+        ("train.calibrate", ["--out"]),
+        ("train.video_compare", ["--shadows", "--size"]),
+        ("train.evaluate", ["--episodes"]),
+        ("safe-joints nosuch", ["--x"]),
+    ]
+    assert ("README.md", "train.quickstart", []) in _all_documented_commands()
+
+
 def test_documented_flags_exist():
     commands = _all_documented_commands()
+    unknown = sorted({f"{source}: {target}" for source, target, _ in commands if target.startswith("safe-joints ")})
+    assert not unknown, f"documented commands name subcommands that safe-joints lacks: {unknown}"
     assert len(commands) >= 40, f"expected the docs' command lines. Found only {len(commands)}"
     accepted = accepted_flags({target for _, target, _ in commands})
     assert {"--wbar-fraction", "--wrapper", "--help"} <= accepted["train.run"], accepted["train.run"]

@@ -180,7 +180,7 @@ def test_evaluation_under_a_larger_disturbance_keeps_the_trained_wrapper_bound(t
 def test_compare_runs_a_2x1_grid_and_reports(tmp_path, capsys):
     out = tmp_path / "cmp"
     args = ["--env", ENV, "--methods", "none,robust", "--seeds", "0", "--timesteps", "256", "--n-envs", "2",
-            "--ppo", "n_steps=64", "--ppo", "batch_size=64", "--ppo", "n_epochs=1", "--eval-episodes", "2",
+            "--ppo", "n_steps=64", "--ppo", "batch_size=64", "--ppo", "n_epochs=1", "--episodes", "2",
             "--jobs", "2", "--out", str(out)]
     result = compare.main(args)
     assert result["failed"] == 0
@@ -210,7 +210,7 @@ def test_compare_ray_backend(tmp_path, monkeypatch):
                               "--backend", "ray", "--out", str(tmp_path)])
             pytest.skip("ray is not installed (pip install '.[ray]')")
     result = compare.main(["--env", ENV, "--methods", "robust", "--seeds", "0", "--timesteps", "128", "--n-envs", "2",
-                           "--ppo", "n_steps=64", "--ppo", "batch_size=64", "--eval-episodes", "1",
+                           "--ppo", "n_steps=64", "--ppo", "batch_size=64", "--episodes", "1",
                            "--backend", "ray", "--out", str(tmp_path)])
     assert result["failed"] == 0
 
@@ -250,7 +250,11 @@ def test_an_env_without_limits_needs_dq_max_in_the_settings():
 @pytest.mark.parametrize(("overrides", "message"), [
     ({"method": "safe"}, r"method must be one of \['none', 'naive', 'viability', 'robust'\]\. Got: 'safe'"),
     ({"wbar_fraction": 1.5}, r"wbar_fraction must be a fraction of ddq_max in \[0, 1\).*Got: 1\.5"),
-    ({"wbar": 0.33}, r"settings must give the disturbance bound as wbar_fraction .*Got: wbar: 0\.33"),
+    ({"wbar": 0.33}, r"wbar must map joint names to finite wbar >= 0 \(rad/s², absolute; a bound as a fraction of "
+                     r"ddq_max is wbar_fraction\)\. Got: 0\.33"),
+    ({"alpha": 0.3}, r"alpha was renamed: pass wbar_fraction \(the disturbance bound as a fraction of ddq_max\)\. "
+                     r"Got: alpha=0\.3"),
+    ({"disturbance_kwargs": {"wbar_fraction": 0.5}}, r"disturbance_kwargs must not set the bound .*Got: 'wbar_fraction'"),
     ({"algo": "dqn"}, r"algo must be one of \['ppo', 'sac', 'td3'\]\. Got: 'dqn'"),
     ({"sac": {"learning_start": 10}}, r"sac keys must be keyword arguments of stable_baselines3\.SAC.*Got: unknown "
                                       r"key 'learning_start'"),

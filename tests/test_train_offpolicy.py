@@ -158,3 +158,11 @@ def test_steady_throughput_leaves_out_the_first_row_of_every_segment(tmp_path):
     assert steady_steps_per_s(tmp_path) == pytest.approx(400 / 5)
     assert steady_steps_per_s(tmp_path, until=400) == pytest.approx(200 / 3)
     assert steady_steps_per_s(tmp_path / "missing") is None
+
+
+def test_a_run_folder_with_the_old_wrapper_wbar_key_loads_it_as_wbar(tmp_path):
+    data = load_config(ENV, {"method": "robust"}).to_dict()
+    data["wrapper_wbar"] = {"hinge": 1.5}
+    del data["wbar"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert TrainConfig.from_run(tmp_path).wbar == {"hinge": 1.5}

@@ -3,8 +3,9 @@
 The env is built as training builds it (``gymnasium.make`` with the env's YAML settings, an
 optional bounded ``envs`` disturbance, then the stress wrappers), probed with uniform random
 actions through ``safe_joints.SafeJointsWrapper(method="robust", wbar=0)`` by
-:func:`safe_joints.calibrate_wbar`, and the result is printed as a table and written as JSON. Train
-with it: ``python -m train.run ... --wbar-from calibration.json``.
+:func:`safe_joints.calibrate_wbar`, and the result is printed as a table and written as
+``<--out>/calibration.json`` (default ``runs/calibrate``; ``wbar`` in rad/s²). Train with it:
+``safe-joints train ... --wbar-from runs/calibrate``.
 
 ``--stress`` takes ``envs.make_stress_wrapper`` specs as YAML (``'{type: model_mismatch,
 mass_scale: 1.2}'``) or a shorthand: ``mismatch=X`` (true link masses and joint damping ×
@@ -30,18 +31,20 @@ import envs
 from safe_joints import WbarCalibration, calibrate_wbar
 from safe_joints.core.errors import ParameterError, SafeJointsError
 
+from .cli import add_env, add_out, add_steps, add_wbar_fraction, cli, out_file, parser
 from .config import load_config, parse_assignments
 from .make import disturbance_spec, resolve_limits
 
 __all__ = ["build_env", "main", "parse_stress", "wbar_from_calibration"]
 
 EXAMPLES = """examples:
-  python -m train.calibrate --env SafeJoints/ArmReach-v0 --stress mismatch=0.2 --steps 10000 --out calibration.json
-  python -m train.calibrate --env Reacher-v5 --disturbance uniform --disturbance-fraction 0.2 --out reacher.json
-  python -m train.run --algo ppo --env SafeJoints/ArmReach-v0 --config mismatch.yaml --wbar-from calibration.json
-    (mismatch.yaml: "stress: [{type: model_mismatch, mass_scale: 1.2, damping_scale: 1.2}]"; train.run
+  safe-joints calibrate --env SafeJoints/ArmReach-v0 --stress mismatch=0.2 --steps 10000 --out runs/calibrate
+  safe-joints calibrate --env Reacher-v5 --disturbance uniform --wbar-fraction 0.2 --out runs/calibrate_reacher
+  safe-joints train --algo ppo --env SafeJoints/ArmReach-v0 --config mismatch.yaml --wbar-from runs/calibrate
+    (mismatch.yaml: "stress: [{type: model_mismatch, mass_scale: 1.2, damping_scale: 1.2}]"; safe-joints train
     takes stress wrappers from a settings file)
 """
+FILE = "calibration.json"
 
 _SHORTHANDS = {
     "mismatch": lambda x: {"type": "model_mismatch", "mass_scale": 1.0 + x, "damping_scale": 1.0 + x},
@@ -52,12 +55,14 @@ _SHORTHANDS = {
 
 
 def wbar_from_calibration(path: str | Path) -> dict[str, float]:
-    """``{joint name: recommended_wbar}`` (rad/s²) of a calibration JSON file.
+    """``{joint name: recommended_wbar}`` (rad/s²) of a calibration JSON file, or of the
+    ``calibration.json`` inside a ``safe-joints calibrate --out`` folder.
 
     Raises :class:`ParameterError` for an unreadable or malformed file, or one whose
     recommendation is not admissible for the limits it was measured with.
     """
-    cal = WbarCalibration.from_json(Path(path))
+    file = Path(path) / FILE if Path(path).is_dir() else Path(path)
+    cal = WbarCalibration.from_json(file)
     if not cal.all_admissible:
         raise ParameterError(f"--wbar-from must name an admissible calibration. Got: {path}: "
                              + "; ".join(cal.problems()))
@@ -81,10 +86,11 @@ def parse_stress(item: str) -> dict[str, Any]:
     return spec
 
 
-def build_env(env_id: str, *, disturbance: str = "none", fraction: float = 0.0, stress: list[dict] | None = None,
+def build_env(env_id: str, *, disturbance: str = "none", wbar_fraction: float = 0.0, stress: list[dict] | None = None,
               wrapper: dict[str, Any] | None = None, env_kwargs: dict[str, Any] | None = None):
-    """``(env, wrapper kwargs)``: the env as training builds it, without the safety wrapper."""
-    cfg = load_config(env_id, {"disturbance": disturbance, "wbar_fraction": fraction, "wrapper": wrapper or None,
+    """``(env, wrapper kwargs)``: the env as training builds it, without the safety wrapper; the applied
+    disturbance's bound is ``wbar_fraction * ddq_max`` (rad/s²)."""
+    cfg = load_config(env_id, {"disturbance": disturbance, "wbar_fraction": wbar_fraction, "wrapper": wrapper or None,
                                "env_kwargs": env_kwargs or None})
     cfg = cfg.replace(limits=resolve_limits(cfg))
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
@@ -99,20 +105,18 @@ def build_env(env_id: str, *, disturbance: str = "none", fraction: float = 0.0, 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m train.calibrate", description=__doc__.split("\n")[0],
-                                epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="SafeJoints/ArmReach-v0", help="Gymnasium id (default: %(default)s)")
+    p = parser("calibrate", __doc__.split("\n")[0], EXAMPLES)
+    add_env(p)
     p.add_argument("--stress", action="append", default=[], metavar="SPEC",
                    help="stress wrapper (repeatable): mismatch=X | gear=X | noise=SIGMA | delay=K | a YAML mapping")
     p.add_argument("--disturbance", default="none", help="envs disturbance type applied to the env (default: none)")
-    p.add_argument("--disturbance-fraction", type=float, default=0.0, metavar="ALPHA",
-                   help="its bound as a fraction of ddq_max (default: 0)")
-    p.add_argument("--steps", type=int, default=10_000, help="env steps (default: %(default)s)")
+    add_wbar_fraction(p, "its bound as a fraction of ddq_max (default: 0)", default=0.0)
+    add_steps(p, "env steps of the probe (default: %(default)s)", default=10_000)
     p.add_argument("--seed", type=int, default=0, help="seed of the resets and the random actions (default: 0)")
     p.add_argument("--margin", type=float, default=1.25, help="recommended = margin * max |w| (default: 1.25)")
     p.add_argument("--wrapper", action="append", metavar="KEY=VALUE", help="SafeJointsWrapper keyword argument")
     p.add_argument("--env-kwargs", action="append", metavar="KEY=VALUE", help="gymnasium.make keyword argument")
-    p.add_argument("--out", default="calibration.json", help="JSON file (default: %(default)s)")
+    add_out(p, "runs/calibrate", f"writes {FILE}")
     p.add_argument("--strict", action="store_true", help="exit 1 when the recommendation is not admissible")
     return p
 
@@ -121,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         stress = [parse_stress(s) for s in args.stress]
-        env, kwargs = build_env(args.env, disturbance=args.disturbance, fraction=args.disturbance_fraction,
+        env, kwargs = build_env(args.env, disturbance=args.disturbance, wbar_fraction=args.wbar_fraction,
                                 stress=stress, wrapper=parse_assignments(args.wrapper, "--wrapper"),
                                 env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"))
         cal = calibrate_wbar(env, steps=args.steps, seed=args.seed, margin=args.margin, **kwargs)
@@ -129,9 +133,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{args.env}, stress {stress or 'none'}, disturbance {args.disturbance} "
-          f"(fraction {args.disturbance_fraction:g})")
+          f"(wbar_fraction {args.wbar_fraction:g})")
     print(cal.table())
-    path = cal.save(args.out)
+    path = cal.save(out_file(args.out, FILE))
     print(f"wrote {path}")
     if not cal.all_admissible:
         for line in cal.problems():
@@ -142,4 +146,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli(main))

@@ -31,7 +31,17 @@ import numpy as np
 from safe_joints.core.errors import ParameterError
 
 from .algos import ALGOS
-from .cli import add_algo_kwargs, add_wbar_fraction, algo_kwargs
+from .cli import (
+    add_algo_kwargs,
+    add_env,
+    add_episodes,
+    add_methods,
+    add_out,
+    add_timesteps,
+    add_wbar_fraction,
+    algo_kwargs,
+    parser,
+)
 from .config import METHODS, TrainConfig, load_config, parse_assignments
 from .evaluate import _cell, format_table
 from .throughput import steady_steps_per_s
@@ -227,13 +237,12 @@ def write_report(out: Path, results: list[dict[str, Any]], disturbances: list[st
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m train.compare", description=__doc__, epilog=EXAMPLES,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = parser("compare", __doc__, EXAMPLES)
     p.add_argument("--algo", default="ppo", help=f"{' | '.join(ALGOS)} (default: %(default)s)")
-    p.add_argument("--env", default="SafeJoints/ArmReach-v0", help="Gymnasium id (default: %(default)s)")
-    p.add_argument("--methods", default="none,naive,viability,robust", help="comma-separated (default: %(default)s)")
+    add_env(p)
+    add_methods(p, "none,naive,viability,robust")
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: %(default)s)")
-    p.add_argument("--timesteps", type=int, help="env steps per run (default: from the env's YAML config)")
+    add_timesteps(p, "training env steps per run (default: from the env's YAML config)")
     p.add_argument("--disturbance", default="uniform", help="training disturbance (default: %(default)s)")
     add_wbar_fraction(p, "disturbance bound, fraction of ddq_max (default: 0.33)", default=0.33)
     p.add_argument("--n-envs", type=int, help="envs per run (default: from the YAML config)")
@@ -241,11 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wrapper", action="append", metavar="KEY=VALUE", help="SafeJointsWrapper keyword argument")
     p.add_argument("--action", help="wrapper action mode of the safe methods: acceleration | native")
     p.add_argument("--eval-disturbances", help="comma-separated (default: the training one and worst_case)")
-    p.add_argument("--eval-episodes", type=int, default=50, help="evaluation episodes per run (default: %(default)s)")
+    add_episodes(p, "evaluation episodes per run and disturbance (default: %(default)s)", default=50)
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: %(default)s)")
     p.add_argument("--backend", default="process", help="process (default) | ray")
     p.add_argument("--ray-address", help="Ray cluster address (e.g. auto); default: a local Ray instance")
-    p.add_argument("--out", default="runs/compare", help="output folder (default: %(default)s)")
+    add_out(p, "runs/compare", "run folders, summary.json/.csv/.md, figures")
     p.add_argument("--skip-train", action="store_true", help="only evaluate, tabulate and plot existing runs")
     p.add_argument("--overwrite", action="store_true", help="retrain runs that already exist")
     return p
@@ -279,14 +288,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(f"{'evaluating' if args.skip_train else 'training'} {len(configs)} {args.algo} runs ({', '.join(methods)} "
           f"× seeds "
           f"{seeds}) of {args.env}, {steps} {workers} -> {args.out}", flush=True)
-    results = run_grid(configs, eval_disturbances=disturbances, eval_episodes=args.eval_episodes, jobs=args.jobs,
+    results = run_grid(configs, eval_disturbances=disturbances, eval_episodes=args.episodes, jobs=args.jobs,
                        backend=args.backend, ray_address=args.ray_address, skip_train=args.skip_train,
                        overwrite=args.overwrite)
     trained = sorted({r["safety"]["env_steps"] for r in results if "error" not in r})
     settings = {"env": args.env, "algo": args.algo, "methods": methods, "seeds": seeds, "env_steps": trained,
                 "disturbance": args.disturbance, "wbar_fraction": args.wbar_fraction,
                 "eval_disturbances": disturbances,
-                "eval_episodes": args.eval_episodes, "backend": args.backend}
+                "eval_episodes": args.episodes, "backend": args.backend}
     print(write_report(Path(args.out), results, disturbances, settings))
     failed = [r for r in results if "error" in r]
     if failed:

@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from envs.disturbance_base import refuse_renamed
 from safe_joints.core.errors import ParameterError
 
 from .algos import ALGOS, check_section, get_algo, section_n_envs
@@ -77,9 +78,9 @@ class TrainConfig:
         stress: specs of ``envs.make_stress_wrapper`` applied on top of the safety wrapper.
         torch_threads: ``torch.set_num_threads`` of the training process.
         limits: resolved nominal limits and disturbance bounds (filled in by ``train.make``).
-        wrapper_wbar: absolute per-joint ``wbar`` of the robust wrapper, rad/s², ``{joint name:
-            value}`` (``--wbar-from calibration.json``); replaces ``wbar * ddq_max`` for the wrapper
-            only (the applied disturbance keeps ``wbar``).
+        wbar: absolute per-joint bound of the robust wrapper, rad/s², ``{joint name: value}``
+            (``--wbar-from runs/calibrate``); replaces ``wbar_fraction * ddq_max`` for the wrapper only
+            (the applied disturbance keeps ``wbar_fraction``). Formerly ``wrapper_wbar``.
     """
 
     env_id: str = "SafeJoints/ArmReach-v0"
@@ -107,7 +108,7 @@ class TrainConfig:
     stress: list[Any] = field(default_factory=list)
     torch_threads: int = 1
     limits: dict[str, Any] | None = None
-    wrapper_wbar: dict[str, float] | None = None
+    wbar: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ derived
     @property
@@ -178,7 +179,7 @@ class TrainConfig:
         if unknown:
             raise ParameterError(f"wrapper keys must be among {list(WRAPPER_KEYS)} (method, wbar_fraction, action and "
                                  f"projection are settings of their own). Got: unknown key {unknown[0]!r}")
-        clash = sorted({"wbar", "alpha"} & set(self.disturbance_kwargs))
+        clash = sorted({"wbar", "wbar_fraction", "alpha"} & set(self.disturbance_kwargs))
         if clash:
             raise ParameterError(f"disturbance_kwargs must not set the bound (wbar_fraction is a setting of its own, "
                                  f"a fraction of ddq_max). Got: {clash[0]!r}")
@@ -187,18 +188,26 @@ class TrainConfig:
         if self.run_name is not None and (not isinstance(self.run_name, str) or "/" in self.run_name
                                           or self.run_name in ("", ".", "..")):
             raise ParameterError(f"run_name must be a plain folder name. Got: {self.run_name!r}")
-        if self.wrapper_wbar is not None:
-            self.wrapper_wbar = _check_wrapper_wbar(self.wrapper_wbar)
+        if self.wbar is not None:
+            self.wbar = _check_wbar(self.wbar)
         return self
 
 
-def _check_wrapper_wbar(value: Any) -> dict[str, float]:
+def _check_wbar(value: Any) -> dict[str, float]:
     bad = not isinstance(value, dict) or not all(
         isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < float("inf")
         for k, v in value.items())
     if bad or not value:
-        raise ParameterError(f"wrapper_wbar must map joint names to finite wbar >= 0 (rad/s²). Got: {value!r}")
+        raise ParameterError(f"wbar must map joint names to finite wbar >= 0 (rad/s², absolute; a bound as a fraction "
+                             f"of ddq_max is wbar_fraction). Got: {value!r}")
     return {k: float(v) for k, v in value.items()}
+
+
+#: old setting -> (new setting, what it is): refused with a message naming the new one
+RENAMED_SETTINGS = {
+    "alpha": ("wbar_fraction", "the disturbance bound as a fraction of ddq_max"),
+    "wrapper_wbar": ("wbar", "the robust wrapper's absolute per-joint bound, {joint: rad/s^2}"),
+}
 
 
 # every algorithm of train/algos.py has its settings section here (one field per algorithm, same name)
@@ -218,22 +227,24 @@ def check_wbar_fraction(value: Any, name: str = "wbar_fraction") -> None:
 
 
 def _upgrade_run_config(data: Any) -> Any:
-    """A ``config.json`` written before ``algo`` existed: PPO, and its ``wbar`` was the fraction."""
+    """A ``config.json`` written before ``algo`` existed (PPO, and its ``wbar`` was the fraction), or
+    before ``wrapper_wbar`` became ``wbar``."""
     if isinstance(data, dict) and "algo" not in data and "wbar" in data and "wbar_fraction" not in data:
         data = {**data, "algo": "ppo", "wbar_fraction": data["wbar"]}
         del data["wbar"]
         if isinstance(data.get("limits"), dict) and "alpha" in data["limits"]:
             data["limits"] = {**data["limits"], "wbar_fraction": data["limits"]["alpha"]}
             del data["limits"]["alpha"]
+    if isinstance(data, dict) and "wrapper_wbar" in data and "wbar" not in data:
+        data = {**data, "wbar": data["wrapper_wbar"]}
+        del data["wrapper_wbar"]
     return data
 
 
 def _check_keys(data: Any, source: str) -> None:
     if not isinstance(data, dict):
         raise ParameterError(f"{source} must hold a mapping of settings. Got: {type(data).__name__}")
-    if "wbar" in data:
-        raise ParameterError(f"{source} must give the disturbance bound as wbar_fraction (a fraction of ddq_max; "
-                             f"wbar is the absolute bound in rad/s^2). Got: wbar: {data['wbar']!r}")
+    refuse_renamed(data, RENAMED_SETTINGS)
     known = [f.name for f in dataclasses.fields(TrainConfig)]
     unknown = sorted(set(data) - set(known))
     if unknown:

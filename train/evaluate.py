@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .algos import load_model
-from .cli import add_wbar_fraction
+from .cli import add_episodes, add_wbar_fraction, parser
 from .config import TrainConfig
 from .make import make_env
 
@@ -200,10 +200,9 @@ def report(summary: dict[str, Any]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m train.evaluate", description=__doc__, epilog=EXAMPLES,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = parser("evaluate", __doc__, EXAMPLES)
     p.add_argument("run_dir", help="a run folder written by train.run (or train.ppo)")
-    p.add_argument("--episodes", type=int, default=100, help="episodes (default: %(default)s)")
+    add_episodes(p, "evaluation episodes (default: %(default)s)", default=100)
     p.add_argument("--disturbance", help="applied disturbance type (default: the training one)")
     add_wbar_fraction(p, "applied disturbance bound, fraction of ddq_max (default: the training one)")
     p.add_argument("--disturbance-kwargs", metavar="YAML", help="extra disturbance parameters, a YAML mapping")

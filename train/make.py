@@ -53,9 +53,9 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
     :func:`safe_joints.resolve_joint_limits` decides them, as the wrapper does: ``dq_max`` /
     ``ddq_max`` from ``cfg.wrapper`` when given, else ``env.unwrapped.joint_limits``; an env without
     limits needs ``wrapper.dq_max`` and gets ``ddq_max`` from :func:`safe_joints.estimate_ddq_max`,
-    capped so that ``dq_max - velocity_margin >= dt (1 + alpha) ddq_max``. ``wbar`` (rad/s²) is
-    ``alpha * ddq_max``, ``alpha = cfg.wbar_fraction`` (the paper's name for it), or
-    ``cfg.wrapper_wbar`` (``--wbar-from``) when given.
+    capped so that ``dq_max - velocity_margin >= dt (1 + wbar_fraction) ddq_max``. ``wbar`` (rad/s²) is
+    ``cfg.wbar_fraction * ddq_max``, or
+    ``cfg.wbar`` (``--wbar-from``) when given.
     """
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
     try:
@@ -66,7 +66,7 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
         sel = select_joints(model, cfg.wrapper.get("joints"))
         dt = float(unwrapped.dt)
         try:
-            absolute = _wrapper_wbar(cfg, sel.names)
+            absolute = _absolute_wbar(cfg, sel.names)
             limits = resolve_joint_limits(env, sel, dq_max=cfg.wrapper.get("dq_max"),
                                           ddq_max=cfg.wrapper.get("ddq_max"), dt=dt,
                                           velocity_margin=cfg.wrapper.get("velocity_margin", 0.0),
@@ -89,15 +89,15 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
     }
 
 
-def _wrapper_wbar(cfg: TrainConfig, joints: tuple[str, ...]) -> np.ndarray | None:
-    """``cfg.wrapper_wbar`` (``--wbar-from``) as an ``(n,)`` array in ``joints`` order, or None."""
-    if cfg.wrapper_wbar is None:
+def _absolute_wbar(cfg: TrainConfig, joints: tuple[str, ...]) -> np.ndarray | None:
+    """``cfg.wbar`` (``--wbar-from``) as an ``(n,)`` array in ``joints`` order, or None."""
+    if cfg.wbar is None:
         return None
-    missing = [j for j in joints if j not in cfg.wrapper_wbar]
+    missing = [j for j in joints if j not in cfg.wbar]
     if missing:
-        raise ParameterError(f"wrapper_wbar must give every controlled joint {list(joints)}. Got: no value for "
-                             f"{missing} (joints {sorted(cfg.wrapper_wbar)})")
-    return np.array([cfg.wrapper_wbar[j] for j in joints])
+        raise ParameterError(f"wbar must give every controlled joint {list(joints)}. Got: no value for "
+                             f"{missing} (joints {sorted(cfg.wbar)})")
+    return np.array([cfg.wbar[j] for j in joints])
 
 
 def prepare(cfg: TrainConfig) -> TrainConfig:

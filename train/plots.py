@@ -13,7 +13,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
@@ -108,10 +107,11 @@ def plot_comparison(run_dirs: list[str | Path], out_dir: str | Path, title: str 
 
 
 def main(argv: list[str] | None = None) -> list[Path]:
-    p = argparse.ArgumentParser(prog="python -m train.plots", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    from .cli import add_out, parser
+
+    p = parser("plots", __doc__)
     p.add_argument("paths", nargs="+", help="run folders, or folders holding run folders")
-    p.add_argument("--out", help="output folder (default: the first path)")
+    add_out(p, None, "the PNG figures; default: the first path")
     p.add_argument("--title", default="", help="figure title")
     args = p.parse_args(argv)
     runs = find_runs(args.paths)
@@ -126,6 +126,6 @@ def main(argv: list[str] | None = None) -> list[Path]:
 
 
 if __name__ == "__main__":
-    from .ppo import cli
+    from .cli import cli
 
     sys.exit(cli(main))

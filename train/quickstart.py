@@ -15,23 +15,22 @@ This is a short version of::
 
 from __future__ import annotations
 
-import argparse
 import sys
 from typing import Any
 
 from . import compare
+from .cli import add_episodes, add_out, add_timesteps, parser
 
 __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    p = argparse.ArgumentParser(prog="python -m train.quickstart", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--timesteps", type=int, default=30_000, help="env steps per run (default: %(default)s)")
+    p = parser("quickstart", __doc__)
+    add_timesteps(p, "training env steps per run (default: %(default)s)", default=30_000)
     p.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: %(default)s)")
-    p.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes (default: %(default)s)")
-    p.add_argument("--out", default="runs/quickstart", help="output folder (default: %(default)s)")
+    add_episodes(p, "evaluation episodes per run and disturbance (default: %(default)s)", default=20)
+    add_out(p, "runs/quickstart", "run folders, summary tables, figures")
     args = p.parse_args(argv)
     print("Quickstart: PPO on SafeJoints/ArmReach-v0 (7-DoF arm, Baxter's joint limits) with a uniform random\n"
           "joint-acceleration disturbance of 0.33 ddq_max at every physics substep, trained twice in parallel:\n"
@@ -41,7 +40,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result = compare.main([
         "--env", "SafeJoints/ArmReach-v0", "--methods", "none,robust", "--seeds", str(args.seed),
         "--timesteps", str(args.timesteps), "--disturbance", "uniform", "--wbar-fraction", "0.33",
-        "--jobs", str(args.jobs), "--eval-episodes", str(args.eval_episodes), "--out", args.out,
+        "--jobs", str(args.jobs), "--episodes", str(args.episodes), "--out", args.out,
     ])
     print(f"\nRuns, TensorBoard logs and figures are in {args.out}/ (tensorboard --logdir {args.out}). "
           f"'none' violates the joint limits while it explores; 'robust' should show 0 everywhere.")

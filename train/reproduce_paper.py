@@ -11,12 +11,12 @@ Positions are checked in continuous time inside every step (exact integration, t
 
 Usage::
 
-    python -m train.reproduce_paper --out docs/figures
+    safe-joints paper                       # figures into runs/paper
+    safe-joints paper --out docs/figures    # the figures of docs/results.md
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -25,17 +25,19 @@ from envs.arm_reach import BAXTER_LIMITS
 from envs.joint_sim import RolloutResult, rollout
 from safe_joints import Constraint, JointLimits, acc_bounds_with_active, is_viable
 
+from .cli import add_out, add_steps, parser
+
 METHODS = ("naive", "viability", "robust")
 SINGLE = JointLimits(q_min=-2.0, q_max=2.0, dq_max=5.0, ddq_max=10.0)
 SINGLE_DT = 0.1
 BAXTER = BAXTER_LIMITS
 BAXTER_DT = 0.05
-ALPHA = 0.33
+WBAR_FRACTION = 0.33
 
 
 def single_joint(steps: int, seed: int) -> dict[tuple[str, str], RolloutResult]:
     """The paper's single-joint runs: every method under uniform and worst-case disturbance."""
-    wbar = ALPHA * float(SINGLE.ddq_max[0])
+    wbar = WBAR_FRACTION * float(SINGLE.ddq_max[0])
     runs = {}
     for dist, kind in (("uniform", "uniform"), ("worst_case", "max")):
         for method in METHODS:
@@ -50,7 +52,7 @@ def baxter(duration: float = 3.0, kp: float = 1000.0) -> dict[str, RolloutResult
     q_des = 0.5 * (BAXTER.q_min + BAXTER.q_max)
     q_des[0] = BAXTER.q_max[0] + 0.5
     q0 = 0.5 * (BAXTER.q_min + BAXTER.q_max)
-    wbar = ALPHA * BAXTER.ddq_max
+    wbar = WBAR_FRACTION * BAXTER.ddq_max
 
     def pd(step, q, dq, lower, upper):
         return kp * (q_des - q) - kd * dq
@@ -155,39 +157,41 @@ def _plot_regions(q: np.ndarray, dq: np.ndarray, code: np.ndarray, path: Path) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("runs/paper"), help="folder for the PNG figures")
-    parser.add_argument("--steps", type=int, default=1000, help="single-joint steps per run (default 1000)")
-    parser.add_argument("--plot-steps", type=int, default=60, help="single-joint steps shown in the figures")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-plots", action="store_true", help="print the tables only")
-    args = parser.parse_args(argv)
+    p = parser("paper", __doc__.split("\n\n")[0])
+    add_out(p, "runs/paper", "the PNG figures")
+    add_steps(p, "single-joint simulation steps per run (default: %(default)s)", default=1000)
+    p.add_argument("--plot-steps", type=int, default=60, help="single-joint steps shown in the figures (default: 60)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random disturbances (default: 0)")
+    p.add_argument("--no-plots", action="store_true", help="print the tables only")
+    args = p.parse_args(argv)
+    out = Path(args.out)
 
     header = ["method", "disturbance", "pos. violating steps", "max pos. overshoot [rad]",
               "vel. violating steps", "max vel. overshoot [rad/s]"]
     runs = single_joint(args.steps, args.seed)
-    print(f"Single joint (q in [-2, 2], |dq| <= 5, |ddq| <= 10, dt = 0.1, wbar = {ALPHA} ddq_max), "
+    print(f"Single joint (q in [-2, 2], |dq| <= 5, |ddq| <= 10, dt = 0.1, wbar = {WBAR_FRACTION} ddq_max), "
           f"{args.steps} steps commanding the upper bound; positions checked inside every step:\n")
     print(_table([[m, d, *_stats(r)] for (m, d), r in runs.items()], header))
     arm = baxter()
     print(f"\nBaxter arm, PD tracking (kp = 1000), joint 0 target 0.5 rad above q_max, 3 s at dt = {BAXTER_DT}, "
-          f"constant +wbar = {ALPHA} ddq_max:\n")
+          f"constant +wbar = {WBAR_FRACTION} ddq_max:\n")
     print(_table([[m, "+wbar", *_stats(r)] for m, r in arm.items()], header))
     if args.no_plots:
         return 0
-    args.out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     for dist in ("uniform", "worst_case"):
-        short = {m: rollout(SINGLE, SINGLE_DT, args.plot_steps, method=m, wbar_bound=ALPHA * 10.0,
+        short = {m: rollout(SINGLE, SINGLE_DT, args.plot_steps, method=m, wbar_bound=WBAR_FRACTION * 10.0,
                             disturbance="uniform" if dist == "uniform" else "max", q0=0.0, dq0=0.0, seed=args.seed)
                  for m in METHODS}
-        _plot_runs(short, 0, f"Single joint, {dist} disturbance (Figs. 3-6)", args.out / f"single_joint_{dist}.png")
-    _plot_runs(arm, 0, "Baxter joint 0, PD toward 0.5 rad above q_max, +wbar (Figs. 7-9)", args.out / "baxter.png")
-    _plot_regions(*region_map(), args.out / "fig2_regions.png")
-    print(f"\nFigures written to {args.out}/: single_joint_uniform.png, single_joint_worst_case.png, baxter.png, "
+        _plot_runs(short, 0, f"Single joint, {dist} disturbance (Figs. 3-6)", out / f"single_joint_{dist}.png")
+    _plot_runs(arm, 0, "Baxter joint 0, PD toward 0.5 rad above q_max, +wbar (Figs. 7-9)", out / "baxter.png")
+    _plot_regions(*region_map(), out / "fig2_regions.png")
+    print(f"\nFigures written to {out}/: single_joint_uniform.png, single_joint_worst_case.png, baxter.png, "
           "fig2_regions.png")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from .cli import cli
+
+    raise SystemExit(cli(main))

@@ -24,7 +24,18 @@ from safe_joints.core.errors import ParameterError
 
 from .algos import ALGOS, get_algo, load_model, new_model
 from .calibrate import wbar_from_calibration
-from .cli import add_algo_kwargs, add_wbar_fraction, algo_kwargs, cli, yaml_mapping
+from .cli import (
+    add_algo_kwargs,
+    add_env,
+    add_method,
+    add_out,
+    add_timesteps,
+    add_wbar_fraction,
+    algo_kwargs,
+    cli,
+    parser,
+    yaml_mapping,
+)
 from .config import TrainConfig, load_config, parse_assignments
 from .make import EnvWrapper, make_vec, prepare
 
@@ -44,27 +55,26 @@ _REPLAY_BUFFER = "replay_buffer.pkl"
 
 def build_parser(algo: str | None = None) -> argparse.ArgumentParser:
     """The training CLI; with ``algo`` fixed (``python -m train.ppo``) there is no ``--algo`` flag."""
-    prog = "python -m train.run" if algo is None else f"python -m train.{algo}"
-    p = argparse.ArgumentParser(prog=prog, description=__doc__, epilog=EXAMPLES,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = parser("train" if algo is None else f"train --algo {algo}", __doc__, EXAMPLES)
     if algo is None:
         p.add_argument("--algo", help=f"{' | '.join(ALGOS)} (default: ppo)")
-    p.add_argument("--env", default="SafeJoints/ArmReach-v0", help="Gymnasium id (default: %(default)s)")
-    p.add_argument("--method", help="none | naive | viability | robust (default: robust)")
+    add_env(p)
+    add_method(p, "none | naive | viability | robust (default: robust)")
     add_wbar_fraction(p, "disturbance bound as a fraction of each joint's ddq_max, in [0, 1) (default: 0.33)")
-    p.add_argument("--wbar-from", metavar="JSON", help="the robust wrapper's absolute per-joint wbar: recommended_wbar "
-                   "of a python -m train.calibrate result (the applied disturbance keeps --wbar-fraction)")
+    p.add_argument("--wbar-from", metavar="PATH", help="the robust wrapper's absolute per-joint wbar (rad/s^2): "
+                   "recommended_wbar of a safe-joints calibrate result, its --out folder or its calibration.json "
+                   "(the applied disturbance keeps --wbar-fraction)")
     p.add_argument("--disturbance", help="uniform | worst_case | adversarial | impulse | periodic | gaussian | "
                                          "constant | none (default: uniform)")
     p.add_argument("--disturbance-kwargs", metavar="YAML", type=yaml_mapping,
                    help="extra disturbance parameters, e.g. '{probability: 0.1}'")
     p.add_argument("--action", help="wrapper action mode: acceleration | native (default: acceleration)")
     p.add_argument("--projection", help="wrapper projection: clip | scale (default: clip)")
-    p.add_argument("--timesteps", type=int, help="total env steps (default: from the env's YAML config)")
+    add_timesteps(p, "total training env steps (default: from the env's YAML config)")
     p.add_argument("--n-envs", type=int, help="parallel envs (default: the algorithm section's n_envs)")
     p.add_argument("--vec", help="vectorised env: dummy | subproc (default: dummy)")
     p.add_argument("--seed", type=int, help="seed (default: 0)")
-    p.add_argument("--out", help="folder of run folders (default: runs)")
+    add_out(p, None, "the run folder goes inside; default: runs")
     p.add_argument("--run-name", help="run folder name (default: "
                                       "<env>_<algo>_<method>_wbarfrac<f>_<disturbance>_s<seed>)")
     p.add_argument("--config", metavar="YAML", help="extra YAML settings file, applied after train/configs/")
@@ -91,7 +101,7 @@ def config_from_args(args: argparse.Namespace, algo: str | None = None) -> Train
         "run_name": args.run_name, "checkpoint_every": args.checkpoint_every, "torch_threads": args.torch_threads,
         "wrapper": parse_assignments(args.wrapper, "--wrapper") or None,
         "env_kwargs": parse_assignments(args.env_kwargs, "--env-kwargs") or None,
-        "wrapper_wbar": wbar_from_calibration(args.wbar_from) if getattr(args, "wbar_from", None) else None,
+        "wbar": wbar_from_calibration(args.wbar_from) if getattr(args, "wbar_from", None) else None,
         **algo_kwargs(args),
     }
     return load_config(args.env, overrides, config_file=args.config)

@@ -4,22 +4,21 @@ For each registered env (and optionally Pusher-v5), each bounded disturbance mod
 ``wbar = wbar_fraction * ddq_max`` (rad/s²) and each policy (uniform random, or adversarial: full acceleration
 toward a limit chosen at random, re-chosen every few steps), ``steps`` env steps run through
 ``SafeJointsWrapper(method=..., wbar=wbar)``; an independent :class:`envs.SubstepViolationMonitor`
-counts the physics substeps with a joint outside its nominal position or velocity limits.
+counts the physics substeps with a joint outside its nominal position or velocity limits. The rows
+are written to ``<--out>/safety_sweep.json`` (default ``runs/safety_sweep``).
 
 Usage::
 
-    python -m train.safety_sweep --steps 1000000 --jobs 2      # the full experiment (hours)
-    python -m train.safety_sweep --steps 20000 --jobs 2        # a shorter one
+    safe-joints sweep --steps 1000000 --jobs 2      # the full experiment (hours)
+    safe-joints sweep --steps 20000 --jobs 2        # a shorter one
 """
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -27,12 +26,13 @@ import numpy as np
 import envs
 from safe_joints import SafeJointsWrapper
 
-from .cli import add_wbar_fraction
+from .cli import add_envs, add_methods, add_out, add_steps, add_wbar_fraction, out_file, parser
 from .config import load_config
 
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
 POLICIES = ("random", "adversarial")
 METHODS = ("robust", "viability")
+FILE = "safety_sweep.json"
 
 
 def _disturbance(name: str, wbar_fraction: float, limits) -> envs.Disturbance:
@@ -113,18 +113,18 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--envs", default="SafeJoints/SingleJoint-v0,SafeJoints/ArmReach-v0",
-                        help="comma-separated env ids (Pusher-v5 works too)")
-    parser.add_argument("--disturbances", default=",".join(BOUNDED))
-    parser.add_argument("--policies", default=",".join(POLICIES))
-    parser.add_argument("--methods", default=",".join(METHODS))
-    parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per cell (default 1e6)")
-    add_wbar_fraction(parser, "disturbance bound as a fraction of ddq_max (default 0.33)", default=0.33)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--jobs", type=int, default=2, help="parallel processes")
-    parser.add_argument("--out", type=Path, default=Path("runs/safety_sweep.json"))
-    args = parser.parse_args(argv)
+    p = parser("sweep", __doc__.split("\n\n")[0])
+    add_envs(p, "SafeJoints/SingleJoint-v0,SafeJoints/ArmReach-v0", "comma-separated Gymnasium ids (Pusher-v5 "
+             "works too)")
+    p.add_argument("--disturbances", default=",".join(BOUNDED), help="comma-separated (default: %(default)s)")
+    p.add_argument("--policies", default=",".join(POLICIES), help="comma-separated (default: %(default)s)")
+    add_methods(p, ",".join(METHODS))
+    add_steps(p, "env steps per cell (default: %(default)s)", default=1_000_000)
+    add_wbar_fraction(p, "disturbance bound as a fraction of ddq_max (default: 0.33)", default=0.33)
+    p.add_argument("--seed", type=int, default=0, help="seed of every cell (default: 0)")
+    p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: 2)")
+    add_out(p, "runs/safety_sweep", f"writes {FILE}")
+    args = p.parse_args(argv)
     grid = list(itertools.product(args.envs.split(","), args.disturbances.split(","), args.policies.split(","),
                                   args.methods.split(",")))
     print(f"{len(grid)} cells × {args.steps} steps, wbar = {args.wbar_fraction} ddq_max, {args.jobs} processes",
@@ -138,12 +138,14 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['policy']} {row['method']}: {row['violating_substeps']} violating substeps", flush=True)
     print()
     print(format_table(rows))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(rows, indent=2))
-    print(f"\nwritten {args.out}")
+    path = out_file(args.out, FILE)
+    path.write_text(json.dumps(rows, indent=2))
+    print(f"\nwrote {path}")
     robust_bad = [r for r in rows if r["method"] == "robust" and r["violating_substeps"]]
     return 1 if robust_bad else 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from .cli import cli
+
+    raise SystemExit(cli(main))
