@@ -7,7 +7,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from test_wrapper import write_env
+from wrapped_envs import write_env
 
 import train.make
 from safe_joints import (

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import warnings
-
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
+from helpers import quiet_check_env
 
 import envs
 from envs import DisturbanceWrapper
@@ -28,12 +26,6 @@ EXPECTED = {
     "SafeJoints/ArmReach-v0": (mujoco.mjtIntegrator.mjINT_EULER, 0.01, 5, 7, 100),
     "SafeJoints/PandaReach-v0": (mujoco.mjtIntegrator.mjINT_IMPLICITFAST, 0.002, 25, 7, 100),
 }
-
-
-def quiet_check_env(env: gym.Env) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # unbounded observation boxes, non-normalised torques
-        check_env(env, skip_render_check=True)
 
 
 @pytest.mark.parametrize("env_id", envs.ENV_IDS)

@@ -6,10 +6,9 @@ Messages follow ``"<name> must <expectation>. Got: <value>"``; every error is a
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 import pytest
+from helpers import esc
 
 from safe_joints import (
     DisturbanceTooLargeError,
@@ -29,10 +28,6 @@ ONE = JointLimits(-2.0, 2.0, 5.0, 10.0)  # paper single joint; max_wbar(ONE, 0.1
 TWO = JointLimits([-1.0, -1.0], [1.0, 1.0], [5.0, 5.0], [10.0, 10.0])
 DT = 0.1
 Z1 = [0.0]
-
-
-def esc(s: str) -> str:
-    return re.escape(s)
 
 
 # (id, call, error type, regex on the message)

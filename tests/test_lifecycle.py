@@ -16,7 +16,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from test_wrapper_errors import _hinge_env
+from helpers import esc
+from wrapped_envs import REACHER_DQ_MAX
 
 from safe_joints import (
     DisturbanceBoundWarning,
@@ -32,12 +33,6 @@ from safe_joints import (
     UnsupportedEnvError,
     acc_bounds,
 )
-
-REACHER_DQ_MAX = 5.0
-
-
-def esc(s: str) -> str:
-    return re.escape(s)
 
 
 # ------------------------------ smaller findings
@@ -58,8 +53,8 @@ def test_empty_joint_list_is_a_parameter_error():
         SafeJointsWrapper(env, dq_max=REACHER_DQ_MAX, joints=[])
 
 
-def test_single_joint_name_is_one_joint(tmp_path):
-    wrapped = SafeJointsWrapper(_hinge_env(tmp_path), dq_max=1.0, joints="hinge")
+def test_single_joint_name_is_one_joint(hinge_env):
+    wrapped = SafeJointsWrapper(hinge_env(), dq_max=1.0, joints="hinge")
     assert wrapped.selection.names == ("hinge",)
 
 
@@ -149,12 +144,12 @@ def test_a_copy_is_protected(how, action):
 
 
 @pytest.mark.parametrize("how", sorted(COPIES))
-def test_a_copy_of_a_stack_keeps_its_disturbance_and_monitor(how, tmp_path):
+def test_a_copy_of_a_stack_keeps_its_disturbance_and_monitor(how, hinge_env):
     """Monitor, disturbance and wrapper on one env (a Gymnasium env, and an env that is copied by value):
     the copy's disturbance is applied, its monitor counts every substep, and no joint leaves its limits."""
     from envs import DisturbanceWrapper, SubstepViolationMonitor
 
-    for inner, dq_max in ((gym.make("Reacher-v5"), REACHER_DQ_MAX), (_hinge_env(tmp_path), 1.0)):
+    for inner, dq_max in ((gym.make("Reacher-v5"), REACHER_DQ_MAX), (hinge_env(), 1.0)):
         monitored = SubstepViolationMonitor(inner, dq_max=dq_max)
         env = SafeJointsWrapper(DisturbanceWrapper(monitored, {"type": "uniform", "wbar": 0.5}), dq_max=dq_max,
                                 wbar=0.5)
@@ -245,14 +240,14 @@ CHANGES = {
 
 @pytest.mark.parametrize("action", ["acceleration", "native"])
 @pytest.mark.parametrize("change", sorted(CHANGES))
-def test_a_model_changed_before_reset_is_read_at_reset(change, action, tmp_path):
+def test_a_model_changed_before_reset_is_read_at_reset(change, action, hinge_env):
     """Domain randomisation: the model changed between episodes; after reset the wrapper uses the new
     timestep, frame_skip, gear, damping or model/data objects: 0 violations, accelerations realised.
 
     Reacher-v5 (RK4), except for the damping: under RK4 it is a passive force read at every stage, under
     Euler (the one-hinge env) the integrator treats it implicitly and the controller compensates it."""
     if change == "damping":
-        env, dq_max = SafeJointsWrapper(_hinge_env(tmp_path, attrs='range="-1 1" damping="0.05"'), dq_max=1.0,
+        env, dq_max = SafeJointsWrapper(hinge_env(attrs='range="-1 1" damping="0.05"'), dq_max=1.0,
                                         action=action), 1.0
     else:
         env, dq_max = _wrapped_reacher(action=action), REACHER_DQ_MAX

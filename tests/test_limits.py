@@ -3,20 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import re
 
 import numpy as np
 import pytest
 from bruteforce import BAXTER_ARM, LIMIT_SETS
+from helpers import esc
 
 from safe_joints import JointLimits, LimitsError, SafeJointsError, max_wbar
 
 PAPER = JointLimits(-2.0, 2.0, 5.0, 10.0)
 BAXTER = JointLimits(**BAXTER_ARM)
-
-
-def esc(s: str) -> str:
-    return re.escape(s)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -13,11 +13,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
+from helpers import quiet_check_env
 
 import envs  # noqa: F401  (registers the ids)
 from envs.joint_target_env import ASSETS
-from safe_joints import JointLimits, LimitsError, ParameterError, is_viable
+from safe_joints import JointLimits, LimitsError, ParameterError, SubstepLoop, is_viable
 
 PANDA_XML = os.path.join(ASSETS, "panda.xml")
 ARM_XML = os.path.join(ASSETS, "arm_reach.xml")
@@ -50,12 +50,6 @@ FLANGE_D = 0.107
 
 BAXTER_DQ = np.array([2, 2, 2, 2, 4, 4, 4], dtype=float)
 BAXTER_DDQ = np.array([12, 2, 30, 30, 30, 30, 30], dtype=float)
-
-
-def quiet_check_env(env: gym.Env) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # unbounded observation boxes
-        check_env(env, skip_render_check=True)
 
 
 def make_generic(xml_file: str, **kwargs):
@@ -494,8 +488,6 @@ def test_reward_control_cost_uses_servo_torques():
 def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
     """(M + diag(implicit_diagonal)) a + bias - passive = servo torque over one physics substep,
     exactly for unclamped servos; clamped ones lose their kv term (the matrix is then an upper bound)."""
-    from safe_joints.engine.actuators import implicit_diagonal
-
     env = gym.make("SafeJoints/PandaReach-v0", frame_skip=1)
     env.reset(seed=6)
     u = env.unwrapped
@@ -515,7 +507,7 @@ def test_torque_model_is_exact_for_servos_under_implicitfast(clamped):
     assert np.all(free) if not clamped else not np.any(free)
     exact = M + np.diag(m.opt.timestep * (m.dof_damping + kv * free))
     assert np.allclose(exact @ a + drift, tau, atol=1e-8)
-    bound = M + np.diag(implicit_diagonal(m))
+    bound = M + np.diag(SubstepLoop.attach(env).implicit_diagonal)
     assert np.all(np.diag(bound) >= np.diag(exact))
 
 

@@ -4,7 +4,7 @@ disturbances never push a joint out with method="robust" but do with "viability"
 actuators (a tendon gripper, finger servos) follow their own action entries while the arm stays safe;
 native mode keeps a servo env's position targets; the compiled loops agree with the Python hooks.
 
-Realised accelerations and violations come from :class:`test_wrapper.SubstepRecorder` (the test's own
+Realised accelerations and violations come from :class:`wrapped_envs.SubstepRecorder` (the test's own
 hook, reading ``MjData`` after every substep), disturbances from :class:`envs.DisturbanceWrapper`.
 """
 
@@ -24,10 +24,10 @@ from servo_models import (
     PENDULUM,
     arm_xml,
 )
-from test_wrapper import SubstepRecorder, write_env
+from wrapped_envs import NoOpHook, SubstepRecorder, write_env
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, max_wbar
+from safe_joints import SafeJointsWrapper, max_wbar
 
 ACCEL_TOL = 1e-9  # rad/s²: realised minus commanded acceleration, free space, no limit binding
 FRAME_SKIP = 5
@@ -291,10 +291,6 @@ def test_native_accelerations_with_other_tree_dofs_match_mujocos_own(tmp_path, i
 
 
 # ------------------------------ compiled vs Python loops
-class _NoOp(SubstepHook):
-    """A hook that does nothing: attaching it makes the loop call the controller from Python."""
-
-
 @pytest.mark.parametrize("integrator", ["implicitfast", "RK4"])
 def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
     """The wrapper alone runs compiled (the whole Euler/implicitfast step, or the RK4 stage callback);
@@ -304,7 +300,7 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
                   extra_actuators=FINGER_SERVOS)
     fast = SafeJointsWrapper(_env(tmp_path, xml, "fast.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS))
     slow = SafeJointsWrapper(_env(tmp_path, xml, "slow.xml"), dq_max=ARM_DQ_MAX, joints=list(JOINTS))
-    slow.loop.add(_NoOp())
+    slow.loop.add(NoOpHook())
     slow.loop.compiled = False  # the RK4 stages from Python too
     rng = np.random.default_rng(6)
     fast.reset(seed=6)

@@ -3,7 +3,7 @@ RK4, implicitfast), the compiled substep loop and the Python hook loop agree, bo
 never push a joint out with method="robust" but do with "viability"/"naive", and random states of the
 kernel stay inside the limits for any action.
 
-Everything is measured with :class:`test_wrapper.SubstepRecorder`, a substep hook of the tests that
+Everything is measured with :class:`wrapped_envs.SubstepRecorder`, a substep hook of the tests that
 reads the state from ``MjData`` after every physics substep (not from the wrapper's ``info``).
 """
 
@@ -13,10 +13,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from test_wrapper import (
+from wrapped_envs import (
     PUSHER_CHAIN,
     PUSHER_DQ_MAX,
     TOL,
+    NoOpHook,
     SubstepRecorder,
     actuated_joint_names,
     random_rollout,
@@ -25,7 +26,7 @@ from test_wrapper import (
 )
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, max_wbar
+from safe_joints import SafeJointsWrapper, max_wbar
 
 ACCEL_TOL = 1e-6  # rad/s²
 
@@ -130,10 +131,6 @@ def test_native_action_outside_the_bounds_is_changed():
 
 
 # ------------------------------ compiled vs Python loop
-class _NoOp(SubstepHook):
-    """A hook that does nothing: attaching it makes the loop run the Python path."""
-
-
 @pytest.mark.parametrize("method", ["robust", "naive"])
 def test_compiled_loop_matches_the_python_hook_loop(method):
     """With the wrapper as the only hook Pusher-v5 runs the compiled substep loop; with any other hook
@@ -141,7 +138,7 @@ def test_compiled_loop_matches_the_python_hook_loop(method):
     the other tests, which need a hook, also speak for the compiled path."""
     fast, _ = wrap("Pusher-v5", recorder=False, method=method)
     slow, _ = wrap("Pusher-v5", recorder=False, method=method)
-    slow.loop.add(_NoOp())
+    slow.loop.add(NoOpHook())
     rng = np.random.default_rng(8)
     fast.reset(seed=8)
     slow.reset(seed=8)

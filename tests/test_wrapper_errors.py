@@ -1,8 +1,9 @@
 """SafeJointsWrapper's errors: every unsupported env, bad option and bad action raises the documented
 typed exception with a message that says what was expected and what was got.
 
-The small MJCF environments are written to ``tmp_path`` and wrapped in :class:`test_wrapper.XmlEnv`
-(a minimal Gymnasium ``MujocoEnv``).
+The small MJCF environments are written to ``tmp_path`` and wrapped in :class:`wrapped_envs.XmlEnv`
+(a minimal Gymnasium ``MujocoEnv``); ``hinge_env`` (conftest.py) builds the one-hinge model of
+:func:`wrapped_envs.hinge_xml`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
-from test_wrapper import PUSHER_DQ_MAX, write_env
+from wrapped_envs import HINGE_BODY, PUSHER_DQ_MAX, mjcf, write_env
 
 from safe_joints import (
     ActionError,
@@ -26,31 +27,6 @@ from safe_joints import (
 )
 
 
-def _model(body: str, actuators: str, option: str = '<option timestep="0.01"/>') -> str:
-    return f"""<mujoco>
-  <compiler angle="radian"/>
-  {option}
-  <worldbody>{body}</worldbody>
-  <actuator>{actuators}</actuator>
-</mujoco>
-"""
-
-
-HINGE_BODY = """<body name="link">
-  <joint name="hinge" type="hinge" axis="0 1 0" {attrs}/>
-  <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1" contype="0" conaffinity="0"/>
-</body>"""
-MOTOR = '<motor name="m" joint="{joint}" gear="1" ctrlrange="-5 5"/>'
-
-
-HINGE_MOTOR = MOTOR.format(joint="hinge")
-
-
-def _hinge_env(tmp_path, attrs='range="-1 1"', actuators=HINGE_MOTOR, option=None):
-    kwargs = {} if option is None else {"option": option}
-    return write_env(tmp_path, _model(HINGE_BODY.format(attrs=attrs), actuators, **kwargs))
-
-
 # ------------------------------ unsupported envs
 def test_env_not_built_on_mujoco():
     with pytest.raises(UnsupportedEnvError,
@@ -62,7 +38,7 @@ def test_actuated_free_joint(tmp_path):
     body = """<body name="box" pos="0 0 1"><freejoint name="free"/>
       <geom type="box" size=".1 .1 .1" mass="1"/></body>"""
     actuators = '<motor name="m" joint="free" gear="1 0 0 0 0 0" ctrlrange="-1 1"/>'
-    env = write_env(tmp_path, _model(body, actuators))
+    env = write_env(tmp_path, mjcf(body, actuators))
     with pytest.raises(UnsupportedEnvError,
                        match=r"actuated joints must be hinge or slide joints\. Got: mjJNT_FREE joint 'free'"):
         SafeJointsWrapper(env, dq_max=1.0)
@@ -72,7 +48,7 @@ def test_actuated_ball_joint(tmp_path):
     body = """<body name="ball" pos="0 0 1"><joint name="ball" type="ball"/>
       <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/></body>"""
     actuators = '<motor name="m" joint="ball" gear="1 0 0" ctrlrange="-1 1"/>'
-    env = write_env(tmp_path, _model(body, actuators))
+    env = write_env(tmp_path, mjcf(body, actuators))
     with pytest.raises(UnsupportedEnvError,
                        match=r"actuated joints must be hinge or slide joints\. Got: mjJNT_BALL joint 'ball'"):
         SafeJointsWrapper(env, dq_max=1.0)
@@ -86,10 +62,10 @@ def test_actuated_ball_joint(tmp_path):
      r"actuator 'servo' of a controlled joint must have no activation state \(dyntype none\)\. "
      r"Got: dyntype mjDYN_INTEGRATOR"),
 ])
-def test_actuator_with_activation_state(tmp_path, actuator, message):
+def test_actuator_with_activation_state(hinge_env, actuator, message):
     """Actuators whose force follows an activation state cannot be inverted per substep (the
     servos without one are supported: tests/test_actuators.py)."""
-    env = _hinge_env(tmp_path, actuators=actuator)
+    env = hinge_env(actuators=actuator)
     with pytest.raises(UnsupportedEnvError, match=message):
         SafeJointsWrapper(env, dq_max=1.0)
 
@@ -99,28 +75,28 @@ def test_actuator_without_joint_transmission(tmp_path):
       <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1" contype="0" conaffinity="0"/>
       <site name="tip" pos="0.3 0 0"/></body>"""
     actuators = '<motor name="thruster" site="tip" gear="0 0 1 0 0 0" ctrlrange="-1 1"/>'
-    env = write_env(tmp_path, _model(body, actuators))
+    env = write_env(tmp_path, mjcf(body, actuators))
     with pytest.raises(UnsupportedEnvError,
                        match=r"actuator 'thruster' must drive a hinge or slide joint directly \(transmission joint\) "
                              r"for the joint to be controlled\. Got: mjTRN_SITE"):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
-def test_no_limited_actuated_joint(tmp_path):
-    env = _hinge_env(tmp_path, attrs='limited="false"')
+def test_no_limited_actuated_joint(hinge_env):
+    env = hinge_env(attrs='limited="false"')
     with pytest.raises(UnsupportedEnvError,
                        match=r"env must have at least one actuated joint with a position range\. Got: none limited"):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
 def test_no_actuator(tmp_path):
-    env = write_env(tmp_path, _model(HINGE_BODY.format(attrs='range="-1 1"'), ""))
+    env = write_env(tmp_path, mjcf(HINGE_BODY.format(attrs='range="-1 1"'), ""))
     with pytest.raises(UnsupportedEnvError, match=r"env must have actuated hinge or slide joints\. Got: no actuator"):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
-def test_unsupported_integrator(tmp_path):
-    env = _hinge_env(tmp_path, option='<option timestep="0.01" integrator="implicit"/>')
+def test_unsupported_integrator(hinge_env):
+    env = hinge_env(option='<option timestep="0.01" integrator="implicit"/>')
     with pytest.raises(UnsupportedEnvError,
                        match=r"integrator must be Euler, implicitfast or RK4\. Got: mjINT_IMPLICIT"):
         SafeJointsWrapper(env, dq_max=1.0)
@@ -142,13 +118,13 @@ def test_subset_with_an_unknown_joint():
 
 
 # ------------------------------ limits and wbar
-def test_missing_dq_max(tmp_path):
+def test_missing_dq_max(hinge_env):
     """Neither ``dq_max=`` nor ``env.unwrapped.joint_limits``: the velocity limits are unknown."""
     with pytest.raises(LimitsError, match=r"dq_max must be given \(rad/s, scalar or per joint\) when the env provides "
                                           r"no joint_limits\. Got: None"):
         SafeJointsWrapper(gym.make("Pusher-v5"))
     with pytest.raises(LimitsError, match=r"dq_max must be given"):
-        SafeJointsWrapper(_hinge_env(tmp_path))
+        SafeJointsWrapper(hinge_env())
 
 
 def test_dq_max_of_the_wrong_shape():
@@ -240,12 +216,12 @@ def test_unknown_option(option, value, allowed):
         SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, **{option: value})
 
 
-def test_unviable_reset_raise(tmp_path):
+def test_unviable_reset_raise(hinge_env):
     """unviable_reset="raise": a reset outside the kernel raises; a viable one does not."""
     wrapped = SafeJointsWrapper(gym.make("Pusher-v5"), dq_max=PUSHER_DQ_MAX, unviable_reset="raise")
     with pytest.raises(LimitsError, match=r"the initial state must be robustly viable\. Got: q = \[0\. 0\. 0\. "):
         wrapped.reset(seed=0)
-    ok = SafeJointsWrapper(_hinge_env(tmp_path), dq_max=1.0, unviable_reset="raise")
+    ok = SafeJointsWrapper(hinge_env(), dq_max=1.0, unviable_reset="raise")
     assert ok.reset(seed=0)[1]["reset_viable"] is True
 
 
