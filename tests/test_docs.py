@@ -145,7 +145,8 @@ def test_relative_links_resolve(page):
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
-def test_named_commands_exist(page):
+def test_named_commands_exist(page, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT))  # benchmarks.* run as modules from the repository root
     modules, scripts = _mentions(_text(page))
     missing = [m for m in sorted(modules) if importlib.util.find_spec(m) is None]
     missing += [s for s in sorted(scripts) if not (ROOT / s).is_file()]
@@ -301,8 +302,9 @@ def test_train_signatures_match_the_code():
 
 # ------------------------------------------------------------------ documented command lines and their flags
 # Every ``python -m <module> ...`` / ``python <path>.py ...`` line of the docs (code spans and code blocks of
-# README.md and docs/*.md; the module docstrings of examples/, benchmarks/ and train/, and their module-level
-# strings such as the ``EXAMPLES`` that ``--help`` prints) uses only flags that the command's argparse parser
+# README.md and docs/*.md; the module docstrings of examples/, benchmarks/ (speed/, safety/),
+# docs/dev/investigations/ and train/, and their module-level strings such as the ``EXAMPLES`` that ``--help``
+# prints) uses only flags that the command's argparse parser
 # accepts. The parsers are built in one subprocess (the examples import Stable-Baselines3, and no test may put
 # torch into this process): ``build_parser()`` where the command has it, else ``main`` up to its
 # ``parse_args`` call, which is intercepted, so that nothing runs.
@@ -321,7 +323,8 @@ def subcommand_modules() -> dict[str, str]:
 
 _SHELL_OPERATOR = re.compile(r"^[();<>|&]+$")
 _FLAG = re.compile(r"^(--[A-Za-z0-9][\w-]*)(?:=.*)?$")
-COMMAND_SOURCES = [README, *DOCS, *(p for folder in ("examples", "benchmarks", "train")
+COMMAND_SOURCES = [README, *DOCS, *(p for folder in ("examples", "benchmarks", "benchmarks/speed", "benchmarks/safety",
+                                                   "docs/dev/investigations", "train")
                                     for p in sorted((ROOT / folder).glob("*.py")))]
 
 
@@ -455,12 +458,12 @@ def accepted_flags(targets: set[str]) -> dict[str, set[str]]:
 
 def test_documented_commands_are_found():
     piece = ("```bash\n$ python -m train.run --algo sac \\\n    --env X --wrapper dq_max=1 && python -m pytest -q\n"
-             "python benchmarks/bench_wrapper.py --quick   # --not-a-flag\n"
+             "python docs/dev/investigations/panda_ctrlrange_check.py --steps 10   # --not-a-flag\n"
              "python -m train.evaluate RUN --stress '{type: action_delay, delay: 1}' --episodes=5 > out.txt\n```\n"
              "``python -m train.ppo --seed 1`` is ``python -m train.run --algo ppo``")
     assert documented_commands(piece) == [
         ("train.run", ["--algo", "--env", "--wrapper"]),
-        ("benchmarks/bench_wrapper.py", ["--quick"]),
+        ("docs/dev/investigations/panda_ctrlrange_check.py", ["--steps"]),
         ("train.evaluate", ["--stress", "--episodes"]),
         ("train.ppo", ["--seed"]),
         ("train.run", ["--algo"]),

@@ -9,27 +9,27 @@ amplification over all seeds, and the margin ``(1 - 1 / max F) dq_max`` that kee
 within ``dq_max`` after any of the sampled impacts. ``dq_max`` is the env's own
 (``env.unwrapped.joint_limits``) or ``train/configs/<env>.yaml``'s ``wrapper.dq_max``.
 
-    python benchmarks/impact_margin.py                         # Pusher-v5, 3 seeds x 20000 steps
-    python benchmarks/impact_margin.py --envs Pusher-v5,Reacher-v5,SafeJoints/PandaReach-v0
+    python -m benchmarks.safety.impact_margin                         # Pusher-v5, 3 seeds x 20000 steps
+    python -m benchmarks.safety.impact_margin --envs Pusher-v5,Reacher-v5,SafeJoints/PandaReach-v0
+    python -m benchmarks.safety.impact_margin --out runs/bench        # + runs/bench/impact_margin.json
 """
 
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 import warnings
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import envs  # noqa: F401  (registers SafeJoints/*)
+from benchmarks import harness
+from safe_joints import estimate_impact_margin
+from train.config import load_config
 
-import envs  # noqa: E402, F401  (registers SafeJoints/*)
-from safe_joints import estimate_impact_margin  # noqa: E402
-from train.config import load_config  # noqa: E402
+SCRIPT = "benchmarks.safety.impact_margin"
 
 
 def _dq_max(env_id: str, env: gym.Env) -> np.ndarray:
@@ -47,9 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--envs", default="Pusher-v5", help="comma-separated env ids (default Pusher-v5)")
     parser.add_argument("--steps", type=int, default=20000, help="env steps per seed (default 20000)")
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
-    print(f"# command: python {shlex.join(['benchmarks/impact_margin.py', *(sys.argv[1:] if argv is None else argv)])}")
+    report = harness.Report(SCRIPT, argv)
     for env_id in args.envs.split(","):
         env = gym.make(env_id)
         dq_max = _dq_max(env_id, env)
@@ -72,7 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         rounded = np.ceil(margin * 100) / 100  # (a margin must stay below dq_max: s > 0, so it does)
         print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.array2string(rounded, separator=', ')} rad/s "
               f"(per joint, rounded up to 0.01) keeps every joint within dq_max after the sampled impacts")
-    return 0
+        report.figure(env_id, {"joints": list(results[0].joints), "dq_max": results[0].dq_max,
+                               "amplification": amplification, "max_F": float(amplification.max()), "scale": scale,
+                               "velocity_margin": margin, "velocity_margin_rounded": rounded},
+                      "dq_max and margins rad/s; amplification and scale dimensionless")
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":

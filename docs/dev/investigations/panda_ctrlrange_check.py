@@ -6,7 +6,10 @@ ctrlrange widened by 1 rad on each side, and with forcerange removed (each chang
 before wrapping). Prints violating (substep, joint) entries, recounted after every physics substep
 by a hook of this script against jnt_range and dq_max, and the number of saturated steps.
 
-    python benchmarks/panda_ctrlrange_check.py             # 2500 steps per row
+One-off investigation (docs/notes/panda.md, docs/notes/actuators.md), kept to rerun it, not part of the
+benchmark suite. Run from the repository root with the project installed (``pip install -e .``)::
+
+    python docs/dev/investigations/panda_ctrlrange_check.py             # 2500 steps per row
 """
 
 from __future__ import annotations
@@ -14,15 +17,12 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  # noqa: E402
+import envs
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar
 
 TOL = 1e-9
 
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=2500)
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
-    print(f"# command: python benchmarks/panda_ctrlrange_check.py --steps {args.steps}")
+    print(f"# command: python docs/dev/investigations/panda_ctrlrange_check.py --steps {args.steps}")
     print(f"{'model change':<28} {'violating entries':>18} {'saturated steps':>16}")
     for name, modify in (("none", lambda m: None), ("ctrlrange +-1 rad", widen_ctrlrange),
                          ("no forcerange", remove_forcerange)):

@@ -26,22 +26,27 @@ limits) MuJoCo applied in that substep, beside the most torque the motors can gi
 
 Script: the must-show numbers (robust wrapper, ``wbar`` = ``--frac`` x ``max_wbar``, the wrapper
 settings of ``train/configs/<env>.yaml``; a policy alternating random and full-acceleration pushes
-toward a limit)::
+toward a limit); the targets, ``target: recorded violations == 0`` and ``target: steps with another
+call count == 0`` (each with its measured value and verdict), set the exit status (1 if one is missed)::
 
-    python benchmarks/callback_recorder.py --steps 20000
+    python -m benchmarks.safety.callback_recorder --steps 20000
+    python -m benchmarks.safety.callback_recorder --steps 2000 --out runs/bench   # + runs/bench/callback_recorder.json
 """
 
 from __future__ import annotations
 
 import argparse
 import ctypes
-import shlex
 import sys
 import time
 import warnings
 
 import mujoco
 import numpy as np
+
+from benchmarks import harness
+
+SCRIPT = "benchmarks.safety.callback_recorder"
 
 ENVS = ("Reacher-v5", "Pusher-v5", "SafeJoints/SingleJoint-v0")
 _TOL = 1e-9  # rad, rad/s
@@ -248,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--contacts-off", default=None,
                         help="envs of --envs (comma-separated; '' for none) also run with contacts disabled "
                              "(default: Pusher-v5 when it is in --envs)")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
     env_ids = args.envs.split(",")
@@ -264,8 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = [(env_id + ("" if contacts else " (no contact)"), seed,
              *make_env(env_id, args.frac, recorders, seed, contacts))
             for env_id, contacts in variants for seed in seeds]
-    command = shlex.join(["benchmarks/callback_recorder.py", *(sys.argv[1:] if argv is None else argv)])
-    print(f"# command: python {command}")
+    report = harness.Report(SCRIPT, argv)
     print(f"# robust wrapper, wbar = {args.frac} x max_wbar, train/configs wrapper settings; the recorder is "
           f"mujoco.set_mjcb_control's callback, injects |w| <= wbar and counts violations per substep")
     print(f"{'env':<28} {'w':<8} {'steps':>7} {'calls/step':>10} {'expect':>6} {'viol':>5} {'viol_sub':>8} "
@@ -273,14 +278,13 @@ def main(argv: list[str] | None = None) -> int:
     print("# viol: joint x substep violations the recorder saw; viol_sat: those within 10 steps after a step whose "
           "controls saturated; wrap_viol: the wrapper's own count")
     recorders.install()
-    failed = False
-    firsts = []
+    firsts, results = [], []
     try:
         for env_id, seed, env, rec in runs:
             r = run_env(env, rec, args.steps, seed)
             if r["first_violation"] is not None:
                 firsts.append((env_id, r["mode"], env, r["first_violation"]))
-            failed |= r["violations"] > 0 or r["steps_with_other_count"] > 0
+            results.append({"run": env_id, "seed": seed, **{k: v for k, v in r.items() if k != "first_violation"}})
             print(f"{env_id:<28} {r['mode']:<8} {r['steps']:>7} {r['calls_per_step']:>10.2f} "
                   f"{r['expected_per_step']:>6} {r['violations']:>5} {r['violating_substeps']:>8} "
                   f"{r['saturated_steps']:>9} {r['violations_within_10_steps_of_saturation']:>8} "
@@ -297,7 +301,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"# first violation, {env_id} {mode}: substep {first['substep']}, {names[j]} velocity "
               f"{first['dq_before']:+.3f} -> {first['dq_after']:+.3f} rad/s within that substep; its constraint "
               f"torques (N m): {forces or 'none'}; the motors reach {reach:g} N m at most")
-    return 1 if failed else 0
+    report.table("runs", list(results[0]) if results else [], [list(r.values()) for r in results], printed=False)
+    report.target("recorded violations", sum(r["violations"] for r in results), "==", 0, fmt="d")
+    report.target("steps with another call count", sum(r["steps_with_other_count"] for r in results), "==", 0,
+                  fmt="d")
+    return report.finish(args.out, check=True)
 
 
 if __name__ == "__main__":

@@ -31,30 +31,32 @@ Violations are always counted against the nominal limits.
 "after sat." counts the violating substeps that come after a saturated step in the same episode
 (a finger hitting the table, whose contact force exceeds the motors' range).
 
-    python benchmarks/wrapper_safety.py                # 100000 steps per row
-    python benchmarks/wrapper_safety.py --quick        # 500 steps per row (smoke run)
-    python benchmarks/wrapper_safety.py --steps 20000 --frac 0.5 --envs Pusher-v5,SafeJoints/ArmReach-v0
-    python benchmarks/wrapper_safety.py --envs SafeJoints/PandaReach-v0 --action native   # position servos
+The JSON report (``--out``) holds the rows of the three tables with their raw counts.
+
+    python -m benchmarks.safety.wrapper_safety                # 100000 steps per row
+    python -m benchmarks.safety.wrapper_safety --quick        # 500 steps per row (smoke run)
+    python -m benchmarks.safety.wrapper_safety --steps 20000 --frac 0.5 --envs Pusher-v5,SafeJoints/ArmReach-v0
+    python -m benchmarks.safety.wrapper_safety --envs SafeJoints/PandaReach-v0 --action native   # position servos
+    python -m benchmarks.safety.wrapper_safety --quick --out runs/bench   # + runs/bench/wrapper_safety.json
 """
 
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 import warnings
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package
+import gymnasium as gym
+import mujoco
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import envs
+from benchmarks import harness
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar
+from train.config import load_config
 
-import envs  # noqa: E402
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  # noqa: E402
-from train.config import load_config  # noqa: E402
+SCRIPT = "benchmarks.safety.wrapper_safety"
 
 TOL = 1e-9
 MARGIN_KEYS = ("position_margin", "velocity_margin")
@@ -208,13 +210,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="the wrapper's action mode (default acceleration)")
     parser.add_argument("--margins", choices=MARGIN_CHOICES, default="exploration",
                         help="Pusher-v5's position/velocity margins (default exploration: distal joints only)")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     steps = 500 if args.quick else args.steps
     env_ids = [e for e in args.envs.split(",") if e]
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
 
-    cmd = shlex.join(["benchmarks/wrapper_safety.py", *(sys.argv[1:] if argv is None else argv)])
-    print(f"# command: python {cmd}")
+    report = harness.Report(SCRIPT, argv)
+    rows = {"a": [], "b": [], "c": []}
     print(f"# {steps} steps per row, seed {args.seed}; violations recounted after every physics substep against "
           f"jnt_range and dq_max {({e: load_config(e).wrapper.get('dq_max', 'env joint_limits') for e in env_ids})}")
     margins = args.margins
@@ -235,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
             r = run(env_id, steps, args.seed, progress, wrapped=wrapped, margins=margins, action=args.action)
             if wrapped:
                 wrapped_rows[env_id] = r
+            rows["a"].append({"env": env_id, "variant": variant, **r})
             after_sat, saturated = (r["after_sat"], _pct(r["saturated"], r["steps"])) if wrapped else ("-", "-")
             print(f"{env_id:<22} {variant:<10} {r['steps']:>7} {r['substeps']:>9} {r['bad_substeps']:>12} "
                   f"{_pct(r['bad_steps'], r['steps']):>10} {_pct(r['pos_steps'], r['steps']):>9} "
@@ -254,6 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     for env_id, dist, method in rows_b:
         r = run(env_id, steps, args.seed, progress, method=method, disturbance=dist, frac=args.frac,
                 margins=margins, action=args.action)
+        rows["b"].append({"env": env_id, "disturbance": dist, "method": method, **r})
         print(f"{env_id:<22} {dist:<12} {method:<10} {r['steps']:>7} {r['bad_substeps']:>12} "
               f"{_pct(r['bad_steps'], r['steps']):>10} {_over(r['pos_over']):>10} {_over(r['vel_over']):>11} "
               f"{r['after_sat']:>10} {_pct(r['saturated'], r['steps']):>10}", flush=True)
@@ -262,8 +267,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'env':<22} {'steps':>7} {'saturated':>10} {'max |realised - commanded| unsaturated (rad/s^2)':>50}")
     for env_id, r in wrapped_rows.items():
         print(f"{env_id:<22} {r['steps']:>7} {_pct(r['saturated'], r['steps']):>10} {r['max_err']:>50.3e}")
+        rows["c"].append({"env": env_id, "steps": r["steps"], "saturated": r["saturated"],
+                          "max_abs_realised_minus_commanded_rad_s2": r["max_err"]})
     print(f"# total {time.perf_counter() - progress.t0:.1f} s")
-    return 0
+    for part, title in (("a", "random policy"), ("b", "disturbance"), ("c", "realised acceleration")):
+        report.table(f"({part}) {title}", list(rows[part][0]) if rows[part] else [],
+                     [list(row.values()) for row in rows[part]], printed=False)
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":

@@ -22,27 +22,26 @@ corners, velocity-box vertices) are followed by a local search that climbs each 
   is ``PANDA_DDQ_FACTOR`` in ``envs/panda_reach.py``; the last lines recheck the env's values on
   their kernel at a fresh seed.
 
-    python benchmarks/panda_torque_check.py                      # seeds 0 1 2, 5 % reserve (~10 min)
-    python benchmarks/panda_torque_check.py --samples 2000 --refine-steps 300 --seeds 0   # quick
+    python -m benchmarks.safety.panda_torque_check                      # seeds 0 1 2, 5 % reserve (~10 min)
+    python -m benchmarks.safety.panda_torque_check --samples 2000 --refine-steps 300 --seeds 0   # quick
+    python -m benchmarks.safety.panda_torque_check --out runs/bench     # + runs/bench/panda_torque_check.json
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from benchmarks import harness
+from envs.panda_reach import PANDA_LIMITS, PANDA_PUBLISHED_DDQ_MAX, PandaReachEnv
+from envs.torque_check import kernel_ddq_factor, kernel_velocity_caps, sample_torque_demand
 
-from envs.panda_reach import PANDA_LIMITS, PANDA_PUBLISHED_DDQ_MAX, PandaReachEnv  # noqa: E402
-from envs.torque_check import kernel_ddq_factor, kernel_velocity_caps, sample_torque_demand  # noqa: E402
+SCRIPT = "benchmarks.safety.panda_torque_check"
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=20000, help="random states per seed (default 20000)")
     parser.add_argument("--refine-starts", type=int, default=16, help="local searches per joint (default 16)")
@@ -50,7 +49,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reserve", type=float, default=0.05, help="share of each torque limit kept free")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--tol", type=float, default=0.01, help="bisection: relative bracket width (default 0.01)")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
+    report = harness.Report(SCRIPT, argv)
 
     env = PandaReachEnv()
     tau_max, dq_max = env.torque_limits(), PANDA_LIMITS.dq_max
@@ -107,7 +108,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  worst required / limit on its kernel at a fresh seed ({fresh}): {ratio}")
     box = env.torque_check(dq_max, PANDA_LIMITS.ddq_max, seed=fresh, **kw)
     print(f"  the same ddq_max on the whole box, fresh seed ({fresh}):     {box.ratio_given}")
+    report.figure("box_factor", min(factors), "fraction of the published ddq_max")
+    report.figure("kernel_factor", factor, "fraction of the published ddq_max")
+    report.figure("kernel_factors_per_seed", kernel_factors, "fraction of the published ddq_max")
+    report.figure("env_ddq_max", PANDA_LIMITS.ddq_max, "rad/s^2")
+    report.figure("fresh_seed_kernel_required_over_limit", ratio, "required torque / limit")
+    report.figure("fresh_seed_box_required_over_limit", box.ratio_given, "required torque / limit")
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -16,14 +16,19 @@ comparison the largest ``|w|`` of a calibration probed by the other policy is pr
 
 Usage::
 
-    python benchmarks/calibration_check.py                      # 100,000 steps per run
-    python benchmarks/calibration_check.py --steps 5000 --cal-steps 2000   # a quick look
-    python benchmarks/calibration_check.py --skip-injected --probe adversarial --ddq-max 16 2 30 30 30 30 30
+Part 1 prints its expectation as ``target: <env> recommended / w_true, min over joints >= 1.00`` and
+``... max over joints <= 2.00`` with the measured value and the verdict.
+
+    python -m benchmarks.safety.calibration_check                      # 100,000 steps per run
+    python -m benchmarks.safety.calibration_check --steps 5000 --cal-steps 2000   # a quick look
+    python -m benchmarks.safety.calibration_check --skip-injected --probe adversarial --ddq-max 16 2 30 30 30 30 30
+    python -m benchmarks.safety.calibration_check --out runs/bench    # + runs/bench/calibration_check.json
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import gymnasium as gym
@@ -31,8 +36,10 @@ import mujoco
 import numpy as np
 
 import envs
+from benchmarks import harness
 from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, calibrate_wbar, select_joints
 
+SCRIPT = "benchmarks.safety.calibration_check"
 ENVS = {"SafeJoints/ArmReach-v0": {}, "Reacher-v5": {"dq_max": 5.0}}
 W_FRACTION = 0.2  # w_true = 0.2 * ddq_max (ArmReach) ...
 REACHER_W = 5.0  # ... and 5 rad/s² on Reacher-v5 (its ddq_max is estimated)
@@ -66,7 +73,7 @@ class UniformForce(SubstepHook):
         data.qfrc_applied += self.added
 
 
-def injected(env_id: str, steps: int, seed: int) -> list[str]:
+def injected(env_id: str, steps: int, seed: int, report: harness.Report | None = None) -> list[str]:
     env = gym.make(env_id)
     kwargs = ENVS[env_id]
     limits = getattr(env.unwrapped, "joint_limits", None)
@@ -79,6 +86,11 @@ def injected(env_id: str, steps: int, seed: int) -> list[str]:
              f"{steps} steps ({time.perf_counter() - t0:.0f} s)", cal.table(),
              f"recommended / w_true = {np.round(ratio, 4).tolist()}  "
              f"(in [1, 2] on every joint: {bool(np.all((ratio >= 1) & (ratio <= 2)))})"]
+    print("\n".join(lines), flush=True)
+    if report is not None:
+        report.figure(f"{env_id} recommended / w_true", ratio, "per joint")
+        report.target(f"{env_id} recommended / w_true, min over joints", float(ratio.min()), ">=", 1.0)
+        report.target(f"{env_id} recommended / w_true, max over joints", float(ratio.max()), "<=", 2.0)
     return lines
 
 
@@ -127,7 +139,7 @@ def _probe_policy(name: str, seed: int):
 
 
 def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violations: bool = False,
-             probe: str = "random", **wrapper_kwargs) -> list[str]:
+             probe: str = "random", report: harness.Report | None = None, **wrapper_kwargs) -> list[str]:
     t0 = time.perf_counter()
     cal = calibrate_wbar(mismatch_env(scale), steps=cal_steps, seed=seed, policy=_probe_policy(probe, seed),
                          **wrapper_kwargs)
@@ -152,12 +164,15 @@ def mismatch(scale: float, cal_steps: int, steps: int, seed: int, skip_violation
         for name, w in (("0", np.zeros_like(wbar)), ("calibrated", wbar)):
             t1 = time.perf_counter()
             r = violations(scale, w, policy, steps, seed + 7, **wrapper_kwargs)
+            if report is not None:
+                report.data.setdefault("violations", []).append({"scale": scale, "policy": policy, "wbar": name,
+                                                                 "steps": steps, **r})
             lines.append(f"{policy:<12}{name:<12}{steps:>8}{r['violating']:>20}{r['pos']:>15.3g}{r['vel']:>15.3g}"
                          f"{r['saturated']:>17}   ({time.perf_counter() - t1:.0f} s)")
     return lines
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=100_000, help="env steps per violation run (default: %(default)s)")
     p.add_argument("--cal-steps", type=int, default=10_000, help="calibration steps (default: %(default)s)")
@@ -170,16 +185,21 @@ def main(argv: list[str] | None = None) -> None:
                    help="policy of the calibration (default: random)")
     p.add_argument("--ddq-max", type=float, nargs=7, metavar="DDQ",
                    help="ArmReach ddq_max per joint, rad/s² (default: the env's)")
+    harness.add_out_argument(p)
     args = p.parse_args(argv)
+    report = harness.Report(SCRIPT, argv)
     if not args.skip_injected:
         for env_id in ENVS:
-            print("\n".join(injected(env_id, args.cal_steps, args.seed)), "\n", flush=True)
+            injected(env_id, args.cal_steps, args.seed, report)
+            print(flush=True)
     for x in args.mismatch:
         for scale in (1.0 + x, 1.0 - x):
             extra = {} if args.ddq_max is None else {"ddq_max": np.array(args.ddq_max)}
-            lines = mismatch(scale, args.cal_steps, args.steps, args.seed, args.skip_violations, args.probe, **extra)
+            lines = mismatch(scale, args.cal_steps, args.steps, args.seed, args.skip_violations, args.probe, report,
+                             **extra)
             print("\n".join(lines), "\n", flush=True)
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

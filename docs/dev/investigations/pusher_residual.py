@@ -1,6 +1,6 @@
 """Where Pusher-v5's small velocity overshoots under a worst-case disturbance come from.
 
-Setting (that of ``benchmarks/wrapper_safety.py`` (b), same ``--margins``): Pusher-v5 wrapped with
+Setting (that of ``benchmarks/safety/wrapper_safety.py`` (b), same ``--margins``): Pusher-v5 wrapped with
 the training config's ``dq_max`` (1 rad/s) and, by default, the exploration margins (0.1 rad and
 0.5 rad/s on the four distal joints, so the fingertip reaches the table and the object), method
 robust, ``wbar = --frac * max_wbar`` of the wrapper's narrowed limits, the adversarial disturbance
@@ -42,8 +42,12 @@ Variants (``--variant``, each from the same seed):
 ``--trace K`` prints, for the first K coupled substeps, the refinement's residual (forward-solve
 acceleration minus target) before each of 30 more rounds, computed on a copy of the data.
 
-    python benchmarks/pusher_residual.py                               # all variants, 5000 steps each
-    python benchmarks/pusher_residual.py --steps 6000 --frac 0 --trace 3 --variant baseline
+One-off investigation (docs/notes/lifecycle.md), kept to rerun it, not part of the benchmark suite.
+Run from the repository root with the project installed (``pip install -e .``); it puts the root on
+``sys.path`` for ``benchmarks.safety.wrapper_safety``, whose wrapper arguments it reuses::
+
+    python docs/dev/investigations/pusher_residual.py                               # all variants, 5000 steps each
+    python docs/dev/investigations/pusher_residual.py --steps 6000 --frac 0 --trace 3 --variant baseline
 """
 
 from __future__ import annotations
@@ -55,14 +59,14 @@ import time
 import warnings
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo's envs package
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # the repository root: benchmarks
 
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from wrapper_safety import MARGIN_CHOICES, _wrapper_kwargs  # noqa: E402  (the same wrapper arguments)
 
 import envs  # noqa: E402
+from benchmarks.safety.wrapper_safety import MARGIN_CHOICES, _wrapper_kwargs  # noqa: E402  (same wrapper arguments)
 from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar  # noqa: E402
 
 ENV_ID = "Pusher-v5"
@@ -228,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frac", type=float, default=0.9, help="wbar as a fraction of max_wbar (default 0.9)")
     parser.add_argument("--refinements", type=int, default=10, help="extra refinement rounds (variant refine)")
     parser.add_argument("--margins", choices=MARGIN_CHOICES, default="exploration",
-                        help="wrapper margins as in benchmarks/wrapper_safety.py (default exploration)")
+                        help="wrapper margins as in benchmarks/safety/wrapper_safety.py (default exploration)")
     parser.add_argument("--policy", choices=POLICIES, default="held",
                         help="uniform: a new random action every step; held (default): one every 25 steps")
     parser.add_argument("--trace", type=int, default=0,
@@ -236,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variant", default=",".join(VARIANTS), help=f"comma-separated, among {VARIANTS}")
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
-    command = shlex.join(["benchmarks/pusher_residual.py", *(sys.argv[1:] if argv is None else argv)])
+    command = shlex.join(["docs/dev/investigations/pusher_residual.py", *(sys.argv[1:] if argv is None else argv)])
     print(f"# command: python {command}")
     print(f"# {ENV_ID}, {args.steps} steps per variant, seed {args.seed}, adversarial disturbance at "
           f"{args.frac} * max_wbar, --margins {args.margins}, --policy {args.policy}; mujoco {mujoco.__version__}")

@@ -20,28 +20,26 @@ This script measures, over the same seeded episodes and the same uniform disturb
 Each PD row is the best of a small gain grid (``kp`` in ``--gains``, ``kd = 2 sqrt(kp)``, critically
 damped). Violations are recounted per substep by ``envs.SubstepViolationMonitor``.
 
-    python benchmarks/reach_reference.py                                    # ArmReach, 50 episodes
-    python benchmarks/reach_reference.py --env SafeJoints/PandaReach-v0     # Panda
-    python benchmarks/reach_reference.py --episodes 5                       # quick
+    python -m benchmarks.safety.reach_reference                                    # ArmReach, 50 episodes
+    python -m benchmarks.safety.reach_reference --env SafeJoints/PandaReach-v0     # Panda
+    python -m benchmarks.safety.reach_reference --episodes 5                       # quick
+    python -m benchmarks.safety.reach_reference --out runs/bench    # + runs/bench/reach_reference.json
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import envs
+from benchmarks import harness
+from envs.actuators import POSITION_SERVO
+from safe_joints import SafeJointsWrapper
 
-import envs  # noqa: E402
-from envs.actuators import POSITION_SERVO  # noqa: E402
-from safe_joints import SafeJointsWrapper  # noqa: E402
-
+SCRIPT = "benchmarks.safety.reach_reference"
 ENV_ID = "SafeJoints/ArmReach-v0"
 
 
@@ -125,11 +123,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--alpha", type=float, default=0.33, help="disturbance bound, fraction of ddq_max")
     parser.add_argument("--gains", default="25,100,400", help="comma-separated kp values (1/s²)")
     parser.add_argument("--seed", type=int, default=1000, help="first episode seed")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
+    report = harness.Report(SCRIPT, argv)
     gains = [float(g) for g in args.gains.split(",")]
     print(f"# {args.env}, {args.episodes} episodes from seed {args.seed}, uniform disturbance alpha = {args.alpha}")
     cost = unavoidable(args.env, args.episodes, args.seed)
     print(f"unavoidable cost of any limit-respecting policy: {cost:.1f} per episode")
+    report.figure("unavoidable_cost", cost, "per episode (sum over its steps of ||q* - clip(q*)||, rad)")
+    table = []
     print(f"{'controller':<20} {'kp':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
     names = ["pd_clipped_robust"]
     names += ["servo_clipped_robust", "servo_target_none"] if is_servo_env(args.env) else ["pd_target_none"]
@@ -138,9 +140,13 @@ def main(argv: list[str] | None = None) -> int:
         rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed)) for kp in grid]
         for kp, r in rows:
             print(f"{name:<20} {kp:>6g} {r['return']:>12.1f} {r['return_std']:>6.1f} {r['violations']:>29}", flush=True)
+            table.append([name, kp, r["return"], r["return_std"], r["violations"]])
         kp, best = max(rows, key=lambda row: row[1]["return"])
         print(f"  best {name}: kp = {kp:g}, return {best['return']:.1f}")
-    return 0
+        report.figure(f"best_{name}", {"kp": kp, **best},
+                      "kp 1/s², mean return per episode, joint x substep violations")
+    report.table("controllers", ["controller", "kp", "mean return", "std", "violations"], table, printed=False)
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":

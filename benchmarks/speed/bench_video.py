@@ -4,8 +4,9 @@ Renders SafeJoints/ArmReach-v0 at its reset state through ``train.video``'s offs
 alternating the settings so that load changes on a shared machine hit both alike, and prints the
 mean time per frame of each, and the OpenGL backend and renderer used.
 
-    python benchmarks/bench_video.py                  # 240 x 240, 20 frames per setting, 2 rounds
-    python benchmarks/bench_video.py --size 480 --frames 10
+    python -m benchmarks.speed.bench_video                  # 240 x 240, 20 frames per setting, 2 rounds
+    python -m benchmarks.speed.bench_video --size 480 --frames 10
+    python -m benchmarks.speed.bench_video --out runs/bench     # + runs/bench/bench_video.json
 """
 
 from __future__ import annotations
@@ -13,18 +14,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import envs  # noqa: F401  (registers the env)
+from benchmarks import harness
+from train.video import OffscreenRenderer, gl_backend, panel_limits
+from train.video_panel import PanelState, draw_panel
 
-import envs  # noqa: E402, F401  (registers the env)
-from train.video import OffscreenRenderer, gl_backend, panel_limits  # noqa: E402
-from train.video_panel import PanelState, draw_panel  # noqa: E402
+SCRIPT = "benchmarks.speed.bench_video"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--size", type=int, default=240, help="render width = height, pixels")
     p.add_argument("--frames", type=int, default=20, help="frames per setting and round")
     p.add_argument("--rounds", type=int, default=2)
+    harness.add_out_argument(p)
     args = p.parse_args(argv)
+    report = harness.Report(SCRIPT, argv)
     backend, _ = gl_backend()
     env = envs.SubstepViolationMonitor(gym.make("SafeJoints/ArmReach-v0"))
     env.reset(seed=0)
@@ -46,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
             if not times["render"]:
                 from OpenGL import GL
 
-                print(f"MUJOCO_GL backend {backend}: {GL.glGetString(GL.GL_RENDERER).decode()}")
+                report.data["renderer"] = f"MUJOCO_GL backend {backend}: {GL.glGetString(GL.GL_RENDERER).decode()}"
+                print(report.data["renderer"])
             renderer.render()  # first frame uploads the model: not timed
             start = time.perf_counter()
             for _ in range(args.frames):
@@ -61,8 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, values in times.items():
         print(f"  {name:<16} {1e3 * np.mean(values):7.1f}  (rounds: {', '.join(f'{1e3 * v:.1f}' for v in values)})")
     print(f"  shadows / no shadows: {np.mean(times['render, shadows']) / np.mean(times['render']):.1f}x")
+    for name, values in times.items():
+        report.figure(name, 1e3 * np.mean(values), "ms per frame (mean over the rounds)")
     env.close()
-    return 0
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":

@@ -16,44 +16,41 @@ ends are excluded from both).
 
 Targets (wrapped/raw): Pusher-v5 acceleration <= 1.20, Pusher-v5 native <= 1.30, Reacher-v5
 (RK4, stages compiled in MuJoCo's control callback) <= 1.30, SafeJoints/PandaReach-v0 (position servos,
-implicitfast) acceleration and native <= 1.30. ``--check`` exits with status 1 when one is missed.
+implicitfast) acceleration and native <= 1.30, each printed as ``target: <env> <mode> paired ratio <= ...
+measured: ...  verdict: met|missed``. ``--check`` exits with status 1 when one is missed.
 
 ``--baseline DIR`` also measures steps/s of SingleJoint-v0 (RK4, 10 substeps) with a uniform
 disturbance (``DisturbanceWrapper`` alpha 0.33 inside ``SafeJointsWrapper(wbar=0.33 ddq_max)``)
 with this code and with the code in ``DIR`` (e.g. a git worktree of an older commit), in
-alternating rounds (baseline, current, baseline, current) in child processes, so both see the same
-machine load; the table reports the median µs per step of each and the speed-up.
+alternating rounds (baseline, current, baseline, current) in child processes
+(:func:`benchmarks.harness.alternate_children`), so both see the same machine load; the table reports
+the median µs per step of each and the speed-up (target >= 3.0).
 
-    python benchmarks/bench_wrapper.py            # 7 x 2000 steps per case
-    python benchmarks/bench_wrapper.py --check    # same, exit 1 on FAIL
-    python benchmarks/bench_wrapper.py --quick    # smoke run (numbers meaningless)
-    python benchmarks/bench_wrapper.py --baseline /tmp/base   # + SingleJoint-v0 before/after
-    python benchmarks/bench_wrapper.py --env Pusher-v5        # one env's cases
-    python benchmarks/bench_wrapper.py --cpu 1                # pinned to CPU 1 (children too)
+    python -m benchmarks.speed.bench_wrapper            # 7 x 2000 steps per case
+    python -m benchmarks.speed.bench_wrapper --check    # same, exit 1 if a target is missed
+    python -m benchmarks.speed.bench_wrapper --quick    # smoke run (numbers meaningless)
+    python -m benchmarks.speed.bench_wrapper --baseline /tmp/base   # + SingleJoint-v0 before/after
+    python -m benchmarks.speed.bench_wrapper --env Pusher-v5        # one env's cases
+    python -m benchmarks.speed.bench_wrapper --cpu 1                # pinned to CPU 1 (children too)
+    python -m benchmarks.speed.bench_wrapper --quick --out runs/bench   # + runs/bench/bench_wrapper.json
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import shlex
-import subprocess
 import sys
 import time
 import warnings
-from pathlib import Path
 
-# The code measured: this repo (its envs package registers the SafeJoints/ ids), or in a --baseline child
-# process the directory the parent names (a path inserted here comes before PYTHONPATH).
-sys.path.insert(0, os.environ.get("BENCH_WRAPPER_CODE", str(Path(__file__).resolve().parents[1])))
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import envs  # noqa: F401  (registers SafeJoints/PandaReach-v0)
+from benchmarks import harness
+from safe_joints import SafeJointsWrapper
 
-import envs  # noqa: E402, F401  (registers SafeJoints/PandaReach-v0)
-from safe_joints import SafeJointsWrapper  # noqa: E402
-
+SCRIPT = "benchmarks.speed.bench_wrapper"
 CASES = [  # (env id, dq_max, action mode, target wrapped/raw)
     ("Pusher-v5", 1.0, "acceleration", 1.20),
     ("Pusher-v5", 1.0, "native", 1.30),
@@ -122,37 +119,21 @@ def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> di
     return out
 
 
-def _child_blocks(code_dir: str, reps: int, steps: int, warmup: int) -> dict[str, list[float]]:
-    env = dict(os.environ, PYTHONPATH=code_dir, BENCH_WRAPPER_CODE=code_dir)
-    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--single-joint-worker", str(reps), str(steps),
-                          str(warmup)], env=env, cwd=code_dir, capture_output=True, text=True, check=True).stdout
-    blocks = json.loads(out.strip().splitlines()[-1])
-    if Path(blocks["code"]).resolve() != Path(code_dir).resolve():
-        raise RuntimeError(f"the child process measured {blocks['code']}, not {code_dir}")
-    return blocks
-
-
 def single_joint_speedup(baseline: str, reps: int, steps: int, warmup: int) -> tuple[float, float, float, list, list]:
     """Median µs/step of the baseline code, of this code and of the raw env, two alternating rounds of
     ``reps`` blocks each (child processes: baseline, current, baseline, current)."""
-    current = str(Path(__file__).resolve().parents[1])
-    before, after, raw = [], [], []
-    for _ in range(2):
-        before += _child_blocks(baseline, reps, steps, warmup)["stack"]
-        blocks = _child_blocks(current, reps, steps, warmup)
-        after += blocks["stack"]
-        raw += blocks["raw"]
-    return float(np.median(before)), float(np.median(after)), float(np.median(raw)), before, after
+    rounds = harness.alternate_children(SCRIPT, [reps, steps, warmup], baseline, rounds=2)
+    before = [t for r in rounds["baseline"] for t in r["stack"]]
+    after = [t for r in rounds["current"] for t in r["stack"]]
+    raw = [t for r in rounds["current"] for t in r["raw"]]
+    return harness.median(before), harness.median(after), harness.median(raw), before, after
 
 
 def main(argv: list[str] | None = None) -> int:
-    if argv is None and len(sys.argv) > 1 and sys.argv[1] == "--single-joint-worker":
+    if argv is None and sys.argv[1:2] == [harness.WORKER_FLAG]:  # a child of single_joint_speedup
         warnings.filterwarnings("ignore")
         reps, steps, warmup = (int(x) for x in sys.argv[2:5])
-        import safe_joints  # noqa: PLC0415 - which code this child measures, checked by the parent
-
-        code = str(Path(safe_joints.__file__).parents[1])
-        print(json.dumps({**single_joint_blocks(reps, steps, warmup), "code": code}))
+        harness.worker_output(single_joint_blocks(reps, steps, warmup))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--reps", type=int, default=7, help="interleaved blocks per variant (default 7)")
@@ -162,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline", help="directory of the code to compare SingleJoint-v0 steps/s against")
     parser.add_argument("--env", action="append", help="only this env id (repeatable; default: every case)")
     parser.add_argument("--cpu", type=int, help="pin this process and its children to one CPU (less scheduler noise)")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     unknown = sorted(set(args.env or ()) - {case[0] for case in CASES})
     if unknown:
@@ -172,45 +154,43 @@ def main(argv: list[str] | None = None) -> int:
     warmup = min(steps, 300)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
 
-    print(f"# command: python {shlex.join(['benchmarks/bench_wrapper.py', *(sys.argv[1:] if argv is None else argv)])}")
+    report = harness.Report(SCRIPT, argv)
     print(f"# {reps} interleaved blocks x {steps} steps per variant after {warmup} warm-up steps; medians of "
-          f"µs per env.step")
-    print(f"{'env':<24} {'mode':<13} {'raw_us':>8} {'wrapped_us':>11} {'ratio':>7} {'paired':>7} {'target':>7}  "
-          f"verdict (on paired)")
-    failed = False
-    spreads = []
+          f"µs per env.step; verdicts on paired (the median of the per-rep ratios)", flush=True)
+    rows, spreads = [], []
     for env_id, dq_max, mode, target in CASES:
         if args.env and env_id not in args.env:
             continue
         raw_us, wrapped_us, t_raw, t_wrapped = bench_case(env_id, dq_max, mode, reps, steps, warmup)
         ratio = wrapped_us / raw_us
-        paired = float(np.median(np.array(t_wrapped) / np.array(t_raw)))  # each rep's blocks ran back to back
-        verdict = "PASS" if paired <= target else "FAIL"
-        failed |= verdict == "FAIL"
-        print(f"{env_id:<24} {mode:<13} {raw_us:>8.1f} {wrapped_us:>11.1f} {ratio:>6.2f}x {paired:>6.2f}x "
-              f"{target:>6.2f}x  {verdict}", flush=True)
+        paired = harness.median(np.array(t_wrapped) / np.array(t_raw))  # each rep's blocks ran back to back
+        report.target(f"{env_id} {mode} paired ratio", paired, "<=", target)
+        rows.append([env_id, mode, raw_us, wrapped_us, ratio, paired])
+        report.data[f"{env_id} {mode}"] = {"raw_us": harness.summary(t_raw), "wrapped_us": harness.summary(t_wrapped),
+                                           "raw_blocks_us": t_raw, "wrapped_blocks_us": t_wrapped}
         spreads.append(f"#   {env_id} {mode}: raw {min(t_raw):.1f}-{max(t_raw):.1f} µs, "
                        f"wrapped {min(t_wrapped):.1f}-{max(t_wrapped):.1f} µs, ratio of the fastest blocks "
                        f"{min(t_wrapped) / min(t_raw):.2f}x")
+    report.table("cases", ["env", "mode", "raw_us", "wrapped_us", "ratio", "paired"], rows,
+                 ["", "", ".1f", ".1f", ".2f", ".2f"])
     # (the fastest blocks' ratio shows what a load on the machine hid)
     print("# block spread (min-max):")
     print("\n".join(spreads))
     if args.baseline:
         before, after, raw_us, t_before, t_after = single_joint_speedup(args.baseline, reps, steps, warmup)
         speedup = before / after
-        verdict = "PASS" if speedup >= SPEEDUP_TARGET else "FAIL"
-        failed |= verdict == "FAIL"
         print(f"# SingleJoint-v0 + uniform disturbance (alpha 0.33) + SafeJointsWrapper, baseline {args.baseline}; "
               f"rounds baseline, current, baseline, current of {reps} blocks x {steps} steps, child processes")
-        print(f"{'code':<9} {'us/step':>8} {'steps/s':>9}")
-        print(f"{'baseline':<9} {before:>8.1f} {1e6 / before:>9.0f}")
-        print(f"{'current':<9} {after:>8.1f} {1e6 / after:>9.0f}")
-        print(f"{'raw env':<9} {raw_us:>8.1f} {1e6 / raw_us:>9.0f}   (no wrapper, no disturbance: the bound on any "
-              f"speed-up, baseline/raw = {before / raw_us:.2f}x)")
-        print(f"speed-up {speedup:.2f}x (target >= {SPEEDUP_TARGET:.1f}x)  {verdict}")
+        report.table("single_joint", ["code", "us/step", "steps/s"],
+                     [["baseline", before, 1e6 / before], ["current", after, 1e6 / after],
+                      ["raw env", raw_us, 1e6 / raw_us]], ["", ".1f", ".0f"])
+        print(f"# raw env: no wrapper, no disturbance: the bound on any speed-up, baseline/raw = "
+              f"{before / raw_us:.2f}x")
+        report.target("SingleJoint-v0 speed-up over the baseline", speedup, ">=", SPEEDUP_TARGET)
+        report.data["single_joint"] = {"baseline_blocks_us": t_before, "current_blocks_us": t_after}
         print(f"#   spread: baseline {min(t_before):.1f}-{max(t_before):.1f} µs, current {min(t_after):.1f}-"
               f"{max(t_after):.1f} µs")
-    return 1 if (args.check and failed) else 0
+    return report.finish(args.out, args.check)
 
 
 if __name__ == "__main__":

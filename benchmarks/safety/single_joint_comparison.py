@@ -9,7 +9,12 @@ step, and is integrated exactly. Methods:
 * viability  Del Prete 2018: continuous-time position bounds and a viable next state, no disturbance;
 * robust     Zanolli & Del Prete 2022: the same, robust to every |w| <= wbar.
 
-Usage: ``python benchmarks/single_joint_comparison.py [--steps N] [--seed S]``.
+Target: no violation in any robust rollout, printed as ``target: robust violating steps == 0
+measured: ...  verdict: met|missed``. ``train.reproduce_paper`` runs the paper's figures (commanding the
+upper bound, uniform and +wbar disturbances); this table adds the adversarial disturbance
+``wbar sign(dq)`` and the bang-bang command, which it does not run.
+
+Usage: ``python -m benchmarks.safety.single_joint_comparison [--steps N] [--seed S] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -17,14 +22,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from benchmarks import harness
+from envs.joint_sim import VIOLATION_TOL, rollout
+from safe_joints import JointLimits, max_wbar
 
-from envs.joint_sim import VIOLATION_TOL, rollout  # noqa: E402
-from safe_joints import JointLimits, max_wbar  # noqa: E402
+SCRIPT = "benchmarks.safety.single_joint_comparison"
 
 LIMITS = dict(q_min=-2.0, q_max=2.0, dq_max=5.0, ddq_max=10.0)
 DT = 0.1
@@ -54,6 +57,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=10_000, help="control steps per rollout (default 10000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random disturbances and run lengths")
+    harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error("--steps must be a positive integer")
@@ -61,6 +65,7 @@ def main(argv=None) -> int:
     limits = JointLimits(**LIMITS)
     wbar = WBAR_FRACTION * float(limits.ddq_max[0])
     assert wbar <= max_wbar(limits, DT)[0]
+    report = harness.Report(SCRIPT, argv)
     print(__doc__.split("\n\n")[0])
     print(f"Joint: q in [{LIMITS['q_min']:g}, {LIMITS['q_max']:g}] rad, dq_max = {LIMITS['dq_max']:g} rad/s, "
           f"ddq_max = {LIMITS['ddq_max']:g} rad/s², dt = {DT:g} s; disturbance bound wbar = {wbar:g} rad/s² "
@@ -73,13 +78,15 @@ def main(argv=None) -> int:
 
     header = ("method", "disturbance", "command", "pos. viol. steps", "vel. viol. steps", "max pos. over [rad]",
               "max vel. over [rad/s]")
-    rows = []
+    rows, results = [], []
     t0 = time.perf_counter()
     for method in METHODS:
         for dist, dist_text in DISTURBANCES:
             for cmd, cmd_text in COMMANDS:
                 res = rollout(limits, DT, args.steps, method=method, wbar_bound=wbar, disturbance=dist, command=cmd,
                               q0=0.0, dq0=0.0, seed=args.seed)
+                results.append([method, dist, cmd, int(res.pos_violation_steps), int(res.vel_violation_steps),
+                                float(res.max_pos_overshoot), float(res.max_vel_overshoot)])
                 rows.append((method, dist_text, cmd_text, f"{res.pos_violation_steps:,}",
                              f"{res.vel_violation_steps:,}", _over(res.max_pos_overshoot),
                              _over(res.max_vel_overshoot)))
@@ -100,13 +107,12 @@ def main(argv=None) -> int:
         print(line(r))
         previous = r[0]
     print()
-    robust_bad = [r for r in rows if r[0] == "robust" and (r[3] != "0" or r[4] != "0")]
-    if robust_bad:
-        verdict = f"robust: VIOLATIONS in {len(robust_bad)} rows"
-    else:
-        verdict = "robust: no violation in any rollout"
-    print(f"{verdict}. {len(rows)} rollouts of {args.steps:,} steps in {elapsed:.1f} s.")
-    return 0
+    print(f"{len(rows)} rollouts of {args.steps:,} steps in {elapsed:.1f} s.")
+    report.table("rollouts", ["method", "disturbance", "command", "pos_violation_steps", "vel_violation_steps",
+                              "max_pos_overshoot_rad", "max_vel_overshoot_rad_s"], results, printed=False)
+    robust_bad = sum(r[3] + r[4] for r in results if r[0] == "robust")
+    report.target("robust violating steps", robust_bad, "==", 0, fmt="d")
+    return report.finish(args.out)
 
 
 if __name__ == "__main__":

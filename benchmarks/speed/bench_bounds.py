@@ -5,15 +5,18 @@ Figures, each printed with its target:
 (a) throughput: one call on a batch of 1e6 random 7-joint states, best of 5 runs, in million
     joint-bounds per second (target >= 20 M/s);
 (b) latency: one call on a single 7-joint state, median over many calls, in µs (target <= 10 µs);
-(c) the same kernel run as plain scalar Python: a subprocess with ``NUMBA_DISABLE_JIT=1`` executes
-    the identical source without compiling it; reported in µs per joint and µs per 7-joint call,
-    with the speed-ups of the compiled kernel over it.
+(c) the same kernel run as plain scalar Python: a child process (:func:`benchmarks.harness.run_child`)
+    with ``NUMBA_DISABLE_JIT=1`` executes the identical source without compiling it; reported in µs
+    per joint and µs per 7-joint call, with the speed-ups of the compiled kernel over it.
+
+The targets print as ``target: throughput >= 20.00 M joint-bounds/s  measured: ...  verdict: met``.
 
 Usage::
 
-    python benchmarks/bench_bounds.py            # full run (a few seconds)
-    python benchmarks/bench_bounds.py --quick    # smoke run: smaller batches, fewer repeats
-    python benchmarks/bench_bounds.py --check    # exit 1 if a target is missed
+    python -m benchmarks.speed.bench_bounds            # full run (a few seconds)
+    python -m benchmarks.speed.bench_bounds --quick    # smoke run: smaller batches, fewer repeats
+    python -m benchmarks.speed.bench_bounds --check    # exit 1 if a target is missed
+    python -m benchmarks.speed.bench_bounds --out runs/bench   # + runs/bench/bench_bounds.json
 
 The exit code is 0 otherwise: the script is a report.
 """
@@ -27,21 +30,16 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MK
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
-import json  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from benchmarks import harness  # noqa: E402
 from envs.arm_reach import BAXTER_LIMITS  # noqa: E402
 from safe_joints import JointLimits, acc_bounds, max_wbar  # noqa: E402
+
+SCRIPT = "benchmarks.speed.bench_bounds"
 
 BAXTER = {name: getattr(BAXTER_LIMITS, name).tolist() for name in ("q_min", "q_max", "dq_max", "ddq_max")}
 DT = 0.05
@@ -71,7 +69,7 @@ def _median_call_us(fn, calls: int) -> float:
         t0 = time.perf_counter_ns()
         fn()
         times.append(time.perf_counter_ns() - t0)
-    return statistics.median(times) / 1e3
+    return harness.median(times) / 1e3
 
 
 def scalar_worker(batch: int, calls: int) -> dict:
@@ -94,24 +92,19 @@ def scalar_worker(batch: int, calls: int) -> dict:
 
 
 def run_scalar_subprocess(batch: int, calls: int) -> dict:
-    env = dict(os.environ, NUMBA_DISABLE_JIT="1", PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p))
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--scalar-worker", str(batch), str(calls)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"plain-Python worker failed:\n{proc.stderr}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    """:func:`scalar_worker` in a child process with ``NUMBA_DISABLE_JIT=1``."""
+    return harness.run_child(SCRIPT, [batch, calls], env={"NUMBA_DISABLE_JIT": "1"})
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small batches and few repeats (smoke test)")
     parser.add_argument("--check", action="store_true", help="exit with status 1 if a target is missed")
-    parser.add_argument("--scalar-worker", nargs=2, type=int, metavar=("BATCH", "CALLS"), help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.scalar_worker:
-        print(json.dumps(scalar_worker(*args.scalar_worker)))
+    harness.add_out_argument(parser)
+    if argv is None and sys.argv[1:2] == [harness.WORKER_FLAG]:  # the plain-Python child of (c)
+        harness.worker_output(scalar_worker(int(sys.argv[2]), int(sys.argv[3])))
         return 0
+    args = parser.parse_args(argv)
 
     import numba
 
@@ -123,6 +116,7 @@ def main(argv=None) -> int:
     scalar_batch = 200 if args.quick else 2_000
     scalar_calls = 30 if args.quick else 300
 
+    report = harness.Report(SCRIPT, argv)
     limits, wbar = _setup()
     parallel = bool(_kernel.bounds_batch.targetoptions.get("parallel", False))
     print("safe_joints.acc_bounds benchmark: Baxter arm (7 joints), dt = 0.05 s, wbar = 0.33 ddq_max, robust method")
@@ -154,30 +148,29 @@ def main(argv=None) -> int:
     diff = max(float(np.max(np.abs(b.lower - np.array(scalar["lower"])))),
                float(np.max(np.abs(b.upper - np.array(scalar["upper"])))))
 
-    rows = [
-        (f"(a) throughput, {batch:,} states x 7 joints, best of {repeats}", f"{throughput:8.1f} M joint-bounds/s",
-         f">= {THROUGHPUT_TARGET:g} M/s", "PASS" if throughput >= THROUGHPUT_TARGET else "FAIL"),
-        (f"(b) latency, one 7-joint state, median of {calls}", f"{latency:8.2f} µs/call",
-         f"<= {LATENCY_TARGET:g} µs", "PASS" if latency <= LATENCY_TARGET else "FAIL"),
-        ("(c) plain Python (NUMBA_DISABLE_JIT=1), per joint", f"{scalar['per_joint_us']:8.2f} µs/joint", "reference",
-         ""),
-        (f"    plain Python, one 7-joint state, median of {scalar_calls}", f"{scalar['per_call_us']:8.2f} µs/call",
-         "reference", ""),
-    ]
-    w0, w1, w2 = (max(len(r[i]) for r in rows) for i in range(3))
+    per_joint_speedup = scalar["per_joint_us"] / compiled_per_joint_us
+    per_call_speedup = scalar["per_call_us"] / latency
     print()
-    print(f"{'figure':<{w0}}  {'measured':>{w1}}  {'target':<{w2}}  result")
-    print("-" * (w0 + w1 + w2 + 12))
-    for r in rows:
-        print(f"{r[0]:<{w0}}  {r[1]:>{w1}}  {r[2]:<{w2}}  {r[3]}")
+    report.table("figures", ["figure", "measured", "unit"], [
+        [f"(a) throughput, {batch:,} states x 7 joints, best of {repeats}", throughput, "M joint-bounds/s"],
+        [f"(b) latency, one 7-joint state, median of {calls}", latency, "µs/call"],
+        ["(c) plain Python (NUMBA_DISABLE_JIT=1), per joint", scalar["per_joint_us"], "µs/joint"],
+        [f"    plain Python, one 7-joint state, median of {scalar_calls}", scalar["per_call_us"], "µs/call"],
+    ], ["", ".2f", ""])
+    for name, value, unit in ((("throughput", throughput, "M joint-bounds/s"), ("latency", latency, "µs/call"),
+                               ("plain_python_per_joint", scalar["per_joint_us"], "µs/joint"),
+                               ("plain_python_per_call", scalar["per_call_us"], "µs/call"),
+                               ("speedup_per_joint", per_joint_speedup, "x"),
+                               ("speedup_per_call", per_call_speedup, "x"), ("max_difference", diff, "rad/s²"))):
+        report.figure(name, value, unit)
     print()
-    print(f"speed-up of the compiled kernel over plain Python: {scalar['per_joint_us'] / compiled_per_joint_us:,.0f}x "
-          f"per joint (batched), {scalar['per_call_us'] / latency:,.1f}x per 7-joint call")
+    print(f"speed-up of the compiled kernel over plain Python: {per_joint_speedup:,.0f}x "
+          f"per joint (batched), {per_call_speedup:,.1f}x per 7-joint call")
     print(f"plain-Python results equal the compiled ones: max |difference| = {diff:.3g} rad/s² "
           f"(JIT disabled in the worker: {scalar['jit_disabled']})")
-    failed = [r[0] for r in rows if r[3] == "FAIL"]
-    print(f"summary: {'all targets met' if not failed else 'FAIL: ' + '; '.join(failed)}")
-    return 1 if (args.check and failed) else 0
+    report.target("throughput", throughput, ">=", THROUGHPUT_TARGET, "M joint-bounds/s")
+    report.target("latency", latency, "<=", LATENCY_TARGET, "µs/call")
+    return report.finish(args.out, args.check)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,2 @@
+"""Safety benchmarks: ``python -m benchmarks.safety.<script>`` from the repository root
+(see ``benchmarks/README.md``)."""
