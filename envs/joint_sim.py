@@ -74,7 +74,7 @@ class RolloutResult:
         pos_over_lower: how far it falls below ``q_min``, rad, ``(steps, n)``.
         vel_over: how far ``|dq|`` exceeds ``dq_max`` at any instant of the step (the larger of the
             two ends), rad/s, ``(steps, n)``.
-        limits, dt, method, wbar_bound: the rollout's set-up.
+        limits, dt, method, wbar: the rollout's set-up.
     """
 
     q: np.ndarray
@@ -89,7 +89,7 @@ class RolloutResult:
     limits: JointLimits
     dt: float
     method: str
-    wbar_bound: np.ndarray
+    wbar: np.ndarray
 
     @property
     def steps(self) -> int:
@@ -150,7 +150,7 @@ def rollout(
     steps: int,
     *,
     method: str = "robust",
-    wbar_bound: Any = 0.0,
+    wbar: Any = 0.0,
     disturbance: str | DisturbanceFn = "max",
     w_size: Any = None,
     command: str | CommandFn = "upper",
@@ -167,14 +167,14 @@ def rollout(
         steps: number of control steps (>= 1).
         method: bounds method passed to :func:`safe_joints.acc_bounds` (``"robust"``,
             ``"viability"`` or ``"naive"``).
-        wbar_bound: the disturbance bound the bounds *assume*, rad/s², scalar or ``(n,)``
+        wbar: the disturbance bound the bounds *assume*, rad/s², scalar or ``(n,)``
             (ignored by the non-robust methods, as in :func:`~safe_joints.acc_bounds`).
         disturbance: the disturbance actually applied each step: ``"max"`` (``+w_size`` every
             step), ``"uniform"`` (uniform in ``[-w_size, w_size]``), ``"adversarial"``
             (``w_size * sign(dq)`` at the start of the step, ``+w_size`` where ``dq == 0``), or a
             callable ``(step, q, dq, rng) -> w`` returning a scalar or ``(n,)`` array.
         w_size: magnitude of the applied disturbance, rad/s², scalar or ``(n,)``; defaults to
-            ``wbar_bound``.
+            ``wbar``.
         command: ``"upper"`` (always the upper bound), ``"bang_bang"`` (the upper bound for a run
             of steps, then the lower bound for a run, and so on; run lengths uniform in
             ``1..max_run``, drawn from the rollout's generator), or a callable
@@ -201,7 +201,7 @@ def rollout(
     n = limits.n
     steps = int(steps)
     dt = float(dt)
-    wbar = _vector("wbar_bound", wbar_bound, n, np.zeros(n))
+    wbar = _vector("wbar", wbar, n, np.zeros(n))
     size = _vector("w_size", w_size, n, wbar)
     if np.any(size < 0):
         raise ParameterError(f"w_size must be non-negative. Got: {size}")
@@ -256,4 +256,4 @@ def rollout(
     speed = np.maximum(np.abs(DQ[:-1]), np.abs(DQ[1:]))
     vel_over = np.maximum(speed - limits.dq_max, 0.0)
     return RolloutResult(q=Q, dq=DQ, a=A, w=W, lower=LO, upper=UP, pos_over_upper=over_up, pos_over_lower=over_lo,
-                         vel_over=vel_over, limits=limits, dt=dt, method=method, wbar_bound=wbar)
+                         vel_over=vel_over, limits=limits, dt=dt, method=method, wbar=wbar)

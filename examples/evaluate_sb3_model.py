@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     def disturbed() -> gym.Env:
         env = gym.make(args.env)
-        return SubstepViolationMonitor(DisturbanceWrapper(env, {"type": "uniform", "alpha": args.fraction}))
+        return SubstepViolationMonitor(DisturbanceWrapper(env, {"type": "uniform", "wbar_fraction": args.fraction}))
 
     if args.model is None:
         model: BaseAlgorithm = PPO("MlpPolicy", gym.make(args.env), seed=args.seed, verbose=0)

@@ -24,7 +24,7 @@ from safe_joints import SafeJointsWrapper
 def make_env(fraction: float) -> gym.Env:
     env = gym.make("SafeJoints/ArmReach-v0")
     ddq_max = env.unwrapped.joint_limits.ddq_max
-    env = DisturbanceWrapper(env, {"type": "uniform", "alpha": fraction})  # |w| <= fraction * ddq_max
+    env = DisturbanceWrapper(env, {"type": "uniform", "wbar_fraction": fraction})  # |w| <= fraction * ddq_max
     env = SubstepViolationMonitor(env)  # counts every substep outside the nominal limits
     return SafeJointsWrapper(env, wbar=fraction * ddq_max)  # absolute wbar, rad/s², per joint
 

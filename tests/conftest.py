@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 
 TESTS = Path(__file__).resolve().parent
-if str(TESTS) not in sys.path:  # ``import helpers`` etc. whatever pytest's import mode
-    sys.path.insert(0, str(TESTS))
+for _path in (TESTS, TESTS.parent):  # ``import helpers`` etc. whatever pytest's import mode; ``benchmarks.*``
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 
 @pytest.fixture

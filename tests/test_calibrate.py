@@ -266,8 +266,9 @@ def test_wbar_setting_errors():
     with pytest.raises(ParameterError, match=r"wbar must map joint names to finite wbar >= 0 \(rad/s², absolute; .*"
                                              r"Got: \{'s0': -1.0\}"):
         load_config(ARM, {"wbar": {"s0": -1.0}})
-    with pytest.raises(ParameterError, match=r"wrapper_wbar was renamed: pass wbar \(the robust wrapper's absolute "
-                                             r"per-joint bound, \{joint: rad/s\^2\}\)\. Got: wrapper_wbar=\{'s0': 1.0\}"):
+    with pytest.raises(ParameterError, match=r"wrapper_wbar was renamed: pass wbar \(the robust wrapper's "
+                                             r"absolute per-joint bound, \{joint: rad/s\^2\}\)\. "
+                                             r"Got: wrapper_wbar=\{'s0': 1.0\}"):
         load_config(ARM, {"wrapper_wbar": {"s0": 1.0}})
     cfg = load_config(ARM, {"wbar": {"s0": 1.0}})
     with pytest.raises(ParameterError, match=r"wbar must give every controlled joint .*Got: no value for "

@@ -12,9 +12,7 @@ per substep and injects its own bounded disturbance.
 from __future__ import annotations
 
 import ctypes
-import importlib.util
 import threading
-from pathlib import Path
 
 import gymnasium as gym
 import mujoco
@@ -22,14 +20,10 @@ import numpy as np
 import pytest
 
 import envs
+from benchmarks.safety import callback_recorder as recorder_module  # noqa: E402 - the repository root via conftest
 from safe_joints import ConcurrentStepError, SafeJointsWrapper, SubstepHook, SubstepLoop
 from safe_joints.engine import dispatch as _dispatch
 from safe_joints.engine import mjlib as _mjlib
-
-_spec = importlib.util.spec_from_file_location(
-    "callback_recorder", Path(__file__).resolve().parents[1] / "benchmarks" / "callback_recorder.py")
-recorder_module = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(recorder_module)
 
 
 @pytest.fixture(autouse=True)

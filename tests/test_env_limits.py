@@ -38,27 +38,29 @@ def _pusher():
     return env, select_joints(env.unwrapped.model)
 
 
-@pytest.mark.parametrize(("alpha", "wbar"), [(0.0, 0.0), (0.3, 0.0), (0.0, 0.05)])
-def test_estimated_ddq_max_is_the_motor_estimate_capped_by_the_velocity_limit(alpha, wbar):
+@pytest.mark.parametrize(("wbar_fraction", "wbar"), [(0.0, 0.0), (0.3, 0.0), (0.0, 0.05)])
+def test_estimated_ddq_max_is_the_motor_estimate_capped_by_the_velocity_limit(wbar_fraction, wbar):
     env, sel = _pusher()
     dt, dq_max, margin = 0.05, np.full(7, 0.1), np.linspace(0.0, 0.05, 7)
-    lim = resolve_joint_limits(env, sel, dq_max=dq_max, dt=dt, velocity_margin=margin, wbar=wbar, alpha=alpha)
+    lim = resolve_joint_limits(env, sel, dq_max=dq_max, dt=dt, velocity_margin=margin, wbar=wbar,
+                               wbar_fraction=wbar_fraction)
     estimate = estimate_ddq_max(env.unwrapped.model, sel, dq_max=dq_max)
     assert np.all(lim.ddq_max <= estimate * (1 + 1e-12))
     # the cap's promise, checked as the inequality it states
-    assert np.all(dt * (lim.ddq_max * (1 + alpha) + wbar) <= dq_max - margin + 1e-12)
+    assert np.all(dt * (lim.ddq_max * (1 + wbar_fraction) + wbar) <= dq_max - margin + 1e-12)
     capped = lim.ddq_max < estimate * (1 - 1e-9)
     assert capped.any()  # this small dq_max makes the cap bind somewhere
-    np.testing.assert_allclose(dt * (lim.ddq_max[capped] * (1 + alpha) + wbar), (dq_max - margin)[capped])
+    np.testing.assert_allclose(dt * (lim.ddq_max[capped] * (1 + wbar_fraction) + wbar), (dq_max - margin)[capped])
     np.testing.assert_array_equal(lim.q_min, sel.q_low)
     np.testing.assert_array_equal(lim.q_max, sel.q_high)
     env.close()
 
 
 def test_training_resolves_the_limits_the_wrapper_would_with_the_same_disturbance():
-    """Training gives the disturbance as ``alpha`` (a fraction of ``ddq_max``); with the resulting
-    absolute ``wbar = alpha ddq_max`` the wrapper's own resolution finds the same ``ddq_max``
-    (where the cap binds, ``(dq_max - margin) / dt - alpha d = d`` for ``d = (dq_max - margin) / ((1 + alpha) dt)``)."""
+    """Training gives the disturbance as ``wbar_fraction`` (a fraction of ``ddq_max``); with the
+    resulting absolute ``wbar = wbar_fraction ddq_max`` the wrapper's own resolution finds the same ``ddq_max``
+    (where the cap binds, ``(dq_max - margin) / dt - wbar_fraction d = d`` for
+    ``d = (dq_max - margin) / ((1 + wbar_fraction) dt)``)."""
     cfg = load_config("Pusher-v5", {"method": "robust", "wbar_fraction": 0.2})
     resolved = {k: np.asarray(v) for k, v in train.make.resolve_limits(cfg).items()
                 if k in ("dq_max", "ddq_max", "wbar")}

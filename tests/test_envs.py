@@ -66,13 +66,13 @@ def test_check_env_unwrapped(env_id):
 
 BOUNDED = [
     {"type": "none"},
-    {"type": "uniform", "alpha": 0.33},
+    {"type": "uniform", "wbar_fraction": 0.33},
     {"type": "constant", "value": 0.5},
-    {"type": "worst_case", "alpha": 0.33},
-    {"type": "adversarial", "alpha": 0.2},
-    {"type": "impulse", "alpha": 0.3, "probability": 0.2},
-    {"type": "periodic", "alpha": 0.3, "frequency": 2.0},
-    {"type": "gaussian", "alpha": 0.3},
+    {"type": "worst_case", "wbar_fraction": 0.33},
+    {"type": "adversarial", "wbar_fraction": 0.2},
+    {"type": "impulse", "wbar_fraction": 0.3, "probability": 0.2},
+    {"type": "periodic", "wbar_fraction": 0.3, "frequency": 2.0},
+    {"type": "gaussian", "wbar_fraction": 0.3},
 ]
 
 
@@ -89,7 +89,7 @@ def test_check_env_pusher_with_disturbance():
 @pytest.mark.parametrize("env_id", envs.ENV_IDS)
 def test_same_seed_same_trajectory(env_id):
     def rollout(seed):
-        env = DisturbanceWrapper(gym.make(env_id), {"type": "uniform", "alpha": 0.33})
+        env = DisturbanceWrapper(gym.make(env_id), {"type": "uniform", "wbar_fraction": 0.33})
         obs, _ = env.reset(seed=seed)
         actions = np.random.default_rng(0).uniform(
             env.action_space.low, env.action_space.high, (20, *env.action_space.shape)

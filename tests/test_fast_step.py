@@ -127,7 +127,7 @@ def test_a_disturbance_with_the_wrapper_is_reused_compiled_and_its_samples_chang
         warnings.simplefilter("ignore")
         base = gym.make("SafeJoints/SingleJoint-v0")
         lim = base.unwrapped.joint_limits
-        env = SafeJointsWrapper(DisturbanceWrapper(base, {"type": "uniform", "alpha": 0.33}),
+        env = SafeJointsWrapper(DisturbanceWrapper(base, {"type": "uniform", "wbar_fraction": 0.33}),
                                 wbar=0.33 * lim.ddq_max)
     env.reset(seed=0)
     samples = []

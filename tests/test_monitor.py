@@ -128,7 +128,8 @@ def test_monitor_config_errors():
 
 @pytest.mark.skipif(not hasattr(safe_joints, "SafeJointsWrapper"), reason="SafeJointsWrapper not available yet")
 @pytest.mark.parametrize("env_id", ["SafeJoints/ArmReach-v0", "SafeJoints/SingleJoint-v0"])
-@pytest.mark.parametrize("spec", [{"type": "worst_case", "alpha": 0.33}, {"type": "adversarial", "alpha": 0.33}])
+@pytest.mark.parametrize("spec", [{"type": "worst_case", "wbar_fraction": 0.33},
+                                  {"type": "adversarial", "wbar_fraction": 0.33}])
 @pytest.mark.parametrize("method", ["robust", "viability"])
 def test_robust_bounds_never_violate_under_bounded_disturbance(env_id, spec, method):
     """The paper's claim, recounted independently: robust bounds with wbar = 0.33 ddq_max keep a

@@ -526,12 +526,7 @@ def test_one_sided_or_unlimited_motors_are_rejected_where_they_matter(tmp_path):
 
 
 def test_torque_check_script_quick_run_prints_a_reduction(capsys):
-    import importlib.util
-
-    path = os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks", "panda_torque_check.py")
-    spec = importlib.util.spec_from_file_location("panda_torque_check", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    from benchmarks.safety import panda_torque_check as module
     module.main(["--samples", "300", "--refine-starts", "2", "--refine-steps", "50", "--seeds", "0"])
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if x.startswith("smallest factor over the seeds:"))

@@ -68,7 +68,7 @@ def assert_no_violation(res, wbar_applied):
     ("max", "bang_bang"), ("uniform", "bang_bang"), ("adversarial", "bang_bang"),
 ])
 def test_robust_single_joint_never_violates(disturbance, command):
-    res = rollout(PAPER, PAPER_DT, STEPS, method="robust", wbar_bound=PAPER_WBAR, disturbance=disturbance,
+    res = rollout(PAPER, PAPER_DT, STEPS, method="robust", wbar=PAPER_WBAR, disturbance=disturbance,
                   command=command, q0=0.0, dq0=0.0, seed=11)
     assert_no_violation(res, PAPER_WBAR)
     if command == "upper":
@@ -78,9 +78,9 @@ def test_robust_single_joint_never_violates(disturbance, command):
 
 def test_robust_single_joint_uses_the_disturbance_it_is_told():
     """With ``disturbance="max"`` every step gets ``+w_size``; ``"adversarial"`` pushes along ``dq``."""
-    res = rollout(PAPER, PAPER_DT, 200, method="robust", wbar_bound=PAPER_WBAR, disturbance="max")
+    res = rollout(PAPER, PAPER_DT, 200, method="robust", wbar=PAPER_WBAR, disturbance="max")
     np.testing.assert_array_equal(res.w, PAPER_WBAR)
-    res = rollout(PAPER, PAPER_DT, 200, method="robust", wbar_bound=PAPER_WBAR, disturbance="adversarial",
+    res = rollout(PAPER, PAPER_DT, 200, method="robust", wbar=PAPER_WBAR, disturbance="adversarial",
                   command="bang_bang", seed=2)
     expected = np.where(res.dq[:-1] < 0, -PAPER_WBAR, PAPER_WBAR)
     np.testing.assert_array_equal(res.w, expected)
@@ -91,7 +91,7 @@ def test_robust_single_joint_uses_the_disturbance_it_is_told():
 def test_non_robust_methods_violate_under_worst_case_disturbance(method):
     """Paper Fig. 5 (and the naive method): with ``w = +wbar`` every step, bounds that ignore the
     disturbance let the joint cross ``q_max``; the fine re-simulation sees the same crossings."""
-    res = rollout(PAPER, PAPER_DT, STEPS, method=method, wbar_bound=PAPER_WBAR, disturbance="max",
+    res = rollout(PAPER, PAPER_DT, STEPS, method=method, wbar=PAPER_WBAR, disturbance="max",
                   command="upper", q0=0.0, dq0=0.0)
     assert res.pos_violation_steps > 0
     qs, _ = fine_resimulation(res)
@@ -102,7 +102,7 @@ def test_non_robust_methods_violate_under_worst_case_disturbance(method):
 def test_violation_statistics_agree_with_fine_sampling():
     """The simulator's continuous-time overshoots bound the sampled ones from above, and exceed them by
     at most the sampling error of a parabola (``|a + w| h² / 8`` with ``h = dt / 100``)."""
-    res = rollout(PAPER, PAPER_DT, 3000, method="naive", wbar_bound=PAPER_WBAR, disturbance="uniform",
+    res = rollout(PAPER, PAPER_DT, 3000, method="naive", wbar=PAPER_WBAR, disturbance="uniform",
                   command="bang_bang", seed=5)
     qs, dqs = fine_resimulation(res)
     sampled_up = np.maximum(qs.max(axis=1) - PAPER.q_max, 0.0)
@@ -141,7 +141,7 @@ def _baxter_pd(method):
 
     wbar = 0.33 * BAXTER.ddq_max
     steps = int(round(3.0 / BAXTER_DT))
-    return rollout(BAXTER, BAXTER_DT, steps, method=method, wbar_bound=wbar, disturbance="max", command=pd,
+    return rollout(BAXTER, BAXTER_DT, steps, method=method, wbar=wbar, disturbance="max", command=pd,
                    q0=0.5 * (BAXTER.q_min + BAXTER.q_max), dq0=0.0), wbar
 
 
@@ -177,7 +177,7 @@ def test_robust_random_commands_on_baxter_never_violate():
     def random_command(step, q, dq, lower, upper):
         return rng.uniform(lower, upper)
 
-    res = rollout(BAXTER, BAXTER_DT, 4000, method="robust", wbar_bound=wbar, disturbance="adversarial",
+    res = rollout(BAXTER, BAXTER_DT, 4000, method="robust", wbar=wbar, disturbance="adversarial",
                   command=random_command, seed=4)
     assert_no_violation(res, wbar)
 
@@ -197,7 +197,7 @@ def test_robust_at_max_wbar_from_the_lower_kernel_boundary():
     q0 = limits.q_min + 2.0**-30
     dq0 = -np.sqrt(2 * A * (q0 - limits.q_min)) * (1 - 1e-9)
     assert is_viable(q0, dq0, limits, wbar)
-    res = rollout(limits, dt, 200, method="robust", wbar_bound=wbar, disturbance="max", command="upper",
+    res = rollout(limits, dt, 200, method="robust", wbar=wbar, disturbance="max", command="upper",
                   q0=q0, dq0=dq0)
     assert_no_violation(res, wbar)
 
@@ -218,7 +218,7 @@ def test_robust_at_max_wbar_with_random_extreme_disturbances(name):
         u = rng.uniform(size=q.shape)
         return np.where(u < 0.3, lower, np.where(u > 0.7, upper, rng.uniform(lower, upper)))
 
-    res = rollout(limits, dt, 3000, method="robust", wbar_bound=wbar, disturbance=extreme_w, command=mixed_command,
+    res = rollout(limits, dt, 3000, method="robust", wbar=wbar, disturbance=extreme_w, command=mixed_command,
                   seed=21)
     assert_no_violation(res, wbar)
 
@@ -228,9 +228,9 @@ def test_robust_at_max_wbar_with_random_extreme_disturbances(name):
 
 
 def test_rollout_shapes_and_reproducibility():
-    a = rollout(BAXTER, BAXTER_DT, 50, wbar_bound=0.1 * BAXTER.ddq_max, disturbance="uniform", command="bang_bang",
+    a = rollout(BAXTER, BAXTER_DT, 50, wbar=0.1 * BAXTER.ddq_max, disturbance="uniform", command="bang_bang",
                 seed=9)
-    b = rollout(BAXTER, BAXTER_DT, 50, wbar_bound=0.1 * BAXTER.ddq_max, disturbance="uniform", command="bang_bang",
+    b = rollout(BAXTER, BAXTER_DT, 50, wbar=0.1 * BAXTER.ddq_max, disturbance="uniform", command="bang_bang",
                 seed=9)
     assert a.q.shape == a.dq.shape == (51, 7)
     for name in ("a", "w", "lower", "upper", "pos_over_upper", "pos_over_lower", "vel_over"):
@@ -244,11 +244,11 @@ def test_rollout_shapes_and_reproducibility():
 def test_rollout_callables_and_w_size():
     """A disturbance callable's value is applied as is; a command callable is clipped to the bounds;
     ``w_size`` overrides the magnitude the bounds assume."""
-    res = rollout(PAPER, PAPER_DT, 30, wbar_bound=1.0, disturbance=lambda k, q, dq, rng: 0.5 * (-1) ** k,
+    res = rollout(PAPER, PAPER_DT, 30, wbar=1.0, disturbance=lambda k, q, dq, rng: 0.5 * (-1) ** k,
                   command=lambda k, q, dq, lo, up: 1e6)
     np.testing.assert_array_equal(res.w[:, 0], 0.5 * (-1.0) ** np.arange(30))
     np.testing.assert_array_equal(res.a, res.upper)
-    res = rollout(PAPER, PAPER_DT, 30, wbar_bound=1.0, w_size=0.25, disturbance="max")
+    res = rollout(PAPER, PAPER_DT, 30, wbar=1.0, w_size=0.25, disturbance="max")
     np.testing.assert_array_equal(res.w, 0.25)
 
 

@@ -48,5 +48,6 @@ def test_the_public_function_turns_codes_into_typed_errors():
     lim = JointLimits(q_min=[-1.0] * 2, q_max=[1.0] * 2, dq_max=[2.0] * 2, ddq_max=[10.0] * 2)
     with pytest.raises(StateError, match=r"q must be finite. Got: nan at index \(1,\)"):
         acc_bounds([0.0, np.nan], [0.0, 0.0], lim, dt=0.01)
-    with pytest.raises(DisturbanceTooLargeError, match=r"wbar must be at most max_wbar\(limits, dt\) = 3.33+ at joint 1"):
+    with pytest.raises(DisturbanceTooLargeError,
+                       match=r"wbar must be at most max_wbar\(limits, dt\) = 3.33+ at joint 1"):
         acc_bounds([0.0, 0.0], [0.0, 0.0], lim, dt=0.01, wbar=[0.0, 1e9])

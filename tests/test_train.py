@@ -254,7 +254,8 @@ def test_an_env_without_limits_needs_dq_max_in_the_settings():
                      r"ddq_max is wbar_fraction\)\. Got: 0\.33"),
     ({"alpha": 0.3}, r"alpha was renamed: pass wbar_fraction \(the disturbance bound as a fraction of ddq_max\)\. "
                      r"Got: alpha=0\.3"),
-    ({"disturbance_kwargs": {"wbar_fraction": 0.5}}, r"disturbance_kwargs must not set the bound .*Got: 'wbar_fraction'"),
+    ({"disturbance_kwargs": {"wbar_fraction": 0.5}},
+     r"disturbance_kwargs must not set the bound .*Got: 'wbar_fraction'"),
     ({"algo": "dqn"}, r"algo must be one of \['ppo', 'sac', 'td3'\]\. Got: 'dqn'"),
     ({"sac": {"learning_start": 10}}, r"sac keys must be keyword arguments of stable_baselines3\.SAC.*Got: unknown "
                                       r"key 'learning_start'"),

@@ -14,9 +14,6 @@ are in ``wrapped_envs.py``.
 
 from __future__ import annotations
 
-import re
-import subprocess
-import sys
 import warnings
 
 import gymnasium as gym
@@ -24,7 +21,6 @@ import numpy as np
 import pytest
 from gymnasium.spaces import Box
 from gymnasium.utils.env_checker import check_env
-from helpers import REPO
 from wrapped_envs import (
     PUSHER_DQ_MAX,
     REACHER_DQ_MAX,
@@ -395,36 +391,3 @@ def test_joint_subset_api(tmp_path):
         for ctrl in rec.ctrl0:
             assert ctrl[0] == 0.0 and ctrl[1] != 0.0
         np.testing.assert_allclose(np.concatenate(rec.accel), info["acceleration"][0], atol=1e-6)
-
-
-# ------------------------------ benchmark smoke runs
-def _run_script(*args: str) -> str:
-    proc = subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return proc.stdout
-
-
-def test_bench_wrapper_quick_prints_the_table():
-    """``benchmarks/bench_wrapper.py --quick`` runs and prints a row per case with the expected columns
-    (the numbers themselves are not checked: the quick run is too short to be meaningful)."""
-    out = _run_script("benchmarks/bench_wrapper.py", "--quick")
-    assert "benchmarks/bench_wrapper.py --quick" in out
-    row = re.compile(r"^(\S+)\s+(\S+)\s+(\d+(\.\d+)?)\s+(\d+(\.\d+)?)\s+(\d+\.\d+)x\s+(\d+\.\d+)x\s+(\d+\.\d+)x\s+"
-                     r"(PASS|FAIL)\s*$", re.M)  # env, mode, raw µs, wrapped µs, ratio, paired ratio, target, verdict
-    rows = row.findall(out)
-    assert [(r[0], r[1]) for r in rows] == [("Pusher-v5", "acceleration"), ("Pusher-v5", "native"),
-                                            ("Reacher-v5", "acceleration"),
-                                            ("SafeJoints/PandaReach-v0", "acceleration"),
-                                            ("SafeJoints/PandaReach-v0", "native")]
-
-
-def test_wrapper_safety_quick_prints_the_tables():
-    """``benchmarks/wrapper_safety.py --quick`` runs and prints its three tables (format only)."""
-    out = _run_script("benchmarks/wrapper_safety.py", "--quick")
-    assert "benchmarks/wrapper_safety.py --quick" in out
-    for title in ("(a) random policy", "(b) disturbance", "(c) realised acceleration"):
-        assert title in out
-    assert re.search(r"^Pusher-v5\s+wrapped\s+\d+", out, re.M)
-    assert re.search(r"^Pusher-v5\s+unwrapped\s+\d+", out, re.M)
-    for method in ("robust", "viability", "naive"):
-        assert re.search(rf"^Reacher-v5\s+(uniform|adversarial)\s+{method}\s", out, re.M)

@@ -70,7 +70,7 @@ def resolve_limits(cfg: TrainConfig) -> dict[str, Any]:
             limits = resolve_joint_limits(env, sel, dq_max=cfg.wrapper.get("dq_max"),
                                           ddq_max=cfg.wrapper.get("ddq_max"), dt=dt,
                                           velocity_margin=cfg.wrapper.get("velocity_margin", 0.0),
-                                          alpha=cfg.wbar_fraction, wbar=0.0 if absolute is None else absolute)
+                                          wbar_fraction=cfg.wbar_fraction, wbar=0.0 if absolute is None else absolute)
         except SafeJointsError as exc:  # name the setting to change
             where = f"train/configs/{cfg.env_id.split('/')[-1]}.yaml or --wrapper KEY=VALUE"
             raise ParameterError(f"wrapper.{exc} (settings: {where}, env {cfg.env_id!r})") from exc

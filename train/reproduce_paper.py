@@ -41,7 +41,7 @@ def single_joint(steps: int, seed: int) -> dict[tuple[str, str], RolloutResult]:
     runs = {}
     for dist, kind in (("uniform", "uniform"), ("worst_case", "max")):
         for method in METHODS:
-            runs[method, dist] = rollout(SINGLE, SINGLE_DT, steps, method=method, wbar_bound=wbar, w_size=wbar,
+            runs[method, dist] = rollout(SINGLE, SINGLE_DT, steps, method=method, wbar=wbar, w_size=wbar,
                                          disturbance=kind, command="upper", q0=0.0, dq0=0.0, seed=seed)
     return runs
 
@@ -58,7 +58,7 @@ def baxter(duration: float = 3.0, kp: float = 1000.0) -> dict[str, RolloutResult
         return kp * (q_des - q) - kd * dq
 
     steps = int(round(duration / BAXTER_DT))
-    return {m: rollout(BAXTER, BAXTER_DT, steps, method=m, wbar_bound=wbar, w_size=wbar, disturbance="max",
+    return {m: rollout(BAXTER, BAXTER_DT, steps, method=m, wbar=wbar, w_size=wbar, disturbance="max",
                        command=pd, q0=q0, dq0=0.0) for m in METHODS}
 
 
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     for dist in ("uniform", "worst_case"):
-        short = {m: rollout(SINGLE, SINGLE_DT, args.plot_steps, method=m, wbar_bound=WBAR_FRACTION * 10.0,
+        short = {m: rollout(SINGLE, SINGLE_DT, args.plot_steps, method=m, wbar=WBAR_FRACTION * 10.0,
                             disturbance="uniform" if dist == "uniform" else "max", q0=0.0, dq0=0.0, seed=args.seed)
                  for m in METHODS}
         _plot_runs(short, 0, f"Single joint, {dist} disturbance (Figs. 3-6)", out / f"single_joint_{dist}.png")

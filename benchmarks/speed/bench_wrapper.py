@@ -106,7 +106,7 @@ def single_joint_blocks(reps: int, steps: int, warmup: int, seed: int = 0) -> di
 
     probe = gym.make("SafeJoints/SingleJoint-v0")
     wbar = 0.33 * probe.unwrapped.joint_limits.ddq_max
-    env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "alpha": 0.33})
+    env = envs.DisturbanceWrapper(gym.make("SafeJoints/SingleJoint-v0"), {"type": "uniform", "wbar_fraction": 0.33})
     env = SafeJointsWrapper(env, wbar=wbar)
     raw = gym.make("SafeJoints/SingleJoint-v0")
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 1)).astype(np.float32)

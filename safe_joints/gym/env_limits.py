@@ -8,7 +8,7 @@ the training scripts both call it:
 * acceleration ``ddq_max`` (rad/s²): the argument, else ``env.unwrapped.joint_limits``, else
   :func:`~safe_joints.estimate_ddq_max` capped so that a full control period at that acceleration
   plus the disturbance stays inside the velocity limit the bounds enforce:
-  ``dt (ddq_max (1 + alpha) + wbar) <= dq_max - velocity_margin``.
+  ``dt (ddq_max (1 + wbar_fraction) + wbar) <= dq_max - velocity_margin``.
 
 ``env.unwrapped.joint_limits`` must be a :class:`JointLimits` for the controlled joints, or for
 all actuators of the model (then the rows of the selected ones are used).
@@ -43,7 +43,8 @@ def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
 
 
 def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any = None, ddq_max: Any = None,
-                         dt: float, velocity_margin: Any = 0.0, wbar: Any = 0.0, alpha: float = 0.0) -> JointLimits:
+                         dt: float, velocity_margin: Any = 0.0, wbar: Any = 0.0,
+                         wbar_fraction: float = 0.0) -> JointLimits:
     """The nominal :class:`JointLimits` of ``selection``'s joints (see the module docstring).
 
     Args:
@@ -52,8 +53,8 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
         dq_max, ddq_max: rad/s and rad/s², scalar or ``(n,)``; None: from the env or estimated.
         dt: control period, s (for the cap of an estimated ``ddq_max``).
         velocity_margin: rad/s, ``(n,)`` or scalar, subtracted from ``dq_max`` in the cap.
-        wbar: absolute disturbance bound, rad/s², and ``alpha``: a bound given as a fraction of
-            ``ddq_max``; both enter the cap.
+        wbar: absolute disturbance bound, rad/s², and ``wbar_fraction``: a bound given as a fraction
+            of ``ddq_max``; both enter the cap.
 
     Raises:
         LimitsError: ``dq_max`` missing with no env limits, non-finite or non-positive limits, or
@@ -86,14 +87,14 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
         wbar = np.broadcast_to(np.asarray(wbar, dtype=np.float64), (n,))
         room = dq_max - velocity_margin  # the velocity limit the bounds enforce
         bad = np.flatnonzero(dt * wbar >= room)
-        if bad.size:  # no ddq_max > 0 satisfies dt (ddq_max (1 + alpha) + wbar) <= room
+        if bad.size:  # no ddq_max > 0 satisfies dt (ddq_max (1 + wbar_fraction) + wbar) <= room
             j = int(bad[0])
             raise DisturbanceTooLargeError(
                 f"wbar must be below (dq_max - velocity_margin) / dt = {room[j] / dt:.6g} rad/s² for joint "
                 f"{sel.names[j]!r} (an estimated ddq_max is capped so that dq_max - velocity_margin >= "
                 f"dt (ddq_max + wbar)). Got: {wbar[j]:.6g}")
         estimate = estimate_ddq_max(env.unwrapped.model, sel, dq_max=dq_max)
-        cap = (room - dt * wbar) / (dt * (1.0 + alpha))
+        cap = (room - dt * wbar) / (dt * (1.0 + wbar_fraction))
         ddq_max = np.minimum(estimate, cap)
     ddq_max = as_per_joint("ddq_max", ddq_max, n)
     span = np.maximum(1.0, np.abs(sel.q_low) + np.abs(sel.q_high))
