@@ -20,7 +20,7 @@ cost, nonexpansive in the ``M``-norm, so joint ``j``'s acceleration changes by a
 ``sqrt((M^-1)_jj) ||w_full||_M`` (``M`` with the implicit damping), which can exceed ``|w_j|``: a
 contact passes part of the other joints' disturbance to joint ``j``. A ``SafeJointsWrapper`` with
 ``wbar`` equal to this disturbance's bound is then not covered there
-(``benchmarks/pusher_residual.py`` measures it on Pusher-v5).
+(``docs/dev/investigations/pusher_residual.py`` measures it on Pusher-v5).
 
 The wrapper attaches a hook to :class:`safe_joints.engine.substeps.SubstepLoop`, so it composes with
 ``safe_joints.SafeJointsWrapper`` (which attaches its own hook to the same loop) in either order.

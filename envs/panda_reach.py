@@ -19,7 +19,7 @@ __all__ = ["PANDA_DDQ_FACTOR", "PANDA_LIMITS", "PANDA_PUBLISHED_DDQ_MAX", "Panda
 PANDA_PUBLISHED_DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 
 #: Uniform factor on the published ddq_max: the smallest over seeds 0, 1, 2 printed by
-#: ``python benchmarks/panda_torque_check.py`` ("smallest factor over the seeds: 0.14844"; seeds
+#: ``python -m benchmarks.safety.panda_torque_check`` ("smallest factor over the seeds: 0.14844"; seeds
 #: 0.14844, 0.16211, 0.16699; per seed 20000 random states plus local searches for every joint's
 #: worst state, 5 % of each torque limit in reserve), rounded down. The states checked are those of
 #: the viability kernel of the scaled limits, the only ones the safety wrapper lets the arm reach
@@ -63,7 +63,7 @@ class PandaReachEnv(JointTargetEnv, utils.EzPickle):
     | 7     | -2.8973 | 2.8973  | 2.61   | 20                  | 2.8            | 12           |
 
     `env.joint_limits` holds these limits (`PANDA_LIMITS`). Its `ddq_max` is the published one
-    times 0.14 (`PANDA_DDQ_FACTOR`), the factor `benchmarks/panda_torque_check.py` finds: the
+    times 0.14 (`PANDA_DDQ_FACTOR`), the factor `benchmarks/safety/panda_torque_check.py` finds: the
     largest for which the servos' torque limits deliver every $|\ddot q| \le \ddot q_{max}$ at every
     state it samples and searches in the viability kernel of these limits ($|\dot q_j| \le
     \min(\dot q_{max,j}, \sqrt{2 \ddot q_{max,j} d_j})$, $d_j$ the distance to the limit joint $j$

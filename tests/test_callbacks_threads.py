@@ -5,7 +5,7 @@ MuJoCo's control callback is one process-wide pointer; the wrapper's RK4 stages 
 at every stage of every substep (``frame_skip x 4`` calls per step under RK4, ``frame_skip``
 otherwise), before the controller, on every path; envs stepped concurrently from several threads
 must follow exactly the trajectories of a sequential run; one env stepped from two threads at once
-raises. The independent recorder (``benchmarks/callback_recorder.py``) counts calls and violations
+raises. The independent recorder (``benchmarks/safety/callback_recorder.py``) counts calls and violations
 per substep and injects its own bounded disturbance.
 """
 

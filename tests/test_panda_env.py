@@ -63,7 +63,7 @@ def test_panda_limits_are_the_published_ones_with_reduced_accelerations():
     assert isinstance(lim, JointLimits) and lim.n == 7
     assert np.array_equal(lim.q_min, Q_MIN) and np.array_equal(lim.q_max, Q_MAX)
     assert np.array_equal(lim.dq_max, DQ_MAX)
-    # reduced, never raised, and by one common factor (benchmarks/panda_torque_check.py)
+    # reduced, never raised, and by one common factor (benchmarks/safety/panda_torque_check.py)
     assert np.all(lim.ddq_max < DDQ_PUBLISHED) and np.all(lim.ddq_max > 0)
     assert np.allclose(lim.ddq_max / DDQ_PUBLISHED, lim.ddq_max[0] / DDQ_PUBLISHED[0], rtol=2e-3)
 

@@ -140,7 +140,7 @@ def test_random_rollout_never_leaves_the_limits(env_id, action):
     """A few thousand uniformly random actions: no joint outside its nominal range or velocity limit at
     any substep (independent recount), and the wrapper's ``info["violations"]`` agrees step by step.
 
-    On Pusher-v5 a random policy very rarely (about 1 step in 10^4, see benchmarks/wrapper_safety.py)
+    On Pusher-v5 a random policy very rarely (about 1 step in 10^4, see benchmarks/safety/wrapper_safety.py)
     drives the wrist into the table hard enough to saturate the motors; what follows such a step in
     its episode is outside the guarantee (test_pusher_pressing_on_the_table_saturates_before_it_violates)
     and is excluded here; Reacher-v5 has no contacts and must never saturate."""

@@ -306,7 +306,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             ConcurrentStepError: a step of the same env from another thread.
             LifecycleError: the wrapper was closed.
         """
-        # Runs at every env step: checks, one compiled call, the env's step (see benchmarks/bench_wrapper.py).
+        # Runs at every env step: checks, one compiled call, the env's step (see benchmarks/speed/bench_wrapper.py).
         if self._closed:
             self._check_open("step")
         if not self._watch.same_objects():

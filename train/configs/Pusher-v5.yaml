@@ -4,7 +4,7 @@
 # When a finger hits the table, the contact stops it within one 10 ms substep with forces far
 # beyond the ±2 N·m motors, and the impact can leave a light joint (the rolls, the wrist) faster
 # than it went: up to 2.9 times the bound on the joints' velocities, over the contact states of
-# `python benchmarks/impact_margin.py` (3 seeds x 20k steps of random controls; the largest factor
+# `python -m benchmarks.safety.impact_margin` (3 seeds x 20k steps of random controls; the largest factor
 # is the wrist roll's; docs/theory.md, "How large a velocity margin an impact needs").
 # velocity_margin = (1 - 1/2.9) dq_max, rounded up, keeps every joint within dq_max after any of
 # those impacts: the bounds hold |dq| <= 0.34. With 0.5 a 1M-step sweep cell had 115 violating
@@ -17,7 +17,7 @@ timesteps: 1000000
 wrapper:
   dq_max: 1.0
   position_margin: 0.1   # rad (scalar or per joint, actuator order)
-  velocity_margin: 0.66  # rad/s: benchmarks/impact_margin.py's 0.656, rounded up
+  velocity_margin: 0.66  # rad/s: benchmarks/safety/impact_margin.py's 0.656, rounded up
 ppo:
   n_steps: 500
   batch_size: 100
