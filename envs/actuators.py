@@ -12,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from safe_joints.core.errors import UnsupportedEnvError
+from safe_joints import UnsupportedEnvError
 from safe_joints.engine.actuators import ActuatorModel, actuator_model
 
 __all__ = ["MOTOR", "POSITION_SERVO", "ServoTargetRangeWarning", "actuator_kind", "joint_torque_limit",

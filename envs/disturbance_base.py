@@ -18,8 +18,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from safe_joints import ParameterError
 from safe_joints.core.checks import as_per_joint
-from safe_joints.core.errors import ParameterError
 
 __all__ = ["Disturbance", "per_joint", "position_ranges", "refuse_renamed"]
 

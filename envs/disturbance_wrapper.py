@@ -35,12 +35,18 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints.engine.arrays import AccelForce
-from safe_joints.engine.substeps import CompiledWork, SubstepHook, SubstepLoop
-from safe_joints.gym.hooked import HookedWrapper, StaleHook
+from safe_joints import (
+    AccelForce,
+    CompiledWork,
+    HookedWrapper,
+    JointIndices,
+    StaleHook,
+    SubstepHook,
+    SubstepLoop,
+    limits_of_selection,
+)
 
 from .disturbances import Disturbance, compiled_draws, draw_step, make_disturbance, sample_substep
-from .joint_selection import JointIndices, limits_of_selection
 
 __all__ = ["DisturbanceWrapper"]
 

@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 from .disturbance_base import Disturbance, per_joint, position_ranges, refuse_renamed
 

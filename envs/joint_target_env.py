@@ -22,9 +22,8 @@ from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
-from safe_joints import JointLimits
+from safe_joints import JointIndices, JointLimits, ParameterError, actuated_joint_ids
 from safe_joints.core.checks import as_count
-from safe_joints.core.errors import ParameterError
 from safe_joints.engine.actuators import implicit_diagonal
 
 from .actuators import (
@@ -34,7 +33,6 @@ from .actuators import (
     joint_torque_limit,
     servo_target_shortfall,
 )
-from .joint_selection import JointIndices, actuated_joint_ids
 from .torque_check import TorqueCheck, check_ddq_max, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv"]

@@ -16,12 +16,17 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from safe_joints.core.errors import ParameterError
-from safe_joints.engine.arrays import StateLog
-from safe_joints.engine.substeps import CompiledWork, SubstepHook, SubstepLoop
-from safe_joints.gym.hooked import HookedWrapper, StaleHook
-
-from .joint_selection import JointIndices, limits_of_selection
+from safe_joints import (
+    CompiledWork,
+    HookedWrapper,
+    JointIndices,
+    ParameterError,
+    StaleHook,
+    StateLog,
+    SubstepHook,
+    SubstepLoop,
+    limits_of_selection,
+)
 
 __all__ = ["SubstepViolationMonitor"]
 

@@ -8,7 +8,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 from .joint_target_env import JointTargetEnv, asset_path
 

@@ -50,7 +50,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 from safe_joints.engine.actuators import implicit_diagonal
 
 __all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",

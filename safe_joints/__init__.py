@@ -39,10 +39,10 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .engine.dynamics import estimate_ddq_max
     from .engine.hooks import CompiledWork, SubstepHook
     from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
-    from .engine.selection import select_joints
+    from .engine.selection import JointIndices, actuated_joint_ids, select_joints
     from .engine.substeps import SubstepLoop
     from .gym.calibrate import WbarCalibration, calibrate_wbar
-    from .gym.env_limits import resolve_joint_limits
+    from .gym.env_limits import limits_of_selection, resolve_joint_limits
     from .gym.hooked import HookedWrapper, StaleHook
     from .gym.wrapper import SafeJointsWrapper
 
@@ -54,6 +54,9 @@ _LAZY = {
     "calibrate_wbar": "gym.calibrate",
     "estimate_ddq_max": "engine.dynamics",
     "select_joints": "engine.selection",
+    "JointIndices": "engine.selection",
+    "actuated_joint_ids": "engine.selection",
+    "limits_of_selection": "gym.env_limits",
     "resolve_joint_limits": "gym.env_limits",
     "ImpactMargin": "engine.impact_margin",
     "estimate_impact_margin": "engine.impact_margin",
@@ -95,6 +98,7 @@ __all__ = [
     "DisturbanceTooLargeError",
     "HookedWrapper",
     "ImpactMargin",
+    "JointIndices",
     "JointLimits",
     "LifecycleError",
     "LimitsError",
@@ -114,6 +118,7 @@ __all__ = [
     "WbarCalibration",
     "acc_bounds",
     "acc_bounds_with_active",
+    "actuated_joint_ids",
     "calibrate_wbar",
     "check_dt",
     "decode_status",
@@ -121,6 +126,7 @@ __all__ = [
     "estimate_impact_margin",
     "impact_amplification",
     "is_viable",
+    "limits_of_selection",
     "max_wbar",
     "resolve_joint_limits",
     "select_joints",

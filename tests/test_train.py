@@ -17,8 +17,7 @@ import pytest
 
 import train.ppo
 import train.run
-from safe_joints import SafeJointsWrapper
-from safe_joints.core.errors import DisturbanceTooLargeError, ParameterError
+from safe_joints import DisturbanceTooLargeError, ParameterError, SafeJointsWrapper
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_env, make_vec, prepare, resolve_limits

@@ -16,7 +16,7 @@ from stable_baselines3.common.save_util import load_from_pkl
 
 import train.ppo
 import train.run
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 from train import compare, evaluate
 from train.config import TrainConfig, load_config
 from train.make import make_vec

@@ -15,7 +15,7 @@ from PIL import Image
 
 import envs
 import train.ppo
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 from train import evaluate, video
 from train.video_panel import OK_RGB, VIOLATION_RGB, PanelLimits, PanelState, draw_panel
 

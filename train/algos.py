@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 __all__ = ["ALGOS", "Algo", "check_section", "get_algo", "load_model", "new_model", "section_n_envs"]
 

@@ -28,8 +28,7 @@ import numpy as np
 import yaml
 
 import envs
-from safe_joints import WbarCalibration, calibrate_wbar
-from safe_joints.core.errors import ParameterError, SafeJointsError
+from safe_joints import ParameterError, SafeJointsError, WbarCalibration, calibrate_wbar
 
 from .cli import add_env, add_out, add_steps, add_wbar_fraction, cli, out_file, parser
 from .config import load_config, parse_assignments

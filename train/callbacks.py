@@ -33,7 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.logger import CSVOutputFormat, HumanOutputFormat, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 __all__ = ["ResumableCSVOutputFormat", "SafetyCallback", "SafetyCheckpointCallback", "make_logger"]
 

@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from safe_joints.core.errors import ParameterError, SafeJointsError
+from safe_joints import ParameterError, SafeJointsError
 
 from .algos import ALGOS
 from .config import parse_assignments

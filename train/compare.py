@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 from .algos import ALGOS
 from .cli import (

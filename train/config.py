@@ -22,7 +22,7 @@ from typing import Any
 import yaml
 
 from envs.disturbance_base import refuse_renamed
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 from .algos import ALGOS, check_section, get_algo, section_n_envs
 

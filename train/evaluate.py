@@ -96,7 +96,7 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
     noise, action delay: errors no ``wbar`` covers). ``video``: also render ``video_episodes`` episodes,
     from the same first seed, to this ``.gif`` / ``.mp4`` (:func:`train.video.record_episodes`).
     """
-    from safe_joints.core.errors import ParameterError
+    from safe_joints import ParameterError
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ParameterError(f"episodes must be an integer >= 1. Got: {episodes!r}")
@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import yaml
 
     args = build_parser().parse_args(argv)
-    from safe_joints.core.errors import ParameterError
+    from safe_joints import ParameterError
 
     kwargs = yaml.safe_load(args.disturbance_kwargs) if args.disturbance_kwargs else None
     if kwargs is not None and not isinstance(kwargs, dict):

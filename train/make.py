@@ -26,8 +26,14 @@ import gymnasium as gym
 import numpy as np
 
 import envs
-from safe_joints import SafeJointsWrapper, resolve_joint_limits, select_joints
-from safe_joints.core.errors import ParameterError, SafeJointsError, UnsupportedEnvError
+from safe_joints import (
+    ParameterError,
+    SafeJointsError,
+    SafeJointsWrapper,
+    UnsupportedEnvError,
+    resolve_joint_limits,
+    select_joints,
+)
 
 from .config import TrainConfig, check_wbar_fraction
 

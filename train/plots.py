@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> list[Path]:
     args = p.parse_args(argv)
     runs = find_runs(args.paths)
     if not runs:
-        from safe_joints.core.errors import ParameterError
+        from safe_joints import ParameterError
 
         raise ParameterError(f"paths must contain run folders (with config.json). Got: {args.paths}")
     written = plot_comparison(runs, args.out or args.paths[0], args.title)

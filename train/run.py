@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from safe_joints.core.errors import ParameterError
+from safe_joints import ParameterError
 
 from .algos import ALGOS, get_algo, load_model, new_model
 from .calibrate import wbar_from_calibration

@@ -28,8 +28,7 @@ import numpy as np
 from PIL import Image
 
 import envs
-from envs.joint_selection import JointIndices, limits_of_selection
-from safe_joints.core.errors import ParameterError, SafeJointsError
+from safe_joints import JointIndices, ParameterError, SafeJointsError, limits_of_selection
 
 from .video_panel import PanelLimits, PanelState, draw_panel, violating
 

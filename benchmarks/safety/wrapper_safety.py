@@ -53,7 +53,7 @@ import numpy as np
 
 import envs
 from benchmarks import harness
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, actuated_joint_ids, max_wbar
 from train.config import load_config
 
 SCRIPT = "benchmarks.safety.wrapper_safety"
@@ -79,7 +79,7 @@ class Recount(SubstepHook):
     def __init__(self, env: gym.Env, dq_max: np.ndarray) -> None:
         loop = SubstepLoop.attach(env)
         m = loop.model
-        joints = np.array(envs.joint_selection.actuated_joint_ids(m))  # joint-transmission actuators' joints
+        joints = np.array(actuated_joint_ids(m))  # joint-transmission actuators' joints
         self.qadr, self.dadr = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
         self.lo, self.hi = m.jnt_range[joints, 0], m.jnt_range[joints, 1]
         self.limited = m.jnt_limited[joints].astype(bool)

@@ -1,5 +1,10 @@
 """Which joints of a MuJoCo model the wrapper controls, and which actuators it passes through.
 
+Two selections, one module: :class:`JointIndices` resolves any hinge/slide joints (by name, or the
+actuated ones by default) to the indices a substep hook needs (``envs``' monitors and disturbances
+use it); :func:`select_joints` picks the joints the wrapper *controls* and checks their actuators.
+Both default to the same joints in the same order (:func:`actuated_joint_ids`).
+
 :func:`select_joints` picks the controlled hinge/slide joints (by default every joint driven by a
 joint-transmission actuator), builds their :class:`~safe_joints.engine.actuators.ActuatorModel`, and
 sorts the rest of the model into
@@ -24,7 +29,7 @@ import numpy as np
 from ..core.errors import ParameterError, UnsupportedEnvError
 from .actuators import ActuatorModel, actuator_model, check_diagonal
 
-__all__ = ["JointSelection", "actuated_joint_ids", "select_joints"]
+__all__ = ["JointIndices", "JointSelection", "actuated_joint_ids", "select_joints"]
 
 _ONE_DOF = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 _MOMENT_SAMPLES = 4  # configurations at which pass-through actuators' moment arms are probed
@@ -196,3 +201,74 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
         pass_low=np.where(pass_limited, model.actuator_ctrlrange[others, 0], -np.inf),
         pass_high=np.where(pass_limited, model.actuator_ctrlrange[others, 1], np.inf),
     )
+
+
+@dataclass(frozen=True)
+class JointIndices:
+    """``n`` selected 1-dof joints of a model.
+
+    Attributes:
+        names: joint names, length ``n``.
+        joint_ids: joint ids, int array ``(n,)``.
+        qpos_ids: indices into ``data.qpos``, int array ``(n,)``.
+        dof_ids: indices into ``data.qvel`` / ``qfrc_applied``, int array ``(n,)``.
+        limited: whether each joint has a position range, bool array ``(n,)``.
+        ranges: nominal position ranges ``[lo, hi]`` (rad or m), float array ``(n, 2)``; ``±inf``
+            for unlimited joints.
+    """
+
+    names: tuple[str, ...]
+    joint_ids: np.ndarray
+    qpos_ids: np.ndarray
+    dof_ids: np.ndarray
+    limited: np.ndarray
+    ranges: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of selected joints."""
+        return len(self.names)
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, joints: Sequence[str] | None = None) -> JointIndices:
+        """Select ``joints`` (names) of ``model``, or its actuated hinge/slide joints when None.
+
+        Raises:
+            ParameterError: a name is unknown, repeated, or not a hinge/slide joint.
+            UnsupportedEnvError: ``joints`` is None and no actuator drives a hinge/slide joint.
+        """
+        if joints is None:
+            ids = actuated_joint_ids(model)
+            if not ids:
+                raise UnsupportedEnvError(
+                    "env must have actuators driving hinge or slide joints (or pass joints=[names]). "
+                    f"Got: {model.nu} actuators, none with a joint transmission to a 1-dof joint"
+                )
+        else:
+            if isinstance(joints, str):
+                joints = [joints]
+            ids = []
+            for name in joints:
+                j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, str(name))
+                if j < 0:
+                    known = [_name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(model.njnt)]
+                    raise ParameterError(f"joints must name joints of the model {known}. Got: {name!r}")
+                if int(model.jnt_type[j]) not in _ONE_DOF:
+                    raise ParameterError(f"joints must be hinge or slide joints. Got: {name!r} (a free or ball joint)")
+                if j in ids:
+                    raise ParameterError(f"joints must not repeat a joint. Got: {name!r} twice")
+                ids.append(j)
+            if not ids:
+                raise ParameterError("joints must name at least one joint. Got: an empty list")
+        joint_ids = np.asarray(ids, dtype=np.intp)
+        limited = np.asarray(model.jnt_limited[joint_ids], dtype=bool)
+        ranges = np.array(model.jnt_range[joint_ids], dtype=np.float64)
+        ranges[~limited] = (-np.inf, np.inf)
+        return cls(
+            names=tuple(_name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in ids),
+            joint_ids=joint_ids,
+            qpos_ids=np.asarray(model.jnt_qposadr[joint_ids], dtype=np.intp),
+            dof_ids=np.asarray(model.jnt_dofadr[joint_ids], dtype=np.intp),
+            limited=limited,
+            ranges=ranges,
+        )

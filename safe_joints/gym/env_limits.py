@@ -25,9 +25,9 @@ from ..core.checks import as_per_joint
 from ..core.errors import DisturbanceTooLargeError, LimitsError, ParameterError
 from ..core.limits import JointLimits
 from ..engine.dynamics import estimate_ddq_max
-from ..engine.selection import JointSelection
+from ..engine.selection import JointIndices, JointSelection, actuated_joint_ids
 
-__all__ = ["resolve_joint_limits"]
+__all__ = ["limits_of_selection", "resolve_joint_limits"]
 
 
 def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
@@ -101,3 +101,19 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
     q_min = np.where(sel.limited, sel.q_low, -span)  # placeholders for unlimited joints
     q_max = np.where(sel.limited, sel.q_high, span)
     return JointLimits(q_min, q_max, dq_max, ddq_max)
+
+
+def limits_of_selection(env: Any, selection: JointIndices) -> JointLimits | None:
+    """The :class:`~safe_joints.JointLimits` of the selected joints, from ``env.unwrapped.joint_limits``.
+
+    ``joint_limits`` describes the actuated joints in actuator order; returns None when the env
+    has none or when a selected joint is not among them.
+    """
+    unwrapped = getattr(env, "unwrapped", env)
+    limits = getattr(unwrapped, "joint_limits", None)
+    if limits is None:
+        return None
+    actuated = actuated_joint_ids(unwrapped.model)
+    if len(actuated) != limits.n or any(int(j) not in actuated for j in selection.joint_ids):
+        return None
+    return limits[[actuated.index(int(j)) for j in selection.joint_ids]]

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs
-from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, max_wbar
+from safe_joints import SafeJointsWrapper, SubstepHook, SubstepLoop, actuated_joint_ids, max_wbar
 
 TOL = 1e-9
 
@@ -32,7 +32,7 @@ class Recount(SubstepHook):
 
     def __init__(self, env: gym.Env, dq_max: np.ndarray) -> None:
         m = SubstepLoop.attach(env).model
-        joints = np.array(envs.joint_selection.actuated_joint_ids(m))
+        joints = np.array(actuated_joint_ids(m))
         self.qadr, self.dadr = m.jnt_qposadr[joints], m.jnt_dofadr[joints]
         self.lo, self.hi, self.dq_max = m.jnt_range[joints, 0], m.jnt_range[joints, 1], dq_max
         self.count = 0
