@@ -232,7 +232,9 @@ def test_batch_shapes_and_per_state_agreement(problem, batch):
     assert set(np.unique(np.concatenate([codes.lower.ravel(), codes.upper.ravel()]))) <= {int(c) for c in Constraint}
     rec = (codes.lower == Constraint.RECOVERY) | (codes.upper == Constraint.RECOVERY)
     assert np.all(codes.lower[rec] == codes.upper[rec])
-    assert np.all(b.lower[rec] == b.upper[rec]) and np.all(np.abs(b.lower[rec]) == np.broadcast_to(
+    # recovery: one command, inside the box (full braking unless the other side's bound stops it first,
+    # tests/test_recovery.py)
+    assert np.all(b.lower[rec] == b.upper[rec]) and np.all(np.abs(b.lower[rec]) <= np.broadcast_to(
         limits.ddq_max, q.shape)[rec])
     for idx in np.ndindex(*batch):
         one = acc_bounds(q[idx], dq[idx], limits, dt, wbar)

@@ -87,9 +87,15 @@ def joint_bounds(q, dq, q_min, q_max, dq_max, ddq_max, dt, wbar, method):
             q - q_min, -dq, dq_max, brake, tol_q, tol_v)
         recover = (not inside) or (lb - ub > TOL * ddq_max)
     if recover:
-        # Algorithm 4; with dq == 0 the nearer limit decides.
+        # Algorithm 4 (brake against the threatened limit; with dq == 0 the nearer limit decides), but
+        # never past what the other side allows: braking toward q_min stops at lb, the other side's
+        # robust bound, which holds dq >= -dq_max (+ wbar) and the kernel of q_min. From beyond q_max
+        # (a reset at a nominal limit outside the narrowed range) the joint thus moves in at <= dq_max
+        # instead of accelerating at -ddq_max all the way, which passes dq_max once the overshoot
+        # exceeds dq_max^2 / (2 ddq_max). Where the other side does not bind (lb <= -ddq_max) this is
+        # the paper's full braking. docs/theory.md "Recovery" states what holds.
         down = q >= q_max or (dq > 0.0 and q >= q_min) or (dq == 0.0 and q + q >= q_min + q_max)
-        a = -ddq_max if down else ddq_max
+        a = min(lb, ddq_max) if down else max(ub, -ddq_max)
         return a, a, RECOVERY, RECOVERY
     if crossed:  # rounding on the kernel boundary: collapse to the midpoint (inside the box)
         mid = min(max(0.5 * (lb + ub), -ddq_max), ddq_max)
