@@ -1,14 +1,15 @@
 """The documentation stays navigable and true to the code.
 
 * README.md stays short (at most 160 lines) and keeps the CI's install-and-test command verbatim;
-* every relative link in README.md and docs/*.md points to an existing file, and every ``#anchor``
-  to a heading of that file (GitHub's anchor rules);
+* every relative link in README.md and docs/**/*.md (api/, dev/ included) points to an existing file,
+  and every ``#anchor`` to a heading of that file (GitHub's anchor rules);
 * every ``python -m X`` named there is an importable module and every ``python path/to/x.py`` an
   existing script;
-* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in docs/api.md,
-  and every signature it shows has the code's parameters (names, kinds, defaults): the
-  ``python`` blocks against :func:`inspect.signature`, ``train``'s inline ``name(params)`` spans
-  against the source.
+* every public name of ``safe_joints``, ``envs`` and the ``train`` modules appears in the API pages
+  docs/api/*.md, and every signature they show has the code's parameters (names, kinds, defaults):
+  the ``python`` blocks against :func:`inspect.signature`, ``train``'s inline ``name(params)`` spans
+  (docs/api/train.md) against the source;
+* no API page is longer than 400 lines, and docs/index.md links every page of docs/.
 
 Nothing here imports torch or Stable-Baselines3: ``train``'s ``__all__`` lists are read from the
 source with :mod:`ast`.
@@ -25,8 +26,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-DOCS = sorted((ROOT / "docs").glob("*.md"))
+DOCS = sorted((ROOT / "docs").rglob("*.md"))
+API = sorted((ROOT / "docs" / "api").glob("*.md"))
 PAGES = [README, *DOCS]
+MAX_API_PAGE_LINES = 400
 MAX_README_LINES = 160
 TRAIN_MODULES = ("config", "make", "ppo", "evaluate", "compare", "callbacks", "plots", "quickstart")
 
@@ -88,9 +91,32 @@ def _all_from_source(path: Path) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------------- tests
+def _page_id(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
 def test_docs_pages_exist():
-    names = {p.name for p in DOCS}
-    assert {"results.md", "theory.md", "api.md", "training.md", "dependencies.md"} <= names, names
+    names = {path.relative_to(ROOT / "docs").as_posix() for path in DOCS}
+    required = {"index.md", "results.md", "theory.md", "training.md", "dependencies.md", "architecture.md",
+                "api/README.md", "api/core.md", "api/engine.md", "api/gym.md", "api/envs.md", "api/train.md",
+                "dev/investigations/README.md"}
+    assert required <= names, sorted(required - names)
+    assert not (ROOT / "docs" / "api.md").exists(), "the API reference is docs/api/, one page per package"
+    assert not (ROOT / "docs" / "notes").exists(), "the development notes are docs/dev/"
+
+
+def test_api_pages_are_short():
+    long = [f"{_page_id(p)}: {n} lines" for p in API if (n := len(_text(p).splitlines())) > MAX_API_PAGE_LINES]
+    assert not long, f"API pages must have at most {MAX_API_PAGE_LINES} lines: {long}"
+
+
+def test_index_links_every_page():
+    index = ROOT / "docs" / "index.md"
+    linked = {(index.parent / target.partition("#")[0]).resolve() for target in links(index)
+              if not re.match(r"^[a-z][a-z0-9+.-]*:", target) and target.partition("#")[0]}
+    unlinked = [_page_id(p) for p in DOCS if p != index and p.resolve() not in linked]
+    assert not unlinked, f"docs/index.md must link every docs page. Missing: {unlinked}"
+    assert any(target.startswith("docs/index.md") for target in links(README)), "README.md must link docs/index.md"
 
 
 def test_readme_is_short():
@@ -119,16 +145,16 @@ def test_anchor_rules():
     assert github_anchor("Environments x disturbances sweep") == "environments-x-disturbances-sweep"
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+@pytest.mark.parametrize("page", PAGES, ids=_page_id)
 def test_no_placeholders_or_duplicate_sections(page):
     text = _text(page)
-    assert not re.search(r"\bTODO\b|\bTBD\b|to come\.", text), f"{page.name} has a placeholder"
+    assert not re.search(r"\bTODO\b|\bTBD\b|to come\.", text), f"{_page_id(page)} has a placeholder"
     headings = re.findall(r"^#{1,6} (.+)$", text, re.M)
     repeated = sorted({h for h in headings if headings.count(h) > 1})
-    assert not repeated, f"{page.name} repeats headings {repeated}"
+    assert not repeated, f"{_page_id(page)} repeats headings {repeated}"
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+@pytest.mark.parametrize("page", PAGES, ids=_page_id)
 def test_relative_links_resolve(page):
     broken = []
     for target in links(page):
@@ -141,29 +167,33 @@ def test_relative_links_resolve(page):
             continue
         if anchor and path.suffix == ".md" and anchor not in anchors(path):
             broken.append(f"{target}: no heading with anchor #{anchor} in {path.name}")
-    assert not broken, f"{page.name} has broken links:\n" + "\n".join(broken)
+    assert not broken, f"{_page_id(page)} has broken links:\n" + "\n".join(broken)
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+@pytest.mark.parametrize("page", PAGES, ids=_page_id)
 def test_named_commands_exist(page, monkeypatch):
     monkeypatch.syspath_prepend(str(ROOT))  # benchmarks.* run as modules from the repository root
     modules, scripts = _mentions(_text(page))
     missing = [m for m in sorted(modules) if importlib.util.find_spec(m) is None]
     missing += [s for s in sorted(scripts) if not (ROOT / s).is_file()]
-    assert not missing, f"{page.name} names commands that do not exist: {missing}"
+    assert not missing, f"{_page_id(page)} names commands that do not exist: {missing}"
+
+
+def _api_text() -> str:
+    return "\n".join(_text(page) for page in API)
 
 
 def test_api_mentions_every_public_name():
     import envs
     import safe_joints
 
-    api = _text(ROOT / "docs" / "api.md")
+    api = _api_text()
     public = {"safe_joints": safe_joints.__all__, "envs": envs.__all__}
     for module in TRAIN_MODULES:
         public[f"train.{module}"] = _all_from_source(ROOT / "train" / f"{module}.py")
     missing = [f"{module}.{name}" for module, names in public.items() for name in names
                if not re.search(rf"(?<!\w){re.escape(name)}(?!\w)", api)]
-    assert not missing, f"docs/api.md must document every public name. Missing: {missing}"
+    assert not missing, f"docs/api/*.md must document every public name. Missing: {missing}"
 
 
 _PY_BLOCK = re.compile(r"^```python\n(.*?)^```", re.MULTILINE | re.DOTALL)
@@ -171,7 +201,7 @@ _SIGNATURE = re.compile(r"^([A-Za-z_][\w.]*)\((.*)\)\s*(?:->.*)?$", re.DOTALL)
 
 
 def _documented_signatures(text: str) -> list[tuple[str, str]]:
-    """``(name, parameter list)`` of every ``python`` block of api.md that is one signature."""
+    """``(name, parameter list)`` of every ``python`` block of the API pages that is one signature."""
     out = []
     for block in _PY_BLOCK.findall(text):
         match = _SIGNATURE.match(" ".join(block.split()))
@@ -204,8 +234,8 @@ def test_api_signatures_match_the_code():
     import envs
     import safe_joints
 
-    documented = _documented_signatures(_text(ROOT / "docs" / "api.md"))
-    assert len(documented) >= 10, f"docs/api.md must show the signatures in python blocks. Got: {documented}"
+    documented = _documented_signatures(_api_text())
+    assert len(documented) >= 10, f"docs/api/*.md must show the signatures in python blocks. Got: {documented}"
     wrong = []
     for name, params in documented:
         head, *rest = name.split(".")
@@ -217,7 +247,7 @@ def test_api_signatures_match_the_code():
                   for p in inspect.signature(obj).parameters.values()]
         if _parameters(params) != actual:
             wrong.append(f"{name}: documented {_parameters(params)}, code {actual}")
-    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
+    assert not wrong, "docs/api/*.md signatures differ from the code:\n" + "\n".join(wrong)
 
 
 def _call_parts(span: str) -> tuple[str, str] | None:
@@ -281,9 +311,8 @@ def _train_callables(module: str) -> dict[str, list[tuple[str, str, str]]]:
 
 
 def test_train_signatures_match_the_code():
-    api = _text(ROOT / "docs" / "api.md")
-    train_part = api[api.index("\n## train\n"):]
-    sections = re.split(r"^### train\.(\w+)\n", train_part, flags=re.MULTILINE)[1:]
+    train_part = _text(ROOT / "docs" / "api" / "train.md")
+    sections = re.split(r"^## train\.(\w+)\n", train_part, flags=re.MULTILINE)[1:]
     checked, wrong = 0, []
     for module, body in zip(sections[0::2], sections[1::2]):
         callables = _train_callables(module)
@@ -296,13 +325,13 @@ def test_train_signatures_match_the_code():
             checked += 1
             if documented != callables[name]:
                 wrong.append(f"train.{module}.{name}: documented {documented}, code {callables[name]}")
-    assert checked >= 20, f"docs/api.md must show train's signatures. Checked only {checked}"
-    assert not wrong, "docs/api.md signatures differ from the code:\n" + "\n".join(wrong)
+    assert checked >= 20, f"docs/api/train.md must show train's signatures. Checked only {checked}"
+    assert not wrong, "docs/api/train.md signatures differ from the code:\n" + "\n".join(wrong)
 
 
 # ------------------------------------------------------------------ documented command lines and their flags
 # Every ``python -m <module> ...`` / ``python <path>.py ...`` line of the docs (code spans and code blocks of
-# README.md and docs/*.md; the module docstrings of examples/, benchmarks/ (speed/, safety/),
+# README.md and docs/**/*.md; the module docstrings of examples/, benchmarks/ (speed/, safety/),
 # docs/dev/investigations/ and train/, and their module-level strings such as the ``EXAMPLES`` that ``--help``
 # prints) uses only flags that the command's argparse parser
 # accepts. The parsers are built in one subprocess (the examples import Stable-Baselines3, and no test may put
@@ -506,7 +535,7 @@ GUIDED_COMMANDS = ("train.run", "train.evaluate", "train.compare", "train.quicks
 
 def test_training_guide_names_every_flag():
     """docs/training.md describes every flag of the training commands (train.video_compare's are in
-    docs/notes/video.md)."""
+    docs/dev/video.md)."""
     guide = _text(ROOT / "docs" / "training.md")
     accepted = accepted_flags(set(GUIDED_COMMANDS))
     missing = sorted(f"{command} {flag}" for command in GUIDED_COMMANDS for flag in accepted[command]
