@@ -22,7 +22,7 @@ from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
-from safe_joints import JointIndices, JointLimits, ParameterError, actuated_joint_ids
+from safe_joints import JointIndices, JointLimits, ParameterError, actuated_joint_ids, control_callback_suspended
 from safe_joints.core.checks import as_count
 from safe_joints.engine.actuators import implicit_diagonal
 
@@ -106,16 +106,17 @@ class JointTargetEnv(MujocoEnv):
         ddq_max = self.DDQ_MAX if ddq_max is None else ddq_max
 
         # the observation size needs n before MujocoEnv loads the model: read it from a first load
-        model = mujoco.MjModel.from_xml_path(asset_path(xml_file))
-        n = self._expected_n(model, joints, dq_max)
-        MujocoEnv.__init__(
-            self,
-            asset_path(xml_file),
-            int(frame_skip),
-            observation_space=Box(low=-np.inf, high=np.inf, shape=(4 * n,), dtype=np.float64),
-            default_camera_config=default_camera_config,
-            **kwargs,
-        )
+        with control_callback_suspended():  # MuJoCo calls a Python mjcb_control while it compiles
+            model = mujoco.MjModel.from_xml_path(asset_path(xml_file))
+            n = self._expected_n(model, joints, dq_max)
+            MujocoEnv.__init__(
+                self,
+                asset_path(xml_file),
+                int(frame_skip),
+                observation_space=Box(low=-np.inf, high=np.inf, shape=(4 * n,), dtype=np.float64),
+                default_camera_config=default_camera_config,
+                **kwargs,
+            )
         self.metadata = {**type(self).metadata, "render_fps": int(np.round(1.0 / self.dt))}
         selection = self._select(xml_file, joints, n)
         self.joint_names = selection.names

@@ -8,7 +8,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from safe_joints import ParameterError
+from safe_joints import ParameterError, control_callback_suspended
 
 from .joint_target_env import JointTargetEnv, asset_path
 
@@ -76,7 +76,8 @@ class JointReachEnv(JointTargetEnv):
             raise ParameterError(f"xml_file must be the path of an MJCF file. Got: {xml_file!r}")
         if frame_skip is None:
             # the model's timestep decides the substeps of a DEFAULT_DT control period
-            timestep = float(mujoco.MjModel.from_xml_path(asset_path(xml_file)).opt.timestep)
+            with control_callback_suspended():  # MuJoCo calls a Python mjcb_control while it compiles
+                timestep = float(mujoco.MjModel.from_xml_path(asset_path(xml_file)).opt.timestep)
             frame_skip = max(1, int(round(DEFAULT_DT / timestep)))
         super().__init__(xml_file=xml_file, frame_skip=frame_skip, joints=joints, dq_max=dq_max, ddq_max=ddq_max,
                          **kwargs)

@@ -39,6 +39,7 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .engine.dynamics import estimate_ddq_max
     from .engine.hooks import CompiledWork, SubstepHook
     from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
+    from .engine.mjlib import control_callback_suspended
     from .engine.selection import JointIndices, actuated_joint_ids, select_joints
     from .engine.substeps import SubstepLoop
     from .gym.calibrate import WbarCalibration, calibrate_wbar
@@ -69,6 +70,7 @@ _LAZY = {
     "HookedWrapper": "gym.hooked",
     "StaleHook": "gym.hooked",
     "SubstepLoop": "engine.substeps",
+    "control_callback_suspended": "engine.mjlib",
     "SafeJointsWrapper": "gym.wrapper",
 }
 
@@ -121,6 +123,7 @@ __all__ = [
     "actuated_joint_ids",
     "calibrate_wbar",
     "check_dt",
+    "control_callback_suspended",
     "decode_status",
     "estimate_ddq_max",
     "estimate_impact_margin",

@@ -7,9 +7,12 @@ addresses, so a whole env step runs without returning to Python. Everything they
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import os
+import threading
+from collections.abc import Iterator
 
 import mujoco
 import numpy as np
@@ -170,7 +173,35 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
         return None
 
 
-OFFSETS = _find_offsets()
+_SUSPEND_LOCK = threading.RLock()
+
+
+@contextlib.contextmanager
+def control_callback_suspended() -> Iterator[None]:
+    """Run the block with no *Python* ``mjcb_control`` installed, and put it back afterwards.
+
+    MuJoCo calls the process-wide control callback while it compiles a model (``MjModel.from_xml_*``
+    runs forward dynamics to set constants): a Python callable installed with
+    ``mujoco.set_mjcb_control`` is then called on a model the bindings have not wrapped yet, and the
+    compile fails with ``ValueError: ... Python exception raised``. The envs of this project compile
+    inside this block; wrap Gymnasium's own ``gym.make("Pusher-v5")`` and the like in it when such a
+    callback is installed. A C callback (ctypes, the project's dispatcher) is left in place: it gets raw
+    pointers and compiles fine. While the block runs, other threads' steps see no Python callback.
+    """
+    with _SUSPEND_LOCK:
+        callback = mujoco.get_mjcb_control()
+        python = callback is not None and not isinstance(callback, ctypes._CFuncPtr)
+        if python:
+            mujoco.set_mjcb_control(None)
+        try:
+            yield
+        finally:
+            if python and mujoco.get_mjcb_control() is None:  # (unless the block installed another one)
+                mujoco.set_mjcb_control(callback)
+
+
+with control_callback_suspended():  # the probe compiles and steps its own models
+    OFFSETS = _find_offsets()
 
 
 def _typed_pointer(element: ir.Type, numba_type: types.Type, what: str):

@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
-from .mjlib import i64_pointer, u8_pointer
+from .mjlib import control_callback_suspended, i64_pointer, u8_pointer
 
 __all__ = ["BUILD_FIELDS", "ModelWatch", "WatchTable", "first_changed"]
 
@@ -84,7 +84,8 @@ def _option_offsets() -> tuple[tuple[int, int], ...] | None:
         return None
 
 
-_OPTION_OFFSETS = _option_offsets()
+with control_callback_suspended():  # the probe compiles a model
+    _OPTION_OFFSETS = _option_offsets()
 
 
 @njit(cache=True, nogil=True)
