@@ -77,7 +77,7 @@ def test_a_wrapped_rk4_env_steps_compiled_and_without_a_slow_path_warning(monkey
 def test_missing_offsets_run_the_python_path_with_one_slow_path_warning_at_construction(monkeypatch):
     monkeypatch.setattr(_mjlib, "OFFSETS", None)
     monkeypatch.setattr(_plans, "_SLOW_PATH_WARNED", [False])
-    expected = r"Got: none found on MuJoCo .*; every step runs the Python path"
+    expected = r"Got: none found on MuJoCo .* \(an unknown struct layout\); every step runs the Python path"
     with pytest.warns(SlowPathWarning, match=expected) as caught:
         env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=5.0)
     assert caught[0].filename == __file__  # points at the caller's line
@@ -88,3 +88,61 @@ def test_missing_offsets_run_the_python_path_with_one_slow_path_warning_at_const
         _, _, _, _, info = env.step(np.ones(env.action_space.shape, np.float32))
     assert env.loop.compiled_steps == 0 and env2.loop.compiled_steps == 0
     assert info["violations"] == 0
+
+
+def test_the_mjdata_offsets_come_from_mujocos_field_list_and_equal_the_probes():
+    """MuJoCo ships its structs' field lists (``mujoco.introspect``): the offsets computed from them are
+    the ones in use, and the independent search of probe data finds the same four."""
+    from safe_joints.engine.layout import mjdata_offsets
+
+    computed = mjdata_offsets()
+    assert computed is not None and _mjlib.OFFSETS_SOURCE == "introspect"
+    assert tuple(computed) == _mjlib.OFFSETS == _mjlib._find_offsets()
+
+
+def test_the_computed_layout_matches_field_addresses_mujoco_exposes():
+    """Every mjData / mjModel array field the bindings expose sits at the pointer the computed offset reads
+    (dozens of fields of mixed types, so a wrong size or alignment rule anywhere before them would show)."""
+    from mujoco.introspect import structs
+
+    from safe_joints.engine.layout import struct_offsets
+
+    model = mujoco.MjModel.from_xml_string(_CONTACT_XML)
+    data = mujoco.MjData(model)
+    data.qpos[2] = 0.05  # the sphere in the floor: contacts, islands (arena arrays exist after a forward)
+    mujoco.mj_forward(model, data)
+    checked = {"PointerType": 0, "ArrayType": 0}
+    for struct, obj in (("mjData", data), ("mjModel", model)):
+        offsets = struct_offsets(struct)
+        assert offsets is not None, struct
+        kinds = {f.name: type(f.type).__name__ for f in structs.STRUCTS[struct].fields if hasattr(f, "type")}
+        for name, offset in offsets.items():
+            value = getattr(obj, name, None)
+            if not (isinstance(value, np.ndarray) and value.size) or kinds.get(name) not in checked:
+                continue
+            if kinds[name] == "PointerType":  # the struct holds the array's address
+                pointer = _read(obj, offset, "<u8")
+                if pointer == 0:  # not allocated in C (the bindings show a placeholder array)
+                    continue
+                assert pointer == value.ctypes.data, (struct, name)
+            else:  # an array inside the struct: it starts at the offset
+                assert obj._address + offset == value.ctypes.data, (struct, name)
+            checked[kinds[name]] += 1
+    assert checked["PointerType"] > 100 and checked["ArrayType"] >= 3, checked
+
+
+def test_an_unknown_field_type_gives_no_offsets_instead_of_wrong_ones(monkeypatch):
+    from safe_joints.engine import layout
+
+    class Odd:
+        name = "mysterious_t"
+
+    class Field:
+        name, type = "x", Odd()
+
+    monkeypatch.setattr(layout, "_structs", lambda: {"mjData": type("D", (), {"fields": [Field()]})()})
+    layout._layout.cache_clear()
+    try:
+        assert layout.struct_offsets("mjData") is None and layout.mjdata_offsets() is None
+    finally:
+        layout._layout.cache_clear()

@@ -20,6 +20,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from .layout import mjdata_offsets
+
 
 def _library() -> ctypes.CDLL:
     folder = os.path.dirname(mujoco.__file__)
@@ -200,8 +202,37 @@ def control_callback_suspended() -> Iterator[None]:
                 mujoco.set_mjcb_control(callback)
 
 
-with control_callback_suspended():  # the probe compiles and steps its own models
-    OFFSETS = _find_offsets()
+def _verified(offsets: tuple[int, int, int, int] | None) -> tuple[int, int, int, int] | None:
+    """``offsets`` (nefc, nisland, dof_island, time) if they read those fields of every probe data."""
+    if offsets is None:
+        return None
+    try:
+        datas = _probe_datas(mujoco.MjModel.from_xml_string(_PROBE_XML))
+        nefc_off, nisland_off, island_off, time_off = offsets
+        for k, d in enumerate(datas):
+            d.time = 0.5 + k
+            if (np.frombuffer(_bytes(d, nefc_off, 4), np.int32)[0] != d.nefc
+                    or np.frombuffer(_bytes(d, nisland_off, 4), np.int32)[0] != d.nisland
+                    or np.frombuffer(_bytes(d, island_off, 8), np.uint64)[0] != np.uint64(d.dof_island.ctypes.data)
+                    or np.frombuffer(_bytes(d, time_off, 8), np.float64)[0] != d.time):
+                return None
+        return offsets
+    except Exception:  # pragma: no cover - any surprise means: not these offsets
+        return None
+
+
+def _offsets() -> tuple[tuple[int, int, int, int] | None, str]:
+    """The mjData offsets and where they came from: MuJoCo's own field list (:mod:`.layout`), checked on
+    probe data; else the search of :func:`_find_offsets`; else none (the Python path)."""
+    computed = mjdata_offsets()
+    if _verified(computed) is not None:
+        return tuple(computed), "introspect"
+    searched = _find_offsets()
+    return (searched, "probe") if searched is not None else (None, "none")
+
+
+with control_callback_suspended():  # the probes compile and step their own models
+    OFFSETS, OFFSETS_SOURCE = _offsets()
 
 
 def _typed_pointer(element: ir.Type, numba_type: types.Type, what: str):

@@ -67,8 +67,10 @@ def warn_if_slow(stacklevel: int) -> None:
     if _mjlib.OFFSETS is None and not _SLOW_PATH_WARNED[0]:
         _SLOW_PATH_WARNED[0] = True
         warnings.warn(SlowPathWarning(
-            "the compiled substep loop needs the byte offsets of nefc, nisland, dof_island and time in mjData. Got: "
-            f"none found on MuJoCo {mujoco.__version__}; every step runs the Python path (correct, slower)"),
+            "the compiled substep loop needs the byte offsets of nefc, nisland, dof_island and time in mjData (from "
+            "mujoco.introspect's field list, checked on probe data, else a search of probe data). Got: "
+            f"none found on MuJoCo {mujoco.__version__} (an unknown struct layout); every step runs the Python path "
+            "(correct, slower)"),
             stacklevel=stacklevel + 1)
 
 
