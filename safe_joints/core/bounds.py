@@ -29,6 +29,7 @@ from enum import IntEnum
 from typing import Any, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from . import joint_kernel as _kernel
 from .checks import as_dt, as_limits, as_state, as_wbar, broadcast_states
@@ -133,7 +134,7 @@ def _run(q: Any, dq: Any, limits: Any, dt: Any, wbar: Any, method: Any, want_act
     return bounds, ActiveConstraints(codes[0].reshape(shape), codes[1].reshape(shape))
 
 
-def acc_bounds(q: Any, dq: Any, limits: JointLimits, dt: float, wbar: Any = 0.0,
+def acc_bounds(q: npt.ArrayLike, dq: npt.ArrayLike, limits: JointLimits, dt: float, wbar: npt.ArrayLike = 0.0,
                method: str = "robust") -> AccBounds:
     """Acceleration bounds that keep every joint safe for one control step and forever after.
 
@@ -164,7 +165,7 @@ def acc_bounds(q: Any, dq: Any, limits: JointLimits, dt: float, wbar: Any = 0.0,
     return _run(q, dq, limits, dt, wbar, method, want_active=False)
 
 
-def acc_bounds_with_active(q: Any, dq: Any, limits: JointLimits, dt: float, wbar: Any = 0.0,
-                           method: str = "robust") -> tuple[AccBounds, ActiveConstraints]:
+def acc_bounds_with_active(q: npt.ArrayLike, dq: npt.ArrayLike, limits: JointLimits, dt: float,
+                           wbar: npt.ArrayLike = 0.0, method: str = "robust") -> tuple[AccBounds, ActiveConstraints]:
     """:func:`acc_bounds` plus which :class:`Constraint` sets each bound (for Fig. 2-style maps)."""
     return _run(q, dq, limits, dt, wbar, method, want_active=True)

@@ -12,9 +12,9 @@ It equals the discrete-time kernel (control held for ``dt``) when ``wbar`` is ad
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .checks import as_dt, as_limits, as_state, as_tolerance, as_wbar, broadcast_states
 from .errors import DisturbanceTooLargeError, LimitsError
@@ -101,7 +101,8 @@ def check_wbar(limits: JointLimits, dt: float, wbar: np.ndarray, names: Sequence
             f"narrowed by h*dq_max/2 and the margins, dt = {dt}). Got: {wbar[j]:.10g}")
 
 
-def is_viable(q: Any, dq: Any, limits: JointLimits, wbar: Any = 0.0, *, tol: float = 0.0) -> np.ndarray:
+def is_viable(q: npt.ArrayLike, dq: npt.ArrayLike, limits: JointLimits, wbar: npt.ArrayLike = 0.0, *,
+              tol: float = 0.0) -> np.ndarray:
     """Whether states are in the robust viability kernel for disturbances ``|w| <= wbar``.
 
     Args:

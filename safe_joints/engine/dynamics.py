@@ -6,10 +6,9 @@ that realise a commanded acceleration are set by :class:`safe_joints.engine.cont
 
 from __future__ import annotations
 
-from typing import Any
-
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..core.errors import UnsupportedEnvError
 from .actuators import implicit_diagonal, torque_interval
@@ -33,7 +32,7 @@ def _reduced_inertia(full: np.ndarray, implicit: np.ndarray, dofs: np.ndarray, t
 
 
 def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = None, *,
-                     dq_max: Any = 0.0, samples: int = 256, safety: float = 0.5, seed: int = 0) -> np.ndarray:
+                     dq_max: npt.ArrayLike = 0.0, samples: int = 256, safety: float = 0.5, seed: int = 0) -> np.ndarray:
     """Acceleration each selected joint can always reach with its actuators, rad/s², ``(n,)``.
 
     Samples ``samples`` states: positions uniform in the joint ranges without their outer

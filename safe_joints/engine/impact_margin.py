@@ -41,12 +41,14 @@ the wrapper's search's, not the commanded ones.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..core.checks import as_count, as_per_joint
 from ..core.errors import ParameterError
@@ -158,7 +160,8 @@ def _amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray,
     return worst
 
 
-def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: Any, dq_max: Any) -> np.ndarray:
+def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: npt.ArrayLike,
+                         dq_max: npt.ArrayLike) -> np.ndarray:
     """``F`` ``(n,)`` at ``data``'s active contacts (after ``mj_forward`` or ``mj_fwdPosition``; after
     ``mj_step`` they are those of the substep's start, or of its last RK4 stage): the largest ratio
     ``|dq+_i| / (s dq_max_i)`` an inelastic impact there can give the controlled dof ``dofs[i]``
@@ -178,7 +181,8 @@ def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: Any, 
     return np.ones(dofs.size) if factor is None else factor
 
 
-def estimate_impact_margin(env: gym.Env, dq_max: Any, *, joints: Any = None, steps: int = 20_000,
+def estimate_impact_margin(env: gym.Env, dq_max: npt.ArrayLike, *, joints: Sequence[str] | None = None,
+                           steps: int = 20_000,
                            episode_steps: int = 100, seed: int = 0) -> ImpactMargin:
     """The ``velocity_margin`` that keeps the controlled joints within ``dq_max`` (rad/s, scalar or
     ``(n,)``) after the inelastic impacts of ``steps`` env steps of uniformly random controls

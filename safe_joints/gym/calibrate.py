@@ -25,6 +25,7 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..core.admissible import limits_admitting
 from ..core.checks import as_count
@@ -225,7 +226,7 @@ def _check_args(steps: Any, margin: Any, seed: Any, policy: Any, wrapper_kwargs:
                              f"Got: {wrapper_kwargs['method']!r}")
 
 
-def calibrate_wbar(env: gym.Env, *, steps: int = 10_000, policy: Callable[[Any], Any] | None = None,
+def calibrate_wbar(env: gym.Env, *, steps: int = 10_000, policy: Callable[[Any], npt.ArrayLike] | None = None,
                    seed: int | None = 0, margin: float = 1.25, quantiles: tuple[float, ...] = QUANTILES,
                    strict: bool = False, **wrapper_kwargs: Any) -> WbarCalibration:
     """Measure the disturbance the robust wrapper meets on ``env`` and recommend a ``wbar``.

@@ -16,10 +16,9 @@ all actuators of the model (then the rows of the selected ones are used).
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 
 from ..core.checks import as_per_joint
 from ..core.errors import DisturbanceTooLargeError, LimitsError, ParameterError
@@ -42,9 +41,9 @@ def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
     return provided
 
 
-def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any = None, ddq_max: Any = None,
-                         dt: float, velocity_margin: Any = 0.0, wbar: Any = 0.0,
-                         wbar_fraction: float = 0.0) -> JointLimits:
+def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: npt.ArrayLike | None = None,
+                         ddq_max: npt.ArrayLike | None = None, dt: float, velocity_margin: npt.ArrayLike = 0.0,
+                         wbar: npt.ArrayLike = 0.0, wbar_fraction: float = 0.0) -> JointLimits:
     """The nominal :class:`JointLimits` of ``selection``'s joints (see the module docstring).
 
     Args:
@@ -103,7 +102,7 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: Any
     return JointLimits(q_min, q_max, dq_max, ddq_max)
 
 
-def limits_of_selection(env: Any, selection: JointIndices) -> JointLimits | None:
+def limits_of_selection(env: gym.Env, selection: JointIndices) -> JointLimits | None:
     """The :class:`~safe_joints.JointLimits` of the selected joints, from ``env.unwrapped.joint_limits``.
 
     ``joint_limits`` describes the actuated joints in actuator order; returns None when the env

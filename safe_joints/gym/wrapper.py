@@ -8,6 +8,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 
 from ..core import joint_kernel as _bounds_kernel
 from ..core.bounds import _METHOD_CODES, METHODS, _packed_limits, acc_bounds
@@ -134,10 +135,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
 
     _stale_hook_types = (AccelerationController,)  # one per loop: a copied one is stale
 
-    def __init__(self, env: gym.Env, *, wbar: Any = 0.0, method: str = "robust", dq_max: Any = None,
-                 ddq_max: Any = None, joints: Sequence[str] | None = None, action: str = "acceleration",
-                 projection: str = "clip", unviable_reset: str = "recover", position_margin: Any = 0.0,
-                 velocity_margin: Any = 0.0) -> None:
+    def __init__(self, env: gym.Env, *, wbar: npt.ArrayLike = 0.0, method: str = "robust",
+                 dq_max: npt.ArrayLike | None = None, ddq_max: npt.ArrayLike | None = None,
+                 joints: Sequence[str] | None = None, action: str = "acceleration", projection: str = "clip",
+                 unviable_reset: str = "recover", position_margin: npt.ArrayLike = 0.0,
+                 velocity_margin: npt.ArrayLike = 0.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self, wbar=wbar, method=method, dq_max=dq_max, ddq_max=ddq_max, joints=joints, action=action,
             projection=projection, unviable_reset=unviable_reset, position_margin=position_margin,
