@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from ..core.errors import LifecycleError, UnsupportedEnvError
 from ..core.status import NOT_COUNTED
 from . import inverse_dynamics as _mjc
 from .arrays import ControlArrays, CountLimits, ForwardSnapshot
@@ -68,6 +69,8 @@ class AccelerationController(SubstepHook):
         self.dq_log = np.zeros((loop.frame_skip, n))
         self.saturated = False
         self.active = False
+        self._armed = False  # a command armed for the next env step (consumed by before_step)
+        self.unarmed_ok = False  # True while the wrapper resets the env (an inner reset may simulate)
         self.count_limits: CountLimits | None = None  # set by the wrapper: the compiled step counts violations
         self.violations = NOT_COUNTED  # (substep, joint) violations of count_limits in the last compiled step
         self._islands_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND))
@@ -92,11 +95,31 @@ class AccelerationController(SubstepHook):
         self.saturated = False
         self.violations = NOT_COUNTED
         self.active = True
+        self._armed = True
         frame_skip = self.loop.env.frame_skip  # (SubstepLoop.frame_skip, without the property's call)
         if self.q_log.shape[0] != frame_skip:
             self.q_log = np.zeros((int(frame_skip), self.sel.n))
             self.dq_log = np.zeros((int(frame_skip), self.sel.n))
             self._work = None
+
+    def before_step(self, n_frames: int) -> None:
+        """Refuse a physics step the wrapper did not command: a second one inside one wrapper step (an
+        action-repeat wrapper between the env and the SafeJointsWrapper would apply one step's bounds k
+        times) or one with no wrapper step at all (``env.unwrapped.step`` after wrapping)."""
+        if self._armed:
+            self._armed = False
+            return
+        if self.unarmed_ok:
+            return
+        if self.active:
+            raise UnsupportedEnvError(
+                "the env must simulate once per SafeJointsWrapper.step (the bounds hold for one control period; "
+                "put action-repeat or frame-skip wrappers outside the SafeJointsWrapper). Got: a second env step "
+                "inside one wrapper step")
+        raise LifecycleError(
+            "the env must be stepped through its SafeJointsWrapper while wrapped (a step that bypasses it runs "
+            "without bounds). Got: a physics step with no command from the wrapper (env.unwrapped.step, or an "
+            "outer wrapper stepping the inner env)")
 
     def _island(self, data: mujoco.MjData) -> np.ndarray:
         """Constraint island of every dof (all 0 = "constrained" when islands are disabled)."""

@@ -58,6 +58,11 @@ class SubstepHook:
 
     begin_reads_state_only = False
 
+    def before_step(self, n_frames: int) -> None:
+        """Called at the start of every env step of ``n_frames`` substeps, before anything runs; raising
+        here refuses the step (the wrapper's controller refuses steps it did not command). Hooks that do
+        not override it cost nothing."""
+
     def compiled_work(self, n_frames: int) -> CompiledWork | None:
         """This env step's work (``n_frames`` substeps) as :class:`CompiledWork`, or None (the default:
         call the methods). Called at the start of every step, possibly more than once (it must not

@@ -38,6 +38,7 @@ from .python_step import PythonStages, bypassed_error, rk4_step, semi_implicit_s
 
 __all__ = ["CompiledWork", "SubstepHook", "SubstepLoop"]
 
+_NO_BEFORE_STEP = SubstepHook.before_step  # hooks that keep it are not called at the start of a step
 _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_EULER): "Euler",
     int(mujoco.mjtIntegrator.mjINT_RK4): "RK4",
@@ -225,6 +226,9 @@ class SubstepLoop:
             raise ConcurrentStepError("env must be stepped from one thread at a time. Got: a step of this env while "
                                       "another thread's step of it was running") from None
         try:
+            for hook in hooks:
+                if type(hook).before_step is not _NO_BEFORE_STEP:
+                    hook.before_step(n_frames)
             fast = self._fast
             if fast is not None and n_frames == fast.n_frames and self._reuse(fast, hooks):
                 if not self.semi_implicit:

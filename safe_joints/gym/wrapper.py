@@ -265,7 +265,12 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._check_open("reset")
         self.controller.active = False
         self._follow_model()  # changed before this reset (the inner reset may simulate)
-        obs, info = self.env.reset(seed=seed, options=options)
+        ctl = self.controller
+        ctl.unarmed_ok = True  # an inner reset may simulate (no-op resets): those steps are the env's own
+        try:
+            obs, info = self.env.reset(seed=seed, options=options)
+        finally:
+            ctl.unarmed_ok = False
         self._follow_model()  # changed by an inner wrapper's reset
         self._check_disturbances()
         q, dq = self.joint_state()
