@@ -119,6 +119,7 @@ def test_single_joint_comparison_counts(tmp_path):
     assert "18 rollouts of 1,500 steps" in proc.stdout
 
 
+@pytest.mark.slow  # a fresh process compiles the wrapper's kernels (~40-60 s); CI keeps bench_wrapper's
 def test_bench_training_reports_both_rates_and_the_ratio(tmp_path):
     """One warm-up and one timed PPO run per method (one 2000-step rollout each on ArmReach-v0)."""
     _, report = _run("benchmarks.speed.bench_training", tmp_path, "--timesteps", "2000", "--repeats", "1",
@@ -140,6 +141,7 @@ def test_reach_reference_tells_servo_envs_apart(monkeypatch):
     assert not reach_reference.is_servo_env("SafeJoints/ArmReach-v0")
 
 
+@pytest.mark.slow  # a fresh process compiles the wrapper's kernels (~40-60 s); CI keeps bench_wrapper's
 def test_reach_reference_quick(tmp_path):
     """Two episodes, one gain: the limit-respecting PD controller never violates, the unconstrained one does."""
     _, report = _run("benchmarks.safety.reach_reference", tmp_path, "--episodes", "2", "--gains", "100")
@@ -150,6 +152,7 @@ def test_reach_reference_quick(tmp_path):
     assert _positive(report["figures"]["unavoidable_cost"]["value"])
 
 
+@pytest.mark.slow  # a fresh process compiles the wrapper's kernels (~40-60 s); CI keeps bench_wrapper's
 def test_wrapper_safety_quick_counts_no_robust_violation_on_reacher(tmp_path):
     """500 steps per row on Reacher-v5 (no contacts on the arm): the robust wrapper never leaves the limits."""
     _, report = _run("benchmarks.safety.wrapper_safety", tmp_path, "--quick", "--envs", "Reacher-v5")
@@ -164,6 +167,7 @@ def test_wrapper_safety_quick_counts_no_robust_violation_on_reacher(tmp_path):
     assert math.isfinite(c["max_abs_realised_minus_commanded_rad_s2"])
 
 
+@pytest.mark.slow  # a fresh process compiles the wrapper's kernels (~40-60 s); CI keeps bench_wrapper's
 def test_callback_recorder_sees_no_violation_on_reacher(tmp_path):
     proc, report = _run("benchmarks.safety.callback_recorder", tmp_path, "--steps", "300", "--envs", "Reacher-v5",
                         "--seeds", "0,1")

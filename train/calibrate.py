@@ -30,7 +30,7 @@ import yaml
 import envs
 from safe_joints import ParameterError, SafeJointsError, WbarCalibration, calibrate_wbar
 
-from .cli import add_env, add_out, add_steps, add_wbar_fraction, cli, out_file, parser
+from .cli import add_env, add_out, add_steps, add_wbar_fraction, add_wrapper, cli, out_file, parser
 from .config import load_config, parse_assignments
 from .make import disturbance_spec, resolve_limits
 
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_steps(p, "env steps of the probe (default: %(default)s)", default=10_000)
     p.add_argument("--seed", type=int, default=0, help="seed of the resets and the random actions (default: 0)")
     p.add_argument("--margin", type=float, default=1.25, help="recommended = margin * max |w| (default: 1.25)")
-    p.add_argument("--wrapper", action="append", metavar="KEY=VALUE", help="SafeJointsWrapper keyword argument")
+    add_wrapper(p)
     p.add_argument("--env-kwargs", action="append", metavar="KEY=VALUE", help="gymnasium.make keyword argument")
     add_out(p, "runs/calibrate", f"writes {FILE}")
     p.add_argument("--strict", action="store_true", help="exit 1 when the recommendation is not admissible")

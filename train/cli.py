@@ -41,11 +41,13 @@ __all__ = [
     "add_steps",
     "add_timesteps",
     "add_wbar_fraction",
+    "add_wrapper",
     "algo_kwargs",
     "cli",
     "out_file",
     "parser",
     "renamed",
+    "wrapper_kwargs",
     "yaml_mapping",
 ]
 
@@ -184,6 +186,18 @@ def out_file(folder: str | Path, name: str) -> Path:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     return folder / name
+
+
+def add_wrapper(parser: argparse.ArgumentParser) -> None:
+    """``--wrapper KEY=VALUE`` (repeatable): a SafeJointsWrapper keyword argument over the env's settings;
+    read it with :func:`wrapper_kwargs`."""
+    parser.add_argument("--wrapper", action="append", metavar="KEY=VALUE",
+                        help="SafeJointsWrapper keyword argument, e.g. position_margin=0.25 (repeatable)")
+
+
+def wrapper_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``--wrapper`` assignments as a dict (empty when none was given)."""
+    return parse_assignments(args.wrapper, "--wrapper")
 
 
 def add_algo_kwargs(parser: argparse.ArgumentParser, algos: list[str] | None = None) -> None:

@@ -39,6 +39,7 @@ from .cli import (
     add_out,
     add_timesteps,
     add_wbar_fraction,
+    add_wrapper,
     algo_kwargs,
     parser,
 )
@@ -247,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_wbar_fraction(p, "disturbance bound, fraction of ddq_max (default: 0.33)", default=0.33)
     p.add_argument("--n-envs", type=int, help="envs per run (default: from the YAML config)")
     add_algo_kwargs(p)
-    p.add_argument("--wrapper", action="append", metavar="KEY=VALUE", help="SafeJointsWrapper keyword argument")
+    add_wrapper(p)
     p.add_argument("--action", help="wrapper action mode of the safe methods: acceleration | native")
     p.add_argument("--eval-disturbances", help="comma-separated (default: the training one and worst_case)")
     add_episodes(p, "evaluation episodes per run and disturbance (default: %(default)s)", default=50)

@@ -31,6 +31,7 @@ from .cli import (
     add_out,
     add_timesteps,
     add_wbar_fraction,
+    add_wrapper,
     algo_kwargs,
     cli,
     parser,
@@ -79,8 +80,7 @@ def build_parser(algo: str | None = None) -> argparse.ArgumentParser:
                                       "<env>_<algo>_<method>_wbarfrac<f>_<disturbance>_s<seed>)")
     p.add_argument("--config", metavar="YAML", help="extra YAML settings file, applied after train/configs/")
     add_algo_kwargs(p, None if algo is None else [algo])
-    p.add_argument("--wrapper", action="append", metavar="KEY=VALUE",
-                   help="SafeJointsWrapper keyword argument, e.g. dq_max=1.0 (repeatable)")
+    add_wrapper(p)
     p.add_argument("--env-kwargs", action="append", metavar="KEY=VALUE", help="gymnasium.make keyword argument")
     p.add_argument("--checkpoint-every", type=int, help="env steps between checkpoints (default: 50000)")
     p.add_argument("--torch-threads", type=int, help="torch threads (default: 1)")

@@ -19,6 +19,7 @@ import itertools
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -26,7 +27,17 @@ import numpy as np
 import envs
 from safe_joints import SafeJointsWrapper
 
-from .cli import add_envs, add_methods, add_out, add_steps, add_wbar_fraction, out_file, parser
+from .cli import (
+    add_envs,
+    add_methods,
+    add_out,
+    add_steps,
+    add_wbar_fraction,
+    add_wrapper,
+    out_file,
+    parser,
+    wrapper_kwargs,
+)
 from .config import load_config
 
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
@@ -44,13 +55,14 @@ def _disturbance(name: str, wbar_fraction: float, limits) -> envs.Disturbance:
     return envs.make_disturbance(name, wbar=wbar)
 
 
-def make_env(env_id: str, disturbance: str, method: str, wbar_fraction: float):
+def make_env(env_id: str, disturbance: str, method: str, wbar_fraction: float,
+             wrapper: dict[str, Any] | None = None):
     """``gym.make`` → DisturbanceWrapper → SafeJointsWrapper → SubstepViolationMonitor.
 
     The wrapper gets the ``wrapper`` settings of ``train/configs/<env>.yaml`` (Pusher-v5: ``dq_max``
-    and the margins that give its table contacts room), as in training.
+    and the margins that give its table contacts room), as in training, updated with ``wrapper``.
     """
-    kwargs = load_config(env_id).wrapper
+    kwargs = {**load_config(env_id).wrapper, **(wrapper or {})}
     probe = SafeJointsWrapper(gym.make(env_id), **kwargs)
     limits = probe.joint_limits
     probe.close()
@@ -61,10 +73,10 @@ def make_env(env_id: str, disturbance: str, method: str, wbar_fraction: float):
 
 
 def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int, wbar_fraction: float,
-             seed: int) -> dict:
-    """Run one cell of the sweep (disturbance bound ``wbar_fraction * ddq_max``); returns its counts
-    (independent monitor) and timing."""
-    env = make_env(env_id, disturbance, method, wbar_fraction)
+             seed: int, wrapper: dict[str, Any] | None = None) -> dict:
+    """Run one cell of the sweep (disturbance bound ``wbar_fraction * ddq_max``; ``wrapper``: settings over
+    the env's config); returns its counts (independent monitor) and timing."""
+    env = make_env(env_id, disturbance, method, wbar_fraction, wrapper)
     rng = np.random.default_rng(seed)
     n = env.action_space.shape[0]
     env.reset(seed=seed)
@@ -87,6 +99,7 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
     env.close()
     return {
         "env": env_id, "disturbance": disturbance, "policy": policy, "method": method, "steps": steps,
+        "wrapper": dict(wrapper or {}),
         "violating_substeps": int(summary["violating_substeps"]),
         "violations": int(summary["violations"]),
         "max_position_overshoot": float(summary["max_position_overshoot"]),
@@ -123,13 +136,15 @@ def main(argv: list[str] | None = None) -> int:
     add_wbar_fraction(p, "disturbance bound as a fraction of ddq_max (default: 0.33)", default=0.33)
     p.add_argument("--seed", type=int, default=0, help="seed of every cell (default: 0)")
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default: 2)")
+    add_wrapper(p)
     add_out(p, "runs/safety_sweep", f"writes {FILE}")
     args = p.parse_args(argv)
+    wrapper = wrapper_kwargs(args)
     grid = list(itertools.product(args.envs.split(","), args.disturbances.split(","), args.policies.split(","),
                                   args.methods.split(",")))
     print(f"{len(grid)} cells × {args.steps} steps, wbar = {args.wbar_fraction} ddq_max, {args.jobs} processes",
           flush=True)
-    jobs = [(e, d, p, m, args.steps, args.wbar_fraction, args.seed) for e, d, p, m in grid]
+    jobs = [(e, d, p, m, args.steps, args.wbar_fraction, args.seed, wrapper) for e, d, p, m in grid]
     rows, start = [], time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for row in pool.map(_run, jobs):

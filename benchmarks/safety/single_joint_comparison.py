@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     for method in METHODS:
         for dist, dist_text in DISTURBANCES:
             for cmd, cmd_text in COMMANDS:
-                res = rollout(limits, DT, args.steps, method=method, wbar_bound=wbar, disturbance=dist, command=cmd,
+                res = rollout(limits, DT, args.steps, method=method, wbar=wbar, disturbance=dist, command=cmd,
                               q0=0.0, dq0=0.0, seed=args.seed)
                 results.append([method, dist, cmd, int(res.pos_violation_steps), int(res.vel_violation_steps),
                                 float(res.max_pos_overshoot), float(res.max_vel_overshoot)])
