@@ -107,3 +107,25 @@ def test_a_user_hook_can_refuse_a_step_with_before_step():
     with pytest.raises(RuntimeError, match="vetoed"):
         env.step(np.zeros(2))
     assert hook.seen == [2, 2]  # Reacher-v5: frame_skip 2
+
+
+class _RaisesBeforeSimulating(gym.Wrapper):
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.fail = False
+
+    def step(self, action):
+        if self.fail:
+            raise RuntimeError("inner wrapper failed")
+        return self.env.step(action)
+
+
+def test_a_command_not_consumed_is_dropped_when_the_wrapper_step_ends():
+    inner = _RaisesBeforeSimulating(gym.make("Reacher-v5"))
+    wrapped = SafeJointsWrapper(inner, dq_max=REACHER_DQ_MAX)
+    wrapped.reset(seed=0)
+    inner.fail = True
+    with pytest.raises(RuntimeError, match="inner wrapper failed"):
+        wrapped.step(wrapped.action_space.sample())
+    with pytest.raises(LifecycleError, match=esc(_BYPASS)):  # the armed command did not survive
+        wrapped.unwrapped.step(np.zeros(2))

@@ -102,6 +102,12 @@ class AccelerationController(SubstepHook):
             self.dq_log = np.zeros((int(frame_skip), self.sel.n))
             self._work = None
 
+    def disarm(self) -> None:
+        """End the wrapper step: the command no longer holds, and an armed one not consumed (an inner
+        wrapper raised before simulating) is dropped, so no later physics step can run on it."""
+        self.active = False
+        self._armed = False
+
     def before_step(self, n_frames: int) -> None:
         """Refuse a physics step the wrapper did not command: a second one inside one wrapper step (an
         action-repeat wrapper between the env and the SafeJointsWrapper would apply one step's bounds k

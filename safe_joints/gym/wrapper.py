@@ -263,7 +263,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             ``(observation, info)`` of the inner env.
         """
         self._check_open("reset")
-        self.controller.active = False
+        self.controller.disarm()
         self._follow_model()  # changed before this reset (the inner reset may simulate)
         ctl = self.controller
         ctl.unarmed_ok = True  # an inner reset may simulate (no-op resets): those steps are the env's own
@@ -338,7 +338,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             try:
                 obs, reward, terminated, truncated, info = self.env.step(ctrl)
             finally:
-                ctl.active = False
+                ctl.disarm()
                 if self.action_mode == "native":
                     ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
             violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
