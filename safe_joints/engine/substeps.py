@@ -33,10 +33,10 @@ from ..core.errors import ConcurrentStepError, UnsupportedEnvError
 from . import dispatch as _dispatch
 from . import plans as _plans
 from .actuators import implicit_diagonal
-from .hooks import CompiledWork, SubstepHook
+from .hooks import SubstepHook
 from .python_step import PythonStages, bypassed_error, rk4_step, semi_implicit_step
 
-__all__ = ["CompiledWork", "SubstepHook", "SubstepLoop"]
+__all__ = ["SubstepLoop"]
 
 _NO_BEFORE_STEP = SubstepHook.before_step  # hooks that keep it are not called at the start of a step
 _SUPPORTED = {

@@ -31,7 +31,7 @@ from ..core.admissible import limits_admitting
 from ..core.checks import as_count
 from ..core.errors import DisturbanceTooLargeError, ParameterError
 from ..core.viability import max_wbar as _max_wbar
-from ..engine.substeps import SubstepHook
+from ..engine.hooks import SubstepHook
 from .wrapper import SafeJointsWrapper
 
 __all__ = ["WbarCalibration", "calibrate_wbar"]
