@@ -87,7 +87,10 @@ def _wbar_array(wbar: Any, n: int) -> np.ndarray:
     if type(wbar) is float:
         return np.array((wbar,))
     try:
-        w = np.asarray(wbar, dtype=np.float64)
+        raw = np.asarray(wbar)
+        if raw.dtype.kind not in "iuf":  # numpy would convert "1" or a bool silently
+            raise TypeError(f"dtype {raw.dtype}")
+        w = raw.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"wbar must be a non-negative number or an array of shape ({n},). Got: {wbar!r}") from exc
     if w.ndim == 0:

@@ -61,9 +61,14 @@ def as_dt(dt: Any) -> float:
 
 
 def as_per_joint(name: str, value: Any, n: int, *, what: str = "a number") -> np.ndarray:
-    """``value`` (scalar or ``(n,)``) as a new float64 array of shape ``(n,)``; checks type and shape only."""
+    """``value`` (scalar or ``(n,)``) as a new float64 array of shape ``(n,)``; checks type and shape only.
+    Only real numbers are taken: a string (``"1"``), a bool, a complex or an object array is refused, where
+    numpy would convert it silently."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "iuf":
+            raise TypeError(f"dtype {raw.dtype}")
+        arr = raw.astype(np.float64)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{name} must be {what} or an array of shape ({n},). Got: {value!r}") from exc
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):

@@ -116,6 +116,8 @@ def _chosen(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | Non
         return list(by_joint)
     chosen = []
     for item in joints:
+        if isinstance(item, (bool, np.bool_)) or not isinstance(item, (str, int, np.integer)):
+            raise ParameterError(f"joints must be joint names or ids. Got: {item!r}")
         j = int(item) if isinstance(item, (int, np.integer)) else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT,
                                                                                     item)
         if j not in by_joint:

@@ -21,9 +21,13 @@ __all__ = ["as_action", "entry_for", "status_error"]
 
 def as_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """``action`` as a new float64 C-contiguous array of ``shape`` (finiteness is checked by the
-    compiled step), else :class:`~safe_joints.ActionError`."""
+    compiled step), else :class:`~safe_joints.ActionError` (also for strings, bools, complex numbers and
+    object arrays)."""
     try:
-        act = np.array(action, dtype=np.float64)
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "iuf":  # numpy would take "0.5", drop an imaginary part, unpack objects
+            raise TypeError(f"dtype {raw.dtype}")
+        act = np.array(raw, dtype=np.float64, order="C")  # a new array: the caller's is never written
     except (TypeError, ValueError) as exc:
         raise ActionError(f"action must be an array of numbers. Got: {action!r}") from exc
     if act.shape != shape:  # the shape the compiled step was built for

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +92,21 @@ class WbarCalibration:
     def __post_init__(self) -> None:
         for name in (*_ARRAYS, "quantiles", "admissible"):
             getattr(self, name).setflags(write=False)
+
+    def __eq__(self, other: object) -> bool:
+        """Field by field, arrays by value (NaN equal to NaN): ``from_json(c.to_json()) == c``."""
+        if not isinstance(other, WbarCalibration):
+            return NotImplemented
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not np.array_equal(np.asarray(a), np.asarray(b), equal_nan=np.asarray(a).dtype.kind == "f"):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # (mutable arrays inside: not hashable)
 
     @property
     def all_admissible(self) -> bool:
@@ -219,6 +234,8 @@ def _check_args(steps: Any, margin: Any, seed: Any, policy: Any, wrapper_kwargs:
         raise ParameterError(f"margin must be a finite number >= 1. Got: {margin!r}")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
         raise ParameterError(f"seed must be an integer or None. Got: {seed!r}")
+    if seed is not None and seed < 0:  # numpy's generators take no negative seed
+        raise ParameterError(f"seed must be a non-negative integer or None. Got: {seed!r}")
     if policy is not None and not callable(policy):
         raise ParameterError(f"policy must be a callable obs -> action or None. Got: {policy!r}")
     if wrapper_kwargs.get("method", "robust") != "robust":

@@ -1,0 +1,74 @@
+"""Inputs numpy would convert silently are refused with a typed error naming the parameter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from helpers import esc
+from wrapped_envs import REACHER_DQ_MAX
+
+from safe_joints import (
+    ActionError,
+    JointLimits,
+    ParameterError,
+    SafeJointsWrapper,
+    WbarCalibration,
+    acc_bounds,
+    calibrate_wbar,
+    select_joints,
+)
+
+
+@pytest.fixture(scope="module")
+def reacher():
+    env = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX)
+    env.reset(seed=0)
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("action", ["0.5", np.array(["a", "b"]), np.array([0.1 + 1j, 0.2]),
+                                    np.array([0.1, 0.2], dtype=object), [True, False], b"01"])
+def test_actions_that_are_not_real_numbers_are_refused(reacher, action):
+    with pytest.raises(ActionError, match=r"action must be an array of numbers\. Got: "):
+        reacher.step(action)
+
+
+def test_integer_actions_are_taken(reacher):
+    *_, info = reacher.step(np.array([1, 0]))
+    assert info["violations"] == 0
+
+
+@pytest.mark.parametrize("joint", [True, np.bool_(False), 1.5, None])
+def test_joints_must_be_names_or_ids(joint):
+    model = gym.make("Reacher-v5").unwrapped.model
+    with pytest.raises(ParameterError, match=esc(f"joints must be joint names or ids. Got: {joint!r}")):
+        select_joints(model, [joint])
+
+
+@pytest.mark.parametrize(("name", "value"), [("wbar", "1"), ("dq_max", "1"), ("wbar", [1 + 0j, 0.0]),
+                                             ("dq_max", True), ("position_margin", np.array(["0.1", "0.1"]))])
+def test_per_joint_parameters_must_be_real_numbers(name, value):
+    with pytest.raises(ParameterError, match=rf"{name} must be a (non-negative )?number or an array of shape "
+                                              rf"\(2,\)\. Got: "):
+        SafeJointsWrapper(gym.make("Reacher-v5"), **{"dq_max": REACHER_DQ_MAX, name: value})
+
+
+def test_the_core_takes_no_string_wbar():
+    lim = JointLimits(q_min=[-1.0], q_max=[1.0], dq_max=[2.0], ddq_max=[10.0])
+    with pytest.raises(ParameterError, match=r"wbar must be"):
+        acc_bounds([0.0], [0.0], lim, 0.01, wbar="1")
+
+
+def test_a_negative_seed_is_a_parameter_error():
+    with pytest.raises(ParameterError, match=esc("seed must be a non-negative integer or None. Got: -1")):
+        calibrate_wbar(gym.make("Reacher-v5"), steps=10, seed=-1, dq_max=REACHER_DQ_MAX)
+
+
+def test_a_calibration_equals_its_json_round_trip():
+    calibration = calibrate_wbar(gym.make("Reacher-v5"), steps=200, seed=0, dq_max=REACHER_DQ_MAX)
+    again = WbarCalibration.from_json(calibration.to_json())
+    assert again == calibration and not (again != calibration)
+    changed = WbarCalibration.from_dict({**calibration.to_dict(), "margin": calibration.margin + 1.0})
+    assert changed != calibration
