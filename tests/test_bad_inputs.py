@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from helpers import esc
@@ -13,6 +14,7 @@ from safe_joints import (
     JointLimits,
     ParameterError,
     SafeJointsWrapper,
+    UnsupportedEnvError,
     WbarCalibration,
     acc_bounds,
     calibrate_wbar,
@@ -72,3 +74,35 @@ def test_a_calibration_equals_its_json_round_trip():
     assert again == calibration and not (again != calibration)
     changed = WbarCalibration.from_dict({**calibration.to_dict(), "margin": calibration.margin + 1.0})
     assert changed != calibration
+
+
+_DISABLED = (r"actuator '[^']+' of a controlled joint must be enabled \(the wrapper realises its commands through "
+             r"it\)\. ")
+
+
+@pytest.mark.parametrize("how", ["flag", "group"])
+def test_disabled_actuation_is_refused(how):
+    """MuJoCo skips disabled actuators without a word: the wrapper would realise nothing and report no
+    saturation (under a disturbance: thousands of violating substeps)."""
+    env = gym.make("Reacher-v5")
+    model = env.unwrapped.model
+    if how == "flag":
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+        got = r"Got: all actuation disabled \(opt\.disableflags has mjDSBL_ACTUATION\)"
+    else:
+        model.opt.disableactuator |= 1 << int(model.actuator_group[0])
+        got = rf"Got: its group {int(model.actuator_group[0])} disabled by opt\.disableactuator"
+    with pytest.raises(UnsupportedEnvError, match=_DISABLED + got):
+        SafeJointsWrapper(env, dq_max=REACHER_DQ_MAX)
+
+
+def test_actuation_disabled_mid_episode_is_a_model_change_and_refused_at_reset():
+    from safe_joints import ModelChangedError
+
+    wrapped = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX)
+    wrapped.reset(seed=0)
+    wrapped.unwrapped.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    with pytest.raises(ModelChangedError, match=r"disableflags"):
+        wrapped.step(wrapped.action_space.sample())
+    with pytest.raises(UnsupportedEnvError, match=_DISABLED):
+        wrapped.reset(seed=1)

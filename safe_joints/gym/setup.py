@@ -10,12 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import mujoco
 import numpy as np
 
-from ..core.errors import LimitsError
+from ..core.errors import LimitsError, UnsupportedEnvError
 from ..core.limits import JointLimits
+from ..engine.selection import JointSelection
 
-__all__ = ["disturbance_excess", "limits_for_bounds"]
+__all__ = ["check_actuation_enabled", "disturbance_excess", "limits_for_bounds"]
 
 
 def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
@@ -59,3 +61,20 @@ def disturbance_excess(hooks: Sequence, nv: int, dof_adr: np.ndarray,
     applied = total[dof_adr]
     bad = np.flatnonzero(applied > wbar * (1 + 1e-12))
     return tuple((int(j), float(applied[j])) for j in bad)
+
+
+def check_actuation_enabled(model: mujoco.MjModel, selection: JointSelection) -> None:
+    """Raise :class:`~safe_joints.UnsupportedEnvError` when a controlled joint's actuator is disabled
+    (``opt.disableflags`` with ``mjDSBL_ACTUATION``, or its group in ``opt.disableactuator``): MuJoCo
+    skips it without a word, so no command would be realised and nothing would report saturation."""
+    for a in selection.actuator_ids:
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"#{int(a)}"
+        group = int(model.actuator_group[a])
+        if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION):
+            got = "all actuation disabled (opt.disableflags has mjDSBL_ACTUATION)"
+        elif 0 <= group <= 30 and model.opt.disableactuator & (1 << group):  # MuJoCo's 31 actuator groups
+            got = f"its group {group} disabled by opt.disableactuator"
+        else:
+            continue
+        raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must be enabled (the wrapper realises "
+                                  f"its commands through it). Got: {got}")

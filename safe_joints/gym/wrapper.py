@@ -32,7 +32,7 @@ from . import begin_step as _begin_step
 from .actions import entry_for, status_error
 from .env_limits import resolve_joint_limits
 from .hooked import HookedWrapper
-from .setup import disturbance_excess, limits_for_bounds
+from .setup import check_actuation_enabled, disturbance_excess, limits_for_bounds
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -172,6 +172,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         o, loop, env = self._options, self.loop, self.env
         model = loop.model
         self.selection = sel = select_joints(model, o["joints"])
+        check_actuation_enabled(model, sel)
         n = sel.n
         self.wbar = as_wbar(o["wbar"], n).copy()
         self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
