@@ -68,7 +68,7 @@ def as_per_joint(name: str, value: Any, n: int, *, what: str = "a number") -> np
         raw = np.asarray(value)
         if raw.dtype.kind not in "iuf":
             raise TypeError(f"dtype {raw.dtype}")
-        arr = raw.astype(np.float64)
+        arr = raw.astype(np.float64, copy=False)  # (copied once, by the broadcast below)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{name} must be {what} or an array of shape ({n},). Got: {value!r}") from exc
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != n):

@@ -64,6 +64,7 @@ mj_checkVel = _function("mj_checkVel", 2)
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
 CONTROL_CALLBACK_AT = ctypes.addressof(CONTROL_CALLBACK)  # compiled code reads the pointer there
 
+
 @intrinsic
 def _load_i32(typingctx, addr):
     """The int32 stored at address ``addr``."""
@@ -122,7 +123,7 @@ def _find_pointer(datas: list[mujoco.MjData], start: int, limit: int = 8192) -> 
     return None
 
 
-def _find_offsets() -> tuple[int, int, int, int] | None:
+def _find_offsets(datas: list[mujoco.MjData] | None = None) -> tuple[int, int, int, int] | None:
     """Byte offsets in ``mjData`` of ``nefc``, ``nisland``, the ``dof_island`` pointer and ``time``.
 
     The compiled loop reads them to see, inside a substep, whether a controlled dof is in a
@@ -134,8 +135,8 @@ def _find_offsets() -> tuple[int, int, int, int] | None:
     on all probes (with different values); None (use the Python path) if anything does not match.
     """
     try:
-        model = mujoco.MjModel.from_xml_string(_PROBE_XML)
-        datas = _probe_datas(model)
+        if datas is None:
+            datas = _probe_datas(mujoco.MjModel.from_xml_string(_PROBE_XML))
         if [d.nisland for d in datas] != [1, 2, 3] or min(d.nefc for d in datas) < 1:
             return None
         data = datas[0]
@@ -202,12 +203,12 @@ def control_callback_suspended() -> Iterator[None]:
                 mujoco.set_mjcb_control(callback)
 
 
-def _verified(offsets: tuple[int, int, int, int] | None) -> tuple[int, int, int, int] | None:
+def _verified(offsets: tuple[int, int, int, int] | None,
+              datas: list[mujoco.MjData]) -> tuple[int, int, int, int] | None:
     """``offsets`` (nefc, nisland, dof_island, time) if they read those fields of every probe data."""
     if offsets is None:
         return None
     try:
-        datas = _probe_datas(mujoco.MjModel.from_xml_string(_PROBE_XML))
         nefc_off, nisland_off, island_off, time_off = offsets
         for k, d in enumerate(datas):
             d.time = 0.5 + k
@@ -224,10 +225,14 @@ def _verified(offsets: tuple[int, int, int, int] | None) -> tuple[int, int, int,
 def _offsets() -> tuple[tuple[int, int, int, int] | None, str]:
     """The mjData offsets and where they came from: MuJoCo's own field list (:mod:`.layout`), checked on
     probe data; else the search of :func:`_find_offsets`; else none (the Python path)."""
+    try:
+        datas = _probe_datas(mujoco.MjModel.from_xml_string(_PROBE_XML))  # one probe for both ways
+    except Exception:  # pragma: no cover - any surprise means: use the Python path
+        return None, "none"
     computed = mjdata_offsets()
-    if _verified(computed) is not None:
+    if _verified(computed, datas) is not None:
         return tuple(computed), "introspect"
-    searched = _find_offsets()
+    searched = _find_offsets(datas)
     return (searched, "probe") if searched is not None else (None, "none")
 
 

@@ -67,14 +67,15 @@ def check_actuation_enabled(model: mujoco.MjModel, selection: JointSelection) ->
     """Raise :class:`~safe_joints.UnsupportedEnvError` when a controlled joint's actuator is disabled
     (``opt.disableflags`` with ``mjDSBL_ACTUATION``, or its group in ``opt.disableactuator``): MuJoCo
     skips it without a word, so no command would be realised and nothing would report saturation."""
+    all_off = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION))
     for a in selection.actuator_ids:
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"#{int(a)}"
         group = int(model.actuator_group[a])
-        if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION):
+        if all_off:
             got = "all actuation disabled (opt.disableflags has mjDSBL_ACTUATION)"
         elif 0 <= group <= 30 and model.opt.disableactuator & (1 << group):  # MuJoCo's 31 actuator groups
             got = f"its group {group} disabled by opt.disableactuator"
         else:
             continue
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"#{int(a)}"
         raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must be enabled (the wrapper realises "
                                   f"its commands through it). Got: {got}")
