@@ -11,9 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from .jit import CACHED as _JIT
+from .jit import kernel
 from .status import DQ_NOT_FINITE, Q_NOT_FINITE, WBAR_OUT_OF_RANGE
 
 # Constraint codes (mirrored by safe_joints.core.bounds.Constraint).
@@ -24,7 +23,7 @@ TOL = 1e-9  # relative slack for rounding on the kernel boundary
 
 
 
-@njit(**_JIT)
+@kernel
 def upper_side(D, V, dt, dq_max, brake, naive):
     """Upper-side bound on the effective acceleration, and the code of the constraint setting it.
 
@@ -55,7 +54,7 @@ def upper_side(D, V, dt, dq_max, brake, naive):
     return best, code
 
 
-@njit(**_JIT)
+@kernel
 def side_inside(D, V, dq_max, brake, tol_q, tol_v):
     """Whether one side of a state is inside the robust viability kernel (up to the tolerances)."""
     if D < 0.0:
@@ -63,7 +62,7 @@ def side_inside(D, V, dq_max, brake, tol_q, tol_v):
     return V <= min(dq_max, math.sqrt(2.0 * brake * D)) + tol_v
 
 
-@njit(**_JIT)
+@kernel
 def joint_bounds(q, dq, q_min, q_max, dq_max, ddq_max, dt, wbar, method):
     """``(lower, upper, lower_code, upper_code)`` for one joint (Algorithms 1-4)."""
     naive = method == NAIVE
@@ -103,7 +102,7 @@ def joint_bounds(q, dq, q_min, q_max, dq_max, ddq_max, dt, wbar, method):
     return lb, ub, cl, cu
 
 
-@njit(**_JIT)
+@kernel
 def bounds_batch(Q, DQ, P, W, dt, method, out, codes):
     """Fill ``out[0]`` (lower), ``out[1]`` (upper) and, unless it is empty, ``codes`` (both
     ``(2, m, n)``) for a ``(m, n)`` batch of states.
@@ -138,7 +137,7 @@ def bounds_batch(Q, DQ, P, W, dt, method, out, codes):
     return 0
 
 
-@njit(**_JIT)
+@kernel
 def viable_batch(Q, DQ, q_min, q_max, dq_max, brake, tol, out):
     """``out[i] = all_j inside(Q[i, j], DQ[i, j])`` for a ``(m, n)`` batch of finite states."""
     m, n = Q.shape

@@ -6,14 +6,13 @@ call from numba at that size and allocates nothing inside the substep loop.
 
 from __future__ import annotations
 
-from numba import njit
 
-from .jit import CACHED as _JIT
+from .jit import kernel
 
 __all__ = ["copy_into", "principal_block", "solve_in_place", "solve_small"]
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def copy_into(dst, src):
     """``dst[:] = src`` for 1-D arrays of one length, as a loop. Kernels use it instead of a slice
     assignment, for which numba compiles a formatted shape-mismatch error: about 3 s of compilation
@@ -22,7 +21,7 @@ def copy_into(dst, src):
         dst[i] = src[i]
 
 
-@njit(**_JIT)
+@kernel
 def solve_in_place(A, x):
     """Solve ``A y = x`` (``(n, n)``, ``n`` small) by Gaussian elimination with partial pivoting, writing
     ``y`` into ``x`` and the elimination into ``A`` (no allocation); False if ``A`` is singular."""
@@ -55,14 +54,14 @@ def solve_in_place(A, x):
     return True
 
 
-@njit(**_JIT)
+@kernel
 def solve_small(S, r):
     """Solve ``S x = r`` (``n`` small; :func:`solve_in_place` on copies); None if singular."""
     x = r.copy()
     return x if solve_in_place(S.copy(), x) else None
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def principal_block(out, matrix, diagonal, index):
     """``out`` = the principal block of ``matrix + diag(diagonal)`` on the rows and columns ``index``
     (``(k,)`` int; ``out`` ``(k, k)``, ``matrix`` ``(n, n)``, ``diagonal`` ``(n,)``)."""

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
 
-from .jit import CACHED as _JIT
+from .jit import kernel
 from .joint_kernel import RECOVERY, joint_bounds
 from .status import ACTION_NOT_FINITE, DQ_NOT_FINITE, Q_NOT_FINITE
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def project_action(unit, s, c, accel):
     """Bounds for the current state of the controlled joints and the projected acceleration.
 
@@ -73,7 +72,7 @@ def project_action(unit, s, c, accel):
     return intervention, recovering, 0
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def _scaled_intervention(unit, accel, ddq_max, norm):
     """``‖accel - unit ddq_max‖ / norm`` without overflow for any finite ``unit`` (each term is
     ``(ddq_max_j / norm) (accel_j / ddq_max_j - unit_j)``, at most ``|accel_j / ddq_max_j - unit_j|``,
@@ -88,7 +87,7 @@ def _scaled_intervention(unit, accel, ddq_max, norm):
 
 
 
-@njit(**_JIT, inline="always")  # inlined into run_substeps (a call costs ~0.15 µs); callable from Python too
+@kernel(inline="always")  # inlined into run_substeps (a call costs ~0.15 µs); callable from Python too
 def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
     """Number of (substep, joint) entries of ``(K, n)`` logs outside the limits (+ ``tol``)."""
     count = 0

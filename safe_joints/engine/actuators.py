@@ -31,15 +31,13 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from ..core.errors import UnsupportedEnvError
-from ..core.jit import CACHED as _JIT
+from ..core.jit import kernel
 
 __all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_diagonal", "joint_torque",
            "torque_interval", "control_for_torque"]
 
-_INLINE = dict(_JIT, inline="always")  # the force law is inlined into the kernels (no tuple passing per call)
 
 
 class ActuatorModel(NamedTuple):
@@ -267,18 +265,18 @@ def check_diagonal(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.nda
 
 
 # ---------------------------------------------------------------- the force law (compiled)
-@njit(**_INLINE)
+@kernel(inline="always")
 def _clamp(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def _clamp_interval(lo, hi, r_lo, r_hi):
     """The image of ``[lo, hi]`` under ``clip(., r_lo, r_hi)``."""
     return _clamp(lo, r_lo, r_hi), _clamp(hi, r_lo, r_hi)
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def joint_torque(am, i, ctrl, q, dq, gravcomp):
     """``qfrc_actuator`` at joint ``i`` for the control ``ctrl`` at joint state ``(q, dq)``.
 
@@ -291,7 +289,7 @@ def joint_torque(am, i, ctrl, q, dq, gravcomp):
     return _clamp(tau, am.torque_low[i], am.torque_high[i])
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def force_is_clamped(am, i, ctrl, q, dq):
     """Whether ``forcerange`` clamps actuator ``i``'s force (then implicitfast drops its velocity term)."""
     c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
@@ -299,7 +297,7 @@ def force_is_clamped(am, i, ctrl, q, dq):
     return force <= am.force_low[i] or force >= am.force_high[i]
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def torque_interval(am, i, q, dq, gravcomp):
     """``(low, high)``: the ``qfrc_actuator`` joint ``i``'s actuator can produce at ``(q, dq)``.
 
@@ -319,7 +317,7 @@ def torque_interval(am, i, q, dq, gravcomp):
     return _clamp_interval(lo, hi, am.torque_low[i], am.torque_high[i])
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def control_for_torque(am, i, tau, q, dq, gravcomp):
     """``(ctrl, saturated)``: the control whose :func:`joint_torque` at ``(q, dq)`` is ``tau``.
 

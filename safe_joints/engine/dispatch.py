@@ -68,6 +68,7 @@ def _compile() -> Any:
     call_control = _mjlib.call_control
     i64 = _mjlib.i64_pointer
 
+    # not cached (safe_joints.core.jit): the table addresses are this process's, baked into the code (~0.3 s)
     @cfunc(types.void(types.int64, types.int64), error_model="numpy")
     def dispatcher(mp, dp):
         header = carray(i64(header_at), (2,))

@@ -9,16 +9,15 @@ solves of the current substep (MuJoCo through ctypes, compiled with numba).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.jit import kernel
 from ..core.linalg import copy_into, principal_block, solve_small
 from .mjlib import mj_fwdAcceleration, mj_fwdActuation, mj_fwdConstraint, mj_mulM
 
 REFINE_STEPS = 3  # Gauss-Newton steps of the search
 
 
-@njit(**_JIT)
+@kernel
 def realised_accel(mp, dp, c):
     """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
     forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
@@ -31,7 +30,7 @@ def realised_accel(mp, dp, c):
     return solve_small(c.block, r)
 
 
-@njit(**_JIT)
+@kernel
 def forward_without_applied(mp, dp, c):
     """A forward solve (actuation, smooth dynamics, constraints) of the current controls with
     ``qfrc_applied`` (the disturbance channel) left out, restored afterwards (``c.work[2]`` keeps it)."""
@@ -44,7 +43,7 @@ def forward_without_applied(mp, dp, c):
     copy_into(c.qfrc_applied, work[2])
 
 
-@njit(**_JIT)
+@kernel
 def _realised(mp, dp, c, out):
     """Accelerations (``out``, ``(n,)``) the current controls give the controlled dofs this substep:
     :func:`forward_without_applied`, then the integrator's implicit step on the controlled trees
@@ -56,7 +55,7 @@ def _realised(mp, dp, c, out):
         out[i] = c.qacc[c.dofs[i]] if a is None else a[i]
 
 
-@njit(**_JIT)
+@kernel
 def _excess(a, bounds, e):
     """``e = a - clip(a, lower, upper)``; returns ``sum |e|``."""
     total = 0.0
@@ -66,13 +65,13 @@ def _excess(a, bounds, e):
     return total
 
 
-@njit(**_JIT)
+@kernel
 def _set_controls(ctrl, acts, c):
     for i in range(acts.shape[0]):
         ctrl[acts[i]] = c[i]
 
 
-@njit(**_JIT)
+@kernel
 def _accept_if_better(mp, dp, c, candidate, best, score, a, e, a_try, e_try):
     """Simulate the controls ``candidate``; if their excess beats ``score`` copy them into ``best``
     (and their accelerations/excess into ``a``/``e``). Returns ``(score, accepted)``."""
@@ -87,7 +86,7 @@ def _accept_if_better(mp, dp, c, candidate, best, score, a, e, a_try, e_try):
     return score, False
 
 
-@njit(**_JIT)
+@kernel
 def keep_accelerations_in_bounds(mp, dp, c, first, second):
     """Controls within the control range whose accelerations leave ``c.bounds`` as little as possible.
 

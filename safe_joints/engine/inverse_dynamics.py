@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, njit
+from numba import carray
 
-from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.jit import kernel
 from ..core.linalg import copy_into, principal_block, solve_in_place
 from ..core.status import ACTION_NOT_FINITE, NATIVE_SINGULAR
 from ..core.step_kernels import project_action
@@ -41,7 +41,6 @@ from .trees import (
     tree_accel,
 )
 
-_INLINE = dict(_JIT, inline="always")
 
 __all__ = ["OFFSETS", "forward_is_current", "island_of", "native_accel", "project_native",
            "substep_controls"]
@@ -51,7 +50,7 @@ __all__ = ["OFFSETS", "forward_is_current", "island_of", "native_accel", "projec
 # Called, not inlined: _controls (the constrained path) uses it three times, and numba's inlining retypes
 # the body at each use (seconds of compilation per process); a call passing `c` costs ~0.2 µs, next to
 # that path's constraint solves.
-@njit(**_JIT)
+@kernel
 def _write_controls(mp, dp, c, constrained):
     """``ctrl[acts]`` = the controls whose joint torque is :func:`~safe_joints.engine.trees.controlled_torque`
     for ``a = c.work[3]`` (through :func:`~safe_joints.engine.actuators.control_for_torque`, so servos get
@@ -69,7 +68,7 @@ def _write_controls(mp, dp, c, constrained):
     return saturated
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def _in_island(island, dofs, isl):
     for d in dofs:
         if island[d] == isl:
@@ -77,7 +76,7 @@ def _in_island(island, dofs, isl):
     return False
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def _free_controls(mp, dp, c):
     """:func:`substep_controls` without tree dofs and constraints: ``tau = (M + diag(implicit)) a +
     bias - passive`` on G, inverted per actuator. Inlined, and it calls no compiled function with
@@ -95,7 +94,7 @@ def _free_controls(mp, dp, c):
     return saturated
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def substep_controls(mp, dp, c, island):
     """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``
     (see :func:`_controls`); the common case, no tree dofs and no constraint on G, takes
@@ -110,7 +109,7 @@ def substep_controls(mp, dp, c, island):
     return _controls(mp, dp, c, island)
 
 
-@njit(**_JIT)
+@kernel
 def _controls(mp, dp, c, island):
     """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``.
 
@@ -173,7 +172,7 @@ def _controls(mp, dp, c, island):
     return saturated
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def native_accel(mp, dp, c, ctrl, ddq_max, out):
     """Accelerations, as fractions of ``ddq_max``, that the controls ``ctrl`` (``(nu,)``, already in
     ``data.ctrl``) give the controlled dofs this substep in free space: the actuators' joint
@@ -206,7 +205,7 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
     return True
 
 
-@njit(**_JIT)
+@kernel
 def island_of(dp, offsets, no_island):
     """The ``(nv,)`` int32 ``dof_island`` array of ``mjData`` at ``dp``, or ``no_island`` when there is
     no island this substep. ``offsets``: :data:`OFFSETS` (where mjData keeps ``nisland`` and the
@@ -216,7 +215,7 @@ def island_of(dp, offsets, no_island):
     return no_island
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     """Native-action step setup in one call: the accelerations the controls ``ctrl`` (``(nu,)``) would
     give now (:func:`native_accel`, fractions of ``ddq_max`` into ``unit``), projected by
@@ -252,7 +251,7 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     return project_action(unit, s, c, accel)
 
 
-@njit(**_INLINE)  # inlined: a call would pass all of `c` (~0.2 µs per step, though it mostly returns at once)
+@kernel(inline="always")  # inlined: a call would pass all of `c` (~0.2 µs per step, though it mostly returns at once)
 def forward_is_current(snapshot, c):
     """Whether ``snapshot`` is fresh and the state (``c.qpos``, ``c.qvel``, mocap) still equals it."""
     if snapshot.fresh[0] == 0:

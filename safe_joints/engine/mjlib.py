@@ -16,6 +16,7 @@ from collections.abc import Iterator
 
 import mujoco
 import numpy as np
+import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
@@ -23,30 +24,35 @@ from numba.extending import intrinsic
 from .layout import mjdata_offsets
 
 
-def _library() -> ctypes.CDLL:
+def _library_path() -> str:
     folder = os.path.dirname(mujoco.__file__)
     patterns = ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
     candidates = sorted(path for pattern in patterns for path in glob.glob(os.path.join(folder, pattern)))
     if not candidates:  # pragma: no cover - depends on the platform's wheel layout
         raise ImportError(f"the MuJoCo shared library must be next to the mujoco package. Got: none in {folder}")
-    return ctypes.CDLL(candidates[0])
+    return candidates[0]
 
 
-_LIB = _library()
+LIBRARY_PATH = _library_path()
+_LIB = ctypes.CDLL(LIBRARY_PATH)  # the same library the bindings loaded (already mapped: a reference, no copy)
+# Compiled code calls MuJoCo's functions by *symbol*, resolved when the code is linked or loaded from the
+# cache: that needs the library's symbols visible to LLVM's JIT. Calls through ctypes function pointers
+# would bake this process's addresses into the code, which numba then refuses to cache.
+llvm.load_library_permanently(LIBRARY_PATH)
+
+_POINTER = types.intp  # mjModel*, mjData*, mjtNum* passed as integers (same registers as pointers: x86-64, arm64)
 
 
-def _function(name: str, nargs: int):
-    f = getattr(_LIB, name)
-    f.argtypes = [ctypes.c_size_t] * nargs  # pointers passed as integers (x86-64/arm64 ABI)
-    f.restype = None
-    return f
+def _function(name: str, nargs: int, *trailing: types.Type) -> types.ExternalFunction:
+    """MuJoCo's ``void name(...)`` with ``nargs`` pointer arguments, then ``trailing`` ones, for compiled code."""
+    return types.ExternalFunction(name, types.void(*([_POINTER] * nargs), *trailing))
 
 
 mj_step1 = _function("mj_step1", 2)
 mj_step2 = _function("mj_step2", 2)
 mj_mulM = _function("mj_mulM", 4)
 mj_fullM = _function("mj_fullM", 3)  # (m, d, dst): the dense inertia, MuJoCo 4 signature
-mj_solveM = _function("mj_solveM", 5)
+mj_solveM = _function("mj_solveM", 4, types.intc)  # (m, d, x, y, int n)
 mj_invConstraint = _function("mj_invConstraint", 2)
 mj_fwdActuation = _function("mj_fwdActuation", 2)
 mj_fwdAcceleration = _function("mj_fwdAcceleration", 2)
@@ -60,9 +66,24 @@ mj_sensorVel = _function("mj_sensorVel", 2)
 mj_checkPos = _function("mj_checkPos", 2)
 mj_checkVel = _function("mj_checkVel", 2)
 
-# MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset).
+# MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset), for Python.
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")
-CONTROL_CALLBACK_AT = ctypes.addressof(CONTROL_CALLBACK)  # compiled code reads the pointer there
+
+
+@intrinsic
+def control_callback(typingctx):
+    """The current value of MuJoCo's ``mjcb_control`` (a function address, 0 when unset), read through
+    the library's symbol like the functions above (an address read in Python would be baked in)."""
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        module = builder.module
+        try:
+            slot = module.get_global("mjcb_control")
+        except KeyError:
+            slot = ir.GlobalVariable(module, pointer, "mjcb_control")  # a declaration: defined by libmujoco
+            slot.linkage = "external"
+        return builder.ptrtoint(builder.load(slot), ir.IntType(64))
+    return types.int64(), codegen
 
 
 @intrinsic

@@ -25,8 +25,8 @@ import ctypes
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
 
+from ..core.jit import kernel
 from .mjlib import control_callback_suspended, i64_pointer, u8_pointer
 
 __all__ = ["BUILD_FIELDS", "ModelWatch", "WatchTable", "first_changed"]
@@ -88,7 +88,7 @@ with control_callback_suspended():  # the probe compiles a model
     _OPTION_OFFSETS = _option_offsets()
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def first_changed(fields: np.ndarray, saved: np.ndarray) -> int:
     """Index of the first field whose bytes differ from ``saved``, or -1.
 

@@ -45,7 +45,7 @@ class CompiledStep(NamedTuple):
 
     plan: Any  # the safe_joints.engine.stages.LoopPlan (its arrays stay referenced here)
     argument: Any  # what the kernel gets for it: the plan's flat array (safe_joints.engine.flat) or the plan
-    run: Any  # entry point of run_substeps (or its flat-argument caller)
+    run: Any  # entry point of run_substeps (the sampler bound: stages.substeps_with), or its flat-argument caller
     sample: Any  # the disturbance's sample kernel, or safe_joints.engine.stages.no_draws
     context: np.ndarray  # the RK4 stage context
     entry: int  # address of this env's row of the dispatcher's table (0 under Euler/implicitfast)
@@ -56,8 +56,8 @@ class CompiledStep(NamedTuple):
 
     def __call__(self, n_frames: int) -> StepOutcome:
         """Run ``n_frames`` substeps without returning to Python (``mj_rnePostConstraint`` included)."""
-        return StepOutcome(*self.run(self.model_address, self.data_address, n_frames, self.argument, self.sample,
-                                     self.context, self.entry))
+        return StepOutcome(*self.run(self.model_address, self.data_address, n_frames, self.argument, self.context,
+                                     self.entry))
 
 
 def warn_if_slow(stacklevel: int) -> None:
@@ -129,12 +129,13 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
     sample = sample if sample is not None else _stages.no_draws
     ctx = registration.context if registration is not None else NO_CONTEXT
     flat = _flat.flatten(plan)  # the plan as one array of addresses: no per-step unboxing of its arrays
-    if flat is None:
-        kernel, argument = _stages.run_substeps, plan
-    else:
-        kernel, argument = _flat.flat_call(_stages.run_substeps, "plan", flat[0]), flat[1]
     entry = registration.entry if registration is not None else 0
-    run = entry_point(kernel, loop.model._address, loop.data._address, n_frames, argument, sample, ctx, entry)
+    substeps = _stages.substeps_with(sample)
+    if flat is None:
+        kernel, argument = substeps, plan
+    else:
+        kernel, argument = _flat.flat_call(substeps, "plan", flat[0]), flat[1]
+    run = entry_point(kernel, loop.model._address, loop.data._address, n_frames, argument, ctx, entry)
     return CompiledStep(
         plan=plan, argument=argument, run=run, sample=sample, context=ctx, entry=entry, controller=controller,
         described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not is_empty(w)),

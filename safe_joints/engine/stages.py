@@ -19,12 +19,13 @@ which rebuilds the typed arrays from it (:mod:`safe_joints.engine.flat`) and doe
 
 from __future__ import annotations
 
+from types import FunctionType
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import carray, cfunc, njit, types
+from numba import carray, types
 
-from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.jit import c_callback, kernel
 from ..core.linalg import copy_into
 from ..core.status import NOT_COUNTED
 from ..core.step_kernels import count_violations
@@ -51,8 +52,8 @@ from .context import (
     W_FORCE,
 )
 from .mjlib import (
-    CONTROL_CALLBACK_AT,
     call_control,
+    control_callback,
     load_f64,
     mj_mulM,
     mj_rnePostConstraint,
@@ -66,7 +67,7 @@ from .mjlib import f64_pointer as _f64
 from .mjlib import i32_pointer as _i32
 from .mjlib import i64_pointer as _i64
 
-__all__ = ["LoopPlan", "fill_context", "no_draws", "run_substeps", "stage_work"]
+__all__ = ["LoopPlan", "fill_context", "no_draws", "run_substeps", "stage_work", "substeps_with"]
 
 class LoopPlan(NamedTuple):
     """Everything :func:`run_substeps` does in one env step (arrays of a model with ``nv`` dofs, ``nu``
@@ -91,7 +92,7 @@ class LoopPlan(NamedTuple):
     count: CountLimits  # the controlled joints' logged states are counted against these (zero joints: not counted)
 
 
-@njit(**_JIT)
+@kernel
 def replace_accel_force(mp, dp, f, damping, qfrc_applied):
     """``qfrc_applied += g - f.added; f.added = g`` for ``g = M(q) f.accel + damping * f.accel``."""
     mj_mulM(mp, dp, f.force.ctypes.data, f.accel.ctypes.data)
@@ -101,7 +102,7 @@ def replace_accel_force(mp, dp, f, damping, qfrc_applied):
         f.added[i] = f.force[i]
 
 
-@njit(**_JIT, inline="always")  # inlined: a call from run_substeps passes all of `controls` (~0.06 µs a substep)
+@kernel(inline="always")  # inlined: a call from run_substeps passes all of `controls` (~0.06 µs a substep)
 def stage_work(mp, dp, force, damping, has_force, controls, has_controls, island):
     """One stage: the force term, then the controls; returns whether a control saturated."""
     if has_force:
@@ -111,28 +112,31 @@ def stage_work(mp, dp, force, damping, has_force, controls, has_controls, island
     return False
 
 
+def _stage(mp, dp, at):
+    """The stage callback's body: ``build``, a global here, is bound per layout by :func:`_compile_stage`."""
+    ctx = carray(_i64(at), (CONTEXT_SIZE,))
+    flags, nv = ctx[FLAGS], ctx[NV]
+    if flags & FORCE:
+        force = AccelForce(carray(_f64(ctx[W_ACCEL]), (nv,)), carray(_f64(ctx[W_FORCE]), (nv,)),
+                           carray(_f64(ctx[W_ADDED]), (nv,)))
+        replace_accel_force(mp, dp, force, carray(_f64(ctx[W_DAMPING]), (nv,)),
+                            carray(_f64(ctx[QFRC_APPLIED]), (nv,)))
+    if flags & CONTROLS:
+        offsets = carray(_i64(ctx[OFFSETS]), (4,))
+        island = _mjc.island_of(dp, offsets, carray(_i32(ctx[NO_ISLAND]), (nv,)))
+        if _mjc.substep_controls(mp, dp, build(ctx[CONTROLS_AT:]), island):  # noqa: F821 - bound per layout
+            ctx[SATURATED] = 1
+        ctx[APPLIES] += 1
+
+
 def _compile_stage(shape: tuple) -> Any:
     """The compiled stage callback ``void(mp, dp, ctx_address)`` for ControlArrays of layout ``shape``
-    (rebuilt from the context's flat copy, :mod:`safe_joints.engine.flat`)."""
-    build = _flat.builder(shape)
-
-    @cfunc(types.void(types.int64, types.int64, types.int64), error_model="numpy")
-    def stage(mp, dp, at):
-        ctx = carray(_i64(at), (CONTEXT_SIZE,))
-        flags, nv = ctx[FLAGS], ctx[NV]
-        if flags & FORCE:
-            force = AccelForce(carray(_f64(ctx[W_ACCEL]), (nv,)), carray(_f64(ctx[W_FORCE]), (nv,)),
-                               carray(_f64(ctx[W_ADDED]), (nv,)))
-            replace_accel_force(mp, dp, force, carray(_f64(ctx[W_DAMPING]), (nv,)),
-                                carray(_f64(ctx[QFRC_APPLIED]), (nv,)))
-        if flags & CONTROLS:
-            offsets = carray(_i64(ctx[OFFSETS]), (4,))
-            island = _mjc.island_of(dp, offsets, carray(_i32(ctx[NO_ISLAND]), (nv,)))
-            if _mjc.substep_controls(mp, dp, build(ctx[CONTROLS_AT:]), island):
-                ctx[SATURATED] = 1
-            ctx[APPLIES] += 1
-
-    return stage
+    (rebuilt from the context's flat copy, :mod:`safe_joints.engine.flat`): :func:`_stage`'s code with
+    ``build`` bound to the layout's builder, named after the layout (its on-disk cache entry)."""
+    scope = dict(_stage.__globals__, build=_flat.builder(shape))
+    stage = FunctionType(_stage.__code__, scope, f"stage_{_flat.digest(shape)}")
+    stage.__qualname__ = stage.__name__
+    return c_callback(types.void(types.int64, types.int64, types.int64))(stage)
 
 
 _STAGES_BY_LAYOUT: dict[tuple, Any] = {}
@@ -169,25 +173,29 @@ def fill_context(ctx: np.ndarray, arrays: ControlArrays | None, force: AccelForc
     return True
 
 
-@njit(**_JIT)
+@kernel
 def no_draws(draws, k, qpos, qvel, time, accel):
     """The sample kernel of a plan without a compiled disturbance: does nothing."""
 
 
-@njit(**_JIT)
+@kernel
 def _log(qadr, dofs, qpos, qvel, q, dq, row):
     for i in range(dofs.shape[0]):
         q[row, i] = qpos[qadr[i]]
         dq[row, i] = qvel[dofs[i]]
 
 
-@njit(**_JIT)
-def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
+_sample = no_draws  # the sample kernel run_substeps calls; bound per disturbance by substeps_with
+
+
+@kernel
+def run_substeps(mp, dp, n_frames, plan, ctx, entry):
     """Run ``n_frames`` substeps of the env at ``mp``/``dp`` as :class:`LoopPlan` ``plan`` says, then
     ``mj_rnePostConstraint`` (as Gymnasium's loop does). First ``data.ctrl = plan.step_ctrl`` (when it has
     ``nu`` entries: the caller wrote the step's controls there).
 
-    Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``),
+    Per substep: ``sample(plan.draws, k, qpos, qvel, time, plan.force.accel)`` (when ``has_draws``;
+    ``sample`` is the kernel :func:`substeps_with` bound, none here),
     the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
     to it for the step by writing ``dp`` at address ``entry``, the env's row of the dispatcher's
     table), then the logs. Returns ``(saturated, missed, applies, violations)``: whether a control
@@ -211,7 +219,7 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     plan.snapshot.fresh[0] = 0
     for k in range(n_frames):
         if plan.has_draws:
-            sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
+            _sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
         if plan.rk4:
             before = ctx[STAGES]
             mj_step(mp, dp)
@@ -221,7 +229,7 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
             if k == 0 and current:  # the rest of mj_step1: sensors, then the control callback
                 mj_sensorPos(mp, dp)
                 mj_sensorVel(mp, dp)
-                callback = carray(_i64(CONTROL_CALLBACK_AT), (1,))[0]
+                callback = control_callback()
                 if callback != 0:
                     call_control(callback, mp, dp)
             else:
@@ -248,3 +256,24 @@ def run_substeps(mp, dp, n_frames, plan, sample, ctx, entry):
     if lim.limited.shape[0] > 0:
         violations = count_violations(plan.q_log, plan.dq_log, lim.q_min, lim.q_max, lim.dq_max, lim.limited, lim.tol)
     return saturated, missed, applies, violations
+
+
+_VARIANTS: dict = {}
+
+
+def substeps_with(sample: Any) -> Any:
+    """:func:`run_substeps` calling the kernel ``sample`` (a disturbance's draws) at every substep: the
+    same code with ``_sample`` bound, named after ``sample`` (its on-disk cache entry). A kernel passed
+    as an argument instead would be a process address in the code, which numba does not cache."""
+    variant = _VARIANTS.get(sample)
+    if variant is None:
+        if sample is no_draws:
+            variant = run_substeps
+        else:
+            py = run_substeps.py_func
+            code = FunctionType(py.__code__, dict(py.__globals__, _sample=sample),
+                                f"run_substeps_{_flat.digest(_flat.identity(sample))}")
+            code.__qualname__, code.__doc__ = code.__name__, py.__doc__
+            variant = kernel(code)
+        _VARIANTS[sample] = variant
+    return variant

@@ -17,22 +17,20 @@ asked for. Without C the torque uses ``mj_mulM`` and needs no dense inertia.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
+from ..core.jit import kernel
 from ..core.linalg import copy_into, solve_small
 from .mjlib import mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
 
-_INLINE = dict(_JIT, inline="always")
 
 
-@njit(**_JIT, inline="always")
+@kernel(inline="always")
 def fill_mass(mp, dp, c):
     """``c.mass`` = the dense ``(nv, nv)`` inertia of the current substep."""
     mj_fullM(mp, dp, c.mass.ctypes.data)
 
 
-@njit(**_JIT)
+@kernel
 def tree_accel(c, constrained):
     """``c.work[3]``: ``a_G = c.accel[G]`` and the ``a_C`` the trees' own forces give with it (zero
     elsewhere); ``constrained``: include ``qfrc_constraint`` in ``r_C``. Needs ``c.mass`` and
@@ -65,7 +63,7 @@ def tree_accel(c, constrained):
     return True
 
 
-@njit(**_JIT)
+@kernel
 def _tree_force(c):
     """``c.force[G] = (M a)_G`` for ``a = c.work[3]`` on G and C (dense, from ``c.mass``)."""
     w = c.work
@@ -78,7 +76,7 @@ def _tree_force(c):
         c.force[g] = s
 
 
-@njit(**_INLINE)
+@kernel(inline="always")
 def controlled_torque(mp, dp, c, constrained, tau):
     """``tau[:n]`` = ``(Mt a)_G + bias_G - passive_G [- qfrc_constraint_G]``: the joint torque the
     controlled actuators must produce, for ``a = c.work[3]`` (from :func:`tree_accel`), or, with no
@@ -99,7 +97,7 @@ def controlled_torque(mp, dp, c, constrained, tau):
             tau[i] -= c.qfrc_constraint[c.dofs[i]]
 
 
-@njit(**_JIT)
+@kernel
 def continuous_qacc(mp, dp, c):
     """``c.qacc`` on G and C = the continuous-time acceleration the constraint solver sees for the
     realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 (implicit a)`` (the
@@ -121,7 +119,7 @@ NEWTON_STEPS = 8  # Newton steps of converge_tree
 NEWTON_TOL = 1e-11  # N·m: residual of the tree dofs' equations (relative to 1 + the largest force) that stops it
 
 
-@njit(**_JIT)
+@kernel
 def _tree_residual(mp, dp, c, g):
     """``g`` (``(nc,)``) = ``(Mt a)_C - r_C - qfrc_constraint_C(a)`` for ``a = c.work[3]``, the
     constraint force from ``mj_invConstraint`` at the continuous-time acceleration of ``a``;
@@ -144,7 +142,7 @@ def _tree_residual(mp, dp, c, g):
     return worst / size
 
 
-@njit(**_JIT)
+@kernel
 def converge_tree(mp, dp, c):
     """Solve the tree dofs' equations under constraints for ``a_C`` (``c.work[3]``, starting from
     its value), ``a_G`` fixed at the command: ``Mt_CC a_C + Mt_CG a_G = r_C + qfrc_constraint_C``.

@@ -13,9 +13,8 @@ import math
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
 
-from ..core.jit import UNCACHED as _JIT
+from ..core.jit import kernel
 from ..core.jit import entry_point
 from ..core.status import ACTION_NOT_FINITE, MODEL_CHANGED
 from ..core.step_kernels import count_violations, project_action
@@ -60,7 +59,7 @@ def step_setup(watch: WatchTable, projection: ProjectionSetup, controls: Control
                      ddq_max=np.array(ddq_max, np.float64), snapshot=snapshot, native=native, mp=mp, dp=dp)
 
 
-@njit(**_JIT)
+@kernel
 def begin_step(act, s, out):
     """Check the model, turn the action ``act`` into the step's command, project it.
 
