@@ -178,9 +178,14 @@ def test_callback_recorder_sees_no_violation_on_reacher(tmp_path):
         assert row["calls_per_step"] == row["expected_per_step"] and row["violations"] == 0
 
 
-@pytest.mark.slow  # a fresh process compiles the substep kernels: ~45 s
-def test_cold_start_reports_the_seconds_to_the_first_step(tmp_path):
+@pytest.mark.slow  # the cold child compiles every kernel into an empty cache: ~45 s
+def test_cold_start_reports_the_seconds_to_the_first_step_cold_and_warm(tmp_path):
     _, report = _run("benchmarks.speed.cold_start", tmp_path, "--env", "Pusher-v5")
-    (row,) = report["tables"]["cold_start"]
-    assert (row["env"], row["code"]) == ("Pusher-v5", "current") and _positive(row["first_step_s"])
-    assert math.isclose(row["import_s"] + row["build_s"] + row["first_step_s"], row["total_s"], rel_tol=1e-9)
+    cold, warm = report["tables"]["cold_start"]
+    assert [(r["env"], r["code"], r["cache"]) for r in (cold, warm)] == [("Pusher-v5", "current", "cold"),
+                                                                        ("Pusher-v5", "current", "warm")]
+    for row in (cold, warm):
+        assert _positive(row["first_step_s"])
+        assert math.isclose(row["import_s"] + row["build_s"] + row["first_step_s"], row["total_s"], rel_tol=1e-9)
+    assert warm["total_s"] < cold["total_s"]
+    assert [t["figure"] for t in report["targets"]] == ["Pusher-v5 cold s", "Pusher-v5 warm s"]

@@ -19,6 +19,7 @@ estimated from the motors).
 from __future__ import annotations
 
 import functools
+import multiprocessing
 from collections.abc import Callable
 from typing import Any
 
@@ -37,7 +38,7 @@ from safe_joints import (
 
 from .config import TrainConfig, check_wbar_fraction
 
-__all__ = ["disturbance_spec", "make_env", "make_vec", "prepare", "resolve_limits"]
+__all__ = ["disturbance_spec", "make_env", "make_vec", "prepare", "resolve_limits", "worker_start_method"]
 
 if not hasattr(envs, "DisturbanceWrapper"):  # a namespace package: envs/__init__.py was not run
     raise ImportError("envs must be importable as a package (run from the repository root, or reinstall with "
@@ -176,9 +177,29 @@ def make_env(cfg: TrainConfig, *, disturbance: str | None = None, wbar_fraction:
     return env
 
 
+# Imported once by the forkserver, before it forks each worker: a worker then starts with them imported
+# (torch alone is ~2.5 s of CPU per process) and loads the wrapper's kernels from the on-disk cache.
+WORKER_PRELOAD = ("stable_baselines3.common.vec_env.subproc_vec_env", "gymnasium.vector.async_vector_env",
+                  "envs", "safe_joints.gym.wrapper")
+
+
+def worker_start_method() -> str | None:
+    """``"forkserver"`` with :data:`WORKER_PRELOAD` preloaded (where the platform has it; else None, the
+    default): fresh worker processes that start in a fraction of a second. Pass it as SB3's
+    ``SubprocVecEnv(..., start_method=...)`` or Gymnasium's ``AsyncVectorEnv(..., context=...)``.
+    (``fork`` copies the parent, threads and MuJoCo state included; ``spawn`` imports everything anew.)"""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    multiprocessing.set_forkserver_preload(list(WORKER_PRELOAD))  # (read when the forkserver starts)
+    return "forkserver"
+
+
 def make_vec(cfg: TrainConfig, *, extra_wrapper: EnvWrapper | None = None):
-    """``cfg.n_envs`` envs in a ``DummyVecEnv`` (default) or ``SubprocVecEnv`` (``vec: subproc``)."""
+    """``cfg.n_envs`` envs in a ``DummyVecEnv`` (default) or ``SubprocVecEnv`` (``vec: subproc``; workers
+    started by :func:`worker_start_method`)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     factories = [functools.partial(make_env, cfg, extra_wrapper=extra_wrapper) for _ in range(cfg.n_envs)]
-    return DummyVecEnv(factories) if cfg.vec == "dummy" else SubprocVecEnv(factories)
+    if cfg.vec == "dummy":
+        return DummyVecEnv(factories)
+    return SubprocVecEnv(factories, start_method=worker_start_method())

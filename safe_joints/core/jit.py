@@ -80,7 +80,10 @@ def _version(distribution: str) -> str:
 
 def _mujoco_library() -> list:
     """(name, size, mtime) of the installed MuJoCo shared library, without importing MuJoCo."""
-    spec = importlib.util.find_spec("mujoco")
+    try:
+        spec = importlib.util.find_spec("mujoco")
+    except (ImportError, ValueError):  # (an import hook that refuses it: a machine without MuJoCo)
+        spec = None
     if spec is None or not spec.submodule_search_locations:
         return ["none"]
     folder = list(spec.submodule_search_locations)[0]
