@@ -30,6 +30,7 @@ from .core.errors import (
     StateError,
     UnsupportedEnvError,
 )
+from .core.jit import KernelCacheWarning, clear_kernel_cache, kernel_cache_dir
 from .core.limits import JointLimits
 from .core.status import StepStatus, decode_status
 from .core.viability import check_dt, is_viable, max_wbar
@@ -102,6 +103,7 @@ __all__ = [
     "ImpactMargin",
     "JointIndices",
     "JointLimits",
+    "KernelCacheWarning",
     "LifecycleError",
     "LimitsError",
     "METHODS",
@@ -123,12 +125,14 @@ __all__ = [
     "actuated_joint_ids",
     "calibrate_wbar",
     "check_dt",
+    "clear_kernel_cache",
     "control_callback_suspended",
     "decode_status",
     "estimate_ddq_max",
     "estimate_impact_margin",
     "impact_amplification",
     "is_viable",
+    "kernel_cache_dir",
     "limits_of_selection",
     "max_wbar",
     "resolve_joint_limits",
