@@ -226,8 +226,8 @@ def with_cache(compiled: Any) -> Any:
         return compiled
     try:
         compiled._cache = KernelCache(py_func)
-    except RuntimeError as error:  # numba: "no locator available" (the folder became unwritable)
-        _warn_once("no usable folder", error)
+    except Exception as error:  # numba's "no locator available" (the folder became unwritable), or its internals
+        _warn_once("not usable", error)  # changed in a numba release: compile, as without a cache
     return compiled
 
 
