@@ -2,21 +2,27 @@
 
 Domain randomisation changes a model between episodes; a user may change it at any time. The
 wrapper builds its selection (:func:`~safe_joints.select_joints`: actuator types, gains, control and
-force ranges), limits (joint ranges, ``dt = frame_skip * timestep``, an estimated ``ddq_max``) and
-controller (the damping the integrator treats implicitly) from these fields:
+force ranges), limits (joint ranges, ``dt = frame_skip * timestep``, ``ddq_max`` estimated from the
+dynamics or checked against them) and controller (the damping the integrator treats implicitly)
+from these fields:
 
 * scalars: ``opt.timestep``, ``frame_skip``, ``opt.integrator``, ``opt.disableflags``,
   ``opt.disableactuator``, ``opt.enableflags``, ``opt.density``, ``opt.viscosity``, and the
   identity of ``env.unwrapped.model`` / ``data`` and ``env.unwrapped.joint_limits``;
-* arrays: :data:`BUILD_FIELDS`, compared byte by byte with their snapshot in one compiled call
+* arrays: :data:`BUILD_FIELDS` (actuators, joints, damping) and :data:`DYNAMICS_FIELDS` (what
+  :func:`~safe_joints.estimate_ddq_max` and the wrapper's check of a given ``ddq_max`` read through
+  ``mj_forward``: masses, inertias, body and joint frames, armature, stiffness, springs,
+  frictionloss, gravity, ``qpos0``), compared byte by byte with their snapshot in one compiled call
   (about a microsecond for a 7-joint arm; the arrays are views of the MjModel's memory, whose
   addresses stay fixed while the same MjModel object is in use).
 
 Both are checked at every step (a change mid-episode raises ``ModelChangedError``) and at
-``reset`` (the wrapper then rebuilds from the new model).
+``reset`` (the wrapper then rebuilds from the new model: an estimated ``ddq_max`` is estimated
+again, a given one checked again).
 
-Masses, inertias and armature are not among them: the inverse dynamics reads the mass matrix at
-every substep. (An estimated ``ddq_max`` is not re-estimated when only they change.)
+The inverse dynamics reads the mass matrix and the passive forces at every substep, so a change of
+the dynamics would be realised; what it can break is the torque that ``ddq_max`` was sized for
+(``dof_armature`` x5 + 0.5 on ArmReach-v0 saturated 300 of 300 steps, with 230 violating substeps).
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from numba import njit
 
 from .mjlib import control_callback_suspended, i64_pointer, u8_pointer
 
-__all__ = ["BUILD_FIELDS", "ModelWatch", "WatchTable", "first_changed"]
+__all__ = ["BUILD_FIELDS", "DYNAMICS_FIELDS", "ModelWatch", "WatchTable", "field_view", "first_changed"]
 
 BUILD_FIELDS = (
     "actuator_trntype", "actuator_trnid", "actuator_dyntype", "actuator_gaintype", "actuator_biastype",
@@ -42,6 +48,15 @@ BUILD_FIELDS = (
     # refused or special-cased when the wrapper is built (check_controllable, the forward snapshot)
     "actuator_delay", "actuator_ctrlnum", "actuator_plugin", "actuator_dampingpoly", "dof_dampingpoly", "sensor_type",
 )
+# read by safe_joints.engine.dynamics (the ddq_max estimate, the check of a given ddq_max) through mj_forward's
+# mass matrix, bias and passive forces, and its sampled states (qpos0, dof friction); "opt.x" is an mjOption array
+DYNAMICS_FIELDS = (
+    "body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass", "body_inertia", "body_gravcomp", "jnt_pos",
+    "jnt_axis", "jnt_stiffness", "jnt_stiffnesspoly", "jnt_springyield", "qpos_spring", "qpos0", "dof_armature",
+    "dof_frictionloss", "tendon_stiffness", "tendon_stiffnesspoly", "tendon_lengthspring", "tendon_armature",
+    "geom_fluid", "opt.gravity", "opt.wind",
+)
+_ARRAYS = BUILD_FIELDS + DYNAMICS_FIELDS
 # the mjOption scalars the build reads: (name, probe value, bytes); the compiled comparison reads them from mjModel
 _OPTION_SCALARS = (("timestep", 0.0123456789012345, 8), ("integrator", 0x2468ACE, 4), ("disableflags", 0x1357246, 4),
                    ("disableactuator", 0x7531642, 4), ("enableflags", 0x0FEDCBA, 4), ("density", 98765.4321012345, 8),
@@ -119,14 +134,21 @@ class WatchTable(NamedTuple):
     saved: np.ndarray  # int64: the saved bytes, each field padded to 8
 
 
+def field_view(model: Any, name: str) -> np.ndarray:
+    """The array ``name`` of :data:`BUILD_FIELDS` or :data:`DYNAMICS_FIELDS` of ``model``: a view of its memory
+    (``"opt.gravity"``: ``model.opt.gravity``, which the bindings also give as a view into ``mjModel``)."""
+    owner, _, attr = name.rpartition(".")
+    return np.asarray(getattr(model.opt if owner == "opt" else model, attr))
+
+
 def _field_table(model: Any) -> tuple[tuple[str, ...], WatchTable]:
-    """``(names, table)`` for ``model``'s :data:`BUILD_FIELDS` now, and its mjOption scalars (when
-    :func:`_option_offsets` found them)."""
-    views = [np.asarray(getattr(model, name)) for name in BUILD_FIELDS]
+    """``(names, table)`` for ``model``'s :data:`BUILD_FIELDS` and :data:`DYNAMICS_FIELDS` now, and its
+    mjOption scalars (when :func:`_option_offsets` found them)."""
+    views = [field_view(model, name) for name in _ARRAYS]
     if not all(v.flags.c_contiguous for v in views):  # MuJoCo's bindings give contiguous views of mjModel
         raise RuntimeError(f"mjModel fields must be contiguous views. Got: {[v.flags.c_contiguous for v in views]}")
     memory = [(v.ctypes.data if v.nbytes else 0, v.nbytes) for v in views]
-    names = BUILD_FIELDS
+    names = _ARRAYS
     if _OPTION_OFFSETS is not None:
         memory += [(model._address + at, size) for at, size in _OPTION_OFFSETS]
         names += tuple(f"opt.{name}" for name, _, _ in _OPTION_SCALARS)
@@ -204,7 +226,7 @@ class ModelWatch:
             changes.append("env.unwrapped.joint_limits changed")
         saved = st.table.saved.view(np.uint8)
         for name, (_, size, at) in zip(st.names, st.table.fields):
-            if name in BUILD_FIELDS and np.asarray(getattr(u.model, name)).tobytes() != saved[at:at + size].tobytes():
+            if name in _ARRAYS and field_view(u.model, name).tobytes() != saved[at:at + size].tobytes():
                 changes.append(f"{name} changed")
         # the byte comparison also sees what != does not: 0.0 -> -0.0, another NaN in an mjOption scalar
         return ", ".join(changes) or "the bytes of an mjOption scalar changed (0.0 -> -0.0, or another NaN)"

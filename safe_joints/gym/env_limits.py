@@ -26,7 +26,7 @@ from ..core.limits import JointLimits
 from ..engine.dynamics import estimate_ddq_max
 from ..engine.selection import JointIndices, JointSelection, actuated_joint_ids
 
-__all__ = ["limits_of_selection", "resolve_joint_limits"]
+__all__ = ["estimates_ddq_max", "limits_of_selection", "resolve_joint_limits"]
 
 
 def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
@@ -39,6 +39,12 @@ def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
     if not (isinstance(provided, JointLimits) and provided.n == n):
         raise LimitsError(f"env.unwrapped.joint_limits must be a JointLimits for {n} joints. Got: {provided!r}")
     return provided
+
+
+def estimates_ddq_max(env: gym.Env, ddq_max: npt.ArrayLike | None) -> bool:
+    """Whether :func:`resolve_joint_limits` estimates ``ddq_max`` (given neither here nor by
+    ``env.unwrapped.joint_limits``)."""
+    return ddq_max is None and getattr(env.unwrapped, "joint_limits", None) is None
 
 
 def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: npt.ArrayLike | None = None,

@@ -2,8 +2,9 @@
 
 Pure functions of the robot's limits and the wrapper's options: the limits its bounds enforce (the
 nominal ones narrowed by the margins and the Euler/implicitfast half substep), the check of ``wbar``
-against their :func:`~safe_joints.max_wbar`, and the check of the disturbances attached to the same
-env against ``wbar``.
+against their :func:`~safe_joints.max_wbar`, the check of the disturbances attached to the same
+env against ``wbar``, the check that a model changed between episodes still delivers a given
+``ddq_max``, and the check of disabled actuators, which MuJoCo would skip silently.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import numpy as np
 
 from ..core.errors import LimitsError, UnsupportedEnvError
 from ..core.limits import JointLimits
+from ..engine.dynamics import deliverable_fraction
 from ..engine.selection import JointSelection
 
-__all__ = ["check_actuation_enabled", "disturbance_excess", "limits_for_bounds"]
+__all__ = ["check_actuation_enabled", "deliverable_ddq_max", "disturbance_excess", "limits_for_bounds"]
 
 
 def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
@@ -79,3 +81,20 @@ def check_actuation_enabled(model: mujoco.MjModel, selection: JointSelection) ->
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"#{int(a)}"
         raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must be enabled (the wrapper realises "
                                   f"its commands through it). Got: {got}")
+
+
+def deliverable_ddq_max(model: mujoco.MjModel, selection: JointSelection, limits: JointLimits,
+                        built: float | None) -> float:
+    """The fraction of a given (not estimated) ``limits.ddq_max`` the actuators deliver at every sampled
+    state (:func:`~safe_joints.engine.dynamics.deliverable_fraction`), checked at a rebuild against
+    ``built``, the fraction when the wrapper was first built (None then): a model changed between
+    episodes (armature, masses, stiffness, gear, ...) must deliver at least ``min(1, built)`` of it, else
+    :class:`~safe_joints.LimitsError` (the controls would saturate and the joints leave their limits)."""
+    now = deliverable_fraction(model, selection, limits.ddq_max, dq_max=limits.dq_max)
+    if built is not None and now < min(1.0, built) * (1.0 - 1e-9):
+        got = f"{now:.4g} of it" if now > 0 else "a joint the actuators cannot even hold at a sampled state"
+        raise LimitsError(f"ddq_max must be deliverable by the actuators of the model changed since the wrapper was "
+                          f"built (at least {min(1.0, built):.4g} of it at every sampled state, as when it was built; "
+                          f"give a smaller ddq_max, or new joint_limits on the env). Got: {got}, ddq_max "
+                          f"{np.round(limits.ddq_max, 4).tolist()} rad/s²")
+    return now

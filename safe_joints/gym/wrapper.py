@@ -30,9 +30,9 @@ from ..engine.selection import select_joints
 from ..engine.substeps import SubstepLoop
 from . import begin_step as _begin_step
 from .actions import entry_for, status_error
-from .env_limits import resolve_joint_limits
+from .env_limits import estimates_ddq_max, resolve_joint_limits
 from .hooked import HookedWrapper
-from .setup import check_actuation_enabled, disturbance_excess, limits_for_bounds
+from .setup import check_actuation_enabled, deliverable_ddq_max, disturbance_excess, limits_for_bounds
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -160,6 +160,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                  "controls). Got: a second SafeJointsWrapper on the same env")
         self.controller: AccelerationController | None = None
         self._watch = ModelWatch(self.loop.env)
+        self._delivered: float | None = None  # of a given ddq_max, when first built (see setup.deliverable_ddq_max)
         self._stepping = [True]  # the step token: one step at a time, a second thread's step raises (see step)
         self._build()
         self._warned: set[tuple] = set()
@@ -180,6 +181,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.dt = loop.dt
         self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
+        if not estimates_ddq_max(env, o["ddq_max"]):  # a given ddq_max: checked against the model at a rebuild
+            delivered = deliverable_ddq_max(model, sel, self.joint_limits, self._delivered)
+            self._delivered = delivered if self._delivered is None else self._delivered
         self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
         self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
                                               self.position_margin, self.velocity_margin)
