@@ -17,9 +17,10 @@ from numba import carray, njit
 
 from ..core.jit import UNCACHED as _JIT  # calls MuJoCo through ctypes: not cacheable
 from ..core.linalg import copy_into, principal_block, solve_in_place
-from ..core.status import ACTION_NOT_FINITE, NATIVE_SINGULAR
+from ..core.status import ACTION_NOT_FINITE, DQ_NOT_FINITE, NATIVE_SINGULAR, Q_NOT_FINITE
 from ..core.step_kernels import project_action
 from .actuators import control_for_torque, force_is_clamped, joint_torque
+from .bad_state import MAX_VALUE
 from .impact_controls import forward_without_applied, keep_accelerations_in_bounds
 from .mjlib import (
     OFFSETS,
@@ -230,11 +231,19 @@ def project_native(mp, dp, ctrl, s, c, ddq_max, unit, accel, snapshot):
     :class:`~safe_joints.engine.arrays.ForwardSnapshot` ``snapshot`` (when usable) so that the step's first
     Euler/implicitfast substep can skip those stages. Returns project_action's
     ``(intervention, recovering, status)``, status ``ACTION_NOT_FINITE | i`` when ``ctrl[i]`` is not finite
-    (checked first: nothing is computed or written then), ``NATIVE_SINGULAR`` when the controlled joints'
-    inertia is singular."""
+    (checked first: nothing is computed or written then), ``Q_NOT_FINITE | i`` / ``DQ_NOT_FINITE | i`` when
+    ``qpos[i]`` / ``qvel[i]`` is bad (next), ``NATIVE_SINGULAR`` when the controlled joints' inertia is singular."""
     for i in range(ctrl.shape[0]):
         if not math.isfinite(ctrl[i]):
             return 0.0, False, ACTION_NOT_FINITE | i
+    # MuJoCo quirk: mj_checkPos/mj_checkVel reset mjData to qpos0 on a NaN, inf or |x| > mjMAXVAL entry, silently
+    # but for a printed warning (safe_joints.engine.bad_state): refuse such a state before they see it
+    for i in range(c.qpos.shape[0]):
+        if not abs(c.qpos[i]) <= MAX_VALUE:
+            return 0.0, False, Q_NOT_FINITE | i
+    for i in range(c.qvel.shape[0]):
+        if not abs(c.qvel[i]) <= MAX_VALUE:
+            return 0.0, False, DQ_NOT_FINITE | i
     mj_checkPos(mp, dp)
     mj_checkVel(mp, dp)
     mj_fwdPosition(mp, dp)

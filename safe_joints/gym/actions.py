@@ -14,6 +14,7 @@ import numpy as np
 
 from ..core.errors import ActionError, LimitsError, SafeJointsError
 from ..core.status import StepStatus
+from ..engine.bad_state import MAX_VALUE
 from .begin_step import ACTION_DTYPES
 
 __all__ = ["as_action", "entry_for", "status_error"]
@@ -51,4 +52,5 @@ def status_error(kind: StepStatus, action: np.ndarray, q: np.ndarray, dq: np.nda
                            f"matrix at q = {q}")
     if kind == StepStatus.ACTION_NOT_FINITE:
         return ActionError(f"action must be finite. Got: {action}")
-    return LimitsError(f"the simulator state must be finite. Got: q = {q}, dq = {dq}")
+    return LimitsError(f"the simulator state must be finite (every qpos and qvel entry within |x| <= {MAX_VALUE:g}: "
+                       f"MuJoCo resets mjData to qpos0 otherwise). Got: q = {q}, dq = {dq} (controlled joints)")

@@ -24,6 +24,7 @@ from ..core.status import NOT_COUNTED, StepStatus, decode_status
 from ..core.viability import check_wbar, is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
+from ..engine.bad_state import MAX_VALUE, BadStateCounter
 from ..engine.controller import AccelerationController
 from ..engine.model_watch import ModelWatch
 from ..engine.selection import select_joints
@@ -210,6 +211,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._action_shape = self.action_space.shape
         self._n = n
         self._ctrl = np.zeros(model.nu)
+        self._bad_state = BadStateCounter(loop.data)  # MuJoCo's silent reset of a bad state (engine.bad_state)
         # compiled entry points bound to the arrays built here: resolved again at the next step
         self._kernels: _begin_step.StepKernels | None = None
         self._watch.snapshot()
@@ -313,7 +315,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
 
         Raises:
             ActionError: a non-finite action or one of another shape.
-            LimitsError: a non-finite simulator state, a singular joint-space inertia (native mode).
+            LimitsError: a simulator state that is not finite (or beyond 1e10) at the step's start, or went so
+                during it (MuJoCo then resets ``mjData`` to ``qpos0``), both modes; a singular joint-space
+                inertia (native mode).
             ModelChangedError: a watched model field changed during the episode.
             ConcurrentStepError: a step of the same env from another thread.
             LifecycleError: the wrapper was closed.
@@ -346,6 +350,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 ctl.disarm()
                 if self.action_mode == "native":
                     ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+            if self._bad_state():  # MuJoCo reset mjData to qpos0 during the step: the limits did not hold
+                self._raise_bad_state()
             violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
             if violations == NOT_COUNTED:
                 violations = kernels.count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
@@ -364,6 +370,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         change = self._watch.change() or "a watched model field changed while it was being checked"
         raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                 f"it). Got: {change}")
+
+    def _raise_bad_state(self) -> None:
+        raise LimitsError(f"the simulator state must stay finite and within |x| <= {MAX_VALUE:g} (MuJoCo then resets "
+                          f"mjData to qpos0, which the bounds do not cover: call reset()). Got: "
+                          f"{self._bad_state.describe()} during this step")
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
         """Raise the typed error for a non-zero :mod:`~safe_joints.core.status` code of ``begin_step``."""
