@@ -106,3 +106,37 @@ def test_actuation_disabled_mid_episode_is_a_model_change_and_refused_at_reset()
         wrapped.step(wrapped.action_space.sample())
     with pytest.raises(UnsupportedEnvError, match=_DISABLED):
         wrapped.reset(seed=1)
+
+
+def test_a_dq_max_too_large_for_the_estimate_is_named():
+    """Before: "ddq_max must be finite. Got: nan" (the estimate's forces at |dq| ~ 1e300 overflowed)."""
+    from safe_joints import LimitsError
+
+    with pytest.raises(LimitsError, match=esc("dq_max must be small enough for the forces at the velocities |dq| <= "
+                                              "dq_max to stay finite (ddq_max is estimated at sampled velocities up "
+                                              "to dq_max; joint 'joint0'). Got: 1e+300")):
+        SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=1e300)
+
+
+@pytest.mark.parametrize(("env_id", "frame_skip"), [("Reacher-v5", -1), ("hinge", -1), ("hinge", 0), ("hinge", 2.5)])
+def test_frame_skip_must_be_a_positive_integer(env_id, frame_skip, tmp_path):
+    """Gymnasium's MujocoEnv takes any frame_skip (Reacher-v5's own needs a non-zero one); before, -1 gave
+    "ddq_max must be positive. Got: -500" (a negative dt), 0 "dt must be ...", and 2.5 was accepted."""
+    from wrapped_envs import hinge_xml, write_env
+
+    if env_id == "hinge":
+        env = write_env(tmp_path, hinge_xml(), frame_skip=frame_skip)
+    else:
+        env = gym.make(env_id, frame_skip=frame_skip)
+    with pytest.raises(ParameterError, match=esc("frame_skip must be a positive integer (physics substeps per env "
+                                                 f"step). Got: {frame_skip!r}")):
+        SafeJointsWrapper(env, dq_max=REACHER_DQ_MAX)
+
+
+def test_a_frame_skip_set_negative_before_reset_is_refused_at_reset():
+    wrapped = SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=REACHER_DQ_MAX)
+    wrapped.reset(seed=0)
+    wrapped.unwrapped.frame_skip = -1
+    with pytest.raises(ParameterError, match=esc("frame_skip must be a positive integer (physics substeps per env "
+                                                 "step). Got: -1")):
+        wrapped.reset(seed=1)

@@ -62,8 +62,8 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: npt
             of ``ddq_max``; both enter the cap.
 
     Raises:
-        LimitsError: ``dq_max`` missing with no env limits, non-finite or non-positive limits, or
-            a malformed ``joint_limits`` on the env.
+        LimitsError: ``dq_max`` missing with no env limits, non-finite or non-positive limits, a
+            ``dq_max`` so large that the estimate's forces overflow, or a malformed ``joint_limits`` on the env.
         ParameterError: a wrong shape, or ``velocity_margin >= dq_max``.
         DisturbanceTooLargeError: ``ddq_max`` is to be estimated but ``dt wbar >= dq_max - velocity_margin``
             leaves no positive acceleration under the velocity cap.
@@ -99,6 +99,12 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: npt
                 f"{sel.names[j]!r} (an estimated ddq_max is capped so that dq_max - velocity_margin >= "
                 f"dt (ddq_max + wbar)). Got: {wbar[j]:.6g}")
         estimate = estimate_ddq_max(env.unwrapped.model, sel, dq_max=dq_max)
+        bad = np.flatnonzero(~(np.isfinite(estimate) & (estimate > 0)))
+        if bad.size:  # the velocity-dependent forces at the sampled |dq| <= dq_max overflowed
+            j = int(bad[0])
+            raise LimitsError(f"dq_max must be small enough for the forces at the velocities |dq| <= dq_max to stay "
+                              f"finite (ddq_max is estimated at sampled velocities up to dq_max; joint "
+                              f"{sel.names[j]!r}). Got: {dq_max[j]:g}")
         cap = (room - dt * wbar) / (dt * (1.0 + wbar_fraction))
         ddq_max = np.minimum(estimate, cap)
     ddq_max = as_per_joint("ddq_max", ddq_max, n)

@@ -4,7 +4,7 @@ Pure functions of the robot's limits and the wrapper's options: the limits its b
 nominal ones narrowed by the margins and the Euler/implicitfast half substep), the check of ``wbar``
 against their :func:`~safe_joints.max_wbar`, the check of the disturbances attached to the same
 env against ``wbar``, the check that a model changed between episodes still delivers a given
-``ddq_max``, and the check of disabled actuators, which MuJoCo would skip silently.
+``ddq_max``, and the checks of disabled actuators (which MuJoCo skips silently) and of ``frame_skip``.
 """
 
 from __future__ import annotations
@@ -14,12 +14,13 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from ..core.errors import LimitsError, UnsupportedEnvError
+from ..core.errors import LimitsError, ParameterError, UnsupportedEnvError
 from ..core.limits import JointLimits
 from ..engine.dynamics import deliverable_fraction
 from ..engine.selection import JointSelection
 
-__all__ = ["check_actuation_enabled", "deliverable_ddq_max", "disturbance_excess", "limits_for_bounds"]
+__all__ = ["check_actuation_enabled", "check_frame_skip", "deliverable_ddq_max", "disturbance_excess",
+           "limits_for_bounds"]
 
 
 def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
@@ -81,6 +82,14 @@ def check_actuation_enabled(model: mujoco.MjModel, selection: JointSelection) ->
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"#{int(a)}"
         raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must be enabled (the wrapper realises "
                                   f"its commands through it). Got: {got}")
+
+
+def check_frame_skip(frame_skip: object) -> None:
+    """Raise :class:`~safe_joints.ParameterError` unless the env's ``frame_skip`` (substeps per step) is a
+    positive integer (Gymnasium's ``MujocoEnv`` takes any; a negative one made ``dt`` negative)."""
+    if isinstance(frame_skip, (bool, np.bool_)) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+        raise ParameterError(f"frame_skip must be a positive integer (physics substeps per env step). Got: "
+                             f"{frame_skip!r}")
 
 
 def deliverable_ddq_max(model: mujoco.MjModel, selection: JointSelection, limits: JointLimits,

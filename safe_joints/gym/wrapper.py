@@ -33,7 +33,7 @@ from . import begin_step as _begin_step
 from .actions import entry_for, status_error
 from .env_limits import estimates_ddq_max, resolve_joint_limits
 from .hooked import HookedWrapper
-from .setup import check_actuation_enabled, deliverable_ddq_max, disturbance_excess, limits_for_bounds
+from .setup import check_actuation_enabled, check_frame_skip, deliverable_ddq_max, disturbance_excess, limits_for_bounds
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -179,6 +179,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.wbar = as_wbar(o["wbar"], n).copy()
         self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
         self.velocity_margin = as_nonnegative("velocity_margin", o["velocity_margin"], n).copy()
+        check_frame_skip(loop.env.frame_skip)
         self.dt = loop.dt
         self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
