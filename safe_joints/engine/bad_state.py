@@ -31,7 +31,7 @@ class BadStateCounter:
     """The counts of MuJoCo's bad-state warnings of one ``MjData`` (see the module docstring).
 
     Calling it returns whether any is non-zero; it reads them through a ctypes view of
-    ``mjData.warning`` (about 0.1 µs, against 2 µs through the bindings' objects), found with
+    ``mjData.warning`` (about 0.4 µs a call, against 2 µs through the bindings' objects), found with
     :func:`~safe_joints.engine.layout.struct_offsets` and checked against the bindings when built,
     else through the bindings.
     """
