@@ -24,15 +24,16 @@ from ..core.status import NOT_COUNTED, StepStatus, decode_status
 from ..core.viability import check_wbar, is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
+from ..engine.bad_state import MAX_VALUE, BadStateCounter
 from ..engine.controller import AccelerationController
 from ..engine.model_watch import ModelWatch
 from ..engine.selection import select_joints
 from ..engine.substeps import SubstepLoop
 from . import begin_step as _begin_step
 from .actions import entry_for, status_error
-from .env_limits import resolve_joint_limits
+from .env_limits import estimates_ddq_max, resolve_joint_limits
 from .hooked import HookedWrapper
-from .setup import check_actuation_enabled, disturbance_excess, limits_for_bounds
+from .setup import check_actuation_enabled, check_frame_skip, deliverable_ddq_max, disturbance_excess, limits_for_bounds
 
 __all__ = ["SafeJointsWrapper"]
 
@@ -114,8 +115,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     Domain randomisation (change the model before or inside ``reset``): ``reset`` re-reads the model
     when what the bounds and the controller are built from changed (timestep, ``frame_skip``,
     integrator, flags, actuators, joint ranges, damping, ``joint_limits``, a replaced
-    ``model``/``data``; masses and inertias need no rebuild: the inverse dynamics reads the mass
-    matrix at every substep). During an episode ``step`` raises :class:`~safe_joints.ModelChangedError`
+    ``model``/``data``, and the dynamics ``ddq_max`` was estimated from or, when given, is checked
+    against: masses, armature, stiffness, springs, frictionloss, gravity). During an episode ``step`` raises :class:`~safe_joints.ModelChangedError`
     naming what changed; after ``close()`` ``step`` and ``reset`` raise
     :class:`~safe_joints.LifecycleError`. ``copy.deepcopy`` and pickling give a protected copy (a
     wrapper built anew around the copied inner env, which Gymnasium rebuilds: reset it). Details:
@@ -160,6 +161,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                  "controls). Got: a second SafeJointsWrapper on the same env")
         self.controller: AccelerationController | None = None
         self._watch = ModelWatch(self.loop.env)
+        self._delivered: float | None = None  # of a given ddq_max, when first built (see setup.deliverable_ddq_max)
         self._stepping = [True]  # the step token: one step at a time, a second thread's step raises (see step)
         self._build()
         self._warned: set[tuple] = set()
@@ -177,9 +179,13 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self.wbar = as_wbar(o["wbar"], n).copy()
         self.position_margin = as_nonnegative("position_margin", o["position_margin"], n).copy()
         self.velocity_margin = as_nonnegative("velocity_margin", o["velocity_margin"], n).copy()
+        check_frame_skip(loop.env.frame_skip)
         self.dt = loop.dt
         self.joint_limits = resolve_joint_limits(env, sel, dq_max=o["dq_max"], ddq_max=o["ddq_max"], dt=self.dt,
                                                  velocity_margin=self.velocity_margin, wbar=self.wbar)
+        if not estimates_ddq_max(env, o["ddq_max"]):  # a given ddq_max: checked against the model at a rebuild
+            delivered = deliverable_ddq_max(model, sel, self.joint_limits, self._delivered)
+            self._delivered = delivered if self._delivered is None else self._delivered
         self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
         self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
                                               self.position_margin, self.velocity_margin)
@@ -206,6 +212,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         self._action_shape = self.action_space.shape
         self._n = n
         self._ctrl = np.zeros(model.nu)
+        self._bad_state = BadStateCounter(loop.data)  # MuJoCo's silent reset of a bad state (engine.bad_state)
         # compiled entry points bound to the arrays built here: resolved again at the next step
         self._kernels: _begin_step.StepKernels | None = None
         self._watch.snapshot()
@@ -309,7 +316,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
 
         Raises:
             ActionError: a non-finite action or one of another shape.
-            LimitsError: a non-finite simulator state, a singular joint-space inertia (native mode).
+            LimitsError: a simulator state that is not finite (or beyond 1e10) at the step's start, or went so
+                during it (MuJoCo then resets ``mjData`` to ``qpos0``), both modes; a singular joint-space
+                inertia (native mode).
             ModelChangedError: a watched model field changed during the episode.
             ConcurrentStepError: a step of the same env from another thread.
             LifecycleError: the wrapper was closed.
@@ -342,6 +351,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 ctl.disarm()
                 if self.action_mode == "native":
                     ctl.snapshot.fresh[0] = 0  # the position/velocity stages of this step's start are not reused later
+            if self._bad_state():  # MuJoCo reset mjData to qpos0 during the step: the limits did not hold
+                self._raise_bad_state()
             violations = ctl.violations  # counted by the compiled step, else here (against the same limits)
             if violations == NOT_COUNTED:
                 violations = kernels.count(ctl.q_log, ctl.dq_log, *ctl.count_limits)
@@ -360,6 +371,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         change = self._watch.change() or "a watched model field changed while it was being checked"
         raise ModelChangedError(f"the env's model must not change during an episode (call reset() to re-read "
                                 f"it). Got: {change}")
+
+    def _raise_bad_state(self) -> None:
+        raise LimitsError(f"the simulator state must stay finite and within |x| <= {MAX_VALUE:g} (MuJoCo then resets "
+                          f"mjData to qpos0, which the bounds do not cover: call reset()). Got: "
+                          f"{self._bad_state.describe()} during this step")
 
     def _raise_for(self, status: int, act: np.ndarray) -> None:
         """Raise the typed error for a non-zero :mod:`~safe_joints.core.status` code of ``begin_step``."""
