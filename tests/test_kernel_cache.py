@@ -123,14 +123,107 @@ def test_a_corrupt_cache_file_compiles_instead_of_failing(tmp_path, monkeypatch)
     assert any(issubclass(w.category, jit.KernelCacheWarning) and "cannot read" in str(w.message) for w in caught)
 
 
-def test_generated_calls_are_named_after_their_kernels_source(tmp_path):
+def test_an_entry_of_another_signature_is_not_loaded(tmp_path, monkeypatch):
+    _fresh(monkeypatch, str(tmp_path))
+
+    def first(a):
+        return a[1]
+
+    compiled = jit.kernel(first)
+    assert compiled(np.array([1.0, 2.0])) == 2.0 and compiled(np.array([1, 7])) == 7  # two signatures, two files
+    data = sorted(tmp_path.rglob("*first*.nbc"))
+    assert len(data) == 2 and all(".1.nbc" not in p.name for p in data)  # named after their keys, not numbered
+    a, b = (p.read_bytes() for p in data)
+    data[0].write_bytes(b)  # the files swapped, as two processes saving at once could leave them with numbers
+    data[1].write_bytes(a)
+    again = jit.kernel(first)
+    assert again(np.array([1.0, 2.5])) == 2.5 and again(np.array([3, 9])) == 9  # compiled, not the other's code
+    assert sum(again.stats.cache_hits.values()) == 0
+
+
+def test_a_corrupt_index_is_forgotten_and_rebuilt(tmp_path, monkeypatch):
+    _fresh(monkeypatch, str(tmp_path))
+
+    def fourfold(x):
+        return 4.0 * x
+
+    assert jit.kernel(fourfold)(1.0) == 4.0
+    (index,) = tmp_path.rglob("*fourfold*.nbi")
+    index.write_bytes(b"\x80\x04garbage")
+    with pytest.warns(jit.KernelCacheWarning, match="cannot read .*clear_kernel_cache"):
+        assert jit.kernel(fourfold)(2.0) == 8.0  # compiled, and saved into a new index
+    third = jit.kernel(fourfold)
+    assert third(3.0) == 12.0 and sum(third.stats.cache_hits.values()) == 1
+
+
+def test_a_replaced_numba_locator_turns_the_cache_off(tmp_path, monkeypatch):
+    import numba
+
+    _fresh(monkeypatch, str(tmp_path))
+    monkeypatch.setattr(numba.config, "CACHE_LOCATOR_CLASSES", "UserWideCacheLocator")
+
+    def fivefold(x):
+        return 5.0 * x
+
+    with pytest.warns(jit.KernelCacheWarning, match="cache locator must be _Locator. Got: UserWideCacheLocator"):
+        compiled = jit.kernel(fivefold)
+    assert compiled(1.0) == 5.0 and not jit.is_cached(compiled)
+
+
+def test_a_package_without_sources_and_an_empty_setting(tmp_path, monkeypatch):
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "module.pyc").write_bytes(b"bytecode only")
+    assert jit.key_parts(tmp_path / "pkg")["sources"] is None  # then kernel_cache_dir() is None: no cache
+    _fresh(monkeypatch, "")
+    assert jit._root() is not None and jit._root().is_absolute()  # empty: the default, not the current folder
+    monkeypatch.chdir(tmp_path)
+    _fresh(monkeypatch, "relative")
+    assert jit._root() == tmp_path / "relative"
+
+
+_CALLEE = "def gain():\n    return {value}\n"
+_SAMPLER = """
+from numba import njit
+import callee_mod
+from callee_mod import gain
+SCALE = {scale}
+
+@njit
+def sample(x):
+    return gain() * SCALE * x
+"""
+
+
+def test_a_samplers_identity_follows_its_callees_its_constants_and_refuses_closures(tmp_path, monkeypatch):
+    import importlib
+
     from numba import njit
 
-    from safe_joints.engine import flat
+    from safe_joints.core.kernel_identity import identity
 
-    namespace: dict = {}
-    exec("def k(a):\n    return a + 1\n", namespace)  # noqa: S102 - two versions of one kernel
-    first = flat.identity(njit(namespace["k"]))
-    exec("def k(a):\n    return a + 2\n", namespace)  # noqa: S102
-    second = flat.identity(njit(namespace["k"]))
-    assert first[:2] == second[:2] and first[2] != second[2]
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    def load(value, scale):
+        (tmp_path / "callee_mod.py").write_text(_CALLEE.format(value=value))
+        (tmp_path / "sampler_mod.py").write_text(_SAMPLER.format(scale=scale))
+        for name in ("callee_mod", "sampler_mod"):
+            sys.modules.pop(name, None)
+        importlib.invalidate_caches()
+        callee = importlib.import_module("callee_mod")
+        callee.gain = njit(callee.gain)
+        module = importlib.import_module("sampler_mod")
+        module.gain = callee.gain
+        return identity(module.sample)
+
+    base = load(2.0, 1.0)
+    assert base is not None and base == load(2.0, 1.0)
+    assert load(3.0, 1.0) != base  # an edited callee in another file
+    assert load(2.0, 1.5) != base  # an edited constant
+
+    def closure(scale):
+        @njit
+        def sample(x):
+            return scale * x
+        return sample
+
+    assert identity(closure(1.0)) is None  # a closure's values are not known: never cached

@@ -30,6 +30,7 @@ once, never an error). The root is ``$SAFE_JOINTS_CACHE_DIR``, else the user cac
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import glob
 import hashlib
@@ -47,11 +48,11 @@ from typing import Any
 
 import numba
 from numba.core import sigutils
-from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
+from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataCacheFile, _CacheLocator
 from numba.core.ccallback import CFunc
 
 __all__ = ["ENV_VAR", "OPTIONS", "KernelCache", "KernelCacheWarning", "c_callback", "cache_key",
-           "clear_kernel_cache", "entry_point", "kernel", "kernel_cache_dir", "with_cache"]
+           "clear_kernel_cache", "entry_point", "is_cached", "kernel", "kernel_cache_dir", "with_cache"]
 
 ENV_VAR = "SAFE_JOINTS_CACHE_DIR"
 _DISABLED = ("off", "0", "none", "false")
@@ -96,13 +97,19 @@ def _mujoco_library() -> list:
 
 
 def key_parts(package: Path = _PACKAGE) -> dict:
-    """What the cache key hashes (see the module docstring), as a JSON-able dict."""
-    sources = hashlib.sha256()
+    """What the cache key hashes (see the module docstring), as a JSON-able dict; ``sources`` is None when
+    the package has no ``.py`` sources to hash (an install of bytecode only, a frozen app): no cache then."""
+    sources, count = hashlib.sha256(), 0
     for path in sorted(package.rglob("*.py")):
         sources.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes() + b"\0")
-    return {"sources": sources.hexdigest(), "safe_joints": _version("safe_joints"), "numba": _version("numba"),
-            "llvmlite": _version("llvmlite"), "numpy": _version("numpy"), "mujoco": _version("mujoco"),
-            "mujoco_library": _mujoco_library(), "python": sys.version, "machine": platform.machine()}
+        count += 1
+    # numba settings that change the generated code (bounds checks, optimisation level, debug info)
+    settings = {name: repr(getattr(numba.config, name, None)) for name in ("OPT", "BOUNDSCHECK", "DEBUGINFO_DEFAULT",
+                                                                         "FASTMATH", "CPU_NAME", "CPU_FEATURES")}
+    return {"sources": sources.hexdigest() if count else None, "safe_joints": _version("safe_joints"),
+            "numba": _version("numba"), "numba_settings": settings, "llvmlite": _version("llvmlite"),
+            "numpy": _version("numpy"), "mujoco": _version("mujoco"), "mujoco_library": _mujoco_library(),
+            "python": sys.version, "machine": platform.machine()}
 
 
 def cache_key(parts: dict | None = None) -> str:
@@ -112,9 +119,9 @@ def cache_key(parts: dict | None = None) -> str:
 
 
 def _root() -> Path | None:
-    configured = os.environ.get(ENV_VAR)
-    if configured is not None:
-        return None if configured.strip().lower() in _DISABLED else Path(configured).expanduser()
+    configured = os.environ.get(ENV_VAR, "").strip()
+    if configured:  # (an empty value is unset, not the current folder)
+        return None if configured.lower() in _DISABLED else Path(configured).expanduser().resolve()
     if sys.platform == "darwin":
         return Path.home() / "Library" / "Caches" / "safe_joints"
     if os.name == "nt":
@@ -128,20 +135,32 @@ def _directory(root: Path, key: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     described = folder / "key.json"
     if not described.exists():  # for a person looking at the folder: what it was compiled against
-        described.write_text(json.dumps(key_parts(), indent=1, sort_keys=True, default=str))
+        described.write_text(json.dumps(_key_parts(), indent=1, sort_keys=True, default=str))
     return folder
 
 
 @functools.lru_cache(maxsize=None)
+def _key_parts() -> dict:
+    return key_parts()
+
+
 def _key() -> str:
-    return cache_key()
+    return cache_key(_key_parts())
+
+
+def _sourceless() -> bool:
+    return _key_parts()["sources"] is None
 
 
 def kernel_cache_dir() -> Path | None:
     """The folder this installation's kernels are cached in (created), or None when caching is off
-    (``SAFE_JOINTS_CACHE_DIR=off``) or the folder cannot be created."""
+    (``SAFE_JOINTS_CACHE_DIR=off``), the package has no sources to key it on, or the folder cannot be
+    created."""
     root = _root()
     if root is None:
+        return None
+    if _sourceless():
+        _warn_once("the package has no .py sources to key the cache on", FileNotFoundError(str(_PACKAGE)))
         return None
     try:
         return _directory(root, _key())
@@ -199,17 +218,44 @@ class _Impl(CompileResultCacheImpl):
     _locator_classes = [_Locator]
 
 
+class _KeyedFiles(IndexDataCacheFile):
+    """numba's index and data files, each data file named after its index key and written before the index
+    names it: numba numbers data files by the first free number of the index it read, so two processes
+    saving two signatures at once could leave one signature's entry naming the other's code."""
+
+    def save(self, key: Any, data: Any) -> None:
+        name = f"{self._index_name[:-len('.nbi')]}.{hashlib.sha256(repr(key).encode()).hexdigest()[:16]}.nbc"
+        self._save_data(name, data)
+        overloads = self._load_index()
+        overloads[key] = name
+        self._save_index(overloads)
+
+
 class KernelCache(FunctionCache):
-    """numba's per-function cache in the key's folder; reading or writing errors compile instead."""
+    """numba's per-function cache in the key's folder (:class:`_Locator`); a loaded entry must be of the
+    signature asked for; reading or writing errors compile instead."""
 
     _impl_class = _Impl
 
+    def __init__(self, py_func: Any) -> None:
+        super().__init__(py_func)
+        if not isinstance(self._impl.locator, _Locator):  # NUMBA_CACHE_LOCATOR_CLASSES replaced ours: its
+            raise RuntimeError(f"the cache locator must be {_Locator.__name__}. Got: "  # per-file key would
+                               f"{type(self._impl.locator).__name__} (NUMBA_CACHE_LOCATOR_CLASSES)")  # be stale
+        self._cache_file = _KeyedFiles(cache_path=self._cache_path, filename_base=self._impl.filename_base,
+                                       source_stamp=self._impl.locator.get_source_stamp())
+
     def load_overload(self, sig: Any, target_context: Any) -> Any:
         try:
-            return super().load_overload(sig, target_context)
-        except Exception as error:  # a corrupt or foreign file: compile (and overwrite it)
-            _warn_once(f"cannot read {self.cache_path}", error)
+            loaded = super().load_overload(sig, target_context)
+        except Exception as error:  # a corrupt or foreign file: forget this kernel's index, compile, save anew
+            with contextlib.suppress(OSError):
+                os.unlink(self._cache_file._index_path)
+            _warn_once(f"cannot read {self.cache_path} (clear_kernel_cache() empties the cache)", error)
             return None
+        if loaded is not None and tuple(loaded.signature.args) != tuple(sigutils.normalize_signature(sig)[0]):
+            return None  # (an entry of another signature: compile)
+        return loaded
 
     def save_overload(self, sig: Any, data: Any) -> None:
         try:
@@ -234,20 +280,30 @@ def with_cache(compiled: Any) -> Any:
 OPTIONS = dict(nogil=True, error_model="numpy")  # every kernel's numba options
 
 
-def kernel(function: Callable | None = None, /, **options: Any) -> Any:
+def kernel(function: Callable | None = None, /, *, cached: bool = True, **options: Any) -> Any:
     """``numba.njit`` with :data:`OPTIONS` (plus ``options``, e.g. ``inline="always"``) and the on-disk
-    cache; use as ``@kernel`` or ``@kernel(inline="always")``."""
+    cache (``cached=False``: compiled in every process); use as ``@kernel`` or ``@kernel(inline="always")``."""
     def decorate(f: Callable) -> Any:
-        return with_cache(numba.njit(**OPTIONS, **options)(f))
+        compiled = numba.njit(**OPTIONS, **options)(f)
+        return with_cache(compiled) if cached else compiled
     return decorate if function is None else decorate(function)
 
 
-def c_callback(signature: Any) -> Callable[[Callable], CFunc]:
+def is_cached(compiled: Any) -> bool:
+    """Whether ``compiled`` (a dispatcher or CFunc) is cached by :class:`KernelCache`: code generated
+    around it may be cached only then."""
+    return isinstance(getattr(compiled, "_cache", None), KernelCache)
+
+
+def c_callback(signature: Any, *, cached: bool = True) -> Callable[[Callable], CFunc]:
     """``numba.cfunc(signature)`` with :data:`OPTIONS` less ``nogil`` (not a cfunc option) and the
-    on-disk cache: the callback is loaded or compiled when decorated; its C address is ``.address``."""
+    on-disk cache (unless ``cached=False``): the callback is loaded or compiled when decorated; its C
+    address is ``.address``."""
     def decorate(f: Callable) -> CFunc:
-        compiled = with_cache(CFunc(f, sigutils.normalize_signature(signature), locals={},
-                                    options={"error_model": OPTIONS["error_model"]}))
+        compiled = CFunc(f, sigutils.normalize_signature(signature), locals={},
+                         options={"error_model": OPTIONS["error_model"]})
+        if cached:
+            compiled = with_cache(compiled)
         compiled.compile()
         return compiled
     return decorate

@@ -22,13 +22,15 @@ from llvmlite import ir
 from numba import carray, types
 from numba.extending import intrinsic
 
+from ..core.jit import is_cached
 from ..core.jit import kernel as _kernel
+from ..core.kernel_identity import class_identity, identity
 from .mjlib import bool_pointer as _b8
 from .mjlib import f64_pointer as _f64
 from .mjlib import i32_pointer as _i32
 from .mjlib import i64_pointer as _i64
 
-__all__ = ["builder", "digest", "fill", "flat_call", "flatten", "identity", "layout", "size"]
+__all__ = ["builder", "digest", "fill", "flat_call", "flatten", "layout", "size"]
 
 _POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32",
              np.dtype(np.bool_): "_b8"}
@@ -105,11 +107,38 @@ def _source(shape: tuple, at: int, scope: dict) -> tuple[str, int]:
     return f"{name}({', '.join(items)})", at
 
 
-def digest(*parts: Any) -> str:
-    """16 hex digits identifying ``parts`` (layouts, names) in every process: the name of the code
-    generated for them, hence of its on-disk cache entry (:mod:`safe_joints.core.jit`). A
-    layout's ``repr`` names its NamedTuple classes by module and qualified name."""
-    return hashlib.sha256(repr(parts).encode()).hexdigest()[:16]
+def _described(part: Any) -> Any:
+    """``part`` (a layout, names) with each class replaced by its identity (NamedTuple fields included);
+    raises LookupError when a class cannot be described."""
+    if isinstance(part, type):
+        described = class_identity(part)
+        if described is None:
+            raise LookupError(part)
+        return described
+    if isinstance(part, (tuple, list)):
+        return tuple(_described(p) for p in part)
+    return part
+
+
+def digest(*parts: Any) -> str | None:
+    """16 hex digits identifying ``parts`` (layouts, names, kernel identities) in every process: the name of
+    code generated for them, hence of its on-disk cache entry (:mod:`safe_joints.core.jit`); None when a
+    part cannot be described (a class whose source is unreadable): such code must not be cached."""
+    try:
+        return hashlib.sha256(repr(_described(parts)).encode()).hexdigest()[:16]
+    except LookupError:
+        return None
+
+
+_UNNAMED = [0]
+
+
+def _name(prefix: str, described: str | None) -> tuple[str, bool]:
+    """A generated function's name and whether it may be cached (a digest, else a per-process number)."""
+    if described is not None:
+        return f"{prefix}_{described}", True
+    _UNNAMED[0] += 1
+    return f"{prefix}_local{_UNNAMED[0]}", False
 
 
 def _generated(name: str, source: str, scope: dict) -> Any:
@@ -125,26 +154,15 @@ def builder(shape: tuple) -> Any:
     if build is None:
         scope = {"carray": carray, "_float_bits": _float_bits, "_f64": _f64, "_i64": _i64, "_i32": _i32, "_b8": _b8}
         text, _ = _source(shape, 0, scope)
-        name = f"build_{digest(shape)}"
+        name, cached = _name("build", digest(shape))
         # inlined into its callers: LLVM then drops the views a path does not use (the RK4 stage's free-space
         # controls read a third of the fields); called, the whole NamedTuple is built and returned (~0.2 µs)
-        build = _BUILDERS[shape] = _kernel(inline="always")(
+        build = _BUILDERS[shape] = _kernel(inline="always", cached=cached)(
             _generated(name, f"def {name}(flat):\n    return {text}\n", scope))
     return build
 
 
 _CALLS: dict[tuple, Any] = {}
-
-
-def identity(kernel: Any) -> tuple:
-    """A kernel's module, name and source hash: a kernel from outside the package (whose sources the
-    cache key covers) gets new generated code, hence a new cache entry, when it is edited."""
-    py_func = kernel.py_func
-    try:
-        text = inspect.getsource(py_func).encode()
-    except (OSError, TypeError):  # generated or interactive code: its bytecode and constants
-        text = py_func.__code__.co_code + repr(py_func.__code__.co_consts).encode()
-    return py_func.__module__, py_func.__qualname__, hashlib.sha256(text).hexdigest()
 
 
 def flat_call(kernel: Any, flat_argument: str, shape: tuple) -> Any:
@@ -158,9 +176,12 @@ def flat_call(kernel: Any, flat_argument: str, shape: tuple) -> Any:
             raise TypeError(f"flat_argument must be a parameter of {kernel.py_func.__name__}{tuple(names)}. "
                             f"Got: {flat_argument!r}")
         inner = [f"build({n})" if n == flat_argument else n for n in names]
-        name = f"call_{digest(identity(kernel), flat_argument, shape)}"
+        build = builder(shape)
+        # cached only around a cached kernel whose dependencies are known (core.kernel_identity)
+        known = is_cached(kernel) and is_cached(build) and (described := identity(kernel)) is not None
+        name, cached = _name("call", digest(described, flat_argument, shape) if known else None)
         source = f"def {name}({', '.join(names)}):\n    return kernel({', '.join(inner)})\n"
-        call = _CALLS[key] = _kernel(_generated(name, source, {"kernel": kernel, "build": builder(shape)}))
+        call = _CALLS[key] = _kernel(_generated(name, source, {"kernel": kernel, "build": build}), cached=cached)
     return call
 
 

@@ -3,7 +3,7 @@
 When cancelling a constraint force would need more torque than the actuators have, the wrapper
 cannot realise the commanded acceleration. :func:`keep_accelerations_in_bounds` then looks for the
 controls whose realised accelerations leave the step's bounds as little as possible, by forward
-solves of the current substep (MuJoCo through ctypes, compiled with numba).
+solves of the current substep (MuJoCo's C functions called from numba-compiled code).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Compiled inverse dynamics for the physics substeps (private).
 
-MuJoCo's C functions are called through ctypes (:mod:`safe_joints.engine.mjlib`) from numba-compiled
+MuJoCo's C functions are called by symbol (:mod:`safe_joints.engine.mjlib`) from numba-compiled
 code, so that a whole env step runs without returning to Python. :func:`substep_controls` is the
 one implementation of "controls that realise the commanded acceleration"; the Python hook path
 (:meth:`AccelerationController.apply`), the compiled substep loop and the compiled RK4 stages

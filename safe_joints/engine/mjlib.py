@@ -1,8 +1,10 @@
-"""MuJoCo's C library for numba-compiled code (private): function pointers, struct offsets, pointer loads.
+"""MuJoCo's C library for numba-compiled code (private): its functions by symbol, struct offsets, pointer loads.
 
 Compiled kernels (:mod:`safe_joints.engine.inverse_dynamics`, :mod:`safe_joints.engine.impact_controls`,
-:mod:`safe_joints.engine.stages`) call MuJoCo's C functions through ctypes with the ``mjModel``/``mjData``
-addresses, so a whole env step runs without returning to Python. Everything they need from the library itself is here.
+:mod:`safe_joints.engine.stages`) call MuJoCo's C functions, declared by symbol, with the
+``mjModel``/``mjData`` addresses, so a whole env step runs without returning to Python; the symbols
+are resolved when the code is linked or loaded from the on-disk cache (:mod:`safe_joints.core.jit`).
+Everything they need from the library itself is here.
 """
 
 from __future__ import annotations

@@ -25,7 +25,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import carray, types
 
-from ..core.jit import c_callback, kernel
+from ..core.jit import c_callback, is_cached, kernel
+from ..core.kernel_identity import identity
 from ..core.linalg import copy_into
 from ..core.status import NOT_COUNTED
 from ..core.step_kernels import count_violations
@@ -133,10 +134,13 @@ def _compile_stage(shape: tuple) -> Any:
     """The compiled stage callback ``void(mp, dp, ctx_address)`` for ControlArrays of layout ``shape``
     (rebuilt from the context's flat copy, :mod:`safe_joints.engine.flat`): :func:`_stage`'s code with
     ``build`` bound to the layout's builder, named after the layout (its on-disk cache entry)."""
-    scope = dict(_stage.__globals__, build=_flat.builder(shape))
-    stage = FunctionType(_stage.__code__, scope, f"stage_{_flat.digest(shape)}")
+    build = _flat.builder(shape)
+    described = _flat.digest(shape)
+    cached = described is not None and is_cached(build)
+    scope = dict(_stage.__globals__, build=build)
+    stage = FunctionType(_stage.__code__, scope, f"stage_{described}" if cached else f"stage_local{len(_STAGES_BY_LAYOUT)}")
     stage.__qualname__ = stage.__name__
-    return c_callback(types.void(types.int64, types.int64, types.int64))(stage)
+    return c_callback(types.void(types.int64, types.int64, types.int64), cached=cached)(stage)
 
 
 _STAGES_BY_LAYOUT: dict[tuple, Any] = {}
@@ -269,11 +273,12 @@ def substeps_with(sample: Any) -> Any:
     if variant is None:
         if sample is no_draws:
             variant = run_substeps
-        else:
+        else:  # cached only when everything the sampler's code depends on is known (core.kernel_identity)
+            described = identity(sample)
             py = run_substeps.py_func
-            code = FunctionType(py.__code__, dict(py.__globals__, _sample=sample),
-                                f"run_substeps_{_flat.digest(_flat.identity(sample))}")
+            name = f"run_substeps_{described[:16]}" if described else f"run_substeps_local{len(_VARIANTS)}"
+            code = FunctionType(py.__code__, dict(py.__globals__, _sample=sample), name)
             code.__qualname__, code.__doc__ = code.__name__, py.__doc__
-            variant = kernel(code)
+            variant = kernel(code, cached=described is not None)
         _VARIANTS[sample] = variant
     return variant
