@@ -30,8 +30,11 @@ INVALID = [
     ("ddq_max_zero", dict(ddq_max=0.0), esc("ddq_max must be positive. Got: 0.0 at joint 0")),
     ("ddq_max_negative", dict(ddq_max=-10.0), esc("ddq_max must be positive. Got: -10.0 at joint 0")),
     ("q_min_nan", dict(q_min=np.nan), esc("q_min must be finite. Got: nan at joint 0")),
-    ("q_max_inf", dict(q_max=[1.0, np.inf], q_min=[0.0, 0.0]), esc("q_max must be finite. Got: inf at joint 1")),
-    ("q_min_minus_inf", dict(q_min=-np.inf), esc("q_min must be finite. Got: -inf at joint 0")),
+    ("q_max_inf", dict(q_max=[1.0, np.inf], q_min=[0.0, 0.0]),
+     esc("q_max must be finite, or q_min = -inf with q_max = +inf (a joint without position limits). "
+         "Got: inf at joint 1")),
+    ("q_min_minus_inf", dict(q_min=-np.inf), esc("q_min must be finite, or q_min = -inf with q_max = +inf (a joint "
+                                                 "without position limits). Got: -inf at joint 0")),
     ("dq_max_nan", dict(dq_max=np.nan), esc("dq_max must be finite. Got: nan at joint 0")),
     ("ddq_max_inf", dict(ddq_max=np.inf), esc("ddq_max must be finite. Got: inf at joint 0")),
     ("mismatched_lengths", dict(q_min=[0.0, 0.0], q_max=[1.0, 1.0, 1.0]),

@@ -31,6 +31,10 @@ def upper_side(D, V, dt, dq_max, brake, naive):
     ``D``: distance to the limit ahead (``q_max - q``); ``V``: velocity toward it (``dq``);
     ``brake``: braking capability ``A = ddq_max - wbar``. The lower side is the same function of
     ``(q - q_min, -dq)``, negated.
+
+    A joint without position limits has ``D = inf``: ``room``, ``pos`` and ``S`` are ``+inf``
+    (``A > 0``: ``wbar <= ddq_max / 3``), so ``viab`` is ``+inf`` and the velocity candidate binds;
+    no ``inf - inf`` arises (``tests/test_unlimited_bounds.py``).
     """
     room = D - dt * V
     pos = 2.0 * room / (dt * dt)

@@ -31,6 +31,8 @@ class JointLimits:
     Args:
         q_min: lower position limits, rad (or m for slide joints), shape ``(n,)`` or scalar.
         q_max: upper position limits, same units, shape ``(n,)`` or scalar; ``q_max > q_min``.
+            ``q_min = -inf`` with ``q_max = +inf`` is a joint without position limits (a continuous
+            joint): its bounds hold the velocity and acceleration limits only (:attr:`limited`).
         dq_max: symmetric velocity limits ``|dq| <= dq_max``, rad/s, ``(n,)`` or scalar, ``> 0``.
         ddq_max: symmetric acceleration limits ``|ddq| <= ddq_max``, rad/s², ``(n,)`` or scalar,
             ``> 0``.
@@ -68,13 +70,17 @@ class JointLimits:
         n = next(iter(lengths.values()), 1)
         if n == 0:
             raise LimitsError("limits must describe at least one joint. Got: n = 0")
+        for name in _FIELDS:
+            raw[name] = np.broadcast_to(raw[name], (n,))
+        unlimited = (raw["q_min"] == -np.inf) & (raw["q_max"] == np.inf)  # a continuous joint
         for name, arr in raw.items():
-            arr = np.broadcast_to(arr, (n,))
-            bad = np.flatnonzero(~np.isfinite(arr))
+            bad = np.flatnonzero(~np.isfinite(arr) & ~(unlimited if name in ("q_min", "q_max") else False))
             if bad.size:
                 j = int(bad[0])
+                if name in ("q_min", "q_max") and not np.isnan(arr[j]):
+                    raise LimitsError(f"{name} must be finite, or q_min = -inf with q_max = +inf (a joint without "
+                                      f"position limits). Got: {arr[j]} at joint {j}")
                 raise LimitsError(f"{name} must be finite. Got: {arr[j]} at joint {j}")
-            raw[name] = arr
         for name in ("dq_max", "ddq_max"):
             bad = np.flatnonzero(raw[name] <= 0)
             if bad.size:
@@ -89,7 +95,7 @@ class JointLimits:
             )
         with np.errstate(over="ignore"):  # the bounds use q_max - q_min: it must not overflow to inf
             width = raw["q_max"] - raw["q_min"]
-        bad = np.flatnonzero(~np.isfinite(width))
+        bad = np.flatnonzero(~np.isfinite(width) & ~unlimited)
         if bad.size:
             j = int(bad[0])
             raise LimitsError(f"q_max - q_min must be finite. Got: {width[j]} at joint {j}")
@@ -103,8 +109,13 @@ class JointLimits:
 
     @property
     def q_range(self) -> np.ndarray:
-        """``q_max - q_min``, shape ``(n,)``."""
+        """``q_max - q_min``, shape ``(n,)`` (``inf`` for a joint without position limits)."""
         return self.q_max - self.q_min
+
+    @property
+    def limited(self) -> np.ndarray:
+        """Whether each joint has a position range, bool ``(n,)`` (False: ``q_min = -inf``, ``q_max = +inf``)."""
+        return np.isfinite(self.q_min)
 
     def __len__(self) -> int:
         return self.n

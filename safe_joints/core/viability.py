@@ -52,7 +52,8 @@ def max_wbar(limits: JointLimits, dt: float) -> np.ndarray:
     ``wbar = alpha * ddq_max`` with ``alpha = min(alpha_1, 1/3, alpha_3)`` (paper eq. 24):
 
     * ``alpha_1 = (q_r - dt² ddq_max) / (q_r + dt² ddq_max)``, ``q_r = q_max - q_min``: the
-      position range must hold the worst discrete-time excursion. A joint that reaches a limit at
+      position range must hold the worst discrete-time excursion (1 for a joint without position
+      limits). A joint that reaches a limit at
       rest just after a step starts is pushed away by ``ddq_max + wbar`` for the whole step, then
       brakes with ``A = ddq_max - wbar``; it travels ``dt² ddq_max (ddq_max + wbar) / A``
       ``= dt² (ddq_max + 2 wbar + 2 wbar² / A)``. The paper's eqs. (19)-(21) print the last term
@@ -72,7 +73,8 @@ def max_wbar(limits: JointLimits, dt: float) -> np.ndarray:
     check_dt(limits, dt)
     acc = limits.ddq_max
     step = dt * dt * acc  # <= q_range after check_dt
-    alpha_1 = (limits.q_range - step) / (limits.q_range + step)
+    with np.errstate(invalid="ignore"):  # inf / inf for a joint without position limits: alpha_1 = 1 there
+        alpha_1 = np.where(limits.limited, (limits.q_range - step) / (limits.q_range + step), 1.0)
     alpha_3 = (limits.dq_max - dt * acc) / (dt * acc)
     alpha = np.minimum(np.minimum(alpha_1, 1.0 / 3.0), alpha_3)
     result = np.maximum(alpha, 0.0) * acc
