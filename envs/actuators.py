@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from safe_joints import UnsupportedEnvError
-from safe_joints.engine.actuators import ActuatorModel, actuator_model
+from safe_joints.engine.actuators import ActuatorModel, actuator_model, torque_limit
 
 __all__ = ["MOTOR", "POSITION_SERVO", "ServoTargetRangeWarning", "actuator_kind", "joint_torque_limit",
            "servo_target_shortfall"]
@@ -63,22 +63,12 @@ def _kind(am: ActuatorModel | None) -> str | None:
 
 
 def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
-    """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited).
-
-    Motor: the smaller end of ``|ctrlrange|`` times ``|gain gear|``; position servo: no control
-    bound (its target range limits the torque only through the state, see
-    :func:`servo_target_shortfall`). Both: within ``forcerange`` times ``|gear|`` and the joint's
-    ``actuatorfrcrange``.
-    """
+    """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited):
+    :func:`safe_joints.engine.actuators.torque_limit` (``forcerange`` times ``|gear|``, the joint's
+    ``actuatorfrcrange``, and for a motor its ``ctrlrange``; a servo's target range limits its torque
+    only through the state, see :func:`servo_target_shortfall`)."""
     am = _model_of(model, a)
-    if am is None:
-        return np.inf
-    gear = abs(am.gear[0])
-    limit = min(-am.force_low[0], am.force_high[0]) * gear
-    limit = min(limit, -am.torque_low[0], am.torque_high[0])
-    if _kind(am) == MOTOR:
-        limit = min(limit, min(-am.ctrl_low[0], am.ctrl_high[0]) * abs(am.gain[0]) * gear)
-    return float(limit)
+    return np.inf if am is None else float(torque_limit(am)[0])
 
 
 def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, dq_max: float) -> float:
@@ -86,10 +76,11 @@ def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, d
 
     MuJoCo's servo force is ``kp (c - L) - kv dL/dt`` with ``L = gear q`` the actuator length, so
     anywhere in ``q_range`` (``(2,)``, rad) at ``|dq| <= dq_max`` (rad/s) the servo reaches both
-    ends of its ``forcerange`` ``[F_low, F_high]`` iff ``ctrlrange`` covers the range of ``L``
+    ends of its force limit ``[F_low, F_high]`` (``forcerange``, narrowed by the joint's
+    ``actuatorfrcrange`` divided by the gear) iff ``ctrlrange`` covers the range of ``L``
     widened by ``(F_high + kv |gear| dq_max) / kp`` above and ``(-F_low + kv |gear| dq_max) / kp``
     below. Returns the larger shortfall of the two ends (0 where it covers them; also 0 for a motor,
-    and for a servo without a forcerange, whose force then has no state-free limit).
+    and for a servo without any torque limit, whose force then has no state-free limit).
     """
     am = _model_of(model, a)
     if _kind(am) != POSITION_SERVO:
@@ -97,7 +88,9 @@ def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, d
     gear, kp, kv = am.gear[0], am.gain[0], _kv(am)
     length = sorted((gear * q_range[0], gear * q_range[1]))
     rate = kv * abs(gear) * dq_max
-    need_high = length[1] + (am.force_high[0] + rate) / kp
-    need_low = length[0] - (-am.force_low[0] + rate) / kp
+    by_joint = sorted((am.torque_low[0] / gear, am.torque_high[0] / gear))  # actuatorfrcrange as a force
+    force_high, force_low = min(am.force_high[0], by_joint[1]), max(am.force_low[0], by_joint[0])
+    need_high = length[1] + (force_high + rate) / kp
+    need_low = length[0] - (-force_low + rate) / kp
     short = max(am.ctrl_low[0] - need_low, need_high - am.ctrl_high[0], 0.0)
     return float(short) if np.isfinite(short) else 0.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from helpers import esc
 from servo_models import ACTUATORS, FINGER_SERVOS, FINGERS, GRASP_MOTOR, GRASP_TENDON, arm_xml, model
 
 from safe_joints import UnsupportedEnvError, select_joints
@@ -239,7 +240,8 @@ def test_estimate_ddq_max_needs_a_torque_limit():
     from safe_joints import estimate_ddq_max
 
     xml = arm_xml(actuator="motor").replace('ctrlrange="-15 15"', 'ctrllimited="false"')
-    with pytest.raises(UnsupportedEnvError, match=r"actuators must have a finite, two-sided torque range \(control "
-                                                  r"range, forcerange or actuatorfrcrange\) to estimate ddq_max\. "
-                                                  r"Got: tau_max \[inf inf\]"):
+    with pytest.raises(UnsupportedEnvError, match=esc(
+            "the actuator of joint 'shoulder' must have a torque limit to estimate ddq_max: it has none in the model "
+            "(actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the "
+            "datasheet's) or ddq_max. Got: torque limit inf")):
         estimate_ddq_max(model(xml))

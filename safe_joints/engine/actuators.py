@@ -37,7 +37,7 @@ from ..core.errors import UnsupportedEnvError
 from ..core.jit import CACHED as _JIT
 
 __all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_diagonal", "joint_torque",
-           "torque_interval", "control_for_torque"]
+           "torque_interval", "control_for_torque", "torque_limit"]
 
 _INLINE = dict(_JIT, inline="always")  # the force law is inlined into the kernels (no tuple passing per call)
 
@@ -55,7 +55,8 @@ class ActuatorModel(NamedTuple):
         bias_dq: actuator force per unit joint velocity (``gear biasprm[2]``, ``-gear kv``).
         ctrl_low, ctrl_high: control range (``±inf`` if unlimited or clamping is disabled).
         force_low, force_high: actuator ``forcerange`` (``±inf`` if not forcelimited).
-        torque_low, torque_high: the joint's ``actuatorfrcrange`` (``±inf`` if not limited).
+        torque_low, torque_high: the joint's ``actuatorfrcrange`` (``±inf`` if not limited), narrowed
+            to a user's ``torque_limits`` (:func:`actuator_model`).
         gravcomp: 1.0 where the joint has ``actuatorgravcomp`` (``qfrc_gravcomp`` is then part of
             the actuator torque, inside its clamp, instead of the passive force), else 0.0.
         implicit_kv: ``-h gear bias_dq`` (``h gear^2 kv`` for a servo) under implicitfast, else 0:
@@ -127,8 +128,16 @@ def check_controllable(model: mujoco.MjModel, a: int) -> None:
             raise UnsupportedEnvError(f"actuator {name!r} of a controlled joint must have {want}. Got: {got}")
 
 
-def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray) -> ActuatorModel:
-    """The :class:`ActuatorModel` of ``actuator_ids`` (each checked by :func:`check_controllable`)."""
+def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray,
+                   torque_limits: np.ndarray | None = None) -> ActuatorModel:
+    """The :class:`ActuatorModel` of ``actuator_ids`` (each checked by :func:`check_controllable`).
+
+    ``torque_limits``: N m, ``(n,)`` positive, a limit of each joint's actuator torque given by the
+    user (a datasheet's, for a model without one): it narrows ``torque_low``/``torque_high`` to
+    ``±torque_limits`` (with the joint's ``actuatorfrcrange`` the tighter binds). MuJoCo does not
+    enforce it; the wrapper never asks for more (:func:`control_for_torque` clips to it), so every
+    control it sets produces a torque within it.
+    """
     acts = np.asarray(actuator_ids, dtype=np.intp)
     for a in acts:
         check_controllable(model, int(a))
@@ -141,6 +150,7 @@ def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray) -> ActuatorM
     force_limited = model.actuator_forcelimited[acts] > 0
     torque_limited = model.jnt_actfrclimited[joints] > 0
     inf = np.full(acts.shape[0], np.inf)
+    user = inf if torque_limits is None else np.asarray(torque_limits, dtype=np.float64)
     bias_dq = gear * bias[:, 2]
     return ActuatorModel(
         ids=acts, dofs=model.jnt_dofadr[joints].astype(np.intp), gear=gear,
@@ -150,12 +160,32 @@ def actuator_model(model: mujoco.MjModel, actuator_ids: np.ndarray) -> ActuatorM
         ctrl_high=np.where(ctrl_limited, model.actuator_ctrlrange[acts, 1], inf),
         force_low=np.where(force_limited, model.actuator_forcerange[acts, 0], -inf),
         force_high=np.where(force_limited, model.actuator_forcerange[acts, 1], inf),
-        torque_low=np.where(torque_limited, model.jnt_actfrcrange[joints, 0], -inf),
-        torque_high=np.where(torque_limited, model.jnt_actfrcrange[joints, 1], inf),
+        torque_low=np.maximum(np.where(torque_limited, model.jnt_actfrcrange[joints, 0], -inf), -user),
+        torque_high=np.minimum(np.where(torque_limited, model.jnt_actfrcrange[joints, 1], inf), user),
         gravcomp=model.jnt_actgravcomp[joints].astype(np.float64),
         implicit_kv=-model.opt.timestep * gear * bias_dq * _implicit_actuation(model)
         * np.array([_enabled(model, int(a)) for a in acts], dtype=np.float64),
     )
+
+
+def torque_limit(am: ActuatorModel) -> np.ndarray:
+    """Largest joint torque each actuator can give in both directions whatever the state, N m, ``(n,)``
+    (``inf`` where nothing limits it): the one reading of an actuator's torque limit.
+
+    The actuator's ``forcerange`` times ``|gear|`` and the joint's ``actuatorfrcrange`` (with a
+    user's ``torque_limits``, see :func:`actuator_model`): the tighter binds. An actuator whose force
+    does not depend on the state (a motor: no ``bias_q``, ``bias_dq``) is also limited by its control
+    range, ``gear (gain ctrlrange + bias0)``. A servo's control range is a target range: it limits
+    the torque only through the state (``kp (target - q)``), not by a fixed amount, so it is not a
+    torque limit.
+    """
+    gear = np.abs(am.gear)
+    limit = np.minimum(np.minimum(-am.force_low, am.force_high) * gear, np.minimum(-am.torque_low, am.torque_high))
+    fixed = (am.bias_q == 0.0) & (am.bias_dq == 0.0)
+    with np.errstate(invalid="ignore"):  # gain * inf + bias0 with an unlimited control range
+        ends = am.gear * (am.gain * np.stack([am.ctrl_low, am.ctrl_high]) + am.bias0)
+    by_ctrl = np.minimum(-ends.min(axis=0), ends.max(axis=0))
+    return np.where(fixed, np.minimum(limit, by_ctrl), limit)
 
 
 def _integrator(model: mujoco.MjModel) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.errors import UnsupportedEnvError
-from .actuators import implicit_diagonal, torque_interval
+from .actuators import implicit_diagonal, torque_interval, torque_limit
 from .selection import JointSelection, select_joints
 
 __all__ = ["estimate_ddq_max"]
@@ -48,11 +48,18 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     in reserve for contact forces, model error and the range edges left out of the samples (a
     servo whose control range equals the joint range pushes outward only weakly near a limit).
 
-    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque is unlimited or it
-    cannot even hold its joint at some sampled state.
+    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque has no limit
+    (:func:`~safe_joints.engine.actuators.torque_limit`: a servo's target range is none; give the
+    selection a user's ``torque_limits``) or it cannot even hold its joint at some sampled state.
     """
     sel = select_joints(model) if selection is None else selection
     am, dofs, tree = sel.actuators, sel.dof_adr, sel.tree_dofs
+    unlimited = np.flatnonzero(~np.isfinite(torque_limit(am)))
+    if unlimited.size:
+        raise UnsupportedEnvError(
+            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to estimate ddq_max: "
+            "it has none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] "
+            "(N m per joint, e.g. the datasheet's) or ddq_max. Got: torque limit inf")
     implicit = implicit_diagonal(model)
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)

@@ -26,6 +26,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ..core.checks import as_torque_limits
 from ..core.errors import ParameterError, UnsupportedEnvError
 from .actuators import ActuatorModel, actuator_model, check_diagonal
 
@@ -149,9 +150,15 @@ def _moments(model: mujoco.MjModel, rng: np.random.Generator) -> np.ndarray:
     return touched.astype(np.float64)
 
 
-def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | None = None) -> JointSelection:
+def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int | None = None, *,
+                  torque_limits: Any = None) -> JointSelection:
     """The controlled hinge/slide joints of ``model`` (default: all driven by a joint-transmission
     actuator; or the subset ``joints``: names or ids, or one of them) and what else moves with them.
+
+    ``torque_limits``: N m, scalar or ``(n,)`` positive (in the order of the selection: actuator
+    order), the user's limits of the controlled joints' actuator torques, for a model without them
+    (see :func:`~safe_joints.engine.actuators.actuator_model`); a :class:`~safe_joints.ParameterError`
+    if not finite and positive.
 
     Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator of a controlled joint that
     :func:`~safe_joints.engine.actuators.check_controllable` refuses, a controlled joint with several
@@ -167,7 +174,8 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
             raise UnsupportedEnvError(f"each controlled joint must have one actuator. Got: several on joint "
                                       f"{_name(model, mujoco.mjtObj.mjOBJ_JOINT, j)!r}")
     acts = np.array([by_joint[j][0] for j in chosen], dtype=np.intp)
-    actuators = actuator_model(model, acts)
+    user = None if torque_limits is None else as_torque_limits(torque_limits, len(chosen))
+    actuators = actuator_model(model, acts, user)
     dofs = model.jnt_dofadr[chosen].astype(np.intp)
     others = np.array([a for a in range(model.nu) if a not in set(acts.tolist())], dtype=np.intp)
     moments = _moments(model, np.random.default_rng(0))
