@@ -1,9 +1,10 @@
 """Common base of the joint-space target-reaching tasks (:mod:`envs.single_joint`, :mod:`envs.arm_reach`,
 :mod:`envs.panda_reach`, :mod:`envs.reach_env`).
 
-The robot has ``n`` limited hinge (or slide) joints, each driven by one actuator that is either a
-torque motor (an action is a joint torque, N m) or a MuJoCo position servo (an action is the joint
-position target, rad; the servo's force is clamped to its ``forcerange``). At every reset a
+The robot has ``n`` hinge (or slide) joints, limited or continuous, each driven by one actuator that
+is either a torque motor (an action is a joint torque, N m) or a MuJoCo position servo (an action is
+the joint position target, rad; its torque is clamped to its ``forcerange`` or the joint's
+``actuatorfrcrange``, or to the ``torque_limits`` given for a model without either). At every reset a
 joint-space target is drawn, part of which lies beyond the joint limits: a good policy presses
 against the limits, which is where a safety layer is needed.
 """
@@ -23,7 +24,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
 from safe_joints import JointIndices, JointLimits, ParameterError, actuated_joint_ids, control_callback_suspended
-from safe_joints.core.checks import as_count
+from safe_joints.core.checks import as_count, as_torque_limits
 from safe_joints.engine.actuators import implicit_diagonal
 
 from .actuators import (
@@ -48,6 +49,17 @@ def asset_path(xml_file: str) -> str:
     return path.join(ASSETS, xml_file)
 
 
+def _limit_torques(model: mujoco.MjModel, joint_ids: np.ndarray, limits: np.ndarray) -> None:
+    """Give the joints ``joint_ids`` the actuator torque limits ``±limits`` (N m, ``(n,)``): their
+    ``actuatorfrcrange``, narrowed to them where the model has one (the tighter binds)."""
+    for j, t in zip(joint_ids, limits):
+        lo, hi = model.jnt_actfrcrange[j] if model.jnt_actfrclimited[j] else (-np.inf, np.inf)
+        model.jnt_actfrcrange[j] = (max(lo, -t), min(hi, t))
+        # MuJoCo's compiler resolves actuatorfrclimited="auto" into this flag; mj_fwdActuation reads the
+        # flag and the range of the compiled model at every step, so the limit set here is enforced
+        model.jnt_actfrclimited[j] = 1
+
+
 class JointTargetEnv(MujocoEnv):
     """Reach a joint-space target with ``n`` motor- or servo-driven joints (see the subclasses' docs).
 
@@ -56,9 +68,14 @@ class JointTargetEnv(MujocoEnv):
     (``(n,)``, rad/s and rad/s²), the defaults of ``dq_max`` and ``ddq_max``. The position limits
     are the XML joint ranges of the controlled joints: ``joints`` (names), by default the joints of
     the model's joint-transmission actuators in actuator order. Each controlled joint must be a
-    limited hinge or slide joint driven by exactly one actuator, a motor or a position servo (a
-    servo must have a ``forcerange``). ``joint_limits`` is a :class:`~safe_joints.JointLimits`
-    when ``dq_max`` and ``ddq_max`` are known, else None.
+    hinge or slide joint driven by exactly one actuator, a motor or a position servo, with a torque
+    limit: the actuator's ``forcerange`` (times the gear), the joint's ``actuatorfrcrange``, a motor's
+    ``ctrlrange`` (the tightest binds), or else ``torque_limits`` (N m, scalar or ``(n,)``, e.g. a
+    datasheet's), which become the joints' ``actuatorfrcrange`` (narrowing one the model has), so the
+    simulated actuators respect them. A joint without a range (a continuous joint) is guarded in
+    velocity and acceleration only: its ``joint_limits`` position range is ``(-inf, inf)``, and its
+    resets, targets and torque-check samples span ``[-pi, pi]``. ``joint_limits`` is a
+    :class:`~safe_joints.JointLimits` when ``dq_max`` and ``ddq_max`` are known, else None.
     """
 
     DQ_MAX: ClassVar[np.ndarray | None] = None
@@ -80,6 +97,7 @@ class JointTargetEnv(MujocoEnv):
         joints: Sequence[str] | None = None,
         dq_max: Any = None,
         ddq_max: Any = None,
+        torque_limits: Any = None,
         **kwargs: Any,
     ) -> None:
         xml_file = self.XML_FILE if xml_file is None else xml_file
@@ -89,7 +107,7 @@ class JointTargetEnv(MujocoEnv):
         utils.EzPickle.__init__(self, xml_file=xml_file, frame_skip=frame_skip,
                                 default_camera_config=default_camera_config, reset_noise_scale=reset_noise_scale,
                                 target_margin=target_margin, reward_control_weight=reward_control_weight,
-                                joints=joints, dq_max=dq_max, ddq_max=ddq_max, **kwargs)
+                                joints=joints, dq_max=dq_max, ddq_max=ddq_max, torque_limits=torque_limits, **kwargs)
         as_count("frame_skip", frame_skip)
         for name, value, high in (
             ("reset_noise_scale", reset_noise_scale, 1.0),
@@ -118,11 +136,14 @@ class JointTargetEnv(MujocoEnv):
                 **kwargs,
             )
         self.metadata = {**type(self).metadata, "render_fps": int(np.round(1.0 / self.dt))}
-        selection = self._select(xml_file, joints, n)
+        selection = self._select(xml_file, joints, n, torque_limits)
         self.joint_names = selection.names
         self._qpos_ids, self._dof_ids = selection.qpos_ids, selection.dof_ids
-        self._q_range = selection.ranges
+        self._limited = selection.limited
+        # a continuous joint's resets, targets and torque-check samples span one revolution
+        self._q_range = np.where(selection.limited[:, None], selection.ranges, [-np.pi, np.pi])
         self._torque_limits = np.array([joint_torque_limit(self.model, a) for a in self._actuator_ids])
+        self._bound_unlimited_controls()
         self.joint_limits = self._make_limits(dq_max, ddq_max)
         self.target = 0.5 * (self._q_range[:, 0] + self._q_range[:, 1])
 
@@ -135,14 +156,14 @@ class JointTargetEnv(MujocoEnv):
             return int(np.size(dq_max))
         return len(actuated_joint_ids(model))
 
-    def _select(self, xml_file: str, joints: Sequence[str] | None, n: int) -> JointIndices:
+    def _select(self, xml_file: str, joints: Sequence[str] | None, n: int, torque_limits: Any) -> JointIndices:
         m = self.model
         got = f"{m.nu} actuators on {len(actuated_joint_ids(m))} joints in {xml_file!r}"
-        want = f"xml_file must define {n} motors or position servos on {n} distinct limited joints"
+        want = f"xml_file must define {n} motors or position servos on {n} distinct hinge or slide joints"
         if joints is None and len(actuated_joint_ids(m)) != n:
             raise ParameterError(f"{want}. Got: {got}")
         selection = JointIndices.from_model(m, joints)
-        if selection.n != n or not np.all(selection.limited):
+        if selection.n != n:
             raise ParameterError(f"{want}. Got: {got}")
         actuators = []
         for name, j in zip(selection.names, selection.joint_ids):
@@ -152,30 +173,55 @@ class JointTargetEnv(MujocoEnv):
             if len(drivers) != 1 or kinds[0] is None:
                 raise ParameterError(f"joint {name!r} must be driven by exactly one motor or position servo. "
                                      f"Got: {len(drivers)} actuators of kinds {kinds}")
-            if kinds[0] == POSITION_SERVO and not m.actuator_forcelimited[drivers[0]]:
-                raise ParameterError(f"the position servo of joint {name!r} must have a forcerange (its torque "
-                                     "limit). Got: forcelimited false")
-            if not joint_torque_limit(m, drivers[0]) > 0:
-                raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange "
-                                     f"or forcerange). Got: torque limit {joint_torque_limit(m, drivers[0])}")
             actuators.append(drivers[0])
+        if torque_limits is not None:
+            _limit_torques(m, selection.joint_ids, as_torque_limits(torque_limits, n))
+        for name, a in zip(selection.names, actuators):
+            limit = joint_torque_limit(m, a)
+            if limit == np.inf:
+                raise ParameterError(
+                    f"the actuator of joint {name!r} must have a torque limit: it has none in the model (actuator "
+                    f"forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the "
+                    f"datasheet's). Got: torque_limits {torque_limits!r}")
+            if not limit > 0:
+                raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange, "
+                                     f"forcerange or actuatorfrcrange). Got: torque limit {limit}")
         self._actuator_ids = np.asarray(actuators, dtype=np.intp)
         self._gear_at = self._actuator_ids * m.actuator_gear.shape[1]  # flat index of actuator_gear[a, 0]
         self.actuator_kinds = tuple(actuator_kind(m, a) for a in actuators)
         return selection
 
+    def _bound_unlimited_controls(self) -> None:
+        """Give the action space finite bounds where a controlled joint's actuator has no ``ctrlrange``
+        (MujocoEnv's box is then ``[0, 0]``; Gen3's servos of its continuous joints have none): a servo's
+        target spans the joint's range (``[-pi, pi]`` for a continuous joint), a motor's torque its limit."""
+        low, high = self.action_space.low.copy(), self.action_space.high.copy()
+        for j, a in enumerate(self._actuator_ids):
+            if self.model.actuator_ctrllimited[a]:
+                continue
+            if self.actuator_kinds[j] == POSITION_SERVO:
+                low[a], high[a] = self._q_range[j]
+            else:  # a motor's control is a force: torque / (gain gear)
+                per_unit = abs(self.model.actuator_gainprm[a, 0] * self.model.actuator_gear[a, 0])
+                high[a] = self._torque_limits[j] / per_unit
+                low[a] = -high[a]
+        self.action_space = Box(low=low, high=high, dtype=self.action_space.dtype)
+
     def _make_limits(self, dq_max: Any, ddq_max: Any) -> JointLimits | None:
+        # a continuous joint's limits have no position range (JointLimits' -inf, +inf)
+        q_min = np.where(self._limited, self._q_range[:, 0], -np.inf)
+        q_max = np.where(self._limited, self._q_range[:, 1], np.inf)
         if dq_max is None:
             if ddq_max is not None:
                 raise ParameterError(f"dq_max must be given with ddq_max. Got: dq_max None, ddq_max {ddq_max!r}")
             return None
         if ddq_max is None:
-            JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, 1.0)  # validates dq_max first
+            JointLimits(q_min, q_max, dq_max, 1.0)  # validates dq_max first
             # What the torques deliver, capped so that the velocity limit admits the largest robust
             # disturbance (max_wbar's alpha_3 >= 1/3 needs dq_max >= dt (ddq_max + ddq_max / 3)).
             velocity_cap = 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt
             ddq_max = np.minimum(self.torque_check(dq_max).ddq_max, velocity_cap)
-        return JointLimits(self._q_range[:, 0], self._q_range[:, 1], dq_max, ddq_max)
+        return JointLimits(q_min, q_max, dq_max, ddq_max)
 
     def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,
                      seed: int = 0, refine_starts: int = 8, refine_steps: int = 300) -> TorqueCheck:
