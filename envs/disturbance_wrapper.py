@@ -43,6 +43,7 @@ from safe_joints import (
     StaleHook,
     SubstepHook,
     SubstepLoop,
+    declared_joints,
     limits_of_selection,
 )
 
@@ -140,8 +141,9 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
             or RK4.
         disturbance: a :class:`~envs.disturbances.Disturbance`, a type name or a spec dict for
             :func:`~envs.make_disturbance` (e.g. ``{"type": "uniform", "wbar_fraction": 0.33}``).
-        joints: names of the disturbed hinge/slide joints; default: the actuated ones, in
-            actuator order. ``wbar_fraction`` specs need ``env.unwrapped.joint_limits`` to cover them.
+        joints: names of the disturbed hinge/slide joints; default: those the env declares
+            (``env.unwrapped.joint_names``, :func:`safe_joints.declared_joints`), else the actuated
+            ones, in actuator order. ``wbar_fraction`` specs need ``env.unwrapped.joint_limits`` to cover them.
 
     ``info`` gains ``"disturbance"``: the ``w`` of each substep of the step, rad/s², shape
     ``(frame_skip, n)``, and ``"disturbance_bound"``: the bound, ``(n,)``. Samples are drawn from
@@ -175,7 +177,7 @@ class DisturbanceWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructor
         gym.utils.RecordConstructorArgs.__init__(self, disturbance=disturbance, joints=joints)
         gym.Wrapper.__init__(self, env)
         self.loop = SubstepLoop.attach(env)
-        self.selection = JointIndices.from_model(self.loop.model, joints)
+        self.selection = JointIndices.from_model(self.loop.model, declared_joints(env) if joints is None else joints)
         self.disturbance = make_disturbance(disturbance)
         limits = limits_of_selection(env, self.selection)
         self._ddq_max = None if limits is None else np.asarray(limits.ddq_max)

@@ -25,6 +25,7 @@ from safe_joints import (
     StateLog,
     SubstepHook,
     SubstepLoop,
+    declared_joints,
     limits_of_selection,
 )
 
@@ -124,8 +125,9 @@ class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstr
 
     Args:
         env: a Gymnasium ``MujocoEnv`` (any wrappers around it).
-        joints: names of the monitored hinge/slide joints; default: the actuated ones in actuator
-            order. Joints without a range (``jnt_limited`` false) are checked for velocity only.
+        joints: names of the monitored hinge/slide joints; default: those the env declares
+            (``env.unwrapped.joint_names``, :func:`safe_joints.declared_joints`), else the actuated
+            ones in actuator order. Joints without a range (``jnt_limited`` false) are checked for velocity only.
         dq_max: velocity limits, scalar or ``(n,)``; default ``env.unwrapped.joint_limits.dq_max``
             when the env has it, else velocities are not checked.
         tolerance: a joint violates a limit when it is beyond it by more than this (rad, rad/s).
@@ -167,7 +169,7 @@ class SubstepViolationMonitor(HookedWrapper, gym.Wrapper, gym.utils.RecordConstr
         if not (isinstance(tolerance, (int, float)) and tolerance >= 0 and np.isfinite(tolerance)):
             raise ParameterError(f"tolerance must be a finite number >= 0. Got: {tolerance!r}")
         self.loop = SubstepLoop.attach(env)
-        self.selection = JointIndices.from_model(self.loop.model, joints)
+        self.selection = JointIndices.from_model(self.loop.model, declared_joints(env) if joints is None else joints)
         self.dq_max = self._velocity_limits(env, dq_max)
         self._counter = _ViolationCounter(self.selection, self.dq_max, float(tolerance))
         self.loop.add(self._counter)

@@ -43,7 +43,7 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .engine.selection import JointIndices, actuated_joint_ids, select_joints
     from .engine.substeps import SubstepLoop
     from .gym.calibrate import WbarCalibration, calibrate_wbar
-    from .gym.env_limits import limits_of_selection, resolve_joint_limits
+    from .gym.env_limits import declared_joints, limits_of_selection, resolve_joint_limits
     from .gym.hooked import HookedWrapper, StaleHook
     from .gym.wrapper import SafeJointsWrapper
 
@@ -58,6 +58,7 @@ _LAZY = {
     "JointIndices": "engine.selection",
     "actuated_joint_ids": "engine.selection",
     "limits_of_selection": "gym.env_limits",
+    "declared_joints": "gym.env_limits",
     "resolve_joint_limits": "gym.env_limits",
     "ImpactMargin": "engine.impact_margin",
     "estimate_impact_margin": "engine.impact_margin",
@@ -125,6 +126,7 @@ __all__ = [
     "check_dt",
     "control_callback_suspended",
     "decode_status",
+    "declared_joints",
     "estimate_ddq_max",
     "estimate_impact_margin",
     "impact_amplification",

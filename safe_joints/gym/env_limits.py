@@ -10,8 +10,12 @@ the training scripts both call it:
   plus the disturbance stays inside the velocity limit the bounds enforce:
   ``dt (ddq_max (1 + wbar_fraction) + wbar) <= dq_max - velocity_margin``.
 
-``env.unwrapped.joint_limits`` must be a :class:`JointLimits` for the controlled joints, or for
-all actuators of the model (then the rows of the selected ones are used).
+An env declares the joints it guards with ``env.unwrapped.joint_names`` (a sequence of joint
+names, :func:`declared_joints`): the wrapper, the monitors and the disturbances then default to
+those joints, and ``env.unwrapped.joint_limits`` holds one row per declared joint, in that order
+(the rows of the selected joints are looked up by name). An env without ``joint_names`` may give
+``joint_limits`` for the controlled joints, or for all actuators of the model (then the rows of
+the selected ones are used).
 """
 
 from __future__ import annotations
@@ -26,13 +30,38 @@ from ..core.limits import JointLimits
 from ..engine.dynamics import estimate_ddq_max
 from ..engine.selection import JointIndices, JointSelection, actuated_joint_ids
 
-__all__ = ["limits_of_selection", "resolve_joint_limits"]
+__all__ = ["declared_joints", "limits_of_selection", "resolve_joint_limits"]
+
+
+def declared_joints(env: gym.Env) -> tuple[str, ...] | None:
+    """The joints ``env`` declares it guards: ``env.unwrapped.joint_names`` as a tuple of names, or None
+    when it declares none (then the default is every actuated hinge/slide joint).
+
+    Raises :class:`~safe_joints.ParameterError` when ``joint_names`` is not a sequence of names.
+    """
+    names = getattr(getattr(env, "unwrapped", env), "joint_names", None)
+    if names is None:
+        return None
+    if isinstance(names, str) or not all(isinstance(name, str) for name in names):
+        raise ParameterError(f"env.unwrapped.joint_names must be a sequence of joint names. Got: {names!r}")
+    return tuple(names)
+
+
+def _by_name(limits: JointLimits, declared: tuple[str, ...] | None, names: tuple[str, ...]) -> JointLimits | None:
+    """The rows of ``limits`` (one per declared joint) for the joints ``names``; None unless all are declared."""
+    if declared is None or len(declared) != limits.n or not set(names) <= set(declared):
+        return None
+    return limits[[declared.index(name) for name in names]]
 
 
 def _provided(env: gym.Env, selection: JointSelection) -> JointLimits | None:
     provided = getattr(env.unwrapped, "joint_limits", None)
     if provided is None:
         return None
+    if isinstance(provided, JointLimits):
+        rows = _by_name(provided, declared_joints(env), selection.names)
+        if rows is not None:
+            return rows
     n, nu = selection.n, env.unwrapped.model.nu
     if isinstance(provided, JointLimits) and provided.n == nu and n != nu:
         return provided[[int(a) for a in selection.actuator_ids]]
@@ -105,13 +134,17 @@ def resolve_joint_limits(env: gym.Env, selection: JointSelection, *, dq_max: npt
 def limits_of_selection(env: gym.Env, selection: JointIndices) -> JointLimits | None:
     """The :class:`~safe_joints.JointLimits` of the selected joints, from ``env.unwrapped.joint_limits``.
 
-    ``joint_limits`` describes the actuated joints in actuator order; returns None when the env
-    has none or when a selected joint is not among them.
+    ``joint_limits`` describes the joints the env declares (:func:`declared_joints`), else the
+    actuated joints in actuator order; returns None when the env has none or when a selected joint
+    is not among them.
     """
     unwrapped = getattr(env, "unwrapped", env)
     limits = getattr(unwrapped, "joint_limits", None)
     if limits is None:
         return None
+    rows = _by_name(limits, declared_joints(env), selection.names)
+    if rows is not None:
+        return rows
     actuated = actuated_joint_ids(unwrapped.model)
     if len(actuated) != limits.n or any(int(j) not in actuated for j in selection.joint_ids):
         return None

@@ -30,7 +30,7 @@ from ..engine.selection import select_joints
 from ..engine.substeps import SubstepLoop
 from . import begin_step as _begin_step
 from .actions import entry_for, status_error
-from .env_limits import resolve_joint_limits
+from .env_limits import declared_joints, resolve_joint_limits
 from .hooked import HookedWrapper
 from .setup import check_actuation_enabled, disturbance_excess, limits_for_bounds
 
@@ -84,8 +84,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         dq_max: velocity limits, rad/s, scalar or ``(n,)``; default ``env.unwrapped.joint_limits``.
         ddq_max: acceleration limits, rad/s²; default ``env.unwrapped.joint_limits``, else
             :func:`~safe_joints.estimate_ddq_max`, capped so that ``dq_max - velocity_margin >= dt (ddq_max + wbar)``.
-        joints: names of the joints to control (default: every hinge/slide joint driven by a
-            joint-transmission actuator). Their actuators must be affine in the control (motors,
+        joints: names of the joints to control (default: the joints the env declares it guards,
+            ``env.unwrapped.joint_names`` (:func:`~safe_joints.declared_joints`), else every hinge/slide
+            joint driven by a joint-transmission actuator). Their actuators must be affine in the control (motors,
             position/velocity servos, affine ``<general>``; see :mod:`safe_joints.engine.actuators`).
             The other actuators pass through (see the action space), and the other joints of the
             controlled joints' trees move by their own forces.
@@ -99,6 +100,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             this far inside the model's range (soft limits inside the nominal ones). Default 0.
         velocity_margin: rad/s, scalar or ``(n,)``: the bounds keep ``|dq| <= dq_max -
             velocity_margin``. Default 0. ``info`` still counts violations of the nominal limits.
+        torque_limits: N m, scalar or ``(n,)`` (controlled joints, actuator order): the actuators'
+            torque limits where the model has none (a servo without ``forcerange`` or joint
+            ``actuatorfrcrange``; e.g. the datasheet's). With a limit in the model the tighter binds.
+            The wrapper never asks for more torque (the estimate of ``ddq_max`` and ``info["saturated"]``
+            count it); MuJoCo does not enforce it. Without any limit ``ddq_max`` must be given.
 
     Unlimited joints are bounded in velocity and acceleration only.
 
@@ -139,11 +145,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                  dq_max: npt.ArrayLike | None = None, ddq_max: npt.ArrayLike | None = None,
                  joints: Sequence[str] | None = None, action: str = "acceleration", projection: str = "clip",
                  unviable_reset: str = "recover", position_margin: npt.ArrayLike = 0.0,
-                 velocity_margin: npt.ArrayLike = 0.0) -> None:
+                 velocity_margin: npt.ArrayLike = 0.0, torque_limits: npt.ArrayLike | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self, wbar=wbar, method=method, dq_max=dq_max, ddq_max=ddq_max, joints=joints, action=action,
             projection=projection, unviable_reset=unviable_reset, position_margin=position_margin,
-            velocity_margin=velocity_margin)
+            velocity_margin=velocity_margin, torque_limits=torque_limits)
         gym.Wrapper.__init__(self, env)
         for name, value, allowed in (("method", method, METHODS), ("action", action, _ACTIONS),
                                      ("projection", projection, _PROJECTIONS),
@@ -152,7 +158,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                 raise ParameterError(f"{name} must be one of {allowed}. Got: {value!r}")
         self.method, self.action_mode, self.projection, self.unviable_reset = method, action, projection, unviable_reset
         self._options = dict(wbar=wbar, dq_max=dq_max, ddq_max=ddq_max, joints=joints,
-                             position_margin=position_margin, velocity_margin=velocity_margin)
+                             position_margin=position_margin, velocity_margin=velocity_margin,
+                             torque_limits=torque_limits)
         self.loop = SubstepLoop.attach(env)
         _plans.warn_if_slow(stacklevel=2)  # (pointing at the caller's construction of the wrapper)
         if any(isinstance(hook, AccelerationController) for hook in self.loop.hooks):
@@ -171,7 +178,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         and at ``reset`` when :class:`~safe_joints.engine.model_watch.ModelWatch` saw it change)."""
         o, loop, env = self._options, self.loop, self.env
         model = loop.model
-        self.selection = sel = select_joints(model, o["joints"])
+        joints = declared_joints(env) if o["joints"] is None else o["joints"]
+        self.selection = sel = select_joints(model, joints, torque_limits=o["torque_limits"])
         check_actuation_enabled(model, sel)
         n = sel.n
         self.wbar = as_wbar(o["wbar"], n).copy()
