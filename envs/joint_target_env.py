@@ -23,7 +23,14 @@ from gymnasium import utils
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.spaces import Box
 
-from safe_joints import JointIndices, JointLimits, ParameterError, actuated_joint_ids, control_callback_suspended
+from safe_joints import (
+    JointIndices,
+    JointLimits,
+    ParameterError,
+    actuated_joint_ids,
+    control_callback_suspended,
+    suggest_limits,
+)
 from safe_joints.core.checks import as_count, as_torque_limits
 from safe_joints.engine.actuators import implicit_diagonal
 
@@ -34,7 +41,7 @@ from .actuators import (
     joint_torque_limit,
     servo_target_shortfall,
 )
-from .torque_check import TorqueCheck, check_ddq_max, sample_torque_demand
+from .torque_check import DriftError, TorqueCheck, check_ddq_max, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv"]
 
@@ -220,7 +227,11 @@ class JointTargetEnv(MujocoEnv):
             # What the torques deliver, capped so that the velocity limit admits the largest robust
             # disturbance (max_wbar's alpha_3 >= 1/3 needs dq_max >= dt (ddq_max + ddq_max / 3)).
             velocity_cap = 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt
-            ddq_max = np.minimum(self.torque_check(dq_max).ddq_max, velocity_cap)
+            try:
+                check = self.torque_check(dq_max)
+            except DriftError as exc:  # say which dq_max the actuators can hold
+                raise ParameterError(suggest_limits(self, dq_max).refusal()) from exc
+            ddq_max = np.minimum(check.ddq_max, velocity_cap)
         return JointLimits(q_min, q_max, dq_max, ddq_max)
 
     def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,

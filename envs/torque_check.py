@@ -53,7 +53,7 @@ import numpy as np
 from safe_joints import ParameterError
 from safe_joints.engine.actuators import implicit_diagonal
 
-__all__ = ["KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
+__all__ = ["DriftError", "KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
            "kernel_velocity_caps", "sample_torque_demand"]
 
 
@@ -69,6 +69,11 @@ def kernel_velocity_caps(q: np.ndarray, q_range: np.ndarray, dq_max: np.ndarray,
     toward_min = np.sqrt(2.0 * ddq_max * np.maximum(q - q_range[:, 0], 0.0))
     toward_max = np.sqrt(2.0 * ddq_max * np.maximum(q_range[:, 1] - q, 0.0))
     return np.minimum(dq_max, toward_min), np.minimum(dq_max, toward_max)
+
+
+class DriftError(ParameterError):
+    """The drift alone (damping, gravity, Coriolis, frictionloss at the velocity limit) takes a joint's
+    torque limit: no acceleration is deliverable, whatever ``ddq_max``; the velocity limit must come down."""
 
 
 class TorqueDemand(NamedTuple):
@@ -228,7 +233,7 @@ def check_ddq_max(demand: TorqueDemand, ddq_max: np.ndarray, tau_max: np.ndarray
     room = cap - demand.drift
     if np.any(room <= 0.0):
         s, i = np.unravel_index(int(np.argmin(room / tau_max)), room.shape)
-        raise ParameterError(
+        raise DriftError(
             f"tau_max[{i}] must exceed the drift |bias - passive| + frictionloss with the reserve. Got: "
             f"{tau_max[i]} N m, drift {demand.drift[s, i]:.4g} N m at sample {s} (reserve {reserve})")
     factor = min(1.0, float(np.min(room / (demand.abs_matrix @ ddq_max))))

@@ -45,6 +45,7 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .gym.calibrate import WbarCalibration, calibrate_wbar
     from .gym.env_limits import declared_joints, limits_of_selection, resolve_joint_limits
     from .gym.hooked import HookedWrapper, StaleHook
+    from .gym.suggest import SuggestedLimits, suggest_limits
     from .gym.wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
@@ -60,6 +61,8 @@ _LAZY = {
     "limits_of_selection": "gym.env_limits",
     "declared_joints": "gym.env_limits",
     "resolve_joint_limits": "gym.env_limits",
+    "SuggestedLimits": "gym.suggest",
+    "suggest_limits": "gym.suggest",
     "ImpactMargin": "engine.impact_margin",
     "estimate_impact_margin": "engine.impact_margin",
     "impact_amplification": "engine.impact_margin",
@@ -115,6 +118,7 @@ __all__ = [
     "StateError",
     "StateLog",
     "StepStatus",
+    "SuggestedLimits",
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
@@ -135,4 +139,5 @@ __all__ = [
     "max_wbar",
     "resolve_joint_limits",
     "select_joints",
+    "suggest_limits",
 ]

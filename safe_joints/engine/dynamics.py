@@ -31,6 +31,37 @@ def _reduced_inertia(full: np.ndarray, implicit: np.ndarray, dofs: np.ndarray, t
     return gg - k @ mt[np.ix_(tree, dofs)], k
 
 
+def require_torque_limits(sel: JointSelection, purpose: str) -> np.ndarray:
+    """The controlled joints' :func:`~safe_joints.engine.actuators.torque_limit` (N m, ``(n,)``);
+    :class:`~safe_joints.UnsupportedEnvError` naming ``torque_limits=`` where one has none."""
+    limits = torque_limit(sel.actuators)
+    unlimited = np.flatnonzero(~np.isfinite(limits))
+    if unlimited.size:
+        raise UnsupportedEnvError(
+            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to {purpose}: "
+            "it has none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] "
+            "(N m per joint, e.g. the datasheet's) or ddq_max. Got: torque limit inf")
+    return limits
+
+
+def state_terms(model: mujoco.MjModel, data: mujoco.MjData, sel: JointSelection, implicit: np.ndarray,
+                full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(S, load, interval)`` at the state in ``data`` (``mj_forward`` is called here): ``S`` the
+    ``(n, n)`` inertia the controlled joints feel (:func:`_reduced_inertia`), ``load`` the ``(n,)``
+    torque that holds them at zero acceleration (bias, passive and tree forces, N m), ``interval`` the
+    ``(n, 2)`` torques their actuators can give there (:func:`~safe_joints.engine.actuators.torque_interval`).
+    ``implicit``: :func:`~safe_joints.engine.actuators.implicit_diagonal`; ``full``: ``(nv, nv)`` scratch."""
+    am, dofs = sel.actuators, sel.dof_adr
+    mujoco.mj_forward(model, data)
+    mujoco.mj_fullM(model, data, full)
+    S, K = _reduced_inertia(full, implicit, dofs, sel.tree_dofs)
+    net = data.qfrc_passive - data.qfrc_bias
+    load = -net[dofs] + K @ net[sel.tree_dofs]
+    q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
+    interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
+    return S, load, interval
+
+
 def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = None, *,
                      dq_max: npt.ArrayLike = 0.0, samples: int = 256, safety: float = 0.5, seed: int = 0) -> np.ndarray:
     """Acceleration each selected joint can always reach with its actuators, rad/s², ``(n,)``.
@@ -53,13 +84,8 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     selection a user's ``torque_limits``) or it cannot even hold its joint at some sampled state.
     """
     sel = select_joints(model) if selection is None else selection
-    am, dofs, tree = sel.actuators, sel.dof_adr, sel.tree_dofs
-    unlimited = np.flatnonzero(~np.isfinite(torque_limit(am)))
-    if unlimited.size:
-        raise UnsupportedEnvError(
-            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to estimate ddq_max: "
-            "it has none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] "
-            "(N m per joint, e.g. the datasheet's) or ddq_max. Got: torque limit inf")
+    dofs = sel.dof_adr
+    require_torque_limits(sel, "estimate ddq_max")
     implicit = implicit_diagonal(model)
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
@@ -75,13 +101,7 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
         if i > 0:
             data.qpos[sel.qpos_adr] = rng.uniform(low, high)
             data.qvel[dofs] = rng.uniform(-dq_max, dq_max)
-        mujoco.mj_forward(model, data)
-        mujoco.mj_fullM(model, data, full)
-        S, K = _reduced_inertia(full, implicit, dofs, tree)
-        net = data.qfrc_passive - data.qfrc_bias
-        load = -net[dofs] + K @ net[tree]
-        q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
-        interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
+        S, load, interval = state_terms(model, data, sel, implicit, full)
         if i == 0:
             tau_max = np.minimum(-interval[:, 0], interval[:, 1])
             if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):

@@ -1,0 +1,169 @@
+"""Which velocity limits the controlled joints' actuators can hold: :func:`holdable_dq_max`.
+
+A joint moving at its velocity limit needs torque just to keep its velocity: against its damping
+(``dof_damping dq``, a servo's ``kv`` where its target range cannot make up for it), gravity and
+the Coriolis and centrifugal forces, plus its ``frictionloss``. Where that alone reaches the
+torque limit, no acceleration is left to brake with, and no ``ddq_max`` can be delivered: the
+velocity limit itself must come down. :func:`holdable_dq_max` finds, per joint, the largest
+fraction of the given ``dq_max`` at which it keeps a reserve at every sampled state.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from .actuators import implicit_diagonal, torque_limit
+from .dynamics import require_torque_limits, state_terms
+from .selection import JointSelection
+
+__all__ = ["Holding", "holdable_dq_max"]
+
+_SHRINK = 0.9  # ratio of the tested velocity scales: 1, 0.9, 0.81, ...
+_SCALES = 60  # down to 0.9^59 = 0.2 % of the given dq_max
+
+
+class Holding(NamedTuple):
+    """What :func:`holdable_dq_max` found, arrays ``(n,)`` in the selection's order.
+
+    Attributes:
+        dq_max: rad/s: the given ``dq_max`` where the actuators hold it, else the largest velocity
+            limit they hold (all joints at their returned limits together).
+        held: whether the given ``dq_max`` holds.
+        reason: per joint ``""`` where it holds, else what takes most of the torque at the worst
+            state just above the returned limit: ``"damping"``, ``"gravity"`` or ``"Coriolis"``.
+        damping: N m s/rad, the joint's damping (``dof_damping`` plus the actuator's ``damping gear²``).
+        torque_limit: N m, the actuator's torque limit
+            (:func:`~safe_joints.engine.actuators.torque_limit`).
+        states: the sampled states (``states.deliverable(dq_max, floor)``: the accelerations the
+            torque limits deliver there).
+    """
+
+    dq_max: np.ndarray
+    held: np.ndarray
+    reason: tuple[str, ...]
+    damping: np.ndarray
+    torque_limit: np.ndarray
+    states: _States
+
+
+class _States:
+    """The sampled states: positions over the whole range (a random corner of it for one sample in
+    three; ``[-pi, pi]`` for a continuous joint), velocity directions ``u`` in ``[-1, 1]^n`` (a vertex
+    for every other sample, where Coriolis and centrifugal forces are largest)."""
+
+    def __init__(self, model: mujoco.MjModel, sel: JointSelection, samples: int, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        low = np.where(sel.limited, sel.q_low, -np.pi)
+        high = np.where(sel.limited, sel.q_high, np.pi)
+        self.q = np.empty((samples, sel.n))
+        self.u = np.empty((samples, sel.n))
+        for k in range(samples):
+            corner = np.where(rng.random(sel.n) < 0.5, low, high)
+            self.q[k] = corner if k % 3 == 2 else rng.uniform(low, high)
+            self.u[k] = rng.choice([-1.0, 1.0], sel.n) if k % 2 else rng.uniform(-1.0, 1.0, sel.n)
+        self.model, self.sel, self.data = model, sel, mujoco.MjData(model)
+        self.tau = torque_limit(sel.actuators)
+        self.implicit = implicit_diagonal(model)
+        self.full = np.zeros((model.nv, model.nv))
+
+    def spare(self, dq: np.ndarray, k: int) -> np.ndarray:
+        """``(n,)`` N m: the torque left of each torque limit at sample ``k`` with velocities ``dq``
+        (rad/s, ``(n,)``) once the load and ``frictionloss`` are paid: ``tau - |load| - frictionloss``."""
+        m, d, sel = self.model, self.data, self.sel
+        d.qpos[:], d.qvel[:] = m.qpos0, 0.0
+        d.qpos[sel.qpos_adr], d.qvel[sel.dof_adr] = self.q[k], dq
+        inertia, load, _ = state_terms(m, d, sel, self.implicit, self.full)
+        self.inertia = inertia
+        return self.tau - np.abs(load) - m.dof_frictionloss[sel.dof_adr]
+
+    def deliverable(self, dq_max: np.ndarray, floor: np.ndarray) -> np.ndarray:
+        """rad/s², ``(n,)``: ``t tau / S_jj`` (``S`` the inertia the joints feel at the first sample)
+        with the largest ``t`` for which ``|S| (t tau / S_jj)`` fits in every row's spare at every
+        sample with ``dq = u dq_max``: all joints accelerating at once, as in the torque check."""
+        spares, mats = [], []
+        for k in range(self.q.shape[0]):
+            spares.append(self.spare(self.u[k] * dq_max, k) - floor)
+            mats.append(np.abs(self.inertia))
+        spares, mats = np.array(spares), np.array(mats)
+        shape = self.tau / np.diagonal(mats[0])
+        return max(0.0, float(np.min(spares / (mats @ shape)))) * shape
+
+    def worst(self, dq_max: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per joint the smallest ``spare - floor`` over the samples at ``dq = u dq_max``, and its sample."""
+        values = np.array([self.spare(self.u[k] * dq_max, k) - floor for k in range(self.q.shape[0])])
+        return values.min(axis=0), values.argmin(axis=0)
+
+    def reason(self, j: int, k: int, dq_max: np.ndarray, damping: np.ndarray) -> str:
+        """What loads joint ``j`` most at sample ``k`` with ``dq = u dq_max``."""
+        m, d, sel = self.model, self.data, self.sel
+        dq = self.u[k] * dq_max
+        d.qpos[:], d.qvel[:] = m.qpos0, 0.0
+        d.qpos[sel.qpos_adr] = self.q[k]
+        mujoco.mj_forward(m, d)
+        gravity = d.qfrc_bias[sel.dof_adr[j]]
+        d.qvel[sel.dof_adr] = dq
+        mujoco.mj_forward(m, d)
+        coriolis = d.qfrc_bias[sel.dof_adr[j]] - gravity
+        parts = {"damping": abs(damping[j] * dq[j]), "gravity": abs(gravity), "Coriolis": abs(coriolis)}
+        return max(parts, key=parts.get)
+
+
+def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike, *, reserve: float = 0.05,
+                    samples: int = 256, seed: int = 0) -> Holding:
+    """The largest velocity limits, up to ``dq_max`` (rad/s, scalar or ``(n,)``), that the actuators of
+    ``sel``'s joints can hold with ``reserve`` (a fraction of each torque limit) to spare.
+
+    At ``samples`` states (:class:`_States`) with velocities ``dq = u s dq_max`` the actuator's torque
+    limit (:func:`~safe_joints.engine.actuators.torque_limit`) must hold the load (bias, passive and
+    tree forces: the torque of zero acceleration) and the joint's ``frictionloss`` with ``reserve``
+    times the limit to spare: ``|load| + frictionloss <= (1 - reserve) tau``, the drift criterion of
+    the torque check of ``envs``. A servo's target range is not counted (near the end of a joint's
+    range a servo whose ``ctrlrange`` is that range cannot push further). For each
+    joint the largest ``s`` of the scales ``1, 0.9, 0.81, ...`` at which its row holds, refined by
+    linear interpolation of the worst spare to the next failing scale; the joints' limits are then
+    checked together, and lowered together by 10 % steps until they hold (a joint's row depends on
+    the others' velocities through the Coriolis forces). A joint that cannot hold itself even at
+    rest gets 0. Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator without a torque limit.
+    """
+    tau = require_torque_limits(sel, "find the velocities it can hold")
+    n = sel.n
+    dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,)).copy()
+    states = _States(model, sel, samples, seed)
+    floor = reserve * tau
+    gear = sel.actuators.gear
+    damping = model.dof_damping[sel.dof_adr] + model.actuator_damping[sel.actuator_ids] * gear * gear
+    scale = np.full(n, np.nan)
+    previous = None  # the worst spare at the previous (larger) scale
+    worst_at = np.zeros(n, dtype=np.intp)
+    fail_scale = np.ones(n)
+    for i in range(_SCALES):
+        s = _SHRINK ** i
+        worst, where = states.worst(s * dq_max, floor)
+        newly = np.isnan(scale) & (worst >= 0.0)
+        for j in np.flatnonzero(newly):
+            if i == 0:
+                scale[j] = 1.0
+            else:  # interpolate between the failing s / _SHRINK and this holding s
+                t = worst[j] / (worst[j] - previous[j])
+                scale[j] = s + t * (s / _SHRINK - s)
+        failing = np.isnan(scale)
+        worst_at[failing], fail_scale[failing] = where[failing], s
+        previous = worst
+        if not failing.any():
+            break
+    scale = np.where(np.isnan(scale), 0.0, scale)
+    alone = scale >= 1.0
+    for attempt in range(_SCALES):  # together: every row at every sample
+        worst, _ = states.worst(scale * dq_max, floor)
+        if np.all(worst >= 0.0):
+            break
+        # first the lowered joints alone; then all (a fast joint's Coriolis forces load the others)
+        scale = np.where(alone & (attempt < 10), scale, _SHRINK * scale)
+    held = scale >= 1.0
+    reasons = tuple("" if held[j] else "Coriolis" if alone[j] else
+                    states.reason(j, int(worst_at[j]), fail_scale[j] * dq_max, damping) for j in range(n))
+    return Holding(scale * dq_max, held, reasons, damping, tau, states)
