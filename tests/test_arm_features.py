@@ -23,6 +23,7 @@ from safe_joints import (
     declared_joints,
     limits_of_selection,
     select_joints,
+    suggest_limits,
 )
 from safe_joints.engine.actuators import torque_limit
 
@@ -33,13 +34,13 @@ ARM = """<mujoco model="arm3">
   <option timestep="0.002" integrator="implicitfast"/>
   <worldbody>
     <body name="l1" pos="0 0 0.1">
-      <joint name="j1" axis="0 0 1" damping="0.2" armature="0.1" {j1}/>
+      <joint name="j1" axis="0 0 1" armature="0.1" {j1}/>
       <geom type="capsule" fromto="0 0 0 0 0 0.3" size="0.04" mass="2" contype="0" conaffinity="0"/>
       <body name="l2" pos="0 0 0.3">
-        <joint name="j2" axis="0 1 0" damping="0.2" armature="0.1" {j2}/>
+        <joint name="j2" axis="0 1 0" armature="0.1" {j2}/>
         <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1.5" contype="0" conaffinity="0"/>
         <body name="l3" pos="0.3 0 0">
-          <joint name="j3" axis="0 1 0" damping="0.1" armature="0.05" {j3}/>
+          <joint name="j3" axis="0 1 0" armature="0.05" {j3}/>
           <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025" mass="0.5" contype="0" conaffinity="0"/>
           {gripper}
         </body>
@@ -255,3 +256,79 @@ def test_malformed_joint_names_are_refused(tmp_path):
     with pytest.raises(ParameterError, match=esc("env.unwrapped.joint_names must be a sequence of joint names. "
                                                  "Got: 'j1'")):
         SafeJointsWrapper(env, dq_max=DQ_MAX, ddq_max=4.0)
+
+
+# ------------------------------ what limits can the robot hold
+# UR5e (the older Menagerie revision): Euler, joint damping 200 / 15 N m s/rad, servos with forcerange
+# ±150 / ±28 N m: its datasheet 3.14 rad/s takes more torque than the servos have
+UR5E_JOINTS = dict(j1='range="-6.28 6.28" damping="200"', j2='range="-3.14 3.14" damping="200"',
+                   j3='range="-3.14 3.14" damping="15"')
+UR5E_SERVOS = "\n    ".join(f'<position name="a_{j}" joint="{j}" kp="3500" ctrlrange="-7 7" forcerange="-{t} {t}"/>'
+                           for j, t in (("j1", 150), ("j2", 150), ("j3", 28)))
+
+
+def _ur5e_like() -> str:
+    return arm(UR5E_JOINTS, UR5E_SERVOS).replace('integrator="implicitfast"', 'integrator="Euler"')
+
+
+def test_suggest_limits_says_which_velocity_the_actuators_hold(tmp_path):
+    """Each lowered dq_max leaves a quarter of the torque limit at every one of 400 fresh random states
+    (an independent recount of |bias - passive| + frictionloss); j1 turns about the vertical, so only
+    damping (and a little Coriolis) loads it: (0.75 * 150) / 200 = 0.5625 rad/s at most."""
+    import mujoco
+
+    from safe_joints import max_wbar
+
+    env = reach(tmp_path, _ur5e_like(), dq_max=0.01, ddq_max=0.1)
+    s = suggest_limits(env, 3.14)
+    assert s.names == tuple(ARM_JOINTS) and s.lowered.tolist() == [0, 1, 2]
+    assert s.reason[0] == "damping"
+    assert 0.45 <= s.dq_max[0] <= 0.5625
+    np.testing.assert_array_equal(s.damping, [200.0, 200.0, 15.0])
+    np.testing.assert_array_equal(s.torque_limit, [150.0, 150.0, 28.0])
+    assert np.all(s.ddq_max > 0) and np.all(s.max_wbar > 0)
+    limits = env.unwrapped.joint_limits.replace(dq_max=s.dq_max, ddq_max=s.ddq_max)
+    np.testing.assert_allclose(s.max_wbar, max_wbar(limits, s.dt), rtol=1e-12)
+    model = env.unwrapped.model
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(11)
+    worst = np.zeros(3)
+    for _ in range(400):
+        data.qpos[:3] = rng.uniform(model.jnt_range[:3, 0], model.jnt_range[:3, 1])
+        data.qvel[:3] = s.dq_max * rng.choice([-1.0, 1.0], 3)
+        mujoco.mj_forward(model, data)
+        drift = np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
+        worst = np.maximum(worst, drift / s.torque_limit)
+    assert np.all(worst <= 0.75 * 1.02)
+    assert "with damping 200 N·m·s/rad and torque limit ±150 N·m, j1 can hold at most dq_max = " in s.explain(0)
+
+
+def test_an_env_at_limits_its_actuators_cannot_hold_says_what_to_pass(tmp_path):
+    """The refusal that said "tau_max[1] must exceed the drift ..." now names each joint's largest
+    dq_max and why; at those limits the env builds and the wrapper holds them."""
+    with pytest.raises(ParameterError, match=esc("dq_max must be at most what the actuators can hold: with damping 200 "
+                                                 "N·m·s/rad and torque limit ±150 N·m, j1 can hold at most dq_max = ")):
+        reach(tmp_path, _ur5e_like(), dq_max=3.14)
+    s = suggest_limits(reach(tmp_path, _ur5e_like(), dq_max=0.01, ddq_max=0.1), 3.14)
+    env = reach(tmp_path, _ur5e_like(), dq_max=s.dq_max)
+    wrapped = SafeJointsWrapper(env)
+    rec = SubstepRecorder(env, ARM_JOINTS, s.dq_max)
+    assert rollout(wrapped, rec, 200) == (0, 0)
+
+
+def test_suggest_limits_keeps_limits_that_hold_and_needs_torque_limits(tmp_path):
+    env = reach(tmp_path, arm(GEN3_JOINTS, GEN3_SERVOS), dq_max=DQ_MAX)
+    s = suggest_limits(env)  # the env's own dq_max
+    np.testing.assert_array_equal(s.dq_max, [DQ_MAX] * 3)
+    assert s.reason == ("force limit",) * 3 and s.lowered.size == 0
+    assert "j1 holds dq_max = 2 rad/s" in s.explain(0)
+    plain = write_env(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), name="iiwa.xml")
+    with pytest.raises(UnsupportedEnvError, match=esc("the actuator of joint 'j1' must have a torque limit to find the "
+                                                      "velocities it can hold: it has none in the model")):
+        suggest_limits(plain, DQ_MAX)
+    assert suggest_limits(plain, DQ_MAX, torque_limits=IIWA_TORQUES).lowered.size == 0
+    from safe_joints import LimitsError
+
+    with pytest.raises(LimitsError, match=esc("dq_max must be given (rad/s, scalar or per joint) when the env provides "
+                                              "no joint_limits. Got: None")):
+        suggest_limits(plain)
