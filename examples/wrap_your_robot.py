@@ -4,9 +4,14 @@
 beyond the limits, so an agent presses against them); ``SafeJointsWrapper`` guards its joints.
 Without ``--xml`` the script writes a small 3-link arm of its own. The limits the wrapper
 enforces: the MJCF joint ranges, the ``dq_max`` you give, and a ``ddq_max`` the actuators' torque
-limits can always deliver (estimated from the model unless you give it).
+limits can always deliver (estimated from the model unless you give it). A model whose actuators
+have no torque limit (no ``forcerange``, no joint ``actuatorfrcrange``) needs ``--torque-limits``
+(N m per joint, the datasheet's); where the actuators cannot hold ``--dq-max``, the env says which
+limits they hold (``safe_joints.suggest_limits``).
 
     python examples/wrap_your_robot.py --xml path/to/robot.xml --dq-max 2.0 --steps 2000
+    python examples/wrap_your_robot.py --xml iiwa14.xml --dq-max 1.48 1.48 1.75 1.31 2.27 2.36 2.36 \
+        --torque-limits 320 320 176 176 110 40 40
 """
 
 from __future__ import annotations
@@ -51,7 +56,10 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--xml", help="your robot's MJCF file (default: a 3-link arm written by this script)")
     p.add_argument("--joints", nargs="+", help="joints to guard (default: every actuated joint)")
-    p.add_argument("--dq-max", type=float, default=2.0, help="velocity limit, rad/s (default: %(default)s)")
+    p.add_argument("--dq-max", type=float, nargs="+", default=[2.0],
+                   help="velocity limit, rad/s, one or one per joint (default: %(default)s)")
+    p.add_argument("--torque-limits", type=float, nargs="+",
+                   help="actuator torque limits, N m, one or one per joint, for a model without them")
     p.add_argument("--wbar", type=float, default=0.0, help="disturbance bound, rad/s² (default: %(default)s)")
     p.add_argument("--steps", type=int, default=2_000)
     p.add_argument("--seed", type=int, default=0)
@@ -61,8 +69,11 @@ def main(argv: list[str] | None = None) -> dict:
     if xml is None:
         xml = str(Path(tempfile.mkdtemp()) / "three_link_arm.xml")
         Path(xml).write_text(ARM)
+    def one_or_all(values):
+        return None if values is None else values[0] if len(values) == 1 else values
+
     env = gym.make("SafeJoints/JointReach-v0", xml_file=str(Path(xml).resolve()), joints=args.joints,
-                   dq_max=args.dq_max)
+                   dq_max=one_or_all(args.dq_max), torque_limits=one_or_all(args.torque_limits))
     env = SafeJointsWrapper(SubstepViolationMonitor(env), wbar=args.wbar)
     limits = env.get_wrapper_attr("joint_limits")
     print(f"guarded joints: {', '.join(env.get_wrapper_attr('selection').names)}")
