@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import esc
 
 from safe_joints import JointLimits, LimitsError, acc_bounds, is_viable, max_wbar
-from tests.helpers import esc
 
 DT = 0.05
 SUBSTEPS = 10
