@@ -75,13 +75,14 @@ class JointTargetEnv(MujocoEnv):
     (``(n,)``, rad/s and rad/s²), the defaults of ``dq_max`` and ``ddq_max``. The position limits
     are the XML joint ranges of the controlled joints: ``joints`` (names), by default the joints of
     the model's joint-transmission actuators in actuator order. Each controlled joint must be a
-    hinge or slide joint driven by exactly one actuator, a motor or a position servo, with a torque
+    hinge or slide joint driven by exactly one actuator, a motor or a position servo. Its torque
     limit: the actuator's ``forcerange`` (times the gear), the joint's ``actuatorfrcrange``, a motor's
     ``ctrlrange`` (the tightest binds), or else ``torque_limits`` (N m, scalar or ``(n,)``, e.g. a
     datasheet's), which become the joints' ``actuatorfrcrange`` (narrowing one the model has), so the
-    simulated actuators respect them. A joint without a range (a continuous joint) is guarded in
-    velocity and acceleration only: its ``joint_limits`` position range is ``(-inf, inf)``, and its
-    resets, targets and torque-check samples span ``[-pi, pi]``. ``joint_limits`` is a
+    simulated actuators respect them; finding ``ddq_max`` needs one for every joint. A joint without
+    a range (a continuous joint) is guarded in velocity and acceleration only: its ``joint_limits``
+    position range is ``(-inf, inf)``, and its resets, targets and torque-check samples span
+    ``[-pi, pi]``. ``joint_limits`` is a
     :class:`~safe_joints.JointLimits` when ``dq_max`` and ``ddq_max`` are known, else None.
     """
 
@@ -143,6 +144,7 @@ class JointTargetEnv(MujocoEnv):
                 **kwargs,
             )
         self.metadata = {**type(self).metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        self._given_torque_limits = torque_limits
         selection = self._select(xml_file, joints, n, torque_limits)
         self.joint_names = selection.names
         self._qpos_ids, self._dof_ids = selection.qpos_ids, selection.dof_ids
@@ -185,11 +187,6 @@ class JointTargetEnv(MujocoEnv):
             _limit_torques(m, selection.joint_ids, as_torque_limits(torque_limits, n))
         for name, a in zip(selection.names, actuators):
             limit = joint_torque_limit(m, a)
-            if limit == np.inf:
-                raise ParameterError(
-                    f"the actuator of joint {name!r} must have a torque limit: it has none in the model (actuator "
-                    f"forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the "
-                    f"datasheet's). Got: torque_limits {torque_limits!r}")
             if not limit > 0:
                 raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange, "
                                      f"forcerange or actuatorfrcrange). Got: torque limit {limit}")
@@ -224,6 +221,12 @@ class JointTargetEnv(MujocoEnv):
             return None
         if ddq_max is None:
             JointLimits(q_min, q_max, dq_max, 1.0)  # validates dq_max first
+            unlimited = np.flatnonzero(self._torque_limits == np.inf)
+            if unlimited.size:  # the torque check needs them (with ddq_max given, nothing does)
+                raise ParameterError(
+                    f"the actuator of joint {self.joint_names[int(unlimited[0])]!r} must have a torque limit: it has "
+                    "none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m "
+                    f"per joint, e.g. the datasheet's) or ddq_max. Got: torque_limits {self._given_torque_limits!r}")
             # What the torques deliver, capped so that the velocity limit admits the largest robust
             # disturbance (max_wbar's alpha_3 >= 1/3 needs dq_max >= dt (ddq_max + ddq_max / 3)).
             velocity_cap = 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt

@@ -25,8 +25,10 @@ class JointReachEnv(JointTargetEnv):
     r"""
     ## Description
     The joint-space reaching task of `SafeJoints/ArmReach-v0` on a robot of your own: any
-    fixed-base MJCF file whose controlled joints are limited hinge (or slide) joints, each driven
-    by one torque motor or one MuJoCo position servo (`<position ... forcerange=...>`).
+    fixed-base MJCF file whose controlled joints are hinge (or slide) joints, limited or continuous
+    (guarded in velocity and acceleration only), each driven by one torque motor or one MuJoCo
+    position servo, with a torque limit: the actuator's `forcerange`, the joint's
+    `actuatorfrcrange`, a motor's `ctrlrange`, or `torque_limits` for a model without any.
     At every reset a joint-space target is drawn, part of which lies beyond the joint limits.
     `env.joint_limits` is a `safe_joints.JointLimits` with the XML joint ranges and the given
     `dq_max` and `ddq_max` (when `ddq_max` is omitted, the accelerations the actuators can always
@@ -45,7 +47,8 @@ class JointReachEnv(JointTargetEnv):
     ## Rewards
     *reward* $= -\|q - q^*\|_2 - w_{ctrl}\,\mathrm{mean}_j (\tau_j / \tau_{max,j})^2$ with
     $\tau$ the actuator torques at the end of the step and $\tau_{max}$ their limits
-    (`env.torque_limits()`: `ctrlrange` for motors, `forcerange` for servos).
+    (`env.torque_limits()`: the tightest of `forcerange` times the gear, `actuatorfrcrange`,
+    `torque_limits` and, for motors, `ctrlrange`).
 
     ## Starting State
     As ArmReach: $q$ in the middle half of each range, $|\dot q| \le 0.05\,\dot q_{max}$ (0 without
@@ -61,6 +64,7 @@ class JointReachEnv(JointTargetEnv):
     | `joints`                | **list[str]** | actuated joints    | controlled joints, by name                 |
     | `dq_max`                | **array**     | None               | velocity limits, rad/s, `(n,)` or scalar   |
     | `ddq_max`               | **array**     | deliverable        | acceleration limits, rad/s², `(n,)` or scalar |
+    | `torque_limits`         | **array**     | from the model     | N m, `(n,)` or scalar, where none in the model |
     | `frame_skip`            | **int**       | dt closest to 0.05 s | physics substeps per step                |
     | `reset_noise_scale`, `target_margin`, `reward_control_weight`, `default_camera_config` | | as ArmReach | |
 

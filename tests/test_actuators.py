@@ -242,6 +242,6 @@ def test_estimate_ddq_max_needs_a_torque_limit():
     xml = arm_xml(actuator="motor").replace('ctrlrange="-15 15"', 'ctrllimited="false"')
     with pytest.raises(UnsupportedEnvError, match=esc(
             "the actuator of joint 'shoulder' must have a torque limit to estimate ddq_max: it has none in the model "
-            "(actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the "
-            "datasheet's) or ddq_max. Got: torque limit inf")):
+            "(actuator forcerange, joint actuatorfrcrange or control range); pass torque_limits=[...] (N m per "
+            "joint, e.g. the datasheet's) or ddq_max. Got: tau_max [inf inf] N m at qpos0")):
         estimate_ddq_max(model(xml))

@@ -155,7 +155,7 @@ def test_a_model_without_torque_limits_needs_torque_limits(tmp_path):
     xml = arm(IIWA_JOINTS, IIWA_SERVOS)
     with pytest.raises(ParameterError, match=esc(
             "the actuator of joint 'j1' must have a torque limit: it has none in the model (actuator forcerange or "
-            "joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the datasheet's). "
+            "joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the datasheet's) or ddq_max. "
             "Got: torque_limits None")):
         reach(tmp_path, xml, dq_max=DQ_MAX)
     with pytest.raises(ParameterError, match=esc("torque_limits must be finite and positive (N m). Got: -1.0 at "
@@ -186,18 +186,20 @@ def test_the_users_torque_limits_become_the_joints_actuatorfrcrange(tmp_path):
 
 
 def test_the_wrapper_takes_torque_limits_for_a_model_without_them(tmp_path):
-    """On a plain env of the iiwa-like model the wrapper refuses to estimate ddq_max without a torque
-    limit, naming torque_limits=; given them, it estimates from them and never asks for more torque
-    (MuJoCo would deliver more: the model has no limit)."""
-    env = write_env(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), frame_skip=25)
+    """On a plain env of motors without a control range the wrapper refuses to estimate ddq_max, naming
+    torque_limits=; on the iiwa-like model, given them, it estimates from them and never asks for more
+    torque (MuJoCo would deliver more: the model has no limit)."""
+    unlimited = MOTORS.replace('ctrlrange="-15 15"', 'ctrllimited="false"')
+    env = write_env(tmp_path, arm(IIWA_JOINTS, unlimited), name="motors.xml", frame_skip=25)
     with pytest.raises(UnsupportedEnvError, match=esc(
-            "the actuator of joint 'j1' must have a torque limit to estimate ddq_max: it has none in the model "
-            "(actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m per joint, e.g. the "
-            "datasheet's) or ddq_max. Got: torque limit inf")):
+            "the actuator of joint 'j3' must have a torque limit to estimate ddq_max: it has none in the model "
+            "(actuator forcerange, joint actuatorfrcrange or control range); pass torque_limits=[...] (N m per "
+            "joint, e.g. the datasheet's) or ddq_max. Got: tau_max [40. 40. inf] N m at qpos0")):
         SafeJointsWrapper(env, dq_max=DQ_MAX)
     with pytest.raises(ParameterError, match=esc("torque_limits must be finite and positive (N m). Got: inf at "
                                                  "joint 0")):
         SafeJointsWrapper(env, dq_max=DQ_MAX, torque_limits=np.inf)
+    assert SafeJointsWrapper(env, dq_max=DQ_MAX, torque_limits=15.0).joint_limits.ddq_max[2] > 0
     env = write_env(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), frame_skip=25)
     wrapped = SafeJointsWrapper(env, dq_max=DQ_MAX, torque_limits=IIWA_TORQUES)
     np.testing.assert_array_equal(wrapped.selection.actuators.torque_high, IIWA_TORQUES)

@@ -13,7 +13,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from helpers import quiet_check_env
+from helpers import esc, quiet_check_env
 
 import envs  # noqa: F401  (registers the ids)
 from envs.joint_target_env import ASSETS
@@ -415,13 +415,20 @@ def test_generic_bad_arguments_raise(kwargs, error, match):
         gym.make("SafeJoints/JointReach-v0", **kwargs)
 
 
-def test_servo_without_forcerange_is_rejected(tmp_path):
+def test_servo_without_any_torque_limit_needs_torque_limits(tmp_path):
+    """No forcerange and no actuatorfrcrange on joint 7: the env's torque check names torque_limits=; given
+    them, it builds (they are joint 7's actuatorfrcrange then)."""
     xml = open(PANDA_XML).read().replace('forcerange="-12 12"/>\n  </actuator>', '/>\n  </actuator>')
     xml = xml.replace('<position ctrllimited="true" forcelimited="true"/>', '<position ctrllimited="true"/>')
     path = tmp_path / "panda_no_forcerange.xml"
     path.write_text(xml)
-    with pytest.raises(ParameterError, match="position servo of joint 'joint7' must have a forcerange"):
+    with pytest.raises(ParameterError, match=esc("the actuator of joint 'joint7' must have a torque limit: it has none "
+                                                 "in the model (actuator forcerange or joint actuatorfrcrange); pass "
+                                                 "torque_limits=[...] (N m per joint, e.g. the datasheet's) or "
+                                                 "ddq_max")):
         make_generic(str(path), dq_max=DQ_MAX)
+    env = make_generic(str(path), dq_max=DQ_MAX, torque_limits=[87.0] * 4 + [12.0] * 3)
+    np.testing.assert_array_equal(env.unwrapped.torque_limits(), [87.0] * 4 + [12.0] * 3)
 
 
 def test_random_rollout_stays_finite_and_in_range():
@@ -521,8 +528,12 @@ def test_one_sided_or_unlimited_motors_are_rejected_where_they_matter(tmp_path):
     unlimited = tmp_path / "unlimited.xml"
     unlimited.write_text(xml.replace('<motor name="w2_motor" joint="w2" ctrlrange="-15 15"/>',
                                      '<motor name="w2_motor" joint="w2" ctrllimited="false"/>'))
-    with pytest.raises(ParameterError, match="ddq_max must be given for actuators without a torque limit"):
+    with pytest.raises(ParameterError, match=esc("the actuator of joint 'w2' must have a torque limit: it has none in "
+                                                 "the model (actuator forcerange or joint actuatorfrcrange); pass "
+                                                 "torque_limits=[...] (N m per joint, e.g. the datasheet's) or "
+                                                 "ddq_max. Got: torque_limits None")):
         make_generic(str(unlimited), dq_max=BAXTER_DQ)
+    make_generic(str(unlimited), dq_max=BAXTER_DQ, ddq_max=BAXTER_DDQ)  # nothing needs the limit then
 
 
 def test_torque_check_script_quick_run_prints_a_reduction(capsys):

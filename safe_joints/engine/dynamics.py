@@ -79,13 +79,12 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     in reserve for contact forces, model error and the range edges left out of the samples (a
     servo whose control range equals the joint range pushes outward only weakly near a limit).
 
-    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque has no limit
-    (:func:`~safe_joints.engine.actuators.torque_limit`: a servo's target range is none; give the
-    selection a user's ``torque_limits``) or it cannot even hold its joint at some sampled state.
+    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque range at ``qpos0`` is
+    unbounded (give the selection a user's ``torque_limits``) or one-sided, or it cannot even hold
+    its joint at some sampled state.
     """
     sel = select_joints(model) if selection is None else selection
     dofs = sel.dof_adr
-    require_torque_limits(sel, "estimate ddq_max")
     implicit = implicit_diagonal(model)
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
@@ -104,10 +103,17 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
         S, load, interval = state_terms(model, data, sel, implicit, full)
         if i == 0:
             tau_max = np.minimum(-interval[:, 0], interval[:, 1])
-            if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
+            unlimited = np.flatnonzero(~np.isfinite(tau_max))
+            if unlimited.size:  # (a servo's target range bounds its torque at a state: that one is taken)
                 raise UnsupportedEnvError(
-                    "actuators must have a finite, two-sided torque range (control range, forcerange or "
-                    f"actuatorfrcrange) to estimate ddq_max. Got: tau_max {tau_max}")
+                    f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to estimate "
+                    "ddq_max: it has none in the model (actuator forcerange, joint actuatorfrcrange or control "
+                    "range); pass torque_limits=[...] (N m per joint, e.g. the datasheet's) or ddq_max. Got: "
+                    f"tau_max {tau_max} N m at qpos0")
+            if np.any(tau_max <= 0):
+                raise UnsupportedEnvError(
+                    "actuators must have a two-sided torque range (control range, forcerange or actuatorfrcrange) "
+                    f"to estimate ddq_max. Got: tau_max {tau_max}")
         spare = np.minimum(interval[:, 1] - load, load - interval[:, 0])
         if np.any(spare <= 0):
             j = int(np.argmin(spare))
