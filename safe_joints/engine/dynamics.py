@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.errors import UnsupportedEnvError
-from .actuators import implicit_diagonal, torque_interval, torque_limit
+from .actuators import implicit_diagonal, torque_interval
 from .selection import JointSelection, select_joints
 
 __all__ = ["estimate_ddq_max"]
@@ -29,19 +29,6 @@ def _reduced_inertia(full: np.ndarray, implicit: np.ndarray, dofs: np.ndarray, t
         return gg, np.zeros((dofs.size, 0))
     k = np.linalg.solve(mt[np.ix_(tree, tree)], mt[np.ix_(tree, dofs)]).T
     return gg - k @ mt[np.ix_(tree, dofs)], k
-
-
-def require_torque_limits(sel: JointSelection, purpose: str) -> np.ndarray:
-    """The controlled joints' :func:`~safe_joints.engine.actuators.torque_limit` (N m, ``(n,)``);
-    :class:`~safe_joints.UnsupportedEnvError` naming ``torque_limits=`` where one has none."""
-    limits = torque_limit(sel.actuators)
-    unlimited = np.flatnonzero(~np.isfinite(limits))
-    if unlimited.size:
-        raise UnsupportedEnvError(
-            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to {purpose}: "
-            "it has none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] "
-            "(N m per joint, e.g. the datasheet's) or ddq_max. Got: torque limit inf")
-    return limits
 
 
 def state_terms(model: mujoco.MjModel, data: mujoco.MjData, sel: JointSelection, implicit: np.ndarray,

@@ -16,14 +16,28 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from ..core.errors import UnsupportedEnvError
 from .actuators import implicit_diagonal, torque_limit
-from .dynamics import require_torque_limits, state_terms
+from .dynamics import state_terms
 from .selection import JointSelection
 
 __all__ = ["Holding", "holdable_dq_max"]
 
 _SHRINK = 0.9  # ratio of the tested velocity scales: 1, 0.9, 0.81, ...
 _SCALES = 60  # down to 0.9^59 = 0.2 % of the given dq_max
+
+
+def _require_torque_limits(sel: JointSelection, purpose: str) -> np.ndarray:
+    """The controlled joints' :func:`~safe_joints.engine.actuators.torque_limit` (N m, ``(n,)``);
+    :class:`~safe_joints.UnsupportedEnvError` naming ``torque_limits=`` where one has none."""
+    limits = torque_limit(sel.actuators)
+    unlimited = np.flatnonzero(~np.isfinite(limits))
+    if unlimited.size:
+        raise UnsupportedEnvError(
+            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to {purpose}: "
+            "it has none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] "
+            "(N m per joint, e.g. the datasheet's). Got: torque limit inf")
+    return limits
 
 
 class Holding(NamedTuple):
@@ -129,7 +143,7 @@ def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.Arra
     the others' velocities through the Coriolis forces). A joint that cannot hold itself even at
     rest gets 0. Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator without a torque limit.
     """
-    tau = require_torque_limits(sel, "find the velocities it can hold")
+    tau = _require_torque_limits(sel, "find the velocities it can hold")
     n = sel.n
     dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,)).copy()
     states = _States(model, sel, samples, seed)
