@@ -44,8 +44,9 @@ if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .engine.selection import JointIndices, actuated_joint_ids, select_joints
     from .engine.substeps import SubstepLoop
     from .gym.calibrate import WbarCalibration, calibrate_wbar
-    from .gym.env_limits import limits_of_selection, resolve_joint_limits
+    from .gym.env_limits import declared_joints, limits_of_selection, resolve_joint_limits
     from .gym.hooked import HookedWrapper, StaleHook
+    from .gym.suggest import SuggestedLimits, suggest_limits
     from .gym.wrapper import SafeJointsWrapper
 
 __version__ = "0.1.0"
@@ -59,7 +60,10 @@ _LAZY = {
     "JointIndices": "engine.selection",
     "actuated_joint_ids": "engine.selection",
     "limits_of_selection": "gym.env_limits",
+    "declared_joints": "gym.env_limits",
     "resolve_joint_limits": "gym.env_limits",
+    "SuggestedLimits": "gym.suggest",
+    "suggest_limits": "gym.suggest",
     "ImpactMargin": "engine.impact_margin",
     "estimate_impact_margin": "engine.impact_margin",
     "impact_amplification": "engine.impact_margin",
@@ -116,6 +120,7 @@ __all__ = [
     "StateError",
     "StateLog",
     "StepStatus",
+    "SuggestedLimits",
     "SubstepHook",
     "SubstepLoop",
     "UnsupportedEnvError",
@@ -128,6 +133,7 @@ __all__ = [
     "clear_kernel_cache",
     "control_callback_suspended",
     "decode_status",
+    "declared_joints",
     "estimate_ddq_max",
     "estimate_impact_margin",
     "impact_amplification",
@@ -137,4 +143,5 @@ __all__ = [
     "max_wbar",
     "resolve_joint_limits",
     "select_joints",
+    "suggest_limits",
 ]

@@ -16,7 +16,7 @@ from ..core.errors import UnsupportedEnvError
 from .actuators import implicit_diagonal, torque_interval
 from .selection import JointSelection, select_joints
 
-__all__ = ["deliverable_fraction", "estimate_ddq_max"]
+__all__ = ["deliverable_fraction", "estimate_ddq_max", "state_terms"]
 
 EDGE = 0.05  # fraction of a joint's range at each end left out of the sampled positions (see below)
 
@@ -31,6 +31,25 @@ def _reduced_inertia(full: np.ndarray, implicit: np.ndarray, dofs: np.ndarray, t
         return gg, np.zeros((dofs.size, 0))
     k = np.linalg.solve(mt[np.ix_(tree, tree)], mt[np.ix_(tree, dofs)]).T
     return gg - k @ mt[np.ix_(tree, dofs)], k
+
+
+def state_terms(model: mujoco.MjModel, data: mujoco.MjData, sel: JointSelection, implicit: np.ndarray,
+                full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(S, K, load, interval)`` at the state in ``data`` (``mj_forward`` is called here): ``S`` the
+    ``(n, n)`` inertia the controlled joints feel and ``K`` its tree coupling (:func:`_reduced_inertia`),
+    ``load`` the ``(n,)`` torque that holds them at zero acceleration (bias, passive and tree forces, N m),
+    ``interval`` the ``(n, 2)`` torques their actuators can give there
+    (:func:`~safe_joints.engine.actuators.torque_interval`). ``implicit``:
+    :func:`~safe_joints.engine.actuators.implicit_diagonal`; ``full``: ``(nv, nv)`` scratch."""
+    am, dofs = sel.actuators, sel.dof_adr
+    mujoco.mj_forward(model, data)
+    mujoco.mj_fullM(model, data, full)
+    S, K = _reduced_inertia(full, implicit, dofs, sel.tree_dofs)
+    net = data.qfrc_passive - data.qfrc_bias
+    load = -net[dofs] + K @ net[sel.tree_dofs]
+    q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
+    interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
+    return S, K, load, interval
 
 
 class _Samples(NamedTuple):
@@ -48,7 +67,7 @@ def _sample(model: mujoco.MjModel, sel: JointSelection, dq_max: np.ndarray, samp
     Reads the model's dynamics through ``mj_forward`` (bodies' masses, inertias and frames, joint
     axes, armature, stiffness, springs, damping, gravity, gravity compensation, fluid forces), its
     ``qpos0`` and ``dof_frictionloss``: what ``safe_joints.engine.model_watch.DYNAMICS_FIELDS`` watches."""
-    am, dofs, tree = sel.actuators, sel.dof_adr, sel.tree_dofs
+    dofs, tree = sel.dof_adr, sel.tree_dofs
     implicit = implicit_diagonal(model)
     # dof friction is a constraint (qfrc_constraint) the inverse dynamics cancels: up to frictionloss, N m
     friction = model.dof_frictionloss
@@ -65,13 +84,7 @@ def _sample(model: mujoco.MjModel, sel: JointSelection, dq_max: np.ndarray, samp
         if i > 0:
             data.qpos[sel.qpos_adr] = rng.uniform(low, high)
             data.qvel[dofs] = rng.uniform(-dq_max, dq_max)
-        mujoco.mj_forward(model, data)
-        mujoco.mj_fullM(model, data, full)
-        S, K = _reduced_inertia(full, implicit, dofs, tree)
-        net = data.qfrc_passive - data.qfrc_bias
-        load = -net[dofs] + K @ net[tree]
-        q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
-        interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
+        S, K, load, interval = state_terms(model, data, sel, implicit, full)
         if i == 0:
             tau_max = np.minimum(-interval[:, 0], interval[:, 1])
         mats.append(np.abs(S))
@@ -98,16 +111,24 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
     in reserve for contact forces, model error and the range edges left out of the samples (a
     servo whose control range equals the joint range pushes outward only weakly near a limit).
 
-    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque is unlimited or it
-    cannot even hold its joint at some sampled state.
+    Raises :class:`~safe_joints.UnsupportedEnvError` if an actuator's torque range at ``qpos0`` is
+    unbounded (give the selection a user's ``torque_limits``) or one-sided, or it cannot even hold
+    its joint at some sampled state.
     """
     sel = select_joints(model) if selection is None else selection
     dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (sel.n,))
     mats, spares, tau_max = _sample(model, sel, dq_max, samples, seed)
-    if not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
+    unlimited = np.flatnonzero(~np.isfinite(tau_max))
+    if unlimited.size:  # (a servo's target range bounds its torque at a state: that one is taken)
         raise UnsupportedEnvError(
-            "actuators must have a finite, two-sided torque range (control range, forcerange or "
-            f"actuatorfrcrange) to estimate ddq_max. Got: tau_max {tau_max}")
+            f"the actuator of joint {sel.names[int(unlimited[0])]!r} must have a torque limit to estimate "
+            "ddq_max: it has none in the model (actuator forcerange, joint actuatorfrcrange or control "
+            "range); pass torque_limits=[...] (N m per joint, e.g. the datasheet's) or ddq_max. Got: "
+            f"tau_max {tau_max} N m at qpos0")
+    if np.any(tau_max <= 0):
+        raise UnsupportedEnvError(
+            "actuators must have a two-sided torque range (control range, forcerange or actuatorfrcrange) "
+            f"to estimate ddq_max. Got: tau_max {tau_max}")
     if np.any(spares <= 0):
         i, j = np.unravel_index(int(np.argmin(spares)), spares.shape)
         raise UnsupportedEnvError(
