@@ -8,7 +8,8 @@ on-disk cache (the parent builds and steps one wrapped env first, which fills th
 empty; its seconds are printed):
 
 * ``ready``: seconds from constructing the vector env of ``--ready-workers`` (8) wrapped workers to
-  the end of its first step (reset included). Target: <= 5 s.
+  the end of its first step (reset included), once the forkserver runs (its start, once per process,
+  is printed before: it imports the preloaded libraries, torch among them). Target: <= 5 s.
 * ``throughput``: env steps per second summed over the workers (random actions), for 1, 2, 4, 8
   workers, the unwrapped env beside the wrapped one (the robust wrapper over ``envs.DisturbanceWrapper``'s
   uniform disturbance, ``|w| <= wbar``, ``wbar = --frac x max_wbar``). On a 2-core machine the figure
@@ -156,6 +157,18 @@ def main(argv: list[str] | None = None) -> int:
     warm.close()
     print(f"# the parent built one wrapped {args.env} in {time.perf_counter() - t0:.1f} s (loads or fills the "
           f"kernel cache); workers start with the forkserver, train.make.WORKER_PRELOAD preloaded", flush=True)
+    from train.make import worker_start_method  # noqa: PLC0415
+
+    if worker_start_method() == "forkserver":  # its one-off start (the preload imports torch): timed apart
+        import multiprocessing  # noqa: PLC0415
+
+        t0 = time.perf_counter()
+        probe = multiprocessing.get_context("forkserver").Process(target=int)  # forked once the preload is done
+        probe.start()
+        probe.join()
+        report.figure("forkserver start s", time.perf_counter() - t0, "s")
+        print(f"# the forkserver started in {time.perf_counter() - t0:.1f} s (once per process; the ready "
+              "figures below exclude it)", flush=True)
     rows = []
     for vec_kind in ("subproc", "async"):
         r = _run(vec_kind, args.env, "wrapped", args.ready_workers, 1, args.frac)
