@@ -22,7 +22,7 @@ __all__ = ["CONTEXT_SIZE", "CONTROLS", "FORCE", "STAGES", "STAGE_FUNCTION", "app
 (STAGES,  # stage callbacks run since the counters were reset (the dispatcher counts them)
  STAGE_FUNCTION,  # address of the C-callable void(mp, dp, ctx_address) the dispatcher calls
  FLAGS,  # FORCE | CONTROLS: which work the stage does
- SATURATED,  # 1 once a control saturated
+ SATURATED,  # stages in which a control saturated
  APPLIES,  # compiled stage controls applied
  NV, NO_ISLAND, OFFSETS, QFRC_APPLIED, W_ACCEL, W_FORCE, W_ADDED, W_DAMPING) = range(13)  # sizes and addresses
 CONTROLS_AT = 13  # first slot of the ControlArrays' (address, rows, cols) triples

@@ -67,7 +67,9 @@ class AccelerationController(SubstepHook):
         self._step_ctrl: np.ndarray | None = None
         self.q_log = np.zeros((loop.frame_skip, n))
         self.dq_log = np.zeros((loop.frame_skip, n))
-        self.saturated = False
+        self.saturated = False  # a control saturated in this step (so far)
+        self.saturated_substeps = 0  # substeps of this step in which a control saturated
+        self._substep_saturated = False  # (Python path: in the current substep)
         self.active = False
         self._armed = False  # a command armed for the next env step (consumed by before_step)
         self.unarmed_ok = False  # True while the wrapper resets the env (an inner reset may simulate)
@@ -93,6 +95,8 @@ class AccelerationController(SubstepHook):
             self._step_ctrl, self._work = step_ctrl, None
         self._applies = 0
         self.saturated = False
+        self.saturated_substeps = 0
+        self._substep_saturated = False
         self.violations = NOT_COUNTED
         self.active = True
         self._armed = True
@@ -137,7 +141,7 @@ class AccelerationController(SubstepHook):
         """Write the controls that realise the armed acceleration at this stage (Python path)."""
         if self.active:
             if _mjc.substep_controls(model._address, data._address, self.arrays, self._island(data)):
-                self.saturated = True
+                self.saturated = self._substep_saturated = True
             self._applies += 1
 
     def compiled_work(self, n_frames: int) -> CompiledWork | None:
@@ -154,11 +158,13 @@ class AccelerationController(SubstepHook):
         """The array :meth:`arm` was given for the step's mean control (``(0,)`` if none)."""
         return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
 
-    def finish_compiled(self, applies: int, saturated: bool, violations: int = NOT_COUNTED) -> None:
-        """After a compiled step: ``applies`` stage controls were applied (the mean control is written),
-        ``violations`` of :attr:`count_limits` were logged (-1: not counted)."""
+    def finish_compiled(self, applies: int, saturated: int, violations: int = NOT_COUNTED) -> None:
+        """After a compiled step (or RK4 substep): ``applies`` stage controls were applied (the mean control
+        is written), a control saturated in ``saturated`` substeps, ``violations`` of :attr:`count_limits`
+        were logged (-1: not counted)."""
         self._applies = applies
-        self.saturated |= saturated
+        self.saturated |= saturated > 0
+        self.saturated_substeps += int(saturated)
         self.violations = violations
 
     def end_substep(self, model: mujoco.MjModel, data: mujoco.MjData, substep: int) -> None:
@@ -167,6 +173,9 @@ class AccelerationController(SubstepHook):
             return
         self.q_log[substep] = data.qpos[self.sel.qpos_adr]
         self.dq_log[substep] = data.qvel[self.sel.dof_adr]
+        if self._substep_saturated:  # (Python path: apply ran at this substep's stages)
+            self.saturated_substeps += 1
+            self._substep_saturated = False
         if substep == self.loop.frame_skip - 1:
             self._finish_step()
 

@@ -33,7 +33,7 @@ _NO_COUNT = CountLimits(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool)
 class StepOutcome(NamedTuple):
     """What a wholly compiled step reports."""
 
-    saturated: bool  # a control saturated at some substep or stage
+    saturated: int  # substeps in which a control saturated (at some stage)
     missed: int  # substeps that ran without the env's stage work (mjcb_control replaced meanwhile)
     applies: int  # stage controls applied (summed into the step's mean controls)
     violations: int  # (substep, joint) entries outside the count limits, or NOT_COUNTED

@@ -98,14 +98,14 @@ def rk4_step(model: mujoco.MjModel, data: mujoco.MjData, registration: Any, stag
             stages.substep, stages.stage = k, 0
             for hook in begin:
                 hook.begin_substep(m, d, k)
-            before = int(ctx[context.STAGES])
+            before, saturated_before = int(ctx[context.STAGES]), int(ctx[context.SATURATED])
             mujoco.mj_step(m, d)
             if stages.error is not None:
                 raise stages.error
             if int(ctx[context.STAGES]) - before != expected:
                 raise bypassed_error(1, n_frames)
             if plan is not None and plan[0] is not None:
-                plan[0].finish_compiled(context.applies(ctx), context.saturated(ctx))
+                plan[0].finish_compiled(context.applies(ctx), int(int(ctx[context.SATURATED]) != saturated_before))
             for hook in hooks:
                 hook.end_substep(m, d, k)
     finally:

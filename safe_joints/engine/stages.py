@@ -126,7 +126,7 @@ def _stage(mp, dp, at):
         offsets = carray(_i64(ctx[OFFSETS]), (4,))
         island = _mjc.island_of(dp, offsets, carray(_i32(ctx[NO_ISLAND]), (nv,)))
         if _mjc.substep_controls(mp, dp, build(ctx[CONTROLS_AT:]), island):  # noqa: F821 - bound per layout
-            ctx[SATURATED] = 1
+            ctx[SATURATED] += 1
         ctx[APPLIES] += 1
 
 
@@ -202,8 +202,8 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
     ``sample`` is the kernel :func:`substeps_with` bound, none here),
     the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
     to it for the step by writing ``dp`` at address ``entry``, the env's row of the dispatcher's
-    table), then the logs. Returns ``(saturated, missed, applies, violations)``: whether a control
-    saturated, the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times
+    table), then the logs. Returns ``(saturated, missed, applies, violations)``: the number of
+    substeps in which a control saturated, the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times
     (its callback was replaced during the step), how many times the controls were computed, and the
     (substep, joint) entries of the controlled joints' log outside ``plan.count`` (-1 when it has no
     joints).
@@ -217,7 +217,7 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
     n = c.dofs.shape[0]
     log = plan.log
     time_at = dp + plan.offsets[3]
-    saturated = False
+    saturated = 0  # substeps in which a control saturated
     missed = 0
     current = not plan.rk4 and _mjc.forward_is_current(plan.snapshot, c)
     plan.snapshot.fresh[0] = 0
@@ -225,10 +225,12 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
         if plan.has_draws:
             _sample(plan.draws, k, c.qpos, c.qvel, load_f64(time_at), plan.force.accel)
         if plan.rk4:
-            before = ctx[STAGES]
+            before, saturated_before = ctx[STAGES], ctx[SATURATED]
             mj_step(mp, dp)
             if ctx[STAGES] - before != plan.stages:
                 missed += 1
+            if ctx[SATURATED] != saturated_before:
+                saturated += 1
         else:
             if k == 0 and current:  # the rest of mj_step1: sensors, then the control callback
                 mj_sensorPos(mp, dp)
@@ -240,7 +242,7 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
                 mj_step1(mp, dp)
             if stage_work(mp, dp, plan.force, plan.damping, plan.has_force, c, True,
                           _mjc.island_of(dp, plan.offsets, plan.no_island)):
-                saturated = True
+                saturated += 1
             mj_step2(mp, dp)
         _log(c.qadr, c.dofs, c.qpos, c.qvel, plan.q_log, plan.dq_log, k)
         if log.dofs.shape[0] > 0:
@@ -249,7 +251,6 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
     applies = n_frames
     if plan.rk4:
         carray(_i64(entry), (1,))[0] = 0
-        saturated |= ctx[SATURATED] != 0
         applies = ctx[APPLIES]
     if plan.step_ctrl.shape[0] > 0:
         for i in range(n):  # controls are summed at every stage

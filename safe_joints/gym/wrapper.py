@@ -73,7 +73,9 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                   ``acc_bounds`` (``(2, n)``: rows lower, upper, rad/s²), ``acceleration``
                                   (the projected command, rad/s²), ``saturated`` (an actuator
                                   could not produce the torque the command needs: control
-                                  or force range), ``recovering`` (some joint was outside the kernel).
+                                  or force range), ``saturated_substeps`` (in how many of the
+                                  step's physics substeps: what the actuators could not
+                                  cancel, counted), ``recovering`` (some joint was outside the kernel).
     ``info`` added by ``reset``   ``reset_viable`` (the initial state is in the robust kernel).
     ============================  ===============================================================
 
@@ -370,6 +372,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             info["acc_bounds"] = out[:2]  # one view: rows lower, upper (unpacks like a tuple)
             info["acceleration"] = out[2]
             info["saturated"] = ctl.saturated
+            info["saturated_substeps"] = ctl.saturated_substeps
             info["recovering"] = recovering
             return obs, reward, terminated, truncated, info
         finally:
