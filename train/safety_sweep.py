@@ -82,7 +82,7 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
     env.reset(seed=seed)
     target = rng.choice([-1.0, 1.0], n)
     start = time.perf_counter()
-    saturated = 0
+    saturated = saturated_substeps = 0
     for k in range(steps):
         if policy == "random":
             action = rng.uniform(-1.0, 1.0, n)
@@ -92,6 +92,7 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
             action = target
         _, _, terminated, truncated, info = env.step(action.astype(np.float32))
         saturated += bool(info["saturated"])
+        saturated_substeps += int(info.get("saturated_substeps", 0))  # what the motors could not cancel
         if terminated or truncated:
             env.reset()
     elapsed = time.perf_counter() - start
@@ -104,7 +105,7 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
         "violations": int(summary["violations"]),
         "max_position_overshoot": float(summary["max_position_overshoot"]),
         "max_velocity_overshoot": float(summary["max_velocity_overshoot"]),
-        "saturated_steps": saturated, "steps_per_s": steps / elapsed,
+        "saturated_steps": saturated, "saturated_substeps": saturated_substeps, "steps_per_s": steps / elapsed,
     }
 
 
@@ -114,9 +115,9 @@ def _run(args: tuple) -> dict:
 
 def format_table(rows: list[dict]) -> str:
     header = ["env", "disturbance", "policy", "method", "steps", "violating substeps", "max pos. over [rad]",
-              "max vel. over [rad/s]", "saturated steps"]
+              "max vel. over [rad/s]", "saturated steps", "saturated substeps"]
     keys = ["env", "disturbance", "policy", "method", "steps", "violating_substeps", "max_position_overshoot",
-            "max_velocity_overshoot", "saturated_steps"]
+            "max_velocity_overshoot", "saturated_steps", "saturated_substeps"]
     cells = [[f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys] for r in rows]
     widths = [max(len(x) for x in col) for col in zip(header, *cells)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
