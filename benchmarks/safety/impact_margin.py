@@ -6,8 +6,11 @@ computes how much an inelastic impact there can amplify the joint velocities (ov
 subsets, frictionless and sticking; ``docs/theory.md``, "How large a velocity margin an impact
 needs"). The table gives, per joint, the largest
 amplification over all seeds, and the margin ``(1 - 1 / max F) dq_max`` that keeps every joint
-within ``dq_max`` after any of the sampled impacts. ``dq_max`` is the env's own
-(``env.unwrapped.joint_limits``) or ``train/configs/<env>.yaml``'s ``wrapper.dq_max``.
+within ``dq_max`` after any of the sampled impacts, and per joint the position margin that gives
+the braking room after such an impact (:meth:`safe_joints.ImpactMargin.position_margin`, with the
+wrapper's ``ddq_max`` and ``wbar = --wbar-fraction x ddq_max``; docs/theory.md, "How large a
+position margin an impact needs"). ``dq_max`` is the env's own (``env.unwrapped.joint_limits``) or
+``train/configs/<env>.yaml``'s ``wrapper.dq_max``.
 
     python -m benchmarks.safety.impact_margin                         # Pusher-v5, 3 seeds x 20000 steps
     python -m benchmarks.safety.impact_margin --envs Pusher-v5,Reacher-v5,SafeJoints/PandaReach-v0
@@ -17,6 +20,7 @@ within ``dq_max`` after any of the sampled impacts. ``dq_max`` is the env's own
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 import warnings
@@ -26,7 +30,7 @@ import numpy as np
 
 import envs  # noqa: F401  (registers SafeJoints/*)
 from benchmarks import harness
-from safe_joints import estimate_impact_margin
+from safe_joints import SafeJointsWrapper, estimate_impact_margin
 from train.config import load_config
 
 SCRIPT = "benchmarks.safety.impact_margin"
@@ -42,11 +46,19 @@ def _dq_max(env_id: str, env: gym.Env) -> np.ndarray:
     return np.asarray(configured, dtype=float)
 
 
+def _wrapper_settings(env_id: str) -> dict:
+    """The wrapper settings of ``train/configs/<env>.yaml`` that decide ``ddq_max`` (limits, joints)."""
+    wrapper = load_config(env_id).wrapper
+    return {k: wrapper[k] for k in ("dq_max", "ddq_max", "joints") if wrapper.get(k) is not None}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", default="Pusher-v5", help="comma-separated env ids (default Pusher-v5)")
     parser.add_argument("--steps", type=int, default=20000, help="env steps per seed (default 20000)")
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    parser.add_argument("--wbar-fraction", type=float, default=0.33,
+                        help="wbar as a fraction of ddq_max for the position margin (default 0.33)")
     harness.add_out_argument(parser)
     args = parser.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
@@ -65,18 +77,25 @@ def main(argv: list[str] | None = None) -> int:
         amplification = np.max([r.amplification for r in results], axis=0)
         scale = min(1.0, 1.0 / float(amplification.max()))
         margin = (1.0 - scale) * results[0].dq_max
+        merged = dataclasses.replace(results[0], amplification=amplification, scale=scale, velocity_margin=margin)
+        wrapped = SafeJointsWrapper(gym.make(env_id), **_wrapper_settings(env_id))
+        ddq_max, dt = wrapped.joint_limits.ddq_max, wrapped.dt
+        position = merged.position_margin(ddq_max, args.wbar_fraction * ddq_max, dt)
+        wrapped.close()
         print(f"{env_id}: largest amplification per joint over {len(results)} seeds x {args.steps} steps")
-        print(f"{'joint':<26} {'dq_max':>7} {'amplification':>13} {'margin':>7}  "
-              f"(margin: (1 - s) dq_max, one s for all joints)")
-        for name, limit, factor, m in zip(results[0].joints, results[0].dq_max, amplification, margin):
-            print(f"{name:<26} {limit:>7.3g} {factor:>13.3f} {m:>7.3f}")
+        print(f"{'joint':<26} {'dq_max':>7} {'amplification':>13} {'margin':>7} {'ddq_max':>8} {'pos. margin':>11}  "
+              f"(margin: (1 - s) dq_max, one s for all joints; pos. margin: rad, wbar = {args.wbar_fraction} ddq_max)")
+        for name, limit, factor, m, acc, pm in zip(results[0].joints, results[0].dq_max, amplification, margin,
+                                                   ddq_max, position):
+            print(f"{name:<26} {limit:>7.3g} {factor:>13.3f} {m:>7.3f} {acc:>8.3g} {pm:>11.3f}")
         rounded = np.ceil(margin * 100) / 100  # (a margin must stay below dq_max: s > 0, so it does)
         print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.array2string(rounded, separator=', ')} rad/s "
               f"(per joint, rounded up to 0.01) keeps every joint within dq_max after the sampled impacts")
         report.figure(env_id, {"joints": list(results[0].joints), "dq_max": results[0].dq_max,
                                "amplification": amplification, "max_F": float(amplification.max()), "scale": scale,
-                               "velocity_margin": margin, "velocity_margin_rounded": rounded},
-                      "dq_max and margins rad/s; amplification and scale dimensionless")
+                               "velocity_margin": margin, "velocity_margin_rounded": rounded,
+                               "ddq_max": ddq_max, "position_margin": position},
+                      "dq_max and velocity margins rad/s; position margins rad; amplification and scale dimensionless")
     return report.finish(args.out)
 
 

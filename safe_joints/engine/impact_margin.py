@@ -86,6 +86,27 @@ class ImpactMargin:
     contact_substeps: int
     worst_qpos: np.ndarray | None
 
+    def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
+        """The braking room (rad, ``(n,)``) each joint needs after the largest impact found, for the
+        ``SafeJointsWrapper(position_margin=...)``: a joint the bounds let move at ``v0 = s dq_max`` toward
+        a limit (room to brake from ``v0`` they keep themselves) leaves the impact at up to
+        ``v = min(F s, 1) dq_max`` and brakes with ``b = ddq_max - wbar`` (rad/s²) in steps of ``dt`` (s):
+        ``(v² - v0²) / (2 b) + (v - v0) dt / 2`` (docs/theory.md, "How large a position margin an impact
+        needs"). 0 for a joint no contact amplifies (``F = 1``)."""
+        n = len(self.joints)
+        ddq_max = as_per_joint("ddq_max", ddq_max, n)
+        wbar = as_per_joint("wbar", wbar, n)
+        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+            raise ParameterError(f"dt must be a positive number of seconds. Got: {dt!r}")
+        brake = ddq_max - wbar
+        if np.any(brake <= 0):
+            j = int(np.argmin(brake))
+            raise ParameterError(f"wbar must be below ddq_max to leave braking room. Got: wbar {wbar[j]:.4g} >= "
+                                 f"ddq_max {ddq_max[j]:.4g} at joint {self.joints[j]!r}")
+        v0 = self.scale * self.dq_max
+        v = np.minimum(self.amplification * self.scale, 1.0) * self.dq_max
+        return np.maximum((v**2 - v0**2) / (2.0 * brake) + (v - v0) * dt / 2.0, 0.0)
+
 
 class _ModelParts(NamedTuple):
     """What :func:`_amplification` needs of the model, the same at every state (built once per call)."""
