@@ -9,14 +9,19 @@
 # velocity_margin = (1 - 1/2.9) dq_max, rounded up, keeps every joint within dq_max after any of
 # those impacts: the bounds hold |dq| <= 0.34. With 0.5 a 1M-step sweep cell had 115 violating
 # substeps, with 0.66 none (docs/results.md).
-# position_margin keeps the bounds 0.1 rad inside jnt_range, room for the braking after an impact.
+# position_margin: per joint, the braking room after the largest of those impacts with
+# ddq_max - wbar left to brake (wbar = 0.33 ddq_max; ImpactMargin.position_margin, printed by
+# benchmarks/safety/impact_margin.py; docs/theory.md, "How large a position margin an impact needs").
+# A uniform 0.1 rad before: a 1M-step sweep cell (full acceleration, adversarial disturbance) had
+# 170 violating substeps with it, 28 with these; PPO: 0 violations with both (docs/results.md).
 # Violations are still counted against the nominal limits (jnt_range and dq_max). With 0.5 rad/s
 # (measured, not derived) the callback recorder had 3 / 15 violating substeps in 20k steps and
 # PPO 0 (docs/results.md).
 timesteps: 1000000
 wrapper:
   dq_max: 1.0
-  position_margin: 0.1   # rad (scalar or per joint, actuator order)
+  # rad, actuator order: shoulder pan, lift, upper-arm roll, elbow, forearm roll, wrist flex, wrist roll
+  position_margin: [0.39, 0.113, 0.205, 0.292, 0.203, 0.168, 0.303]
   velocity_margin: 0.66  # rad/s: benchmarks/safety/impact_margin.py's 0.656, rounded up
 ppo:
   n_steps: 500
