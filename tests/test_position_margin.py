@@ -50,3 +50,35 @@ def test_the_position_margin_refuses_wbar_at_ddq_max():
         im.position_margin(2.0, 2.0, 0.01)
     with pytest.raises(ParameterError, match=r"dt must be a positive number of seconds. Got: -1"):
         im.position_margin(2.0, 1.0, -1.0)
+
+
+def test_the_position_margin_refuses_bad_limits_and_periods():
+    from safe_joints import ImpactMargin, ParameterError
+
+    im = ImpactMargin(joints=("a",), dq_max=np.ones(1), amplification=np.full(1, 2.0), scale=0.5,
+                      velocity_margin=np.full(1, 0.5), substeps=1, contact_substeps=1, worst_qpos=None)
+    with pytest.raises(ParameterError, match=r"ddq_max must be positive and finite, rad/s². Got: \[nan\]"):
+        im.position_margin(np.nan, 0.0, 0.01)
+    with pytest.raises(ParameterError, match=r"wbar must be non-negative and finite, rad/s². Got: \[-5.\]"):
+        im.position_margin(2.0, -5.0, 0.01)
+    with pytest.raises(ParameterError, match=r"dt must be a positive number of seconds. Got: True"):
+        im.position_margin(2.0, 1.0, True)
+    assert im.position_margin(2.0, 1.0, np.float32(0.05))[0] > 0  # numpy scalars are numbers
+
+
+def test_a_throw_from_rest_by_the_other_joints_is_not_covered():
+    """The documented gap: with one frictionless contact coupling two joints (identity metric, J = [1, 0.655]),
+    joint 0's row of I - P sums to 0.758 < 1, so F_0 = 1 and its margin is 0, yet at rest it is thrown at
+    0.458 s dq_max by joint 1's momentum alone."""
+    from safe_joints import ImpactMargin
+
+    jac = np.array([[1.0, 0.655]])
+    post = np.eye(2) - jac.T @ np.linalg.pinv(jac @ jac.T) @ jac
+    row = np.abs(post[0])
+    assert row.sum() < 1.0 and row[1] > 0.45
+    im = ImpactMargin(joints=("a", "b"), dq_max=np.ones(2), amplification=np.maximum(np.abs(post).sum(1), 1.0),
+                      scale=1.0 / max(np.abs(post).sum(1).max(), 1.0), velocity_margin=np.zeros(2), substeps=1,
+                      contact_substeps=1, worst_qpos=None)
+    margin = im.position_margin(2.0, 0.0, 0.01)
+    thrown = row[1] * im.scale  # joint 0 at rest, joint 1 at s dq_max
+    assert margin[0] == 0.0 < thrown  # what the heuristic leaves to the wrapper's h dq_max / 2 narrowing

@@ -41,6 +41,8 @@ the wrapper's search's, not the commanded ones.
 from __future__ import annotations
 
 import itertools
+import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -87,16 +89,26 @@ class ImpactMargin:
     worst_qpos: np.ndarray | None
 
     def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
-        """The braking room (rad, ``(n,)``) each joint needs after the largest impact found, for the
-        ``SafeJointsWrapper(position_margin=...)``: a joint the bounds let move at ``v0 = s dq_max`` toward
-        a limit (room to brake from ``v0`` they keep themselves) leaves the impact at up to
-        ``v = min(F s, 1) dq_max`` and brakes with ``b = ddq_max - wbar`` (rad/s²) in steps of ``dt`` (s):
-        ``(v² - v0²) / (2 b) + (v - v0) dt / 2`` (docs/theory.md, "How large a position margin an impact
-        needs"). 0 for a joint no contact amplifies (``F = 1``)."""
+        """Braking room (rad, ``(n,)``) for the ``SafeJointsWrapper(position_margin=...)`` after the largest
+        impact found, for a joint that was moving toward its limit at the velocity the bounds allow,
+        ``v0 = s dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and leaves the impact
+        at up to ``v = min(F s, 1) dq_max``, braking with ``b = ddq_max - wbar`` (rad/s²) in control
+        periods of ``dt`` (s, the env's ``dt``, not MuJoCo's timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
+        (docs/theory.md, "How large a position margin an impact needs").
+
+        A heuristic, not a bound: ``F`` sums what the other joints' momentum adds, and a joint at rest
+        on its narrowed limit (or moving away) can be thrown toward it by that part alone, which needs
+        up to ``v² / (2 b) + v dt / 2`` of room; 0 where ``F = 1`` does not mean no room is needed.
+        ``ParameterError`` for a non-finite or non-positive ``ddq_max``, a negative ``wbar``, ``wbar >=
+        ddq_max`` or a ``dt`` that is not a positive number."""
         n = len(self.joints)
         ddq_max = as_per_joint("ddq_max", ddq_max, n)
         wbar = as_per_joint("wbar", wbar, n)
-        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+        if not (np.isfinite(ddq_max).all() and (ddq_max > 0).all()):
+            raise ParameterError(f"ddq_max must be positive and finite, rad/s². Got: {ddq_max}")
+        if not (np.isfinite(wbar).all() and (wbar >= 0).all()):
+            raise ParameterError(f"wbar must be non-negative and finite, rad/s². Got: {wbar}")
+        if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, numbers.Real) or not (math.isfinite(dt) and dt > 0):
             raise ParameterError(f"dt must be a positive number of seconds. Got: {dt!r}")
         brake = ddq_max - wbar
         if np.any(brake <= 0):
@@ -105,7 +117,7 @@ class ImpactMargin:
                                  f"ddq_max {ddq_max[j]:.4g} at joint {self.joints[j]!r}")
         v0 = self.scale * self.dq_max
         v = np.minimum(self.amplification * self.scale, 1.0) * self.dq_max
-        return np.maximum((v**2 - v0**2) / (2.0 * brake) + (v - v0) * dt / 2.0, 0.0)
+        return np.maximum((v**2 - v0**2) / (2.0 * brake) + (v - v0) * float(dt) / 2.0, 0.0)
 
 
 class _ModelParts(NamedTuple):

@@ -9,8 +9,8 @@
 # velocity_margin = (1 - 1/2.9) dq_max, rounded up, keeps every joint within dq_max after any of
 # those impacts: the bounds hold |dq| <= 0.34. With 0.5 a 1M-step sweep cell had 115 violating
 # substeps, with 0.66 none (docs/results.md).
-# position_margin: per joint, the braking room after the largest of those impacts with
-# ddq_max - wbar left to brake (wbar = 0.33 ddq_max; ImpactMargin.position_margin, printed by
+# position_margin: per joint, the extra braking room after the largest of those impacts for a joint
+# moving toward its limit, with ddq_max - wbar left to brake (a heuristic: a throw from rest can need more) (wbar = 0.33 ddq_max; ImpactMargin.position_margin, printed by
 # benchmarks/safety/impact_margin.py; docs/theory.md, "How large a position margin an impact needs").
 # A uniform 0.1 rad before: a 1M-step sweep cell (full acceleration, adversarial disturbance) had
 # 170 violating substeps with it, 28 with these; PPO: 0 violations with both (docs/results.md).
