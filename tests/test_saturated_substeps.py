@@ -16,12 +16,14 @@ from safe_joints import SafeJointsWrapper
 DDQ_MAX = {"Pusher-v5": 19.0, "Reacher-v5": 49.0}
 
 
-def _run(env_id: str, compiled: bool, steps: int = 40) -> list[int]:
+def _run(env_id: str, compiled: bool, steps: int = 40, python_callback: bool = False) -> list[int]:
     base = gym.make(env_id)
     if env_id == "Reacher-v5":
         base.unwrapped.model.actuator_gear[:, 0] = 0.05  # (its 200 N m motors never saturate on its light links)
     env = SafeJointsWrapper(base, dq_max=1.0, ddq_max=DDQ_MAX[env_id])
     env.loop.compiled = compiled
+    if python_callback:  # (installed after the build: MuJoCo's compiler calls it too)
+        mujoco.set_mjcb_control(lambda m, d: None)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     counts = []
@@ -32,6 +34,7 @@ def _run(env_id: str, compiled: bool, steps: int = 40) -> list[int]:
         assert info["saturated"] == (info["saturated_substeps"] > 0)
         counts.append(info["saturated_substeps"])
     env.close()
+    mujoco.set_mjcb_control(None)
     return counts
 
 
@@ -39,6 +42,11 @@ def _run(env_id: str, compiled: bool, steps: int = 40) -> list[int]:
 def test_the_compiled_loop_and_the_python_path_count_the_same_saturated_substeps(env_id):
     fast, reference = _run(env_id, True), _run(env_id, False)
     assert fast == reference
+    try:  # a Python control callback: the substeps from Python, the (RK4) stage work compiled
+        staged = _run(env_id, True, python_callback=True)
+    finally:
+        mujoco.set_mjcb_control(None)
+    assert staged == reference
     assert 0 < sum(fast) < len(fast) * gym.make(env_id).unwrapped.frame_skip  # some, not all
 
 

@@ -16,7 +16,7 @@ from .actuators import ActuatorModel
 from .arrays import ControlArrays
 
 __all__ = ["CONTEXT_SIZE", "CONTROLS", "FORCE", "STAGES", "STAGE_FUNCTION", "applies", "python_context",
-           "reset_counters", "saturated", "stages_per_step"]
+           "reset_counters", "stages_per_step"]
 
 # Slots (indices into the context), in order.
 (STAGES,  # stage callbacks run since the counters were reset (the dispatcher counts them)
@@ -46,11 +46,6 @@ def python_context(ctx: np.ndarray, function_address: int) -> None:
 def reset_counters(ctx: np.ndarray) -> None:
     """Zero the stage, saturation and applied-controls counters of ``ctx``."""
     ctx[STAGES] = ctx[SATURATED] = ctx[APPLIES] = 0
-
-
-def saturated(ctx: np.ndarray) -> bool:
-    """Whether a control saturated in the stages since the counters were reset."""
-    return bool(ctx[SATURATED])
 
 
 def applies(ctx: np.ndarray) -> int:

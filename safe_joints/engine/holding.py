@@ -86,13 +86,16 @@ class _States:
 
     def spare(self, dq: np.ndarray, k: int) -> np.ndarray:
         """``(n,)`` N m: the torque left of each torque limit at sample ``k`` with velocities ``dq``
-        (rad/s, ``(n,)``) once the load and ``frictionloss`` are paid: ``tau - |load| - frictionloss``."""
+        (rad/s, ``(n,)``) once the load and ``frictionloss`` are paid: ``tau - |load| - frictionloss``, the
+        friction of the uncontrolled tree dofs included as the estimate of ddq_max counts it
+        (:mod:`safe_joints.engine.dynamics`: ``|K| frictionloss_tree``)."""
         m, d, sel = self.model, self.data, self.sel
         d.qpos[:], d.qvel[:] = m.qpos0, 0.0
         d.qpos[sel.qpos_adr], d.qvel[sel.dof_adr] = self.q[k], dq
-        inertia, _, load, _ = state_terms(m, d, sel, self.implicit, self.full)
+        inertia, coupling, load, _ = state_terms(m, d, sel, self.implicit, self.full)
         self.inertia = inertia
-        return self.tau - np.abs(load) - m.dof_frictionloss[sel.dof_adr]
+        friction = m.dof_frictionloss[sel.dof_adr] + np.abs(coupling) @ m.dof_frictionloss[sel.tree_dofs]
+        return self.tau - np.abs(load) - friction
 
     def deliverable(self, dq_max: np.ndarray, floor: np.ndarray) -> np.ndarray:
         """rad/s², ``(n,)``: ``t tau / S_jj`` (``S`` the inertia the joints feel at the first sample)
