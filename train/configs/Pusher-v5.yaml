@@ -10,8 +10,10 @@
 # those impacts: the bounds hold |dq| <= 0.34. With 0.5 a 1M-step sweep cell had 115 violating
 # substeps, with 0.66 none (docs/results.md).
 # position_margin: per joint, the extra braking room after the largest of those impacts for a joint
-# moving toward its limit, with ddq_max - wbar left to brake (a heuristic: a throw from rest can need more) (wbar = 0.33 ddq_max; ImpactMargin.position_margin, printed by
-# benchmarks/safety/impact_margin.py; docs/theory.md, "How large a position margin an impact needs").
+# moving toward its limit, with ddq_max - wbar left to brake (wbar = 0.33 ddq_max;
+# ImpactMargin.position_margin; docs/theory.md, "How large a position margin an impact needs"). A
+# heuristic: a joint thrown from rest by the other joints' momentum can need more. From one seed's
+# 20k steps; the three seeds of benchmarks/safety/impact_margin.py give up to 0.016 rad more.
 # A uniform 0.1 rad before: a 1M-step sweep cell (full acceleration, adversarial disturbance) had
 # 170 violating substeps with it, 28 with these; PPO: 0 violations with both (docs/results.md).
 # Violations are still counted against the nominal limits (jnt_range and dq_max). With 0.5 rad/s
