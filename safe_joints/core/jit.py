@@ -52,7 +52,8 @@ from numba.core.caching import CompileResultCacheImpl, FunctionCache, IndexDataC
 from numba.core.ccallback import CFunc
 
 __all__ = ["ENV_VAR", "OPTIONS", "KernelCache", "KernelCacheWarning", "c_callback", "cache_key",
-           "clear_kernel_cache", "entry_point", "is_cached", "kernel", "kernel_cache_dir", "with_cache"]
+           "clear_kernel_cache", "entry_point", "is_cached", "kernel", "kernel_cache_dir", "mujoco_library_file",
+           "with_cache"]
 
 ENV_VAR = "SAFE_JOINTS_CACHE_DIR"
 _DISABLED = ("off", "0", "none", "false")
@@ -79,6 +80,15 @@ def _version(distribution: str) -> str:
         return "none"
 
 
+def mujoco_library_file(folder: str) -> str | None:
+    """The MuJoCo shared library in the ``mujoco`` package's ``folder`` (the wheels ship it there: Linux,
+    macOS, Windows names), or None. The engine loads it (:mod:`safe_joints.engine.mjlib`); the cache key
+    names it."""
+    found = sorted(p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+                   for p in glob.glob(os.path.join(folder, pattern)))
+    return found[0] if found else None
+
+
 def _mujoco_library() -> list:
     """(name, size, mtime) of the installed MuJoCo shared library, without importing MuJoCo."""
     try:
@@ -87,13 +97,11 @@ def _mujoco_library() -> list:
         spec = None
     if spec is None or not spec.submodule_search_locations:
         return ["none"]
-    folder = list(spec.submodule_search_locations)[0]
-    found = sorted(p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
-                   for p in glob.glob(os.path.join(folder, pattern)))
-    if not found:
+    found = mujoco_library_file(list(spec.submodule_search_locations)[0])
+    if found is None:
         return ["none"]
-    st = os.stat(found[0])
-    return [os.path.basename(found[0]), st.st_size, st.st_mtime_ns]
+    st = os.stat(found)
+    return [os.path.basename(found), st.st_size, st.st_mtime_ns]
 
 
 def key_parts(package: Path = _PACKAGE) -> dict:
@@ -144,6 +152,7 @@ def _key_parts() -> dict:
     return key_parts()
 
 
+@functools.lru_cache(maxsize=None)
 def _key() -> str:
     return cache_key(_key_parts())
 

@@ -158,7 +158,7 @@ class AccelerationController(SubstepHook):
         """The array :meth:`arm` was given for the step's mean control (``(0,)`` if none)."""
         return _NO_CTRL if self._step_ctrl is None else self._step_ctrl
 
-    def finish_compiled(self, applies: int, saturated: int, violations: int = NOT_COUNTED) -> None:
+    def finish_compiled(self, applies: int, saturated: int | bool, violations: int = NOT_COUNTED) -> None:
         """After a compiled step (or RK4 substep): ``applies`` stage controls were applied (the mean control
         is written), a control saturated in ``saturated`` substeps, ``violations`` of :attr:`count_limits`
         were logged (-1: not counted)."""

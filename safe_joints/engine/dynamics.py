@@ -16,7 +16,7 @@ from ..core.errors import UnsupportedEnvError
 from .actuators import implicit_diagonal, torque_interval
 from .selection import JointSelection, select_joints
 
-__all__ = ["deliverable_fraction", "estimate_ddq_max", "state_terms"]
+__all__ = ["common_scale", "deliverable_fraction", "estimate_ddq_max", "state_terms"]
 
 EDGE = 0.05  # fraction of a joint's range at each end left out of the sampled positions (see below)
 
@@ -50,6 +50,15 @@ def state_terms(model: mujoco.MjModel, data: mujoco.MjData, sel: JointSelection,
     q, dq = data.qpos[sel.qpos_adr], data.qvel[dofs]
     interval = np.array([torque_interval(am, j, q[j], dq[j], data.qfrc_gravcomp[dofs[j]]) for j in range(sel.n)])
     return S, K, load, interval
+
+
+def common_scale(mats: np.ndarray, spares: np.ndarray, tau: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(t, shape)``: accelerations in the shape ``tau / S_jj`` (rad/s² per unit ``t``; ``S`` = ``mats[0]``,
+    the inertia the joints feel at the first sample) and the largest ``t`` for which ``|S| t shape`` fits
+    every row's spare torque at every sample (``mats`` ``(samples, n, n)`` of ``|S|``, ``spares``
+    ``(samples, n)`` N m): all joints accelerating at once, the worst signs."""
+    shape = tau / np.diagonal(mats[0])
+    return float(np.min(spares / (mats @ shape))), shape
 
 
 class _Samples(NamedTuple):
@@ -134,8 +143,7 @@ def estimate_ddq_max(model: mujoco.MjModel, selection: JointSelection | None = N
         raise UnsupportedEnvError(
             f"actuators must be able to hold the joints. Got: joint {sel.names[j]!r} has {spares[i, j]:.4g} N m "
             f"of torque to spare (range minus load and frictionloss) at a sampled state")
-    shape = tau_max / np.diagonal(mats[0])
-    scale = float(np.min(spares / (mats @ shape)))
+    scale, shape = common_scale(mats, spares, tau_max)
     return safety * scale * shape
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+from types import FunctionType
 from typing import Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from .mjlib import f64_pointer as _f64
 from .mjlib import i32_pointer as _i32
 from .mjlib import i64_pointer as _i64
 
-__all__ = ["builder", "digest", "fill", "flat_call", "flatten", "layout", "size"]
+__all__ = ["builder", "digest", "fill", "flat_call", "flatten", "layout", "rebound", "size"]
 
 _POINTERS = {np.dtype(np.float64): "_f64", np.dtype(np.int64): "_i64", np.dtype(np.int32): "_i32",
              np.dtype(np.bool_): "_b8"}
@@ -139,6 +140,17 @@ def _name(prefix: str, described: str | None) -> tuple[str, bool]:
         return f"{prefix}_{described}", True
     _UNNAMED[0] += 1
     return f"{prefix}_local{_UNNAMED[0]}", False
+
+
+def rebound(function: Any, prefix: str, described: str | None, **globals_: Any) -> tuple[Any, bool]:
+    """``(copy, cached)``: a copy of the Python function ``function`` whose globals ``globals_`` are
+    replaced (e.g. a kernel it calls), named ``<prefix>_<described>`` when ``described`` (a digest of
+    what the replacements depend on) is given, else by a per-process number; ``cached``: whether code
+    compiled from it may be cached on disk (only under a digest: the name is its cache entry)."""
+    name, cached = _name(prefix, described)
+    copy = FunctionType(function.__code__, dict(function.__globals__, **globals_), name)
+    copy.__qualname__, copy.__doc__ = name, function.__doc__
+    return copy, cached
 
 
 def _generated(name: str, source: str, scope: dict) -> Any:

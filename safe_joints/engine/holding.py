@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from ..core.errors import UnsupportedEnvError
 from .actuators import implicit_diagonal, torque_limit
-from .dynamics import state_terms
+from .dynamics import common_scale, state_terms
 from .selection import JointSelection
 
 __all__ = ["Holding", "holdable_dq_max"]
@@ -105,9 +105,8 @@ class _States:
         for k in range(self.q.shape[0]):
             spares.append(self.spare(self.u[k] * dq_max, k) - floor)
             mats.append(np.abs(self.inertia))
-        spares, mats = np.array(spares), np.array(mats)
-        shape = self.tau / np.diagonal(mats[0])
-        return max(0.0, float(np.min(spares / (mats @ shape)))) * shape
+        scale, shape = common_scale(np.array(mats), np.array(spares), self.tau)
+        return max(0.0, scale) * shape
 
     def worst(self, dq_max: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per joint the smallest ``spare - floor`` over the samples at ``dq = u dq_max``, and its sample."""

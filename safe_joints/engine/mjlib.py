@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import glob
 import os
 import threading
 from collections.abc import Iterator
@@ -23,16 +22,16 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from ..core.jit import mujoco_library_file
 from .layout import mjdata_offsets
 
 
 def _library_path() -> str:
     folder = os.path.dirname(mujoco.__file__)
-    patterns = ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
-    candidates = sorted(path for pattern in patterns for path in glob.glob(os.path.join(folder, pattern)))
-    if not candidates:  # pragma: no cover - depends on the platform's wheel layout
+    path = mujoco_library_file(folder)
+    if path is None:  # pragma: no cover - depends on the platform's wheel layout
         raise ImportError(f"the MuJoCo shared library must be next to the mujoco package. Got: none in {folder}")
-    return candidates[0]
+    return path
 
 
 LIBRARY_PATH = _library_path()

@@ -46,7 +46,6 @@ class CompiledStep(NamedTuple):
     plan: Any  # the safe_joints.engine.stages.LoopPlan (its arrays stay referenced here)
     argument: Any  # what the kernel gets for it: the plan's flat array (safe_joints.engine.flat) or the plan
     run: Any  # entry point of run_substeps (the sampler bound: stages.substeps_with), or its flat-argument caller
-    sample: Any  # the disturbance's sample kernel, or safe_joints.engine.stages.no_draws
     context: np.ndarray  # the RK4 stage context
     entry: int  # address of this env's row of the dispatcher's table (0 under Euler/implicitfast)
     controller: Any  # the AccelerationController
@@ -137,7 +136,7 @@ def compiled_step(loop: Any, hooks: tuple, works: tuple, n_frames: int) -> Compi
         kernel, argument = _flat.flat_call(substeps, "plan", flat[0]), flat[1]
     run = entry_point(kernel, loop.model._address, loop.data._address, n_frames, argument, ctx, entry)
     return CompiledStep(
-        plan=plan, argument=argument, run=run, sample=sample, context=ctx, entry=entry, controller=controller,
+        plan=plan, argument=argument, run=run, context=ctx, entry=entry, controller=controller,
         described=tuple(h for h, w in zip(hooks, works) if w.controller is None and not is_empty(w)),
         model_address=loop.model._address, data_address=loop.data._address)
 

@@ -105,7 +105,7 @@ def rk4_step(model: mujoco.MjModel, data: mujoco.MjData, registration: Any, stag
             if int(ctx[context.STAGES]) - before != expected:
                 raise bypassed_error(1, n_frames)
             if plan is not None and plan[0] is not None:
-                plan[0].finish_compiled(context.applies(ctx), int(int(ctx[context.SATURATED]) != saturated_before))
+                plan[0].finish_compiled(context.applies(ctx), int(ctx[context.SATURATED]) != saturated_before)
             for hook in hooks:
                 hook.end_substep(m, d, k)
     finally:

@@ -19,7 +19,6 @@ which rebuilds the typed arrays from it (:mod:`safe_joints.engine.flat`) and doe
 
 from __future__ import annotations
 
-from types import FunctionType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -135,11 +134,7 @@ def _compile_stage(shape: tuple) -> Any:
     (rebuilt from the context's flat copy, :mod:`safe_joints.engine.flat`): :func:`_stage`'s code with
     ``build`` bound to the layout's builder, named after the layout (its on-disk cache entry)."""
     build = _flat.builder(shape)
-    described = _flat.digest(shape)
-    cached = described is not None and is_cached(build)
-    scope = dict(_stage.__globals__, build=build)
-    stage = FunctionType(_stage.__code__, scope, f"stage_{described}" if cached else f"stage_local{len(_STAGES_BY_LAYOUT)}")
-    stage.__qualname__ = stage.__name__
+    stage, cached = _flat.rebound(_stage, "stage", _flat.digest(shape) if is_cached(build) else None, build=build)
     return c_callback(types.void(types.int64, types.int64, types.int64), cached=cached)(stage)
 
 
@@ -276,10 +271,8 @@ def substeps_with(sample: Any) -> Any:
             variant = run_substeps
         else:  # cached only when everything the sampler's code depends on is known (core.kernel_identity)
             described = identity(sample)
-            py = run_substeps.py_func
-            name = f"run_substeps_{described[:16]}" if described else f"run_substeps_local{len(_VARIANTS)}"
-            code = FunctionType(py.__code__, dict(py.__globals__, _sample=sample), name)
-            code.__qualname__, code.__doc__ = code.__name__, py.__doc__
-            variant = kernel(code, cached=described is not None)
+            code, cached = _flat.rebound(run_substeps.py_func, "run_substeps", described and described[:16],
+                                         _sample=sample)
+            variant = kernel(code, cached=cached)
         _VARIANTS[sample] = variant
     return variant
