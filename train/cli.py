@@ -200,6 +200,19 @@ def wrapper_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return parse_assignments(args.wrapper, "--wrapper")
 
 
+def add_env_settings(parser: argparse.ArgumentParser) -> None:
+    """``--config YAML`` (extra settings applied after train/configs/, e.g. an env's ``env_kwargs``) and
+    ``--env-kwargs KEY=VALUE`` (repeatable, ``gymnasium.make`` keyword arguments); read the latter with
+    :func:`env_kwargs`."""
+    parser.add_argument("--config", metavar="YAML", help="extra YAML settings file, applied after train/configs/")
+    parser.add_argument("--env-kwargs", action="append", metavar="KEY=VALUE", help="gymnasium.make keyword argument")
+
+
+def env_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ``--env-kwargs`` assignments as a dict (None when none was given)."""
+    return parse_assignments(args.env_kwargs, "--env-kwargs") or None
+
+
 def add_algo_kwargs(parser: argparse.ArgumentParser, algos: list[str] | None = None) -> None:
     """``--ppo KEY=VALUE``, ``--sac KEY=VALUE``, ... (repeatable), one per algorithm."""
     for name in algos or list(ALGOS):

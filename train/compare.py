@@ -34,6 +34,7 @@ from .algos import ALGOS
 from .cli import (
     add_algo_kwargs,
     add_env,
+    add_env_settings,
     add_episodes,
     add_methods,
     add_out,
@@ -41,6 +42,7 @@ from .cli import (
     add_wbar_fraction,
     add_wrapper,
     algo_kwargs,
+    env_kwargs,
     parser,
 )
 from .config import METHODS, TrainConfig, load_config, parse_assignments
@@ -241,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = parser("compare", __doc__, EXAMPLES)
     p.add_argument("--algo", default="ppo", help=f"{' | '.join(ALGOS)} (default: %(default)s)")
     add_env(p)
+    add_env_settings(p)
     add_methods(p, "none,naive,viability,robust")
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default: %(default)s)")
     add_timesteps(p, "training env steps per run (default: from the env's YAML config)")
@@ -280,8 +283,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     methods, seeds = _split(args.methods, "methods"), _split(args.seeds, "seeds", int)
     overrides = {"algo": args.algo, "wbar_fraction": args.wbar_fraction, "disturbance": args.disturbance,
                  "timesteps": args.timesteps, "n_envs": args.n_envs, "out": args.out, "action": args.action,
-                 "wrapper": parse_assignments(args.wrapper, "--wrapper") or None, **algo_kwargs(args)}
-    configs = [load_config(args.env, {**overrides, "method": m, "seed": s}) for m in methods for s in seeds]
+                 "wrapper": parse_assignments(args.wrapper, "--wrapper") or None, "env_kwargs": env_kwargs(args),
+                 **algo_kwargs(args)}
+    configs = [load_config(args.env, {**overrides, "method": m, "seed": s}, config_file=args.config)
+               for m in methods for s in seeds]
     disturbances = _split(args.eval_disturbances, "eval-disturbances") if args.eval_disturbances else \
         list(dict.fromkeys([args.disturbance, "worst_case"]))
     steps = "existing" if args.skip_train else f"{configs[0].timesteps} steps each,"

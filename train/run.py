@@ -27,6 +27,7 @@ from .calibrate import wbar_from_calibration
 from .cli import (
     add_algo_kwargs,
     add_env,
+    add_env_settings,
     add_method,
     add_out,
     add_timesteps,
@@ -34,6 +35,7 @@ from .cli import (
     add_wrapper,
     algo_kwargs,
     cli,
+    env_kwargs,
     parser,
     yaml_mapping,
 )
@@ -78,10 +80,9 @@ def build_parser(algo: str | None = None) -> argparse.ArgumentParser:
     add_out(p, None, "the run folder goes inside; default: runs")
     p.add_argument("--run-name", help="run folder name (default: "
                                       "<env>_<algo>_<method>_wbarfrac<f>_<disturbance>_s<seed>)")
-    p.add_argument("--config", metavar="YAML", help="extra YAML settings file, applied after train/configs/")
+    add_env_settings(p)
     add_algo_kwargs(p, None if algo is None else [algo])
     add_wrapper(p)
-    p.add_argument("--env-kwargs", action="append", metavar="KEY=VALUE", help="gymnasium.make keyword argument")
     p.add_argument("--checkpoint-every", type=int, help="env steps between checkpoints (default: 50000)")
     p.add_argument("--torch-threads", type=int, help="torch threads (default: 1)")
     p.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
@@ -100,7 +101,7 @@ def config_from_args(args: argparse.Namespace, algo: str | None = None) -> Train
         "timesteps": args.timesteps, "n_envs": args.n_envs, "vec": args.vec, "seed": args.seed, "out": args.out,
         "run_name": args.run_name, "checkpoint_every": args.checkpoint_every, "torch_threads": args.torch_threads,
         "wrapper": parse_assignments(args.wrapper, "--wrapper") or None,
-        "env_kwargs": parse_assignments(args.env_kwargs, "--env-kwargs") or None,
+        "env_kwargs": env_kwargs(args),
         "wbar": wbar_from_calibration(args.wbar_from) if getattr(args, "wbar_from", None) else None,
         **algo_kwargs(args),
     }

@@ -23,6 +23,7 @@ damped). Violations are recounted per substep by ``envs.SubstepViolationMonitor`
     python -m benchmarks.safety.reach_reference                                    # ArmReach, 50 episodes
     python -m benchmarks.safety.reach_reference --env SafeJoints/PandaReach-v0     # Panda
     python -m benchmarks.safety.reach_reference --episodes 5                       # quick
+    python -m benchmarks.safety.reach_reference --env SafeJoints/JointReach-v0 --config train/configs/arms/ur5e.yaml
     python -m benchmarks.safety.reach_reference --out runs/bench    # + runs/bench/reach_reference.json
 """
 
@@ -38,19 +39,20 @@ import envs
 from benchmarks import harness
 from envs.actuators import POSITION_SERVO
 from safe_joints import SafeJointsWrapper
+from train.config import load_config
 
 SCRIPT = "benchmarks.safety.reach_reference"
 ENV_ID = "SafeJoints/ArmReach-v0"
 
 
-def is_servo_env(env_id: str) -> bool:
+def is_servo_env(env_id: str, env_kwargs: dict | None = None) -> bool:
     """Whether ``env_id``'s joints are driven by position servos (its native action is a target)."""
-    return POSITION_SERVO in getattr(gym.make(env_id).unwrapped, "actuator_kinds", ())
+    return POSITION_SERVO in getattr(gym.make(env_id, **(env_kwargs or {})).unwrapped, "actuator_kinds", ())
 
 
-def _stack(env_id: str, alpha: float, wrapper: str | None, seed: int):
+def _stack(env_id: str, alpha: float, wrapper: str | None, seed: int, env_kwargs: dict | None = None):
     """The env under a uniform disturbance, ``wrapper`` None or a SafeJointsWrapper action mode, monitored."""
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     limits = env.unwrapped.joint_limits
     env = envs.DisturbanceWrapper(env, envs.make_disturbance("uniform", wbar=alpha * limits.ddq_max))
     if wrapper is not None:
@@ -60,11 +62,13 @@ def _stack(env_id: str, alpha: float, wrapper: str | None, seed: int):
     return env, limits
 
 
-def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: float, seed: int) -> dict:
+def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: float, seed: int,
+                   env_kwargs: dict | None = None) -> dict:
     """Mean return and violations of controller ``name`` over ``episodes`` seeded episodes."""
     clipped = name.endswith("_robust")
     servo = name.startswith("servo_")
-    env, limits = _stack(env_id, alpha, ("native" if servo else "acceleration") if clipped else None, seed)
+    env, limits = _stack(env_id, alpha, ("native" if servo else "acceleration") if clipped else None, seed,
+                         env_kwargs)
     base = env.unwrapped
     kd = 2.0 * np.sqrt(kp)
     returns = []
@@ -103,9 +107,9 @@ def _torque(base, accel: np.ndarray) -> np.ndarray:
     return np.clip(tau, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
 
 
-def unavoidable(env_id: str, episodes: int, seed: int) -> float:
+def unavoidable(env_id: str, episodes: int, seed: int, env_kwargs: dict | None = None) -> float:
     """Mean over the episodes of ``sum_k ||q* - clip(q*)||`` (every step of the episode, same target)."""
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     limits, costs = env.unwrapped.joint_limits, []
     for episode in range(episodes):
         env.reset(seed=seed + episode)
@@ -123,21 +127,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--alpha", type=float, default=0.33, help="disturbance bound, fraction of ddq_max")
     parser.add_argument("--gains", default="25,100,400", help="comma-separated kp values (1/s²)")
     parser.add_argument("--seed", type=int, default=1000, help="first episode seed")
+    parser.add_argument("--config", metavar="YAML", help="a training settings file whose env_kwargs make the env "
+                        "(e.g. train/configs/arms/ur5e.yaml for SafeJoints/JointReach-v0)")
     harness.add_out_argument(parser)
     args = parser.parse_args(argv)
+    kwargs = load_config(args.env, config_file=args.config).env_kwargs if args.config else {}
     report = harness.Report(SCRIPT, argv)
     gains = [float(g) for g in args.gains.split(",")]
     print(f"# {args.env}, {args.episodes} episodes from seed {args.seed}, uniform disturbance alpha = {args.alpha}")
-    cost = unavoidable(args.env, args.episodes, args.seed)
+    cost = unavoidable(args.env, args.episodes, args.seed, kwargs)
     print(f"unavoidable cost of any limit-respecting policy: {cost:.1f} per episode")
     report.figure("unavoidable_cost", cost, "per episode (sum over its steps of ||q* - clip(q*)||, rad)")
     table = []
     print(f"{'controller':<20} {'kp':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
     names = ["pd_clipped_robust"]
-    names += ["servo_clipped_robust", "servo_target_none"] if is_servo_env(args.env) else ["pd_target_none"]
+    names += ["servo_clipped_robust", "servo_target_none"] if is_servo_env(args.env, kwargs) else ["pd_target_none"]
     for name in names:
         grid = [0.0] if name.startswith("servo_") else gains  # the servos' own gains, no grid
-        rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed)) for kp in grid]
+        rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed, kwargs)) for kp in grid]
         for kp, r in rows:
             print(f"{name:<20} {kp:>6g} {r['return']:>12.1f} {r['return_std']:>6.1f} {r['violations']:>29}", flush=True)
             table.append([name, kp, r["return"], r["return_std"], r["violations"]])
