@@ -165,6 +165,13 @@ def test_evaluate_writes_json_csv_and_prints_the_table(tmp_path, capsys):
                    "--deterministic"])
     assert (run_dir / "eval_uniform_wbarfrac0.2_det.json").is_file()
     assert (run_dir / "eval_uniform_wbarfrac0.2_det.csv").is_file()
+    # --seed-each-episode: episode k is reset with seed + k, so it is the first episode of a run from seed + k
+    def mean_return(episodes, seed, each):
+        return evaluate.evaluate(run_dir, episodes=episodes, disturbance="worst_case", deterministic=True, seed=seed,
+                                 seed_each_episode=each, write=False, verbose=False)["return_mean"]
+    singles = [mean_return(1, seed, False) for seed in (7, 8, 9)]
+    assert mean_return(3, 7, True) == pytest.approx(np.mean(singles), abs=1e-9)
+    assert mean_return(3, 7, False) != pytest.approx(np.mean(singles), abs=1e-6)
 
 
 def test_evaluation_under_a_larger_disturbance_keeps_the_trained_wrapper_bound(tmp_path):

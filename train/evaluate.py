@@ -88,12 +88,14 @@ def _episode(env, model, deterministic: bool, obs: Any, reset_info: dict[str, An
 def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | None = None,
              wbar_fraction: float | None = None,
              disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
-             deterministic: bool = False, seed: int | None = None, write: bool = True,
-             verbose: bool = True, video: str | Path | None = None, video_episodes: int = 1) -> dict[str, Any]:
+             deterministic: bool = False, seed: int | None = None, seed_each_episode: bool = False,
+             write: bool = True, verbose: bool = True, video: str | Path | None = None, video_episodes: int = 1) -> dict[str, Any]:
     """Run ``episodes`` episodes of the run's policy; returns (and writes) the summary.
 
     ``stress``: ``envs.make_stress_wrapper`` specs replacing the run's own (model mismatch, sensor
-    noise, action delay: errors no ``wbar`` covers). ``video``: also render ``video_episodes`` episodes,
+    noise, action delay: errors no ``wbar`` covers). ``seed_each_episode``: reset episode ``k`` with
+    ``seed + k`` (the episodes of ``benchmarks.safety.reach_reference``) instead of seeding the first
+    reset only. ``video``: also render ``video_episodes`` episodes,
     from the same first seed, to this ``.gif`` / ``.mp4`` (:func:`train.video.record_episodes`).
     """
     from safe_joints import ParameterError
@@ -114,9 +116,9 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
     rows = []
     try:
         obs, info = env.reset(seed=seed)
-        for _ in range(episodes):
+        for k in range(episodes):
             rows.append(_episode(env, model, deterministic, obs, info, len(names)))
-            obs, info = env.reset()
+            obs, info = env.reset(seed=seed + k + 1) if seed_each_episode else env.reset()
         if video is not None:
             from .video import record_episodes
 
@@ -131,9 +133,10 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
                            "disturbance": kind, "wbar_fraction": fraction,
                            "disturbance_kwargs": disturbance_kwargs or {},
                            "stress": cfg.stress if stress is None else stress,
-                           "deterministic": deterministic, "episodes": episodes, "seed": seed}
+                           "deterministic": deterministic, "episodes": episodes, "seed": seed,
+                           "seed_each_episode": seed_each_episode}
     tag = kind + ("" if fraction == cfg.wbar_fraction else f"_wbarfrac{fraction:g}") + ("_stress" if stress else "") + \
-        ("_det" if deterministic else "")
+        ("_det" if deterministic else "") + ("_seeded" if seed_each_episode else "")
     if write:
         (run_dir / f"eval_{tag}.json").write_text(json.dumps(summary, indent=2) + "\n")
         with open(run_dir / f"eval_{tag}.csv", "w", newline="") as f:
@@ -210,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stress wrapper spec (repeatable), e.g. '{type: action_delay, delay: 2}'")
     p.add_argument("--deterministic", action="store_true", help="mean action instead of sampling")
     p.add_argument("--seed", type=int, help="seed of the first reset (default: 1000003 + training seed)")
+    p.add_argument("--seed-each-episode", action="store_true",
+                   help="reset episode k with seed + k (the reference controllers' episodes)")
     p.add_argument("--video", metavar="PATH", help="also render episodes to PATH (.gif, or .mp4 with imageio-ffmpeg)")
     p.add_argument("--video-episodes", type=int, default=1, metavar="N", help="episodes in the video (default: 1)")
     return p
@@ -227,7 +232,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     stress = [yaml.safe_load(x) for x in args.stress] if args.stress else None
     return evaluate(args.run_dir, episodes=args.episodes, disturbance=args.disturbance,
                     wbar_fraction=args.wbar_fraction, disturbance_kwargs=kwargs, stress=stress,
-                    deterministic=args.deterministic, seed=args.seed, video=args.video,
+                    deterministic=args.deterministic, seed=args.seed,
+                    seed_each_episode=args.seed_each_episode, video=args.video,
                     video_episodes=args.video_episodes)
 
 
