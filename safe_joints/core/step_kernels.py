@@ -1,7 +1,9 @@
-"""The wrapper's compiled per-step kernels: projection and violation count.
+"""The wrapper's compiled per-step kernels: projection, violation count and unrealised substeps.
 
 :func:`project_action` computes one step's bounds with :func:`safe_joints.core.joint_kernel.joint_bounds`
-and projects the action; :func:`count_violations` counts logged substeps outside the limits. numpy and numba
+and projects the action; :func:`count_violations` counts logged substeps outside the limits;
+:func:`count_unrealised` the logged substeps whose acceleration left the command by more than the
+disturbance bound. numpy and numba
 only (native controls are turned into accelerations by :func:`safe_joints.engine.inverse_dynamics.native_accel`).
 """
 
@@ -97,4 +99,26 @@ def count_violations(q_log, dq_log, q_min, q_max, dq_max, limited, tol):
             q = q_log[k, j]
             if abs(dq_log[k, j]) > dq_max[j] + tol or (limited[j] and (q > q_max[j] + tol or q < q_min[j] - tol)):
                 count += 1
+    return count
+
+
+@kernel
+def count_unrealised(dq0, dq_log, accel, wbar, h, tol):
+    """Number of substeps of a step in which some controlled joint's realised acceleration left
+    ``[a - wbar, a + wbar]`` (by more than ``tol``, rad/s²): what the bounds' premise excludes.
+
+    ``dq0``: ``(n,)`` velocities at the step's start (rad/s); ``dq_log``: ``(K, n)`` at the end of each of
+    its ``K`` substeps; ``accel``: the step's command ``a`` (``(n,)``, rad/s²); ``wbar``: ``(n,)`` or
+    ``(1,)`` (one for all joints), rad/s²; ``h``: the substep, s. The realised acceleration of substep
+    ``k`` is ``(dq_log[k] - dq_log[k - 1]) / h``: exact under Euler and implicitfast (the velocity update
+    of one substep) and, with an acceleration held over the substep, under RK4."""
+    K, n = dq_log.shape
+    stride = 1 if wbar.shape[0] > 1 else 0
+    count = 0
+    for k in range(K):
+        for j in range(n):
+            before = dq0[j] if k == 0 else dq_log[k - 1, j]
+            if abs((dq_log[k, j] - before) / h - accel[j]) > wbar[j * stride] + tol:
+                count += 1
+                break
     return count

@@ -21,6 +21,7 @@ from ..core.errors import (
     ParameterError,
 )
 from ..core.status import NOT_COUNTED, StepStatus, decode_status
+from ..core.step_kernels import count_unrealised
 from ..core.viability import check_wbar, is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
@@ -41,6 +42,9 @@ _ACTIONS = ("acceleration", "native")
 _PROJECTIONS = ("clip", "scale")
 _RESETS = ("recover", "raise")
 _TOL = 1e-9  # slack when counting violations (rad, rad/s)
+# rad/s²: slack of the realised acceleration beyond wbar before a substep counts as unrealised; rounding
+# of (dq' - dq) / h is ~1e-12 at h = 2 ms, the inverse dynamics realise commands to ~1e-13
+_REALISED_TOL = 1e-6
 
 
 class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -75,7 +79,13 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
                                   could not produce the torque the command needs: control
                                   or force range), ``saturated_substeps`` (in how many of the
                                   step's physics substeps: what the actuators could not
-                                  cancel, counted), ``recovering`` (some joint was outside the kernel).
+                                  cancel, counted), ``unrealised_substeps`` (in how many some
+                                  controlled joint's acceleration, ``(dq' - dq) / h`` from the
+                                  state log, left ``[a - wbar, a + wbar]``: the premise of the
+                                  guarantee failed there, whatever the cause: an impact, a force
+                                  the inverse dynamics missed, a larger disturbance or a model
+                                  error; ``wbar`` 0 for the non-robust methods),
+                                  ``recovering`` (some joint was outside the kernel).
     ``info`` added by ``reset``   ``reset_viable`` (the initial state is in the robust kernel).
     ============================  ===============================================================
 
@@ -202,6 +212,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         if self.method == "robust":
             check_wbar(self.bound_limits, self.dt, self.wbar, sel.names)
         self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
+        # the disturbance the bounds allow for (the non-robust methods: none), for info["unrealised_substeps"]
+        self._premise_wbar = self.wbar if self.method == "robust" else np.zeros(n)
         self._projection = ProjectionSetup(packed=self._packed, wbar=self.wbar, limited=sel.limited, dt=self.dt,
                                            half_h=self._half_h, method=_METHOD_CODES[self.method],
                                            scale=self.projection == "scale")
@@ -322,7 +334,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
         Returns:
             ``(observation, reward, terminated, truncated, info)`` of the inner env; ``info`` adds
             ``cost``, ``violations``, ``intervention``, ``acc_bounds`` (``(2, n)`` rad/s²),
-            ``acceleration`` (``(n,)`` rad/s²), ``saturated`` and ``recovering``.
+            ``acceleration`` (``(n,)`` rad/s²), ``saturated``, ``saturated_substeps``,
+            ``unrealised_substeps`` and ``recovering``.
 
         Raises:
             ActionError: a non-finite action or one of another shape.
@@ -355,6 +368,7 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             if status:
                 self._raise_for(status, action)
             ctl.arm(ctrl)
+            dq0 = self.loop.data.qvel.take(self.selection.dof_adr)  # the start of info["unrealised_substeps"]
             try:
                 obs, reward, terminated, truncated, info = self.env.step(ctrl)
             finally:
@@ -373,6 +387,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             info["acceleration"] = out[2]
             info["saturated"] = ctl.saturated
             info["saturated_substeps"] = ctl.saturated_substeps
+            info["unrealised_substeps"] = count_unrealised(dq0, ctl.dq_log, out[2], self._premise_wbar,
+                                                           self.loop.timestep, _REALISED_TOL)
             info["recovering"] = recovering
             return obs, reward, terminated, truncated, info
         finally:
