@@ -91,6 +91,8 @@ class JointTargetEnv(MujocoEnv):
     XML_FILE: ClassVar[str]
     FRAME_SKIP: ClassVar[int]
     CAMERA_CONFIG: ClassVar[dict[str, Any]]
+    #: observations a subclass appends to the ``4 n`` of the task (its :meth:`_get_obs` adds them)
+    EXTRA_OBSERVATIONS: ClassVar[int] = 0
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"]}
 
@@ -139,7 +141,8 @@ class JointTargetEnv(MujocoEnv):
                 self,
                 asset_path(xml_file),
                 int(frame_skip),
-                observation_space=Box(low=-np.inf, high=np.inf, shape=(4 * n,), dtype=np.float64),
+                observation_space=Box(low=-np.inf, high=np.inf, shape=(4 * n + self.EXTRA_OBSERVATIONS,),
+                                      dtype=np.float64),
                 default_camera_config=default_camera_config,
                 **kwargs,
             )
@@ -334,10 +337,10 @@ class JointTargetEnv(MujocoEnv):
 
     def _get_rew(self, observation: np.ndarray | None = None) -> tuple[float, dict[str, Any]]:
         """Reward and its terms for the current state; ``observation``: this state's :meth:`_get_obs`, whose
-        last ``n`` entries ``target - q`` give the distance (the same floating-point operations as
+        entries ``3 n`` to ``4 n`` (``target - q``) give the distance (the same floating-point operations as
         ``np.linalg.norm(q - target)``: a square root of a dot product, whose terms do not change sign)."""
         n = self._qpos_ids.shape[0]
-        error = (self.data.qpos[self._qpos_ids] - self.target) if observation is None else observation[3 * n:]
+        error = (self.data.qpos[self._qpos_ids] - self.target) if observation is None else observation[3 * n:4 * n]
         distance = math.sqrt(error.dot(error))
         load = self.joint_torques / self._torque_limits
         # np.mean(np.square(load)) as a sum, then a division by n
