@@ -1,10 +1,15 @@
 """Safety sweep: every env × bounded disturbance × policy × method, violations counted per substep.
 
 For each registered env (and optionally Pusher-v5), each bounded disturbance model with bound
-``wbar = wbar_fraction * ddq_max`` (rad/s²) and each policy (uniform random, or adversarial: full acceleration
-toward a limit chosen at random, re-chosen every few steps), ``steps`` env steps run through
+``wbar = wbar_fraction * ddq_max`` (rad/s²) and each policy (uniform random; adversarial: full acceleration
+toward a limit chosen at random, re-chosen every few steps; impact: full-speed slams into contact from
+direction after direction, :class:`train.policies.ImpactSeekingPolicy`), ``steps`` env steps run through
 ``SafeJointsWrapper(method=..., wbar=wbar)``; an independent :class:`envs.SubstepViolationMonitor`
-counts the physics substeps with a joint outside its nominal position or velocity limits. The rows
+counts the physics substeps with a joint outside its nominal position or velocity limits; every cell also
+counts the impacts (contact onsets on the controlled joints, :class:`train.policies.ContactTracker`), the
+substeps whose controls saturated (``info["saturated_substeps"]``: what the motors could not cancel), those
+whose acceleration left the command by more than ``wbar`` (``info["unrealised_substeps"]``), and the
+violating steps none of those explains (:class:`train.policies.ViolationCauses`: silent failures). The rows
 are written to ``<--out>/safety_sweep.json`` (default ``runs/safety_sweep``).
 
 Usage::
@@ -25,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs
-from safe_joints import SafeJointsWrapper
+from safe_joints import ParameterError, SafeJointsWrapper
 
 from .cli import (
     add_envs,
@@ -39,10 +44,13 @@ from .cli import (
     wrapper_kwargs,
 )
 from .config import load_config
+from .policies import ContactTracker, ImpactSeekingPolicy, ViolationCauses
 
 BOUNDED = ("uniform", "constant", "worst_case", "adversarial", "impulse", "periodic", "gaussian")
 POLICIES = ("random", "adversarial")
+KNOWN_POLICIES = (*POLICIES, "impact")  # the default grid keeps the two whose published cells it reproduces
 METHODS = ("robust", "viability")
+IMPACT_SPEED = 0.9  # an impact "at speed": some joint entered it at >= 90 % of the velocity the bounds allow
 FILE = "safety_sweep.json"
 
 
@@ -76,25 +84,37 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
              seed: int, wrapper: dict[str, Any] | None = None) -> dict:
     """Run one cell of the sweep (disturbance bound ``wbar_fraction * ddq_max``; ``wrapper``: settings over
     the env's config); returns its counts (independent monitor) and timing."""
+    if policy not in KNOWN_POLICIES:
+        raise ParameterError(f"policy must be one of {list(KNOWN_POLICIES)}. Got: {policy!r}")
     env = make_env(env_id, disturbance, method, wbar_fraction, wrapper)
     rng = np.random.default_rng(seed)
     n = env.action_space.shape[0]
     env.reset(seed=seed)
-    target = rng.choice([-1.0, 1.0], n)
+    target = rng.choice([-1.0, 1.0], n)  # (drawn for every policy: the earlier cells' random streams)
+    contacts = ContactTracker(env, env.get_wrapper_attr("bound_limits").dq_max)
+    slams = ImpactSeekingPolicy(contacts, n, rng) if policy == "impact" else None
+    causes = ViolationCauses()
     start = time.perf_counter()
-    saturated = saturated_substeps = 0
+    saturated = saturated_substeps = unrealised = 0
     for k in range(steps):
         if policy == "random":
             action = rng.uniform(-1.0, 1.0, n)
+        elif slams is not None:
+            action = slams()
         else:
             if k % 25 == 0:
                 target = rng.choice([-1.0, 1.0], n)
             action = target
         _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        contacts.update()
+        causes.update(info, info["monitor"]["violating_substeps"])
         saturated += bool(info["saturated"])
-        saturated_substeps += int(info.get("saturated_substeps", 0))  # what the motors could not cancel
+        saturated_substeps += int(info["saturated_substeps"])  # what the motors could not cancel
+        unrealised += int(info["unrealised_substeps"])  # substeps outside wbar of the command, whatever the cause
         if terminated or truncated:
             env.reset()
+            contacts.reset()
+            causes.reset()
     elapsed = time.perf_counter() - start
     summary = env.summary()
     env.close()
@@ -105,7 +125,9 @@ def run_cell(env_id: str, disturbance: str, policy: str, method: str, steps: int
         "violations": int(summary["violations"]),
         "max_position_overshoot": float(summary["max_position_overshoot"]),
         "max_velocity_overshoot": float(summary["max_velocity_overshoot"]),
-        "saturated_steps": saturated, "saturated_substeps": saturated_substeps, "steps_per_s": steps / elapsed,
+        "saturated_steps": saturated, "saturated_substeps": saturated_substeps, "unrealised_substeps": unrealised,
+        "unexplained_steps": causes.unexplained, "impacts": contacts.onsets,
+        "impacts_at_speed": sum(s >= IMPACT_SPEED for s in contacts.speeds), "steps_per_s": steps / elapsed,
     }
 
 
@@ -115,9 +137,11 @@ def _run(args: tuple) -> dict:
 
 def format_table(rows: list[dict]) -> str:
     header = ["env", "disturbance", "policy", "method", "steps", "violating substeps", "max pos. over [rad]",
-              "max vel. over [rad/s]", "saturated steps", "saturated substeps"]
+              "max vel. over [rad/s]", "saturated steps", "saturated substeps", "unrealised substeps", "unexplained",
+              "impacts", "at speed"]
     keys = ["env", "disturbance", "policy", "method", "steps", "violating_substeps", "max_position_overshoot",
-            "max_velocity_overshoot", "saturated_steps", "saturated_substeps"]
+            "max_velocity_overshoot", "saturated_steps", "saturated_substeps", "unrealised_substeps",
+            "unexplained_steps", "impacts", "impacts_at_speed"]
     cells = [[f"{r[k]:.4g}" if isinstance(r[k], float) else str(r[k]) for k in keys] for r in rows]
     widths = [max(len(x) for x in col) for col in zip(header, *cells)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
@@ -131,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     add_envs(p, "SafeJoints/SingleJoint-v0,SafeJoints/ArmReach-v0", "comma-separated Gymnasium ids (Pusher-v5 "
              "works too)")
     p.add_argument("--disturbances", default=",".join(BOUNDED), help="comma-separated (default: %(default)s)")
-    p.add_argument("--policies", default=",".join(POLICIES), help="comma-separated (default: %(default)s)")
+    p.add_argument("--policies", default=",".join(POLICIES),
+                   help=f"comma-separated, of {', '.join(KNOWN_POLICIES)} (default: %(default)s)")
     add_methods(p, ",".join(METHODS))
     add_steps(p, "env steps per cell (default: %(default)s)", default=1_000_000)
     add_wbar_fraction(p, "disturbance bound as a fraction of ddq_max (default: 0.33)", default=0.33)
