@@ -188,10 +188,12 @@ def run(env, rec: RealisationRecorder, policy: str, steps: int, seed: int) -> di
     traces = rec.traces
     violating = np.zeros(len(firsts), np.int64)  # per step, from the recorder's traces
     kinds = dict.fromkeys(("pressed", "second impact", "single impact", "none"), 0)
+    joints = dict.fromkeys(env.selection.names, 0)  # violating substeps per joint (the joint most over)
     for t in traces:
         t["since_unrealised"], t["entering"] = rec.since_unrealised(t["substep"])
         t["cause"] = classify(t, env.bound_limits.dq_max)
         kinds[t["cause"]] += 1
+        joints[env.selection.names[t["joint"]]] += 1
         t["entering"] = None if t["entering"] is None else t["entering"].tolist()
         t["step"] = bisect.bisect_right(firsts, t["substep"]) - 1
         violating[t["step"]] += 1
@@ -213,7 +215,7 @@ def run(env, rec: RealisationRecorder, policy: str, steps: int, seed: int) -> di
                                         for t in traces),
             "latest_violation": max((10**9 if t["since_unrealised"] is None else t["since_unrealised"] for t in traces),
                                     default=0),
-            "after": kinds, "seconds": time.perf_counter() - start, "traces": traces}
+            "after": kinds, "by_joint": joints, "seconds": time.perf_counter() - start, "traces": traces}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -262,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         if r["violating_substeps"]:
             print(f"# {r['env']} {r['mode']} {r['policy']}: violating substeps after " +
-                  ", ".join(f"{k}: {v}" for k, v in r["after"].items()))
+                  ", ".join(f"{k}: {v}" for k, v in r["after"].items()) + "; by joint " +
+                  ", ".join(f"{k}: {v}" for k, v in r["by_joint"].items() if v))
     for r in results:
         for t in r["traces"][:5]:
             print(f"# {r['env']} {r['mode']} {r['policy']}: substep {t['substep']}, joint {t['joint']} {t['kind']} "
