@@ -37,6 +37,7 @@ from .core.viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
     from .engine.arrays import AccelForce, StateLog
+    from .engine.capacity import HeldRange, held_range
     from .engine.dynamics import estimate_ddq_max
     from .engine.hooks import CompiledWork, SubstepHook
     from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
@@ -56,6 +57,8 @@ _LAZY = {
     "WbarCalibration": "gym.calibrate",
     "calibrate_wbar": "gym.calibrate",
     "estimate_ddq_max": "engine.dynamics",
+    "HeldRange": "engine.capacity",
+    "held_range": "engine.capacity",
     "select_joints": "engine.selection",
     "JointIndices": "engine.selection",
     "actuated_joint_ids": "engine.selection",
@@ -103,6 +106,7 @@ __all__ = [
     "Constraint",
     "DisturbanceBoundWarning",
     "DisturbanceTooLargeError",
+    "HeldRange",
     "HookedWrapper",
     "ImpactMargin",
     "JointIndices",
@@ -136,6 +140,7 @@ __all__ = [
     "declared_joints",
     "estimate_ddq_max",
     "estimate_impact_margin",
+    "held_range",
     "impact_amplification",
     "is_viable",
     "kernel_cache_dir",

@@ -18,7 +18,11 @@ for ``gaintype`` fixed and ``biastype`` none or affine. ``<motor>`` (gain 1, no 
 :class:`ActuatorModel` holds those numbers for the controlled joints as arrays (a NamedTuple, so
 numba kernels take it); :func:`joint_torque`, :func:`torque_interval` and
 :func:`control_for_torque` are the force law, its range at the current state and its inverse, and
-:func:`implicit_diagonal` is the part of it that the integrators treat implicitly. Actuators with
+:func:`implicit_diagonal` is the part of it that the integrators treat implicitly;
+:func:`capacity_range` is where in a joint's range the law, its control clipped to ``ctrlrange``,
+still covers a given torque interval at every velocity up to ``dq_max`` (a position servo's target
+cannot be set beyond its ``ctrlrange``, so near the end of that range the servo cannot push further).
+Actuators with
 an activation state, muscles, user or other nonlinear gains, and non-joint transmissions cannot
 be inverted this way: :func:`check_controllable` refuses them with an
 :class:`~safe_joints.UnsupportedEnvError`.
@@ -35,8 +39,8 @@ import numpy as np
 from ..core.errors import UnsupportedEnvError
 from ..core.jit import kernel
 
-__all__ = ["ActuatorModel", "actuator_model", "check_controllable", "implicit_diagonal", "joint_torque",
-           "torque_interval", "control_for_torque", "torque_limit"]
+__all__ = ["ActuatorModel", "actuator_model", "capacity_range", "check_controllable", "implicit_diagonal",
+           "joint_torque", "torque_interval", "control_for_torque", "torque_limit"]
 
 
 
@@ -184,6 +188,48 @@ def torque_limit(am: ActuatorModel) -> np.ndarray:
         ends = am.gear * (am.gain * np.stack([am.ctrl_low, am.ctrl_high]) + am.bias0)
     by_ctrl = np.minimum(-ends.min(axis=0), ends.max(axis=0))
     return np.where(fixed, np.minimum(limit, by_ctrl), limit)
+
+
+def capacity_range(am: ActuatorModel, need_low: np.ndarray, need_high: np.ndarray,
+                   dq_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(q_low, q_high)``, ``(n,)`` each (rad, or m for a slide joint): the joint positions at which
+    each actuator's torque, its control anywhere in ``ctrlrange``, reaches both ends of
+    ``[need_low, need_high]`` (N m, ``(n,)``) at every velocity ``|dq| <= dq_max`` (rad/s, ``(n,)``).
+
+    Before the clamps the joint torque is ``gear (gain c + bias0 + bias_q q + bias_dq dq)``, affine in
+    the control ``c``, the position and the velocity, so over ``c`` in ``ctrlrange`` its largest value
+    is ``top + gear bias_q q + gear bias_dq dq`` (``top = max(gear gain c_low, gear gain c_high) + gear
+    bias0``) and its smallest ``bottom + ...``. The worst velocity takes ``|gear bias_dq| dq_max`` off
+    both ends (a servo's ``kv`` damps the motion either way), so with ``k = gear bias_q`` (``-gear^2 kp``
+    for a servo) the conditions ``top + k q - |gear bias_dq| dq_max >= need_high`` and
+    ``bottom + k q + |gear bias_dq| dq_max <= need_low`` bound ``q`` on one side each: a servo
+    (``k < 0``) gives ``q_high = (need_high - top + |gear bias_dq| dq_max) / k`` and ``q_low =
+    (need_low - bottom - |gear bias_dq| dq_max) / k``. Exact (no sampling), and linear in the needs.
+
+    The clamps (``forcerange``, ``actuatorfrcrange``, a user's ``torque_limits``) bound the torque
+    independently of the state: :func:`torque_limit`, counted by the estimates of ``ddq_max``, not here.
+    Where the torque does not depend on the position (``k = 0``: a motor, a velocity servo) the result
+    is ``(-inf, inf)``: the control range then limits the torque by the same amount everywhere in the
+    joint range, which :func:`torque_limit` and the torque checks count. ``q_low > q_high`` means no
+    position will do. Gravity compensation through the actuator (``actuatorgravcomp``) is not part
+    of this law: subtract it from the needs.
+    """
+    need_low, need_high = np.asarray(need_low, dtype=np.float64), np.asarray(need_high, dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # gain * inf with an unlimited control range
+        ends = am.gear * am.gain * np.stack([am.ctrl_low, am.ctrl_high]) + am.gear * am.bias0
+    ends = np.where(np.isnan(ends), 0.0, ends)
+    top, bottom = ends.max(axis=0), ends.min(axis=0)
+    k = am.gear * am.bias_q
+    rate = np.abs(am.gear * am.bias_dq) * np.asarray(dq_max, dtype=np.float64)
+    safe = np.where(k == 0.0, 1.0, k)
+    with np.errstate(invalid="ignore"):  # inf - inf where the control range is unlimited
+        by_high = (need_high - top + rate) / safe  # where the top end reaches need_high
+        by_low = (need_low - bottom - rate) / safe  # where the bottom end reaches need_low
+    by_high = np.where(np.isnan(by_high), np.where(k < 0, np.inf, -np.inf), by_high)
+    by_low = np.where(np.isnan(by_low), np.where(k < 0, -np.inf, np.inf), by_low)
+    q_low = np.where(k < 0, by_low, np.where(k > 0, by_high, -np.inf))
+    q_high = np.where(k < 0, by_high, np.where(k > 0, by_low, np.inf))
+    return q_low, q_high
 
 
 def _integrator(model: mujoco.MjModel) -> str:

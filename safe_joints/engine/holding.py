@@ -1,11 +1,13 @@
 """Which velocity limits the controlled joints' actuators can hold: :func:`holdable_dq_max`.
 
 A joint moving at its velocity limit needs torque just to keep its velocity: against its damping
-(``dof_damping dq``, a servo's ``kv`` where its target range cannot make up for it), gravity and
+(``dof_damping dq``; a servo's ``kv dq`` its target makes up for, inside
+:func:`~safe_joints.engine.capacity.held_range`), gravity and
 the Coriolis and centrifugal forces, plus its ``frictionloss``. Where that alone reaches the
 torque limit, no acceleration is left to brake with, and no ``ddq_max`` can be delivered: the
 velocity limit itself must come down. :func:`holdable_dq_max` finds, per joint, the largest
-fraction of the given ``dq_max`` at which it keeps a reserve at every sampled state.
+fraction of the given ``dq_max`` at which it keeps a reserve at every sampled state and at the worst
+states a local search finds near them.
 """
 
 from __future__ import annotations
@@ -17,14 +19,16 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.errors import UnsupportedEnvError
-from .actuators import implicit_diagonal, torque_limit
-from .dynamics import common_scale, state_terms
+from .actuators import torque_limit
+from .capacity import SampledStates, Terms
+from .dynamics import common_scale
 from .selection import JointSelection
 
 __all__ = ["Holding", "holdable_dq_max"]
 
 _SHRINK = 0.9  # ratio of the tested velocity scales: 1, 0.9, 0.81, ...
 _SCALES = 60  # down to 0.9^59 = 0.2 % of the given dq_max
+_ROUNDS = 3  # searches for failing states near the worst samples, each followed by the scales again
 
 
 def _require_torque_limits(sel: JointSelection, purpose: str) -> np.ndarray:
@@ -64,49 +68,72 @@ class Holding(NamedTuple):
     states: _States
 
 
-class _States:
-    """The sampled states: positions over the whole range (a random corner of it for one sample in
-    three; ``[-pi, pi]`` for a continuous joint), velocity directions ``u`` in ``[-1, 1]^n`` (a vertex
-    for every other sample, where Coriolis and centrifugal forces are largest)."""
+class _States(SampledStates):
+    """The sampled states (:class:`~safe_joints.engine.capacity.SampledStates`) and what the torque
+    limits leave at them."""
 
     def __init__(self, model: mujoco.MjModel, sel: JointSelection, samples: int, seed: int) -> None:
-        rng = np.random.default_rng(seed)
-        low = np.where(sel.limited, sel.q_low, -np.pi)
-        high = np.where(sel.limited, sel.q_high, np.pi)
-        self.q = np.empty((samples, sel.n))
-        self.u = np.empty((samples, sel.n))
-        for k in range(samples):
-            corner = np.where(rng.random(sel.n) < 0.5, low, high)
-            self.q[k] = corner if k % 3 == 2 else rng.uniform(low, high)
-            self.u[k] = rng.choice([-1.0, 1.0], sel.n) if k % 2 else rng.uniform(-1.0, 1.0, sel.n)
-        self.model, self.sel, self.data = model, sel, mujoco.MjData(model)
+        super().__init__(model, sel, samples, seed)
         self.tau = torque_limit(sel.actuators)
-        self.implicit = implicit_diagonal(model)
-        self.full = np.zeros((model.nv, model.nv))
 
     def spare(self, dq: np.ndarray, k: int) -> np.ndarray:
         """``(n,)`` N m: the torque left of each torque limit at sample ``k`` with velocities ``dq``
         (rad/s, ``(n,)``) once the load and ``frictionloss`` are paid: ``tau - |load| - frictionloss``, the
         friction of the uncontrolled tree dofs included as the estimate of ddq_max counts it
         (:mod:`safe_joints.engine.dynamics`: ``|K| frictionloss_tree``)."""
-        m, d, sel = self.model, self.data, self.sel
-        d.qpos[:], d.qvel[:] = m.qpos0, 0.0
-        d.qpos[sel.qpos_adr], d.qvel[sel.dof_adr] = self.q[k], dq
-        inertia, coupling, load, _ = state_terms(m, d, sel, self.implicit, self.full)
-        self.inertia = inertia
-        friction = m.dof_frictionloss[sel.dof_adr] + np.abs(coupling) @ m.dof_frictionloss[sel.tree_dofs]
-        return self.tau - np.abs(load) - friction
+        t = self.terms(self.q[k], dq)
+        self.inertia = t.inertia
+        return self._spare(t)
 
-    def deliverable(self, dq_max: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    def _spare(self, t: Terms) -> np.ndarray:
+        return self.tau - np.abs(t.load) - t.friction
+
+    def deliverable(self, dq_max: np.ndarray, floor: np.ndarray, *, starts: int = 2, steps: int = 40) -> np.ndarray:
         """rad/s², ``(n,)``: ``t tau / S_jj`` (``S`` the inertia the joints feel at the first sample)
         with the largest ``t`` for which ``|S| (t tau / S_jj)`` fits in every row's spare at every
-        sample with ``dq = u dq_max``: all joints accelerating at once, as in the torque check."""
+        sample with ``dq = u dq_max``: all joints accelerating at once, as in the torque check. Random
+        samples alone miss a 7-DoF arm's worst states by several percent of the torque limit, so each
+        row's ``starts`` worst samples (at the acceleration found) are climbed further
+        (:meth:`~safe_joints.engine.capacity.SampledStates.climb`, ``steps`` moves) and the states
+        found join the samples before ``t`` is taken again."""
         spares, mats = [], []
         for k in range(self.q.shape[0]):
             spares.append(self.spare(self.u[k] * dq_max, k) - floor)
             mats.append(np.abs(self.inertia))
         scale, shape = common_scale(np.array(mats), np.array(spares), self.tau)
+        accel = max(0.0, scale) * shape
+        excess = np.array(mats) @ accel - np.array(spares)
+        for i in range(self.sel.n):
+            def score(t: Terms, i: int = i) -> float:
+                return float(np.abs(t.inertia[i]) @ accel - (self._spare(t)[i] - floor[i]))
+
+            for k in np.argsort(excess[:, i])[-starts:]:
+                q, u, _ = self.climb(score, self.q[k], self.u[k], dq_max, steps)
+                t = self.terms(q, u * dq_max)
+                spares.append(self._spare(t) - floor)
+                mats.append(np.abs(t.inertia))
+        scale, shape = common_scale(np.array(mats), np.array(spares), self.tau)
         return max(0.0, scale) * shape
+
+    def add_failing(self, dq_max: np.ndarray, floor: np.ndarray, joints: np.ndarray, *, starts: int = 2,
+                    steps: int = 40) -> bool:
+        """Climb the drift (``|load| + frictionloss - (tau - floor)``) of each joint of ``joints`` (a mask)
+        from its ``starts`` worst samples at ``dq = u dq_max`` (:meth:`climb`, ``steps`` moves); the states
+        found where the joint does not hold join the samples. Whether any did."""
+        values = np.array([self.spare(self.u[k] * dq_max, k) - floor for k in range(self.q.shape[0])])
+        found = []
+        for j in np.flatnonzero(joints):
+            def score(t: Terms, j: int = int(j)) -> float:
+                return float(floor[j] - self._spare(t)[j])
+
+            for k in np.argsort(values[:, j])[:starts]:
+                q, u, best = self.climb(score, self.q[k], self.u[k], dq_max, steps)
+                if best > 0.0:
+                    found.append((q, u))
+        if found:
+            self.q = np.vstack([self.q, [f[0] for f in found]])
+            self.u = np.vstack([self.u, [f[1] for f in found]])
+        return bool(found)
 
     def worst(self, dq_max: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per joint the smallest ``spare - floor`` over the samples at ``dq = u dq_max``, and its sample."""
@@ -128,30 +155,9 @@ class _States:
         return max(parts, key=parts.get)
 
 
-def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike, *, reserve: float = 0.05,
-                    samples: int = 256, seed: int = 0) -> Holding:
-    """The largest velocity limits, up to ``dq_max`` (rad/s, scalar or ``(n,)``), that the actuators of
-    ``sel``'s joints can hold with ``reserve`` (a fraction of each torque limit) to spare.
-
-    At ``samples`` states (:class:`_States`) with velocities ``dq = u s dq_max`` the actuator's torque
-    limit (:func:`~safe_joints.engine.actuators.torque_limit`) must hold the load (bias, passive and
-    tree forces: the torque of zero acceleration) and the joint's ``frictionloss`` with ``reserve``
-    times the limit to spare: ``|load| + frictionloss <= (1 - reserve) tau``, the drift criterion of
-    the torque check of ``envs``. A servo's target range is not counted (near the end of a joint's
-    range a servo whose ``ctrlrange`` is that range cannot push further). For each
-    joint the largest ``s`` of the scales ``1, 0.9, 0.81, ...`` at which its row holds, refined by
-    linear interpolation of the worst spare to the next failing scale; the joints' limits are then
-    checked together, and lowered together by 10 % steps until they hold (a joint's row depends on
-    the others' velocities through the Coriolis forces). A joint that cannot hold itself even at
-    rest gets 0. Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator without a torque limit.
-    """
-    tau = _require_torque_limits(sel, "find the velocities it can hold")
-    n = sel.n
-    dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,)).copy()
-    states = _States(model, sel, samples, seed)
-    floor = reserve * tau
-    gear = sel.actuators.gear
-    damping = model.dof_damping[sel.dof_adr] + model.actuator_damping[sel.actuator_ids] * gear * gear
+def _scales(states: _States, dq_max: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(scale, worst_at, fail_scale, alone)`` of :func:`holdable_dq_max` on the states as they are."""
+    n = dq_max.shape[0]
     scale = np.full(n, np.nan)
     previous = None  # the worst spare at the previous (larger) scale
     worst_at = np.zeros(n, dtype=np.intp)
@@ -179,6 +185,41 @@ def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.Arra
             break
         # first the lowered joints alone; then all (a fast joint's Coriolis forces load the others)
         scale = np.where(alone & (attempt < 10), scale, _SHRINK * scale)
+    return scale, worst_at, fail_scale, alone
+
+
+def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike, *, reserve: float = 0.05,
+                    samples: int = 256, seed: int = 0) -> Holding:
+    """The largest velocity limits, up to ``dq_max`` (rad/s, scalar or ``(n,)``), that the actuators of
+    ``sel``'s joints can hold with ``reserve`` (a fraction of each torque limit) to spare.
+
+    At ``samples`` states (:class:`_States`) with velocities ``dq = u s dq_max`` the actuator's torque
+    limit (:func:`~safe_joints.engine.actuators.torque_limit`) must hold the load (bias, passive and
+    tree forces: the torque of zero acceleration) and the joint's ``frictionloss`` with ``reserve``
+    times the limit to spare: ``|load| + frictionloss <= (1 - reserve) tau``, the drift criterion of
+    the torque check of ``envs``. A servo's target range is not counted here: the bounds keep a servo
+    joint where its target range gives the torque (:func:`~safe_joints.engine.capacity.held_range`). For each
+    joint the largest ``s`` of the scales ``1, 0.9, 0.81, ...`` at which its row holds, refined by
+    linear interpolation of the worst spare to the next failing scale; the joints' limits are then
+    checked together, and lowered together by 10 % steps until they hold (a joint's row depends on
+    the others' velocities through the Coriolis forces). Random samples miss the worst states, so each
+    joint's worst samples at the limits found are then climbed (:meth:`_States.add_failing`); where
+    that finds a state at which a joint does not hold, it joins the samples and the limits are found
+    again (at most three times). A joint that cannot hold itself even at rest gets 0. Raises
+    :class:`~safe_joints.UnsupportedEnvError` for an actuator without a torque limit.
+    """
+    tau = _require_torque_limits(sel, "find the velocities it can hold")
+    n = sel.n
+    dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,)).copy()
+    states = _States(model, sel, samples, seed)
+    floor = reserve * tau
+    gear = sel.actuators.gear
+    damping = model.dof_damping[sel.dof_adr] + model.actuator_damping[sel.actuator_ids] * gear * gear
+    scale, worst_at, fail_scale, alone = _scales(states, dq_max, floor)
+    for _ in range(_ROUNDS):  # until a search near the worst samples finds no state that fails
+        if not states.add_failing(scale * dq_max, floor, scale > 0):
+            break
+        scale, worst_at, fail_scale, alone = _scales(states, dq_max, floor)
     held = scale >= 1.0
     reasons = tuple("" if held[j] else "Coriolis" if alone[j] else
                     states.reason(j, int(worst_at[j]), fail_scale[j] * dq_max, damping) for j in range(n))
