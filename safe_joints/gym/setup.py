@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core.errors import LimitsError, ParameterError, UnsupportedEnvError
 from ..core.limits import JointLimits
+from ..engine.capacity import HeldRange
 from ..engine.dynamics import deliverable_fraction
 from ..engine.selection import JointSelection
 
@@ -24,11 +25,14 @@ __all__ = ["check_actuation_enabled", "check_frame_skip", "deliverable_ddq_max",
 
 
 def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.ndarray, dt: float, half_h: float,
-                      position_margin: np.ndarray, velocity_margin: np.ndarray) -> JointLimits:
+                      position_margin: np.ndarray, velocity_margin: np.ndarray,
+                      held: HeldRange | None = None) -> JointLimits:
     """The limits the bounds enforce, from the nominal ``limits`` (``(n,)`` each):
 
     * velocity: ``dq_max - velocity_margin``;
-    * position, limited joints: the range narrowed on each side by ``half_h (dq_max - velocity_margin)
+    * position, limited joints: the range, first cut to ``held`` (where the actuators can give every
+      torque the bounds may ask for, :func:`~safe_joints.engine.capacity.held_range`; a range of the
+      joint position ``q`` itself), then narrowed on each side by ``half_h (dq_max - velocity_margin)
       + position_margin`` (``half_h``: ``h / 2`` under Euler/implicitfast, whose position update
       ``q' = q + h dq'`` the bounds model at ``p = q - h dq / 2``; 0 under RK4);
     * position, unlimited joints (``limited`` False): a virtual range so wide that it never binds
@@ -39,14 +43,18 @@ def limits_for_bounds(limits: JointLimits, names: Sequence[str], limited: np.nda
     dq_max = limits.dq_max - velocity_margin
     margin = half_h * dq_max + position_margin
     far = 100.0 * (limits.dq_max**2 / limits.ddq_max + limits.dq_max * dt + limits.ddq_max * dt**2 + 1.0)
-    q_min = np.where(limited, limits.q_min + margin, -far)
-    q_max = np.where(limited, limits.q_max - margin, far)
+    low, high = limits.q_min, limits.q_max
+    if held is not None:
+        low, high = np.maximum(low, held.q_low), np.minimum(high, held.q_high)
+    q_min = np.where(limited, low + margin, -far)
+    q_max = np.where(limited, high - margin, far)
     bad = np.flatnonzero(q_min >= q_max)
     if bad.size:
         j = int(bad[0])
-        raise LimitsError(f"the position range of joint {names[j]!r} must exceed "
+        what = "the position range" if held is None or not held.narrowed[j] else "the held position range"
+        raise LimitsError(f"{what} of joint {names[j]!r} must exceed "
                           f"h*(dq_max - velocity_margin) + 2*position_margin = {2 * margin[j]:.4g}. "
-                          f"Got: {limits.q_range[j]:.4g}")
+                          f"Got: {high[j] - low[j]:.4g}")
     return JointLimits(q_min, q_max, dq_max, limits.ddq_max)
 
 

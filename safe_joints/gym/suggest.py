@@ -4,7 +4,8 @@ Given the velocity limits a robot should run at (a datasheet's), the largest one
 actuators can hold (:func:`~safe_joints.engine.holding.holdable_dq_max`), the acceleration limits
 they then deliver (capped like an env's estimate) and the
 largest disturbance bound those limits admit (:func:`~safe_joints.max_wbar`), per joint, with the
-reason where a velocity limit had to come down.
+reason where a velocity limit had to come down, and the position range in which a servo's clipped
+target still gives every torque those limits may ask for (:func:`~safe_joints.engine.capacity.held_range`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ..core.checks import as_per_joint
 from ..core.errors import LimitsError
 from ..core.limits import JointLimits
 from ..core.viability import max_wbar
+from ..engine.capacity import HeldRange, held_range
 from ..engine.holding import holdable_dq_max
 from ..engine.selection import select_joints
 from .env_limits import declared_joints
@@ -37,10 +39,15 @@ class SuggestedLimits:
         names: the joints.
         dq_max: rad/s, the given velocity limits where the actuators hold them, else the largest
             they hold (rounded down to two significant digits).
-        ddq_max: rad/s², what the torque limits deliver at every sampled state with ``|dq| <= dq_max``
-            and the reserve kept, all joints accelerating at once (as in the torque check of ``envs``;
-            a servo's target range is not counted), at most ``0.75 dq_max / dt``; 0 where a joint
-            cannot hold any velocity.
+        ddq_max: rad/s², what the torque limits deliver with ``|dq| <= dq_max`` and the reserve kept,
+            all joints accelerating at once (as in the torque check of ``envs``), at the sampled states
+            and the worst ones a local search finds from them, at most ``0.75 dq_max / dt``; 0 where a
+            joint cannot hold any velocity.
+        q_min, q_max: rad, the positions the bounds keep each joint in: its range, narrowed where its
+            servo's target range (``ctrlrange``) cannot give the torques these limits may ask for
+            near the end of it (``held.narrowed``); ``-inf``/``inf`` for a continuous joint.
+        held: the :class:`~safe_joints.engine.capacity.HeldRange` behind ``q_min``/``q_max`` (None
+            where a joint cannot hold any velocity).
         max_wbar: rad/s², the largest disturbance bound these limits admit at the env's ``dt``.
         reason: ``"force limit"`` where the given ``dq_max`` holds (the torque limit then sets
             ``ddq_max``), else what keeps the velocity down: ``"damping"``, ``"gravity"`` or ``"Coriolis"``.
@@ -59,6 +66,9 @@ class SuggestedLimits:
     torque_limit: np.ndarray
     dt: float
     reserve: float
+    q_min: np.ndarray
+    q_max: np.ndarray
+    held: HeldRange | None
 
     @property
     def lowered(self) -> np.ndarray:
@@ -68,11 +78,16 @@ class SuggestedLimits:
     def explain(self, j: int) -> str:
         """Why joint ``j``'s velocity limit is what it is, with the numbers."""
         name, v = self.names[j], self.dq_max[j]
+        held = ""
+        if self.held is not None and self.held.narrowed[j]:
+            held = (f"; its servo's target range keeps it in [{self.q_min[j]:.4g}, {self.q_max[j]:.4g}] rad, where "
+                    f"the target can still ask for {self.held.need_low[j]:.4g} to {self.held.need_high[j]:.4g} N·m")
         if j not in self.lowered:
-            return f"{name} holds dq_max = {v:.4g} rad/s (ddq_max {self.ddq_max[j]:.4g} rad/s², set by the force limit)"
+            return (f"{name} holds dq_max = {v:.4g} rad/s (ddq_max {self.ddq_max[j]:.4g} rad/s², set by the force "
+                    f"limit){held}")
         return (f"with damping {self.damping[j]:.4g} N·m·s/rad and torque limit ±{self.torque_limit[j]:.4g} N·m, "
                 f"{name} can hold at most dq_max = {v:.2g} rad/s with {self.reserve:.0%} of its torque left to "
-                f"accelerate (bound by {self.reason[j]}); pass dq_max <= {v:.2g}")
+                f"accelerate (bound by {self.reason[j]}); pass dq_max <= {v:.2g}{held}")
 
     def refusal(self) -> str:
         """The message of a refusal of the given limits: ``"dq_max must be ... Got: ..."``, naming every
@@ -116,7 +131,8 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
     Raises:
         UnsupportedEnvError: an actuator without a torque limit (pass ``torque_limits``), or one the
             wrapper cannot control.
-        LimitsError: ``dq_max`` missing, not finite or not positive.
+        LimitsError: ``dq_max`` missing, not finite or not positive, or a servo whose ``ctrlrange`` leaves
+            no position where it gives the torques the limits found may ask for.
     """
     unwrapped = env.unwrapped
     model = unwrapped.model
@@ -136,11 +152,13 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
     dt = float(unwrapped.dt)
     ddq = np.zeros(sel.n)
     wbar = np.zeros(sel.n)
+    q_min, q_max = np.where(sel.limited, sel.q_low, -np.inf), np.where(sel.limited, sel.q_high, np.inf)
+    positions = None
     if np.all(dq > 0):
         ddq = np.minimum(held.states.deliverable(dq, reserve * held.torque_limit), VELOCITY_CAP * dq / dt)
-        limits = JointLimits(np.where(sel.limited, sel.q_low, -np.inf), np.where(sel.limited, sel.q_high, np.inf),
-                             dq, ddq)
-        wbar = max_wbar(limits, dt)
+        positions = held_range(model, sel, dq, ddq, samples=samples, seed=seed)
+        q_min, q_max = positions.q_low, positions.q_high
+        wbar = max_wbar(JointLimits(q_min, q_max, dq, ddq), dt)
     reason = tuple(r if r else "force limit" for r in held.reason)
     return SuggestedLimits(sel.names, dq, ddq, wbar, reason, given, held.damping, held.torque_limit, dt,
-                           float(reserve))
+                           float(reserve), q_min, q_max, positions)

@@ -25,6 +25,7 @@ from ..core.viability import check_wbar, is_viable
 from ..engine import plans as _plans
 from ..engine.arrays import CountLimits, ProjectionSetup
 from ..engine.bad_state import MAX_VALUE, BadStateCounter
+from ..engine.capacity import held_range
 from ..engine.controller import AccelerationController
 from ..engine.model_watch import ModelWatch
 from ..engine.selection import select_joints
@@ -109,7 +110,11 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             The wrapper never asks for more torque (the estimate of ``ddq_max`` and ``info["saturated"]``
             count it); MuJoCo does not enforce it. Without any limit ``ddq_max`` must be given.
 
-    Unlimited joints are bounded in velocity and acceleration only.
+    Unlimited joints are bounded in velocity and acceleration only. A position servo's target is clipped
+    to its ``ctrlrange``, so near the end of that range it cannot push further: the bounds keep such a
+    joint inside ``held_range`` (a :class:`~safe_joints.engine.capacity.HeldRange`: where its actuator
+    can give every torque the bounds may ask for at every ``|dq| <= dq_max``), which ``bound_limits``
+    includes; ``info`` still counts violations of the nominal limits.
 
     The promise assumes the commanded acceleration is realised up to ``|w| <= wbar``. Contact and
     joint-limit forces on the controlled joints are compensated by the inverse dynamics, but an
@@ -197,8 +202,10 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
             delivered = deliverable_ddq_max(model, sel, self.joint_limits, self._delivered)
             self._delivered = delivered if self._delivered is None else self._delivered
         self._half_h = 0.5 * loop.timestep if loop.semi_implicit else 0.0
+        # where a servo's clipped target can still give every torque the bounds may ask for
+        self.held_range = held_range(model, sel, self.joint_limits.dq_max, self.joint_limits.ddq_max)
         self.bound_limits = limits_for_bounds(self.joint_limits, sel.names, sel.limited, self.dt, self._half_h,
-                                              self.position_margin, self.velocity_margin)
+                                              self.position_margin, self.velocity_margin, self.held_range)
         if self.method == "robust":
             check_wbar(self.bound_limits, self.dt, self.wbar, sel.names)
         self._packed = _packed_limits(self.bound_limits, self.dt, self.method)
