@@ -15,15 +15,9 @@ import numpy as np
 from safe_joints import UnsupportedEnvError
 from safe_joints.engine.actuators import ActuatorModel, actuator_model, torque_limit
 
-__all__ = ["MOTOR", "POSITION_SERVO", "ServoTargetRangeWarning", "actuator_kind", "joint_torque_limit",
-           "servo_target_shortfall"]
+__all__ = ["MOTOR", "POSITION_SERVO", "actuator_kind", "joint_torque_limit"]
 
 MOTOR, POSITION_SERVO = "motor", "position"
-
-
-class ServoTargetRangeWarning(UserWarning):
-    """A position servo's ``ctrlrange`` limits its torque near the joint limits before ``forcerange``
-    does, so a ``ddq_max`` derived from ``forcerange`` may not be deliverable there."""
 
 
 def _model_of(model: mujoco.MjModel, a: int) -> ActuatorModel | None:
@@ -66,31 +60,6 @@ def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
     """Largest joint torque actuator ``a`` can give in both directions, N m (inf if unlimited):
     :func:`safe_joints.engine.actuators.torque_limit` (``forcerange`` times ``|gear|``, the joint's
     ``actuatorfrcrange``, and for a motor its ``ctrlrange``; a servo's target range limits its torque
-    only through the state, see :func:`servo_target_shortfall`)."""
+    only through the state: :func:`safe_joints.held_range`, where the env's ``joint_limits`` keep it)."""
     am = _model_of(model, a)
     return np.inf if am is None else float(torque_limit(am)[0])
-
-
-def servo_target_shortfall(model: mujoco.MjModel, a: int, q_range: np.ndarray, dq_max: float) -> float:
-    """How far a position servo's ``ctrlrange`` falls short of never limiting its force (control units).
-
-    MuJoCo's servo force is ``kp (c - L) - kv dL/dt`` with ``L = gear q`` the actuator length, so
-    anywhere in ``q_range`` (``(2,)``, rad) at ``|dq| <= dq_max`` (rad/s) the servo reaches both
-    ends of its force limit ``[F_low, F_high]`` (``forcerange``, narrowed by the joint's
-    ``actuatorfrcrange`` divided by the gear) iff ``ctrlrange`` covers the range of ``L``
-    widened by ``(F_high + kv |gear| dq_max) / kp`` above and ``(-F_low + kv |gear| dq_max) / kp``
-    below. Returns the larger shortfall of the two ends (0 where it covers them; also 0 for a motor,
-    and for a servo without any torque limit, whose force then has no state-free limit).
-    """
-    am = _model_of(model, a)
-    if _kind(am) != POSITION_SERVO:
-        return 0.0
-    gear, kp, kv = am.gear[0], am.gain[0], _kv(am)
-    length = sorted((gear * q_range[0], gear * q_range[1]))
-    rate = kv * abs(gear) * dq_max
-    by_joint = sorted((am.torque_low[0] / gear, am.torque_high[0] / gear))  # actuatorfrcrange as a force
-    force_high, force_low = min(am.force_high[0], by_joint[1]), max(am.force_low[0], by_joint[0])
-    need_high = length[1] + (force_high + rate) / kp
-    need_low = length[0] - (-force_low + rate) / kp
-    short = max(am.ctrl_low[0] - need_low, need_high - am.ctrl_high[0], 0.0)
-    return float(short) if np.isfinite(short) else 0.0

@@ -12,7 +12,6 @@ against the limits, which is where a safety layer is needed.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from os import path
 from typing import Any, ClassVar
@@ -29,18 +28,14 @@ from safe_joints import (
     ParameterError,
     actuated_joint_ids,
     control_callback_suspended,
+    held_range,
+    select_joints,
     suggest_limits,
 )
 from safe_joints.core.checks import as_count, as_torque_limits
 from safe_joints.engine.actuators import implicit_diagonal
 
-from .actuators import (
-    POSITION_SERVO,
-    ServoTargetRangeWarning,
-    actuator_kind,
-    joint_torque_limit,
-    servo_target_shortfall,
-)
+from .actuators import POSITION_SERVO, actuator_kind, joint_torque_limit
 from .torque_check import DriftError, TorqueCheck, check_ddq_max, sample_torque_demand
 
 __all__ = ["ASSETS", "JointTargetEnv"]
@@ -83,7 +78,11 @@ class JointTargetEnv(MujocoEnv):
     a range (a continuous joint) is guarded in velocity and acceleration only: its ``joint_limits``
     position range is ``(-inf, inf)``, and its resets, targets and torque-check samples span
     ``[-pi, pi]``. ``joint_limits`` is a
-    :class:`~safe_joints.JointLimits` when ``dq_max`` and ``ddq_max`` are known, else None.
+    :class:`~safe_joints.JointLimits` when ``dq_max`` and ``ddq_max`` are known, else None. Its position
+    range is the joint range narrowed where a position servo's target, clipped to its ``ctrlrange``,
+    could not give every torque these limits may ask for (``held_range``, a
+    :class:`~safe_joints.HeldRange` from :func:`~safe_joints.held_range`: a Menagerie servo whose
+    ``ctrlrange`` is its joint range cannot push further at the end of it); resets start inside it.
     """
 
     DQ_MAX: ClassVar[np.ndarray | None] = None
@@ -153,6 +152,7 @@ class JointTargetEnv(MujocoEnv):
         self._q_range = np.where(selection.limited[:, None], selection.ranges, [-np.pi, np.pi])
         self._torque_limits = np.array([joint_torque_limit(self.model, a) for a in self._actuator_ids])
         self._bound_unlimited_controls()
+        self.held_range = None  # where the actuators give every torque the limits may ask for (_make_limits)
         self.joint_limits = self._make_limits(dq_max, ddq_max)
         self.target = 0.5 * (self._q_range[:, 0] + self._q_range[:, 1])
 
@@ -235,7 +235,13 @@ class JointTargetEnv(MujocoEnv):
             except DriftError as exc:  # say which dq_max the actuators can hold
                 raise ParameterError(suggest_limits(self, dq_max).refusal()) from exc
             ddq_max = np.minimum(check.ddq_max, velocity_cap)
-        return JointLimits(q_min, q_max, dq_max, ddq_max)
+        limits = JointLimits(q_min, q_max, dq_max, ddq_max)
+        # a servo's target is clipped to its ctrlrange: near the end of it the servo cannot push further,
+        # so the guarded range is where it still gives every torque these limits may ask for
+        held = held_range(self.model, select_joints(self.model, self.joint_names), limits.dq_max, limits.ddq_max)
+        self.held_range = held
+        return limits.replace(q_min=np.where(self._limited, held.q_low, q_min),
+                              q_max=np.where(self._limited, held.q_high, q_max))
 
     def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,
                      seed: int = 0, refine_starts: int = 8, refine_steps: int = 300) -> TorqueCheck:
@@ -249,15 +255,6 @@ class JointTargetEnv(MujocoEnv):
         """
         n = len(self._dof_ids)
         dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
-        for j, a in enumerate(self._actuator_ids):  # the check counts forcerange only (envs.actuators)
-            short = servo_target_shortfall(self.model, int(a), self._q_range[j], float(dq_max[j]))
-            if short > 0:
-                warnings.warn(ServoTargetRangeWarning(
-                    f"the ctrlrange of joint {self.joint_names[j]!r}'s position servo must reach {short:.4g} further "
-                    "beyond the joint range for its forcerange to bind first (envs.actuators.servo_target_shortfall); "
-                    f"near that limit the torque check's ddq_max may not be deliverable. Got: ctrlrange "
-                    f"{self.model.actuator_ctrlrange[a].tolist()}, joint range {self._q_range[j].tolist()}"),
-                    stacklevel=2)
         args = (self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max)
         demand = sample_torque_demand(*args, samples=samples, seed=seed)
         if ddq_max is None:
@@ -303,7 +300,11 @@ class JointTargetEnv(MujocoEnv):
     def reset_model(self) -> np.ndarray:
         s, n = self._reset_noise_scale, len(self._dof_ids)
         q_min, q_max = self._q_range[:, 0], self._q_range[:, 1]
-        mid, half = 0.5 * (q_min + q_max), 0.5 * (q_max - q_min)
+        low, high = q_min, q_max  # the initial positions: inside the guarded range (joint_limits)
+        if self.joint_limits is not None:
+            low = np.where(self._limited, self.joint_limits.q_min, q_min)
+            high = np.where(self._limited, self.joint_limits.q_max, q_max)
+        mid, half = 0.5 * (low + high), 0.5 * (high - low)
         q0 = mid + s * half * self.np_random.uniform(-1.0, 1.0, size=n)
         dq_max = np.zeros(n) if self.joint_limits is None else self.joint_limits.dq_max
         dq0 = 0.1 * s * dq_max * self.np_random.uniform(-1.0, 1.0, size=n)

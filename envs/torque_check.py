@@ -16,9 +16,10 @@ MuJoCo's integrator adds to ``M`` when it integrates velocity-dependent forces i
 damping under Euler, also the servos' ``kv`` under implicitfast, nothing under RK4), so that ``A``
 maps the acceleration of one physics substep to the actuator torque exactly (checked for motors
 under Euler and servos under implicitfast in ``tests/test_envs.py`` and ``tests/test_panda_env.py``).
-The torque limit ``tau_max`` of a servo is its ``forcerange``: this holds where its ``ctrlrange``
-never binds first (:func:`envs.actuators.servo_target_shortfall`; ``JointTargetEnv.torque_check``
-warns otherwise).
+The torque limit ``tau_max`` of a servo is its ``forcerange`` (or ``actuatorfrcrange``): this holds
+where its ``ctrlrange`` never binds first, which the env's ``joint_limits`` ensure by keeping the
+joint inside :func:`safe_joints.held_range` (the range where the clipped target still gives the
+torque asked for).
 
 **Which states.** :func:`check_ddq_max` over the whole box ``|dq| <= dq_max`` is sufficient but
 pessimistic: the safety wrapper never lets a joint run at full speed near the limit it moves
