@@ -27,8 +27,6 @@ from safe_joints import (
 )
 from safe_joints.engine.actuators import torque_limit
 
-pytestmark = pytest.mark.filterwarnings("ignore::envs.actuators.ServoTargetRangeWarning")
-
 ARM = """<mujoco model="arm3">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast"/>

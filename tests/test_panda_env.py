@@ -322,27 +322,27 @@ def test_generic_without_ddq_max_uses_deliverable_accelerations():
     assert np.all(ratio <= 1.0), ratio  # checked on the whole velocity box, as torque_check samples it
 
 
-def test_generic_warns_when_a_servo_target_range_binds_before_its_forcerange(tmp_path):
-    """A Menagerie-style servo (ctrlrange = joint range) cannot push outward at its limit: the torque
-    check, which counts forcerange only, warns instead of silently trusting it."""
-    from envs.actuators import ServoTargetRangeWarning, servo_target_shortfall
-
-    m = mujoco.MjModel.from_xml_path(PANDA_XML)
-    assert all(servo_target_shortfall(m, a, m.jnt_range[a], DQ_MAX[a]) == 0.0 for a in range(7))
+def test_generic_narrows_the_range_where_a_servo_target_range_binds_before_its_forcerange(tmp_path):
+    """A Menagerie-style servo (ctrlrange = joint range) cannot push outward at its limit: the env keeps
+    the joint where its clipped target still gives every torque the limits may ask for
+    (safe_joints.held_range), reports that range in joint_limits and warns nothing (a warning the user
+    could not act on); the shipped Panda, whose ctrlranges are widened, keeps its whole range."""
+    u = make_generic(PANDA_XML, dq_max=DQ_MAX).unwrapped
+    assert not u.held_range.narrowed.any()
+    np.testing.assert_array_equal(u.joint_limits.q_max, Q_MAX)
     xml = open(PANDA_XML).read().replace('ctrlrange="-3.9273 3.9273"', 'ctrlrange="-2.8973 2.8973"')
     path = tmp_path / "panda_narrow_wrist.xml"
     path.write_text(xml)
-    narrow = mujoco.MjModel.from_xml_path(str(path))
-    short = servo_target_shortfall(narrow, 6, narrow.jnt_range[6], DQ_MAX[6])
-    assert short == pytest.approx((12.0 + 15.0 * 2.61) / 50.0)  # (forcerange + kv dq_max) / kp of joint 7
-    with pytest.warns(ServoTargetRangeWarning, match=r"the ctrlrange of joint 'joint7'.s position servo must reach "
-                                                     r"1\.023 further beyond the joint range .* Got: ctrlrange "
-                                                     r"\[-2\.8973, 2\.8973\]"):
-        u = make_generic(str(path), dq_max=DQ_MAX).unwrapped
-    assert u.joint_limits is not None
     with warnings.catch_warnings():
-        warnings.simplefilter("error", ServoTargetRangeWarning)
-        make_generic(PANDA_XML, dq_max=DQ_MAX)
+        warnings.simplefilter("error")
+        u = make_generic(str(path), dq_max=DQ_MAX).unwrapped
+    held, limits = u.held_range, u.joint_limits
+    assert held.narrowed.tolist() == [False] * 6 + [True]
+    # joint 7's servo: kp 50, kv 15; its target reaches need_high up to ctrl_hi - (need_high + kv dq_max) / kp
+    assert limits.q_max[6] == pytest.approx(2.8973 - (held.need_high[6] + 15.0 * 2.61) / 50.0, abs=1e-12)
+    assert limits.q_min[6] == pytest.approx(-2.8973 + (-held.need_low[6] + 15.0 * 2.61) / 50.0, abs=1e-12)
+    assert 0.0 < held.need_high[6] <= 12.0 and -12.0 <= held.need_low[6] < 0.0
+    np.testing.assert_array_equal(limits.q_max[:6], Q_MAX[:6])
 
 
 def test_actuator_kinds_and_torque_limits_come_from_the_wrappers_force_law(tmp_path):
