@@ -12,7 +12,8 @@ controls. For each recorded env it
   (``jnt_range``, ``|dq| <= dq_max``), and draws one disturbance ``w`` (``|w_j| <= wbar_j``:
   uniform, or ``wbar * sign(dq)``: toward the limit the joint moves to);
 * at every call adds to ``qfrc_applied`` the force ``(M(q) + diag(h d)) w`` of the current stage
-  state (``h d``: the damping Euler/implicitfast treat implicitly, 0 under RK4), replacing its
+  state (``h d``: the damping Euler/implicitfast treat implicitly, under implicitfast with the joint
+  servos' ``kv``; 0 under RK4), replacing its
   previous contribution, so the joints' accelerations change by exactly ``w`` at every stage.
 
 ``--contacts-off`` adds, for the envs it names (default Pusher-v5), a run of the same env with MuJoCo's
@@ -73,6 +74,15 @@ class Recorder:
         self.stages = 4 if rk4 else 1
         damper_off = m.opt.disableflags & (mujoco.mjtDisableBit.mjDSBL_DAMPER | mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
         self.implicit = np.zeros(m.nv) if rk4 or damper_off else m.opt.timestep * m.dof_damping
+        if m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST:
+            # implicitfast also integrates the velocity term of a joint actuator's affine bias implicitly
+            # (a servo's kv: -gear^2 biasprm[2] per unit velocity), so the force that changes the joints'
+            # accelerations by w carries it too (MuJoCo drops it while forcerange clamps that actuator)
+            for a in range(m.nu):
+                if (m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                        and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE):
+                    dof = m.jnt_dofadr[m.actuator_trnid[a, 0]]
+                    self.implicit[dof] -= m.opt.timestep * m.actuator_gear[a, 0] ** 2 * m.actuator_biasprm[a, 2]
         self.w = np.zeros(m.nv)
         self.force = np.zeros(m.nv)
         self.added = np.zeros(m.nv)

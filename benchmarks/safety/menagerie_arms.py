@@ -5,10 +5,20 @@ not project files, so nothing here reads them by default) the env is built at th
 limits (``DATASHEET``, from that folder's README; the iiwa's torque limits from KUKA's datasheet, as
 ``torque_limits=``, since its model has none). Where the actuators cannot hold them, the env's refusal
 is printed and the env is built at :func:`safe_joints.suggest_limits`'s ``dq_max`` and ``ddq_max``
-instead. Then
-``SafeJointsWrapper`` (``wbar = 0``) in acceleration and native mode runs ``--steps`` random-policy
-steps; an independent ``SubstepViolationMonitor`` counts violating (joint, substep) pairs, and the
-steps with a saturated actuator are counted too.
+instead. An arm the env or the wrapper refuses either way is listed as refused.
+
+Then, per arm, four cells of ``--steps`` random-policy steps each (uniform actions of the wrapper's
+action space, resets at the env's time limit): ``SafeJointsWrapper`` (robust bounds, the arm joints
+the env declares) in acceleration and native mode, each at ``wbar = 0`` and at ``wbar = --frac x
+max_wbar`` of the wrapper's own (narrowed) limits. The violations are counted by the independent
+``mjcb_control`` recorder of :mod:`benchmarks.safety.callback_recorder` (it checks the nominal limits,
+``jnt_range`` and ``|dq| <= dq_max``, at every substep, and in the ``wbar > 0`` cells draws the
+disturbance itself, uniform in ``|w| <= wbar``, applied as ``qfrc_applied``); the steps and substeps in
+which an actuator could not give the torque the command needed (``info["saturated"]``,
+``info["saturated_substeps"]``) are counted too, and apart those in a step where the arm touched
+itself or something (a MuJoCo contact: a self-collision, which the joint limits do not prevent).
+The targets: 0 recorded violating substeps in every cell, 0 saturated steps at ``wbar = 0`` outside
+contacts (the exit status is 1 if one is missed)::
 
     python -m benchmarks.safety.menagerie_arms --xml ../shared/menagerie/{panda,fr3,ur5e,iiwa14,xarm7,gen3}.xml
 """
@@ -16,15 +26,21 @@ steps with a saturated actuator are counted too.
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 import warnings
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 import envs  # noqa: F401  (registers SafeJoints/JointReach-v0)
-from envs import SubstepViolationMonitor
-from safe_joints import SafeJointsError, SafeJointsWrapper, suggest_limits
+from benchmarks import harness
+from benchmarks.safety.callback_recorder import Recorder, Recorders
+from safe_joints import SafeJointsError, SafeJointsWrapper, max_wbar, suggest_limits
+
+SCRIPT = "benchmarks.safety.menagerie_arms"
 
 DATASHEET = {  # rad/s (velocity), N m (torque where the model has none)
     "panda": dict(dq_max=[2.175] * 4 + [2.61] * 3),
@@ -34,6 +50,19 @@ DATASHEET = {  # rad/s (velocity), N m (torque where the model has none)
     "xarm7": dict(dq_max=[3.14] * 7),
     "gen3": dict(dq_max=[1.39] * 4 + [1.22] * 3),
 }
+HEADER = ["arm", "limits", "action", "wbar/max_wbar", "steps", "substeps", "violating substeps", "violations",
+          "saturated steps", "saturated substeps", "saturated steps in contact", "steps in contact", "s"]
+
+
+class ContactRecorder(Recorder):
+    """The callback recorder, also noting whether a contact was active at some substep of the current step."""
+
+    contact = False
+
+    def __call__(self, m, d):
+        if self.active and self.data.ncon:
+            self.contact = True
+        super().__call__(m, d)
 
 
 def _short(exc: Exception) -> str:
@@ -41,16 +70,18 @@ def _short(exc: Exception) -> str:
     return text if len(text) < 400 else text[:400] + " ..."
 
 
-def run(xml: Path, steps: int, seed: int) -> None:
+def build(xml: Path) -> tuple[dict, str] | None:
+    """The ``gym.make`` keyword arguments at which ``xml`` builds, and which limits they are; None if refused."""
     name = xml.stem
     kwargs = dict(DATASHEET.get(name, {}))
     if "dq_max" not in kwargs:
         print(f"{name}: no datasheet entry, skipped")
-        return
+        return None
     make = dict(xml_file=str(xml.resolve()), **kwargs)
     try:
         env = gym.make("SafeJoints/JointReach-v0", **make)
         print(f"{name}: builds at the datasheet dq_max {kwargs['dq_max']}")
+        which = "datasheet"
     except SafeJointsError as exc:
         print(f"{name}: refused at the datasheet dq_max: {type(exc).__name__}: {_short(exc)}")
         try:
@@ -60,40 +91,110 @@ def run(xml: Path, steps: int, seed: int) -> None:
             print(f"  suggest_limits: dq_max {suggested.dq_max.tolist()} ddq_max {suggested.ddq_max.round(3).tolist()} "
                   f"max_wbar {suggested.max_wbar.round(3).tolist()} reasons {list(suggested.reason)}")
             env = gym.make("SafeJoints/JointReach-v0", **make)
+            which = "suggest_limits"
         except SafeJointsError as exc2:
-            print(f"  still refused: {type(exc2).__name__}: {_short(exc2)}")
-            return
-    print(f"  env ddq_max {np.round(env.unwrapped.joint_limits.ddq_max, 3).tolist()}")
+            print(f"  refused: {type(exc2).__name__}: {_short(exc2)}")
+            return None
+    u = env.unwrapped
+    print(f"  env ddq_max {np.round(u.joint_limits.ddq_max, 3).tolist()} rad/s²")
+    held = u.held_range
+    for j in np.flatnonzero(held.narrowed):
+        lo, hi = u.model.jnt_range[u.model.joint(u.joint_names[j]).id]
+        print(f"  {u.joint_names[j]}: guarded positions [{held.q_low[j]:.4f}, {held.q_high[j]:.4f}] of the range "
+              f"[{lo:.4f}, {hi:.4f}] rad (its servo's target range, for {held.need_low[j]:.4g} .. "
+              f"{held.need_high[j]:.4g} N m)")
+    return make, which
+
+
+def cells(make: dict, frac: float, recorders: Recorders, seed: int) -> list:
+    """The four wrapped envs of one arm with their recorders (built before the recorders' callback is set)."""
+    out = []
     for action in ("acceleration", "native"):
+        for f in (0.0, frac):
+            wbar = 0.0
+            if f > 0:
+                probe = SafeJointsWrapper(gym.make("SafeJoints/JointReach-v0", **make), action=action)
+                wbar = f * max_wbar(probe.bound_limits, probe.dt)
+            env = SafeJointsWrapper(gym.make("SafeJoints/JointReach-v0", **make), action=action, wbar=wbar)
+            rec = recorders.add(ContactRecorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
+                                                mode="uniform", seed=seed))
+            out.append((action, f, env, rec))
+    return out
+
+
+def run_cell(env, rec: ContactRecorder, steps: int, seed: int) -> dict:
+    """``steps`` random-policy steps; the counts."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    rec.episode_start()
+    saturated = saturated_substeps = in_contact = saturated_in_contact = 0
+    start = time.perf_counter()
+    for _ in range(steps):
+        rec.active, rec.contact = True, False
         try:
-            base = gym.make("SafeJoints/JointReach-v0", **make)
-            wrapped = SafeJointsWrapper(SubstepViolationMonitor(base), action=action)
-        except SafeJointsError as exc:
-            print(f"  {action}: wrapper refused: {type(exc).__name__}: {_short(exc)}")
-            continue
-        wrapped.reset(seed=seed)
-        wrapped.action_space.seed(seed)
-        saturated = 0
-        for _ in range(steps):
-            _, _, terminated, truncated, info = wrapped.step(wrapped.action_space.sample())
-            saturated += int(info["saturated"])
-            if terminated or truncated:
-                wrapped.reset()
-        summary = wrapped.get_wrapper_attr("summary")()
-        print(f"  {action}: {steps} steps, violating joint x substeps {summary['violations']} of "
-              f"{summary['substeps']} substeps, saturated steps {saturated}")
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        finally:
+            rec.active = False
+        saturated += bool(info["saturated"])
+        saturated_substeps += int(info["saturated_substeps"])
+        in_contact += rec.contact
+        saturated_in_contact += bool(info["saturated"]) and rec.contact
+        if terminated or truncated:
+            rec.check_state()
+            env.reset()
+            rec.episode_start()
+    rec.check_state()
+    return dict(substeps=rec.substeps, violating_substeps=rec.violating_substeps, violations=rec.violations,
+                saturated=saturated, saturated_substeps=saturated_substeps, saturated_in_contact=saturated_in_contact,
+                in_contact=in_contact, seconds=time.perf_counter() - start, max_w=rec.max_w)
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--xml", nargs="+", required=True, type=Path, help="arm MJCF files (named as in DATASHEET)")
-    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--steps", type=int, default=20000)
+    p.add_argument("--frac", type=float, default=0.3, help="wbar of the disturbed cells, a fraction of max_wbar")
     p.add_argument("--seed", type=int, default=0)
+    harness.add_out_argument(p)
     args = p.parse_args(argv)
-    warnings.simplefilter("ignore")  # the servo target-range warnings (issue 22, item 5) are not measured here
+    warnings.filterwarnings("ignore", message="Cannot cache compiled function")
+    report = harness.Report(SCRIPT, argv)
+    rows, refused = [], []
     for xml in args.xml:
-        run(xml, args.steps, args.seed)
+        built = build(xml)
+        if built is None:
+            refused.append(xml.stem)
+            continue
+        make, which = built
+        recorders = Recorders()
+        try:
+            arm_cells = cells(make, args.frac, recorders, args.seed)
+        except SafeJointsError as exc:
+            print(f"  wrapper refused: {type(exc).__name__}: {_short(exc)}")
+            refused.append(xml.stem)
+            continue
+        recorders.install()
+        try:
+            for action, f, env, rec in arm_cells:
+                r = run_cell(env, rec, args.steps, args.seed)
+                rows.append([xml.stem, which, action, f, args.steps, r["substeps"], r["violating_substeps"],
+                             r["violations"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
+                             r["in_contact"], r["seconds"]])
+                print(f"  {action:<12} wbar {f:.2f} max_wbar: {r['violating_substeps']} violating substeps of "
+                      f"{r['substeps']}, saturated steps {r['saturated']} ({r['saturated_in_contact']} in contact), "
+                      f"substeps {r['saturated_substeps']}; steps in contact {r['in_contact']}; max |w|/wbar "
+                      f"{r['max_w']:.3f}; {r['seconds']:.0f} s", flush=True)
+        finally:
+            mujoco.set_mjcb_control(None)
+    print(f"# robust wrapper, random policy, violations counted by the mjcb_control recorder (nominal limits); "
+          f"refused: {', '.join(refused) or 'none'}")
+    report.table("cells", HEADER, rows, ["", "", "", ".2f", "d", "d", "d", "d", "d", "d", "d", "d", ".0f"])
+    report.data["refused"] = refused
+    report.target("recorded violating substeps", sum(r[6] for r in rows), "==", 0, fmt="d")
+    report.target("saturated steps at wbar = 0 outside contacts", sum(r[8] - r[10] for r in rows if r[3] == 0),
+                  "==", 0, fmt="d")
+    return report.finish(args.out, check=True)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
