@@ -17,7 +17,10 @@ disturbance itself, uniform in ``|w| <= wbar``, applied as ``qfrc_applied``); th
 which an actuator could not give the torque the command needed (``info["saturated"]``,
 ``info["saturated_substeps"]``) are counted too, and apart those in a step where the arm touched
 itself or something (a MuJoCo contact: a self-collision, which the joint limits do not prevent).
-The targets: 0 recorded violating substeps in every cell, 0 saturated steps at ``wbar = 0`` outside
+``--contacts-off`` names arms that are also run with MuJoCo's contacts disabled (``mjDSBL_CONTACT``,
+set before wrapping): UR5e's collision capsules let its forearm meet its wrist, a force outside the
+``|w| <= wbar`` the guarantee assumes, and those rows show the guarantee with it taken away. The
+targets: 0 recorded violating substeps in every cell, 0 saturated steps at ``wbar = 0`` outside
 contacts (the exit status is 1 if one is missed)::
 
     python -m benchmarks.safety.menagerie_arms --xml ../shared/menagerie/{panda,fr3,ur5e,iiwa14,xarm7,gen3}.xml
@@ -106,16 +109,23 @@ def build(xml: Path) -> tuple[dict, str] | None:
     return make, which
 
 
-def cells(make: dict, frac: float, recorders: Recorders, seed: int) -> list:
+def _made(make: dict, contacts: bool) -> gym.Env:
+    env = gym.make("SafeJoints/JointReach-v0", **make)
+    if not contacts:  # before wrapping: the wrapper reads the disable flags when it is built
+        env.unwrapped.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return env
+
+
+def cells(make: dict, frac: float, recorders: Recorders, seed: int, contacts: bool = True) -> list:
     """The four wrapped envs of one arm with their recorders (built before the recorders' callback is set)."""
     out = []
     for action in ("acceleration", "native"):
         for f in (0.0, frac):
             wbar = 0.0
             if f > 0:
-                probe = SafeJointsWrapper(gym.make("SafeJoints/JointReach-v0", **make), action=action)
+                probe = SafeJointsWrapper(_made(make, contacts), action=action)
                 wbar = f * max_wbar(probe.bound_limits, probe.dt)
-            env = SafeJointsWrapper(gym.make("SafeJoints/JointReach-v0", **make), action=action, wbar=wbar)
+            env = SafeJointsWrapper(_made(make, contacts), action=action, wbar=wbar)
             rec = recorders.add(ContactRecorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
                                                 mode="uniform", seed=seed))
             out.append((action, f, env, rec))
@@ -155,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--frac", type=float, default=0.3, help="wbar of the disturbed cells, a fraction of max_wbar")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--contacts-off", default="", help="arms (comma-separated) also run with contacts disabled")
     harness.add_out_argument(p)
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
@@ -166,26 +177,28 @@ def main(argv: list[str] | None = None) -> int:
             refused.append(xml.stem)
             continue
         make, which = built
-        recorders = Recorders()
-        try:
-            arm_cells = cells(make, args.frac, recorders, args.seed)
-        except SafeJointsError as exc:
-            print(f"  wrapper refused: {type(exc).__name__}: {_short(exc)}")
-            refused.append(xml.stem)
-            continue
-        recorders.install()
-        try:
-            for action, f, env, rec in arm_cells:
-                r = run_cell(env, rec, args.steps, args.seed)
-                rows.append([xml.stem, which, action, f, args.steps, r["substeps"], r["violating_substeps"],
-                             r["violations"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
-                             r["in_contact"], r["seconds"]])
-                print(f"  {action:<12} wbar {f:.2f} max_wbar: {r['violating_substeps']} violating substeps of "
-                      f"{r['substeps']}, saturated steps {r['saturated']} ({r['saturated_in_contact']} in contact), "
-                      f"substeps {r['saturated_substeps']}; steps in contact {r['in_contact']}; max |w|/wbar "
-                      f"{r['max_w']:.3f}; {r['seconds']:.0f} s", flush=True)
-        finally:
-            mujoco.set_mjcb_control(None)
+        for contacts in (True, False) if xml.stem in args.contacts_off.split(",") else (True,):
+            arm = xml.stem if contacts else f"{xml.stem} (contacts off)"
+            recorders = Recorders()
+            try:
+                arm_cells = cells(make, args.frac, recorders, args.seed, contacts)
+            except SafeJointsError as exc:
+                print(f"  wrapper refused: {type(exc).__name__}: {_short(exc)}")
+                refused.append(xml.stem)
+                break
+            recorders.install()
+            try:
+                for action, f, env, rec in arm_cells:
+                    r = run_cell(env, rec, args.steps, args.seed)
+                    rows.append([arm, which, action, f, args.steps, r["substeps"], r["violating_substeps"],
+                                 r["violations"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
+                                 r["in_contact"], r["seconds"]])
+                    print(f"  {arm} {action:<12} wbar {f:.2f} max_wbar: {r['violating_substeps']} violating substeps "
+                          f"of {r['substeps']}, saturated steps {r['saturated']} ({r['saturated_in_contact']} in "
+                          f"contact), substeps {r['saturated_substeps']}; steps in contact {r['in_contact']}; max "
+                          f"|w|/wbar {r['max_w']:.3f}; {r['seconds']:.0f} s", flush=True)
+            finally:
+                mujoco.set_mjcb_control(None)
     print(f"# robust wrapper, random policy, violations counted by the mjcb_control recorder (nominal limits); "
           f"refused: {', '.join(refused) or 'none'}")
     report.table("cells", HEADER, rows, ["", "", "", ".2f", "d", "d", "d", "d", "d", "d", "d", "d", ".0f"])
