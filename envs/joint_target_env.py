@@ -26,6 +26,7 @@ from safe_joints import (
     JointIndices,
     JointLimits,
     ParameterError,
+    UnsupportedEnvError,
     actuated_joint_ids,
     control_callback_suspended,
     held_range,
@@ -238,7 +239,11 @@ class JointTargetEnv(MujocoEnv):
         limits = JointLimits(q_min, q_max, dq_max, ddq_max)
         # a servo's target is clipped to its ctrlrange: near the end of it the servo cannot push further,
         # so the guarded range is where it still gives every torque these limits may ask for
-        held = held_range(self.model, select_joints(self.model, self.joint_names), limits.dq_max, limits.ddq_max)
+        try:
+            held = held_range(self.model, select_joints(self.model, self.joint_names), limits.dq_max,
+                              limits.ddq_max)
+        except UnsupportedEnvError:  # joints the wrapper cannot control (it says why when built): no cut
+            return limits
         self.held_range = held
         return limits.replace(q_min=np.where(self._limited, held.q_low, q_min),
                               q_max=np.where(self._limited, held.q_high, q_max))
