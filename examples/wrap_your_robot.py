@@ -3,8 +3,9 @@
 ``SafeJoints/JointReach-v0`` turns an MJCF file into a joint-space reaching env (targets partly
 beyond the limits, so an agent presses against them); ``SafeJointsWrapper`` guards its joints.
 Without ``--xml`` the script writes a small 3-link arm of its own. The limits the wrapper
-enforces: the MJCF joint ranges, the ``dq_max`` you give, and a ``ddq_max`` the actuators' torque
-limits can always deliver (estimated from the model unless you give it). A model whose actuators
+enforces: the MJCF joint ranges (cut, for a position servo whose ``ctrlrange`` is about its joint
+range, to where its clipped target can still push: ``held_range``), the ``dq_max`` you give, and a
+``ddq_max`` the actuators' torque limits can always deliver (estimated from the model unless you give it). A model whose actuators
 have no torque limit (no ``forcerange``, no joint ``actuatorfrcrange``) needs ``--torque-limits``
 (N m per joint, the datasheet's); where the actuators cannot hold ``--dq-max``, the env says which
 limits they hold (``safe_joints.suggest_limits``).
@@ -79,6 +80,10 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"guarded joints: {', '.join(env.get_wrapper_attr('selection').names)}")
     print(f"limits: q in [{limits.q_min.round(3)}, {limits.q_max.round(3)}] rad, dq_max {limits.dq_max.round(3)} "
           f"rad/s, ddq_max {limits.ddq_max.round(3)} rad/s²")
+    held = env.get_wrapper_attr("held_range")
+    if held.narrowed.any():  # servos whose ctrlrange cannot push further at the end of the joint range
+        print(f"kept in q in [{held.q_low.round(3)}, {held.q_high.round(3)}] rad, where each servo's target, "
+              "clipped to its ctrlrange, still gives every torque the limits may ask for")
     env.reset(seed=args.seed)
     env.action_space.seed(args.seed)
     for _ in range(args.steps):  # a random policy: the most aggressive explorer there is
