@@ -13,7 +13,9 @@ terms at sampled states, :func:`check_ddq_max` scales ``ddq_max`` until every ro
 
 ``implicit_diagonal`` (:func:`safe_joints.engine.actuators.implicit_diagonal`, the wrapper's own) is what
 MuJoCo's integrator adds to ``M`` when it integrates velocity-dependent forces implicitly (joint
-damping under Euler, also the servos' ``kv`` under implicitfast, nothing under RK4), so that ``A``
+damping under Euler, also the servos' ``kv`` under implicitfast and implicit, nothing under RK4;
+implicit adds the Coriolis terms' velocity derivative ``h d qfrc_bias / d dq`` at each state,
+:func:`safe_joints.engine.implicit.velocity_matrix`), so that ``A``
 maps the acceleration of one physics substep to the actuator torque exactly (checked for motors
 under Euler and servos under implicitfast in ``tests/test_envs.py`` and ``tests/test_panda_env.py``).
 The torque limit ``tau_max`` of a servo is its ``forcerange``: this holds where its ``ctrlrange``
@@ -52,6 +54,7 @@ import numpy as np
 
 from safe_joints import ParameterError
 from safe_joints.engine.actuators import implicit_diagonal
+from safe_joints.engine.implicit import velocity_matrix
 
 __all__ = ["DriftError", "KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
            "kernel_velocity_caps", "sample_torque_demand"]
@@ -116,10 +119,8 @@ class _Evaluator:
     """``|A|`` and ``drift`` of the joints ``dof_ids`` at one state (other dofs at ``qpos0``, rest)."""
 
     def __init__(self, model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray) -> None:
-        integrator = mujoco.mjtIntegrator(int(model.opt.integrator))
-        if integrator == mujoco.mjtIntegrator.mjINT_IMPLICIT:  # implicit_diagonal covers Euler, implicitfast, RK4
-            raise ParameterError("the model's integrator must be Euler, implicitfast or RK4 for the torque check. "
-                                 f"Got: {integrator.name}")
+        # implicit also integrates the Coriolis terms implicitly: h d qfrc_bias / d qvel joins A, with the state
+        self.coriolis = int(model.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICIT)
         self.model, self.data = model, mujoco.MjData(model)
         self.qpos_ids, self.dof_ids = qpos_ids, dof_ids
         self.full = np.zeros((model.nv, model.nv))
@@ -133,7 +134,10 @@ class _Evaluator:
         mujoco.mj_fullM(m, d, self.full)
         ids = self.dof_ids
         drift = np.abs(d.qfrc_bias[ids] - d.qfrc_passive[ids]) + m.dof_frictionloss[ids]
-        return np.abs(self.full[np.ix_(ids, ids)] + self.damping), drift
+        A = self.full[np.ix_(ids, ids)] + self.damping
+        if self.coriolis:
+            A += (velocity_matrix(m, d, bias=True) - velocity_matrix(m, d, bias=False))[np.ix_(ids, ids)]
+        return np.abs(A), drift
 
 
 def sample_torque_demand(model: mujoco.MjModel, qpos_ids: np.ndarray, dof_ids: np.ndarray,

@@ -100,6 +100,7 @@ IMPLICIT_CASES = [
     ("implicitfast", "general", "", ""),
     ("implicitfast", "position", 'damping="2"', 'damper="disable"'),
     ("implicitfast", "position", 'damping="2"', 'actuation="disable"'),
+    ("implicitfast", "position", 'damping="2" actuatorfrcrange="-30 30"', ""),
     ("RK4", "position", 'damping="2"', ""),
 ]
 
@@ -109,7 +110,8 @@ def test_implicit_diagonal_is_what_mj_step_applies(integrator, kind, joint, flag
     """(dq_after - dq_before) / h of one Euler/implicitfast mj_step equals (M + diag(implicit))^-1 f
     with f = qfrc_smooth + qfrc_constraint of that state, to 1e-9, at 100 random states whose servo
     forces are inside forcerange; when forcerange clamps a servo, its kv share (implicit_kv) drops out,
-    as in MuJoCo's mjd_actuator_vel. Under RK4 the diagonal is zero (not checked against mj_step)."""
+    as in MuJoCo's mjd_actuator_vel, and (MuJoCo 4.2) so does it when the joint's actuatorfrcrange clamps the
+    joint torque. Under RK4 the diagonal is zero (not checked against mj_step)."""
     m = model(arm_xml(integrator=integrator, actuator=kind, joint=joint, flag=flag))
     diag = implicit_diagonal(m)
     if integrator == "RK4":
@@ -119,7 +121,7 @@ def test_implicit_diagonal_is_what_mj_step_applies(integrator, kind, joint, flag
     am = select_joints(m).actuators
     full = np.zeros((m.nv, m.nv))
     rng = np.random.default_rng(2)
-    clamped_seen = 0
+    clamped_seen = joint_clamped_seen = 0
     for _ in range(100):
         _random_state(m, d, rng)
         mujoco.mj_forward(m, d)
@@ -127,16 +129,20 @@ def test_implicit_diagonal_is_what_mj_step_applies(integrator, kind, joint, flag
         mujoco.mj_fullM(m, d, full)
         expected_diag = diag.copy()
         for i in range(am.n):
-            force = d.actuator_force[am.ids[i]]
+            force, torque = d.actuator_force[am.ids[i]], d.qfrc_actuator[am.dofs[i]]
             if force <= am.force_low[i] or force >= am.force_high[i]:
                 expected_diag[am.dofs[i]] -= am.implicit_kv[i]
                 clamped_seen += 1
+            elif torque <= am.torque_low[i] or torque >= am.torque_high[i]:
+                expected_diag[am.dofs[i]] -= am.implicit_kv[i]
+                joint_clamped_seen += 1
         dq0 = d.qvel.copy()
         mujoco.mj_step(m, d)
         realised = (d.qvel - dq0) / m.opt.timestep
         np.testing.assert_allclose(realised, np.linalg.solve(full + np.diag(expected_diag), f), rtol=0, atol=1e-9)
     if kind == "position" and integrator == "implicitfast" and not flag:
         assert clamped_seen > 0  # the clamped case was exercised
+    assert (joint_clamped_seen > 0) == ("actuatorfrcrange" in joint)
     h = m.opt.timestep
     if integrator == "Euler":
         assert diag == pytest.approx(0.0 if flag else h * m.dof_damping)
@@ -186,18 +192,20 @@ def test_two_actuators_on_a_controlled_joint():
     assert _selection_error(xml) == "each controlled joint must have one actuator. Got: several on joint 'elbow'"
 
 
-def test_implicitfast_with_fluid_forces():
-    xml = arm_xml(option='density="1.2" viscosity="0.00002"')
-    assert _selection_error(xml).startswith("implicitfast models must have no fluid forces (their velocity "
-                                            "derivative is not diagonal). Got: density 1.2")
+def test_implicitfast_with_fluid_forces_evaluates_the_implicit_term():
+    """Refused before (not diagonal): the inverse dynamics now evaluates the term at every substep
+    (tests/test_implicit.py checks the accelerations)."""
+    assert select_joints(model(arm_xml(option='density="1.2" viscosity="0.00002"'))).velocity_coupled
+    assert not select_joints(model(arm_xml())).velocity_coupled
 
 
-def test_implicitfast_with_a_velocity_dependent_tendon_actuator_on_the_tree():
-    xml = arm_xml(child=FINGERS, tendons=GRASP_TENDON,
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit"])
+def test_a_velocity_dependent_tendon_actuator_on_the_tree_is_supported(integrator):
+    """A tendon gripper whose force depends on velocity (refused before under implicitfast) passes through."""
+    xml = arm_xml(integrator=integrator, child=FINGERS, tendons=GRASP_TENDON,
                   extra_actuators='<general name="g" tendon="grasp" biastype="affine" biasprm="0 -10 -1"/>')
-    message = _selection_error(xml, ["shoulder", "elbow"])
-    assert message == ("actuators on the controlled joints' trees whose force depends on velocity must have a joint "
-                       "transmission under implicitfast. Got: actuator 'g' (mjTRN_TENDON)")
+    sel = select_joints(model(xml), ["shoulder", "elbow"])
+    assert sel.velocity_coupled and sel.pass_through.tolist() == [2]
 
 
 def test_pass_through_actuators_are_found():

@@ -379,15 +379,49 @@ def test_actuator_kinds_and_torque_limits_come_from_the_wrappers_force_law(tmp_p
     assert actuator_kind(m, m.actuator("w2_motor").id) == "motor"
 
 
-def test_torque_check_refuses_the_implicit_integrator(tmp_path):
-    from envs.torque_check import sample_torque_demand
+def test_torque_check_under_the_implicit_integrator_is_what_mj_step_needs():
+    """Under integrator="implicit" the torque check's matrix ``A`` (rows: torques, columns: accelerations)
+    includes the velocity derivative of the Coriolis terms: at random states, its |A| equals the
+    |d tau / d a| measured from mj_step (a unit torque per joint through qfrc_applied, the servos inside
+    their forcerange) to 1e-6, and differs from implicitfast's by more than that."""
+    from envs.torque_check import _Evaluator
 
-    xml = open(PANDA_XML).read().replace('integrator="implicitfast"', 'integrator="implicit"')
-    m = mujoco.MjModel.from_xml_string(xml)  # panda.xml loads no files (primitive geoms only)
+    xml = open(PANDA_XML).read()
+    models = {kind: mujoco.MjModel.from_xml_string(xml.replace('integrator="implicitfast"', f'integrator="{kind}"'))
+              for kind in ("implicit", "implicitfast")}  # panda.xml loads no files (primitive geoms only)
+    m = models["implicit"]
     joints = np.arange(7)
-    with pytest.raises(ParameterError, match="the model's integrator must be Euler, implicitfast or RK4 for the "
-                                             "torque check. Got: mjINT_IMPLICIT"):
-        sample_torque_demand(m, joints, joints, m.jnt_range, DQ_MAX, samples=1)
+    evaluators = {kind: _Evaluator(mm, joints, joints) for kind, mm in models.items()}
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1])
+        dq = rng.uniform(-DQ_MAX, DQ_MAX)
+        got = {kind: evaluate(q, dq)[0] for kind, evaluate in evaluators.items()}
+        measured = np.abs(np.linalg.inv(_accel_per_torque(m, q, dq)))
+        np.testing.assert_allclose(got["implicit"], measured, rtol=0, atol=1e-6)
+        assert np.abs(got["implicit"] - got["implicitfast"]).max() > 1e-4
+
+
+def _accel_per_torque(m, q, dq):
+    """``d a / d tau`` (``(7, 7)``): the realised acceleration of one mj_step per unit of qfrc_applied, servo
+    targets that put each servo's force at zero (inside forcerange: its kv is integrated implicitly)."""
+    d = mujoco.MjData(m)
+    out = np.zeros((7, 7))
+    base = None
+    for j in range(-1, 7):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = q, dq
+        kp, kv = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
+        d.ctrl[:] = q + kv * dq / kp
+        if j >= 0:
+            d.qfrc_applied[j] = 1.0
+        mujoco.mj_step(m, d)
+        a = (d.qvel - dq) / m.opt.timestep
+        if j < 0:
+            base = a
+        else:
+            out[:, j] = a - base
+    return out
 
 
 def test_generic_without_dq_max_has_no_limits():

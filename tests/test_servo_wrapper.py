@@ -67,7 +67,7 @@ def _rollout(wrapped, rec, steps, seed, policy=None):
     return np.array(errors), np.array(saturated), np.array(recount)
 
 
-@pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit", "Euler", "RK4"])
 @pytest.mark.parametrize(("kind", "feature"), CASES)
 def test_realised_acceleration_equals_the_command(tmp_path, integrator, kind, feature):
     """300 random steps: at every substep of every step where no actuator limit bound,
@@ -265,7 +265,7 @@ def _free_space_accel(env, ctrl):
     return (d.qvel - src.qvel) / m.opt.timestep
 
 
-@pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit", "Euler", "RK4"])
 @pytest.mark.parametrize("child", ["fingers", "pendulum"])
 def test_native_accelerations_with_other_tree_dofs_match_mujocos_own(tmp_path, integrator, child):
     """action="native", position servos on an arm whose forearm carries other dofs (finger servos passing
@@ -291,7 +291,7 @@ def test_native_accelerations_with_other_tree_dofs_match_mujocos_own(tmp_path, i
 
 
 # ------------------------------ compiled vs Python loops
-@pytest.mark.parametrize("integrator", ["implicitfast", "RK4"])
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit", "RK4"])
 def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
     """The wrapper alone runs compiled (the whole Euler/implicitfast step, or the RK4 stage callback);
     with another hook the controller runs from Python. Servo arm with finger servos passing through,
@@ -313,7 +313,7 @@ def test_compiled_loops_match_the_python_hooks(tmp_path, integrator):
     assert fast.loop.compiled_steps == 200 and slow.loop.compiled_steps == 0
 
 
-@pytest.mark.parametrize("integrator", ["implicitfast", "Euler", "RK4"])
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit", "Euler", "RK4"])
 def test_native_servo_targets_compiled_match_the_python_path(tmp_path, integrator):
     """Native mode (servo targets, finger servos passing through): the wholly compiled step (its first
     substep reusing the forward stages of ``_mjc.project_native`` where the state is unchanged) and the

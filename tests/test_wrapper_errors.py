@@ -95,10 +95,15 @@ def test_no_actuator(tmp_path):
         SafeJointsWrapper(env, dq_max=1.0)
 
 
-def test_unsupported_integrator(hinge_env):
+def test_every_integrator_of_mujoco_is_supported_and_an_unknown_one_refused(hinge_env):
+    """implicit (refused before) builds like the others; an integrator code MuJoCo 4.2 does not have is refused."""
     env = hinge_env(option='<option timestep="0.01" integrator="implicit"/>')
+    wrapped = SafeJointsWrapper(env, dq_max=1.0)
+    assert wrapped.loop.integrator == "implicit" and wrapped.loop.semi_implicit
+    env = hinge_env()
+    env.unwrapped.model.opt.integrator = 9
     with pytest.raises(UnsupportedEnvError,
-                       match=r"integrator must be Euler, implicitfast or RK4\. Got: mjINT_IMPLICIT"):
+                       match=r"integrator must be Euler, implicit, implicitfast or RK4\. Got: integrator 9"):
         SafeJointsWrapper(env, dq_max=1.0)
 
 

@@ -57,9 +57,9 @@ class ActuatorModel(NamedTuple):
             to a user's ``torque_limits`` (:func:`actuator_model`).
         gravcomp: 1.0 where the joint has ``actuatorgravcomp`` (``qfrc_gravcomp`` is then part of
             the actuator torque, inside its clamp, instead of the passive force), else 0.0.
-        implicit_kv: ``-h gear bias_dq`` (``h gear^2 kv`` for a servo) under implicitfast, else 0:
+        implicit_kv: ``-h gear bias_dq`` (``h gear^2 kv`` for a servo) under implicit(fast), else 0:
             this actuator's share of :func:`implicit_diagonal` at its dof, which MuJoCo drops while
-            ``forcerange`` clamps the force.
+            ``forcerange`` clamps the force or ``actuatorfrcrange`` the joint torque.
     """
 
     ids: np.ndarray
@@ -191,28 +191,30 @@ def _integrator(model: mujoco.MjModel) -> str:
 
 
 def implicit_diagonal(model: mujoco.MjModel) -> np.ndarray:
-    """``(nv,)`` ``h (damping - d qfrc_actuator / d dq)``: what the integrator treats implicitly.
+    """``(nv,)`` ``h (damping - d qfrc_actuator / d dq)``: what the integrator treats implicitly on the diagonal.
 
     An acceleration ``a`` of the substep is realised by the generalised force
-    ``(M + diag(implicit_diagonal)) a``. From MuJoCo 4's ``mj_EulerSkip``, ``mj_implicitSkip``,
+    ``(M + diag(implicit_diagonal)) a`` (plus, where :mod:`safe_joints.engine.implicit` finds more, its
+    state-dependent rest). From MuJoCo 4's ``mj_EulerSkip``, ``mj_implicitSkip``,
     ``mjd_passive_vel`` and ``mjd_actuator_vel``:
 
     * Euler: ``M + h diag(dof_damping + actuator damping gear^2)`` (joint damping only, none with
       ``mjDSBL_EULERDAMP`` or ``mjDSBL_DAMPER``);
-    * implicitfast: ``M - h qDeriv`` with ``qDeriv`` the velocity derivative of passive and actuator
-      forces (no Coriolis terms): the same damping (unless ``mjDSBL_DAMPER``) plus, for every
-      joint-transmission actuator with an affine bias, ``-gear^2 biasprm[2]`` (``gear^2 kv`` for a
-      servo), unless actuation or the actuator's group is disabled. MuJoCo drops an actuator's
-      term while its force is clamped by ``forcerange`` (the joint-level ``actuatorfrcrange`` clamp
-      does not drop it); this diagonal assumes the unclamped case, where a commanded acceleration
-      can be realised at all. Fixed gains have no velocity term. Tendon damping, fluid forces and
-      non-joint actuators also enter ``qDeriv`` off the diagonal: the joint selection refuses them
-      on the controlled joints' trees (:func:`check_diagonal`);
+    * implicitfast and implicit: ``M - h qDeriv`` with ``qDeriv`` the velocity derivative of passive and
+      actuator forces (implicit: and of minus the bias forces). Its constant diagonal is this: the same
+      damping (unless ``mjDSBL_DAMPER``) plus, for every joint-transmission actuator with an affine bias,
+      ``-gear^2 biasprm[2]`` (``gear^2 kv`` for a servo), unless actuation or the actuator's group is
+      disabled. MuJoCo drops an actuator's term while its force is clamped by ``forcerange`` and (4.2,
+      measured) while its joint's ``actuatorfrcrange`` clamps the joint torque
+      (:func:`safe_joints.engine.implicit.kv_dropped`); this diagonal assumes the unclamped case, where a
+      commanded acceleration can be realised at all. Fixed gains have no velocity term.
+      Coriolis terms (implicit), tendon damping, fluid forces and non-joint actuators enter ``qDeriv``
+      off the diagonal and with the state: :func:`safe_joints.engine.implicit.has_velocity_coupling`;
     * RK4: nothing (zeros).
     """
     kind = _integrator(model)
     out = np.zeros(model.nv)
-    if kind not in ("mjINT_EULER", "mjINT_IMPLICITFAST"):
+    if kind not in ("mjINT_EULER", "mjINT_IMPLICITFAST", "mjINT_IMPLICIT"):
         return out
     flags = int(model.opt.disableflags)
     damper_off = flags & int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
@@ -230,9 +232,9 @@ def implicit_diagonal(model: mujoco.MjModel) -> np.ndarray:
 
 
 def _implicit_actuation(model: mujoco.MjModel) -> float:
-    """1.0 when the integrator treats actuator velocity terms implicitly (implicitfast, actuation on)."""
+    """1.0 when the integrator treats actuator velocity terms implicitly (implicit(fast), actuation on)."""
     off = int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
-    return 1.0 if _integrator(model) == "mjINT_IMPLICITFAST" and not off else 0.0
+    return 1.0 if _integrator(model) in ("mjINT_IMPLICITFAST", "mjINT_IMPLICIT") and not off else 0.0
 
 
 def _enabled(model: mujoco.MjModel, a: int) -> bool:
@@ -245,53 +247,6 @@ def _joint_actuators(model: mujoco.MjModel) -> list[int]:
     one_dof = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
     return [a for a in range(model.nu) if model.actuator_trntype[a] == int(mujoco.mjtTrn.mjTRN_JOINT)
             and model.jnt_type[model.actuator_trnid[a, 0]] in one_dof]
-
-
-def check_diagonal(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.ndarray) -> None:
-    """Refuse what would make the implicit term non-diagonal on the dofs ``tree_dofs``.
-
-    ``moments``: ``(nu, nv)`` actuator moments (any nonzero entry of a sampled state). Under
-    implicitfast: tendon damping on a tendon that moves one of those dofs, fluid forces, and
-    velocity-dependent actuators (affine gain or bias, muscle) whose transmission is not a joint.
-    Nonlinear dof damping (a damping polynomial) is refused under Euler and implicitfast.
-    """
-    kind = _integrator(model)
-    if kind == "mjINT_RK4" or tree_dofs.size == 0:
-        return
-    poly = np.flatnonzero(np.any(model.dof_dampingpoly[tree_dofs] != 0, axis=1))
-    if poly.size:
-        joint = _name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.dof_jntid[tree_dofs[poly[0]]]))
-        raise UnsupportedEnvError(f"joints coupled to the controlled ones must have linear damping. Got: a damping "
-                                  f"polynomial on joint {joint!r}")
-    if kind != "mjINT_IMPLICITFAST":
-        return
-    if model.opt.density > 0 or model.opt.viscosity > 0:
-        raise UnsupportedEnvError(f"implicitfast models must have no fluid forces (their velocity derivative is "
-                                  f"not diagonal). Got: density {model.opt.density}, viscosity {model.opt.viscosity}")
-    if model.ntendon:
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        jac = np.zeros((model.ntendon, model.nv))
-        mujoco.mju_sparse2dense(jac, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
-        for t in range(model.ntendon):
-            if model.tendon_damping[t] > 0 and np.any(jac[t, tree_dofs] != 0):
-                raise UnsupportedEnvError(
-                    f"tendons on the controlled joints' trees must have no damping under implicitfast (not diagonal). "
-                    f"Got: tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r} with damping "
-                    f"{model.tendon_damping[t]}")
-    joint_acts = set(_joint_actuators(model))
-    for a in range(model.nu):
-        if a in joint_acts or not np.any(moments[a, tree_dofs] != 0):
-            continue
-        gain, bias = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a])
-        velocity = ((bias == int(mujoco.mjtBias.mjBIAS_AFFINE) and model.actuator_biasprm[a, 2])
-                    or (gain == int(mujoco.mjtGain.mjGAIN_AFFINE) and model.actuator_gainprm[a, 2])
-                    or gain == int(mujoco.mjtGain.mjGAIN_MUSCLE))
-        if velocity:
-            raise UnsupportedEnvError(
-                f"actuators on the controlled joints' trees whose force depends on velocity must have a joint "
-                f"transmission under implicitfast. Got: actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r} "
-                f"({mujoco.mjtTrn(int(model.actuator_trntype[a])).name})")
 
 
 # ---------------------------------------------------------------- the force law (compiled)
@@ -317,14 +272,6 @@ def joint_torque(am, i, ctrl, q, dq, gravcomp):
     tau = am.gear[i] * _clamp(force, am.force_low[i], am.force_high[i])
     tau += am.gravcomp[i] * gravcomp
     return _clamp(tau, am.torque_low[i], am.torque_high[i])
-
-
-@kernel(inline="always")
-def force_is_clamped(am, i, ctrl, q, dq):
-    """Whether ``forcerange`` clamps actuator ``i``'s force (then implicitfast drops its velocity term)."""
-    c = _clamp(ctrl, am.ctrl_low[i], am.ctrl_high[i])
-    force = am.gain[i] * c + am.bias0[i] + am.bias_q[i] * q + am.bias_dq[i] * dq
-    return force <= am.force_low[i] or force >= am.force_high[i]
 
 
 @kernel(inline="always")

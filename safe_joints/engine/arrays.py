@@ -10,7 +10,27 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["AccelForce", "ControlArrays", "CountLimits", "ForwardSnapshot", "ProjectionSetup", "StateLog"]
+__all__ = ["AccelForce", "ControlArrays", "CountLimits", "ForwardSnapshot", "ProjectionSetup", "StateLog",
+           "VelocityTerms"]
+
+
+class VelocityTerms(NamedTuple):
+    """The part of the integrator's implicit term that is not the constant diagonal ``implicit`` of
+    :class:`ControlArrays`, evaluated at every substep (:mod:`safe_joints.engine.implicit`): MuJoCo's
+    ``implicit`` and ``implicitfast`` realise ``(M - h qDeriv) a = f``, and ``-h qDeriv`` is
+    ``diag(implicit)`` plus this ``deriv`` (Coriolis terms under ``implicit``; actuators of any
+    transmission, tendon damping and fluid forces on the controlled trees).
+    """
+
+    deriv: np.ndarray  # (nv, nv) -h qDeriv - diag(implicit) on the rows of G and C; (0, 0): the term is diagonal
+    qderiv: np.ndarray  # (nD,) data.qDeriv (MuJoCo's sparse dof-dof layout, rows D_rowadr/D_rownnz/D_colind)
+    rowadr: np.ndarray  # (nv,) intp, model.D_rowadr
+    rownnz: np.ndarray  # (nv,) intp, model.D_rownnz
+    colind: np.ndarray  # (nD,) intp, model.D_colind
+    frc_low: np.ndarray  # (n,) the controlled joints' actuatorfrcrange as MuJoCo clamps it (-inf if not limited)
+    frc_high: np.ndarray  # (n,)
+    h: float  # timestep, s
+    bias: int  # 1: qDeriv includes -d qfrc_bias / d qvel (integrator implicit), 0: not (implicitfast)
 
 
 class ControlArrays(NamedTuple):
@@ -34,7 +54,7 @@ class ControlArrays(NamedTuple):
     work: np.ndarray  # (4, nv) scratch; row 3: the realised acceleration a of G and C being solved for
     mass: np.ndarray  # (nv, nv) scratch: the dense inertia M (filled when C is not empty or under constraints)
     block_dofs: np.ndarray  # (n + nc,) intp, G then C: the rows and columns of the trees' block of M
-    block: np.ndarray  # (n + nc, n + nc) scratch: that block of M + diag(implicit), or its elimination
+    block: np.ndarray  # (n + nc, n + nc) scratch: that block of M + diag(implicit) + deriv, or its elimination
     block_rhs: np.ndarray  # (n + nc,) scratch: a right-hand side solved with it
     ctrl_sum: np.ndarray  # (n,) sum of the controls applied over the step's substeps
     qpos: np.ndarray  # (nq,) data.qpos
@@ -47,6 +67,7 @@ class ControlArrays(NamedTuple):
     qfrc_constraint: np.ndarray  # (nv,) data.qfrc_constraint
     qfrc_applied: np.ndarray  # (nv,) data.qfrc_applied
     ctrl: np.ndarray  # (nu,) data.ctrl
+    velocity: Any  # VelocityTerms: the implicit term beyond ``implicit`` (deriv (0, 0) where there is none)
 
 
 class ProjectionSetup(NamedTuple):

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from .actuators import ActuatorModel
-from .arrays import ControlArrays
+from .arrays import ControlArrays, VelocityTerms
 
 __all__ = ["CONTEXT_SIZE", "CONTROLS", "FORCE", "STAGES", "STAGE_FUNCTION", "applies", "python_context",
            "reset_counters", "stages_per_step"]
@@ -26,8 +26,9 @@ __all__ = ["CONTEXT_SIZE", "CONTROLS", "FORCE", "STAGES", "STAGE_FUNCTION", "app
  APPLIES,  # compiled stage controls applied
  NV, NO_ISLAND, OFFSETS, QFRC_APPLIED, W_ACCEL, W_FORCE, W_ADDED, W_DAMPING) = range(13)  # sizes and addresses
 CONTROLS_AT = 13  # first slot of the ControlArrays' (address, rows, cols) triples
-# 3 slots per array field, the nested ActuatorModel's fields in place of its own
-CONTEXT_SIZE = CONTROLS_AT + 3 * (len(ControlArrays._fields) - 1 + len(ActuatorModel._fields))
+# 3 slots per array field, 1 per scalar; the nested ActuatorModel's and VelocityTerms' fields in place of their own
+_VELOCITY_SLOTS = 3 * (len(VelocityTerms._fields) - 2) + 2  # (its timestep and bias flag are scalars)
+CONTEXT_SIZE = CONTROLS_AT + 3 * (len(ControlArrays._fields) - 2 + len(ActuatorModel._fields)) + _VELOCITY_SLOTS
 FORCE, CONTROLS = 1, 2  # FLAGS bits
 
 

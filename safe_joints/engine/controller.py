@@ -12,6 +12,7 @@ from ..core.status import NOT_COUNTED
 from . import inverse_dynamics as _mjc
 from .arrays import ControlArrays, CountLimits, ForwardSnapshot
 from .hooks import CompiledWork, SubstepHook
+from .implicit import velocity_terms
 from .selection import JointSelection
 
 if TYPE_CHECKING:
@@ -27,8 +28,9 @@ class AccelerationController(SubstepHook):
     """Sets the controlled actuators' controls so the joints accelerate by the commanded ``a``.
 
     At every substep (every RK4 stage): the joint torque ``tau = (M(q) + diag(implicit)) a + bias -
-    passive`` on the controlled dofs, with the uncontrolled dofs of their trees moving by their own
-    forces, minus, when a constraint island holds them (contact, joint limit, dof friction,
+    passive`` on the controlled dofs (plus the state-dependent rest of the integrator's implicit term
+    where the model has one, :mod:`safe_joints.engine.implicit`), with the uncontrolled dofs of their
+    trees moving by their own forces, minus, when a constraint island holds them (contact, joint limit, dof friction,
     equality), the constraint force that acceleration meets (``mj_invConstraint``); each control is
     the one whose actuator gives ``tau`` at the current state (a servo's target), clipped to what
     it can reach (see :func:`safe_joints.engine.inverse_dynamics.substep_controls`). Pass-through actuators keep the
@@ -62,7 +64,8 @@ class AccelerationController(SubstepHook):
             block_rhs=np.zeros(block_dofs.size),
             ctrl_sum=np.zeros(n), qpos=data.qpos, qvel=data.qvel, qacc=data.qacc, bias=data.qfrc_bias,
             passive=data.qfrc_passive, qfrc_actuator=data.qfrc_actuator, qfrc_gravcomp=data.qfrc_gravcomp,
-            qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl)
+            qfrc_constraint=data.qfrc_constraint, qfrc_applied=data.qfrc_applied, ctrl=data.ctrl,
+            velocity=velocity_terms(model, data, sel.joint_ids, sel.velocity_coupled))
         self._applies = 0
         self._step_ctrl: np.ndarray | None = None
         self.q_log = np.zeros((loop.frame_skip, n))

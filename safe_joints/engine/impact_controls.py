@@ -18,12 +18,24 @@ REFINE_STEPS = 3  # Gauss-Newton steps of the search
 
 
 @kernel
+def implicit_block(c):
+    """``c.block`` = the block of ``Mt = M + diag(implicit) + deriv`` on G then C (needs ``c.mass``)."""
+    T = c.block_dofs
+    principal_block(c.block, c.mass, c.implicit, T)
+    D = c.velocity.deriv
+    if D.shape[0] > 0:
+        for i in range(T.shape[0]):
+            for j in range(T.shape[0]):
+                c.block[i, j] += D[T[i], T[j]]
+
+
+@kernel
 def realised_accel(mp, dp, c):
     """``(n + nc,)``: the realised accelerations of G then C for the continuous-time ``c.qacc`` of a
     forward solve, ``Mt_TT a_T = (M qacc)_T`` (the implicit step). None if ``Mt_TT`` is singular."""
     mj_mulM(mp, dp, c.force.ctypes.data, c.qacc.ctypes.data)
     T = c.block_dofs
-    principal_block(c.block, c.mass, c.implicit, T)
+    implicit_block(c)
     r = np.empty(T.shape[0])
     for i in range(T.shape[0]):
         r[i] = c.force[T[i]]
@@ -41,6 +53,19 @@ def forward_without_applied(mp, dp, c):
     mj_fwdAcceleration(mp, dp)
     mj_fwdConstraint(mp, dp)
     copy_into(c.qfrc_applied, work[2])
+
+
+@kernel
+def restart_tree(mp, dp, c):
+    """``c.work[3]`` on C = the realised accelerations of the tree dofs after the forward solve that
+    :func:`forward_without_applied` just ran (the current controls' own ``a_C``): where Newton's steps
+    on the tree equations stall, they converge from there (needs ``c.mass``)."""
+    a = realised_accel(mp, dp, c)
+    if a is None:
+        return
+    n = c.dofs.shape[0]
+    for i in range(c.tree.shape[0]):
+        c.work[3, c.tree[i]] = a[n + i]
 
 
 @kernel

@@ -16,12 +16,13 @@ import numpy as np
 from numba import carray
 
 from ..core.jit import kernel
-from ..core.linalg import copy_into, principal_block, solve_in_place
+from ..core.linalg import copy_into, solve_in_place
 from ..core.status import ACTION_NOT_FINITE, DQ_NOT_FINITE, NATIVE_SINGULAR, Q_NOT_FINITE
 from ..core.step_kernels import project_action
-from .actuators import control_for_torque, force_is_clamped, joint_torque
+from .actuators import control_for_torque, joint_torque
 from .bad_state import MAX_VALUE
-from .impact_controls import forward_without_applied, keep_accelerations_in_bounds
+from .impact_controls import forward_without_applied, implicit_block, keep_accelerations_in_bounds, restart_tree
+from .implicit import fill_velocity_terms, kv_dropped
 from .mjlib import (
     OFFSETS,
     _int32_pointer,
@@ -35,6 +36,7 @@ from .mjlib import (
     mj_mulM,
 )
 from .trees import (
+    NEWTON_TOL,
     continuous_qacc,
     controlled_torque,
     converge_tree,
@@ -98,9 +100,9 @@ def _free_controls(mp, dp, c):
 @kernel(inline="always")
 def substep_controls(mp, dp, c, island):
     """Write the controls that give the controlled dofs G the acceleration ``c.accel[G]`` into ``c.ctrl``
-    (see :func:`_controls`); the common case, no tree dofs and no constraint on G, takes
-    :func:`_free_controls`. Returns whether any control saturated."""
-    if c.tree.shape[0] == 0:
+    (see :func:`_controls`); the common case, no tree dofs, no constraint on G and an implicit term
+    that is the diagonal alone, takes :func:`_free_controls`. Returns whether any control saturated."""
+    if c.tree.shape[0] == 0 and c.velocity.deriv.shape[0] == 0:
         free = True
         for g in c.dofs:
             if island[g] >= 0:
@@ -118,19 +120,24 @@ def _controls(mp, dp, c, island):
     :class:`~safe_joints.engine.arrays.ControlArrays`; ``island``: ``(nv,)`` int32 constraint island of
     every dof (-1: none). Free space: the uncontrolled dofs C of the controlled trees move by their
     own forces (:func:`~safe_joints.engine.trees.tree_accel`) and the controlled actuators produce
-    ``tau_G = (Mt a)_G + bias_G - passive_G`` (``Mt = M + diag(c.implicit)``), inverted per
-    actuator at the current state. When G or C is in a constraint island (contact, joint limit, dof
-    friction, equality), ``tau_G`` also cancels the constraint force MuJoCo's soft constraints
-    produce at the continuous-time acceleration ``M^-1 Mt a`` (``mj_invConstraint``). That force
-    depends on the accelerations of C, which solve their own equations with it
-    (:func:`~safe_joints.engine.trees.converge_tree`, Newton steps on ``mj_invConstraint``), and of other
-    trees in the island (an arm pushing an object), which keep their last acceleration; when such a
-    tree is coupled, one forward solve with the controls found refines its acceleration and the
-    controls are recomputed. When the controls saturate under a constraint (an
-    impact the actuators cannot cancel), :func:`safe_joints.engine.impact_controls.keep_accelerations_in_bounds`
-    searches the controls whose accelerations leave ``c.bounds`` least, starting from the clipped
-    compensating and the plain free-space controls. The controls are added to ``c.ctrl_sum``;
-    returns whether any saturated.
+    ``tau_G = (Mt a)_G + bias_G - passive_G`` (``Mt = M + diag(c.implicit) + deriv``, ``deriv`` the
+    state-dependent rest of the integrator's implicit term, evaluated first where the model has one:
+    :func:`~safe_joints.engine.implicit.fill_velocity_terms`), inverted per actuator at the current
+    state. When G or C is in a constraint island (contact, joint limit, dof friction, equality),
+    ``tau_G`` also cancels the constraint force MuJoCo's soft constraints produce at the
+    continuous-time acceleration ``M^-1 Mt a`` (``mj_invConstraint``). That force depends on the
+    accelerations of C, which solve their own equations with it
+    (:func:`~safe_joints.engine.trees.converge_tree`, Newton steps on ``mj_invConstraint``), and of
+    other trees in the island (an arm pushing an object), which keep their last acceleration; when
+    such a tree is coupled, one forward solve with the controls found refines its acceleration and
+    the controls are recomputed; so, too, when the Newton steps on C stall (a dof friction's kink
+    against stiff equality constraints: a gripper's linkage), restarting them from the forward
+    solve's ``a_C`` (:func:`~safe_joints.engine.impact_controls.restart_tree`). When the controls
+    saturate under a constraint (an impact the actuators cannot cancel),
+    :func:`safe_joints.engine.impact_controls.keep_accelerations_in_bounds` searches the controls
+    whose accelerations leave ``c.bounds`` least, starting from the clipped compensating and the
+    plain free-space controls. The controls are added to ``c.ctrl_sum``; returns whether any
+    saturated.
     """
     dofs, acts = c.dofs, c.acts
     n, nc = dofs.shape[0], c.tree.shape[0]
@@ -142,22 +149,30 @@ def _controls(mp, dp, c, island):
             constrained = True
             if _in_island(island, c.others, isl):
                 coupled = True
+    velocity = c.velocity.deriv.shape[0] > 0
     if nc > 0 or constrained:
         fill_mass(mp, dp, c)
-    if nc > 0:
+    if nc > 0 or velocity:
         mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (the controlled ones act on G only)
+    if velocity:
+        fill_velocity_terms(mp, dp, c)
     if nc > 0 or constrained:
         tree_accel(c, False)
     saturated = _write_controls(mp, dp, c, False)
     if constrained:
-        for r in range(2 if coupled else 1):
-            if r == 1:  # coupled: a forward solve with the controls found gives the other trees' accelerations
+        rounds, restart = 2 if coupled else 1, False
+        r = 0
+        while r < rounds:
+            if r == 1:  # a forward solve with the controls found gives the other trees' accelerations
                 forward_without_applied(mp, dp, c)
-            if nc > 0:
-                converge_tree(mp, dp, c)
+                if restart:
+                    restart_tree(mp, dp, c)
+            if nc > 0 and converge_tree(mp, dp, c) > NEWTON_TOL and r == 0:
+                rounds, restart = 2, True  # (Newton stalled at a kink: again from the forward solve's a_C)
             continuous_qacc(mp, dp, c)
             mj_invConstraint(mp, dp)
             saturated = _write_controls(mp, dp, c, True)
+            r += 1
         if saturated:  # an impact the actuators cannot cancel: keep the accelerations inside the bounds
             compensating = np.empty(n)
             for i in range(n):
@@ -179,13 +194,18 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
     ``data.ctrl``) give the controlled dofs this substep in free space: the actuators' joint
     torques through :func:`~safe_joints.engine.actuators.joint_torque` at the current state, the trees'
     other forces, and ``Mt_TT a_T = f_T`` with the implicit term MuJoCo uses for these controls
-    (a servo clamped by ``forcerange`` loses its ``kv`` share). ``out``: ``(n,)``. Needs the
-    position and velocity stages of the substep. Returns False when ``Mt_TT`` is singular."""
+    (a servo clamped by ``forcerange`` or its joint's ``actuatorfrcrange`` loses its ``kv`` share,
+    :func:`~safe_joints.engine.implicit.kv_dropped`). ``out``: ``(n,)``. Needs the
+    position and velocity stages of the substep, and ``ctrl`` in ``data.ctrl``. Returns False when
+    ``Mt_TT`` is singular."""
     fill_mass(mp, dp, c)
     n = c.dofs.shape[0]
-    if c.tree.shape[0] > 0:
+    coupled = c.velocity.deriv.shape[0] > 0
+    if c.tree.shape[0] > 0 or coupled:
         mj_fwdActuation(mp, dp)  # the pass-through actuators' forces on C (G's torques come from joint_torque)
-    principal_block(c.block, c.mass, c.implicit, c.block_dofs)
+    if coupled:
+        fill_velocity_terms(mp, dp, c)
+    implicit_block(c)
     T, S, f = c.block_dofs, c.block, c.block_rhs  # scratch: no allocation per step
     for i in range(T.shape[0]):
         d = T[i]
@@ -197,7 +217,7 @@ def native_accel(mp, dp, c, ctrl, ddq_max, out):
         d = c.dofs[i]
         q, dq = c.qpos[c.qadr[i]], c.qvel[d]
         f[i] += joint_torque(am, i, ctrl[c.acts[i]], q, dq, c.qfrc_gravcomp[d])
-        if force_is_clamped(am, i, ctrl[c.acts[i]], q, dq):
+        if kv_dropped(am, c.velocity, i, ctrl[c.acts[i]], q, dq, c.qfrc_gravcomp[d]):
             S[i, i] -= am.implicit_kv[i]
     if not solve_in_place(S, f):
         return False

@@ -66,6 +66,17 @@ mj_sensorPos = _function("mj_sensorPos", 2)
 mj_sensorVel = _function("mj_sensorVel", 2)
 mj_checkPos = _function("mj_checkPos", 2)
 mj_checkVel = _function("mj_checkVel", 2)
+# MuJoCo quirk: mjd_smooth_vel (d->qDeriv = d (qfrc_actuator + qfrc_passive [- qfrc_bias]) / d qvel, what
+# mj_implicit factors) is exported by the library but not declared in its public header, nor bound in Python
+mjd_smooth_vel = _function("mjd_smooth_vel", 2, types.intc)  # (m, d, int flg_bias)
+_LIB.mjd_smooth_vel.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+_LIB.mjd_smooth_vel.restype = None
+
+
+def smooth_vel(model: mujoco.MjModel, data: mujoco.MjData, bias: bool) -> None:
+    """``mjd_smooth_vel`` from Python: ``data.qDeriv`` at the state (and actuator forces) in ``data``;
+    ``bias``: include the Coriolis/centrifugal term (``-d qfrc_bias / d qvel``), as ``implicit`` does."""
+    _LIB.mjd_smooth_vel(model._address, data._address, int(bias))
 
 # MuJoCo's process-wide control callback ``mjcb_control`` (a C function pointer, 0 when unset), for Python.
 CONTROL_CALLBACK = ctypes.c_void_p.in_dll(_LIB, "mjcb_control")

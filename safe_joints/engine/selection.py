@@ -28,7 +28,8 @@ import numpy as np
 
 from ..core.checks import as_torque_limits
 from ..core.errors import ParameterError, UnsupportedEnvError
-from .actuators import ActuatorModel, actuator_model, check_diagonal
+from .actuators import ActuatorModel, actuator_model
+from .implicit import has_velocity_coupling
 
 __all__ = ["JointIndices", "JointSelection", "actuated_joint_ids", "select_joints"]
 
@@ -49,6 +50,9 @@ class JointSelection:
         tree_dofs: ``(nc,)`` uncontrolled dofs in the controlled joints' kinematic trees.
         pass_through: ``(np,)`` ids of the actuators that drive no controlled joint, in actuator order.
         pass_low, pass_high: ``(np,)`` their control ranges (``±inf`` if unlimited).
+        velocity_coupled: the integrator's implicit term on the controlled trees is more than its diagonal
+            (:func:`~safe_joints.engine.implicit.has_velocity_coupling`): the inverse dynamics evaluates
+            it at every substep.
     """
 
     names: tuple[str, ...]
@@ -64,6 +68,7 @@ class JointSelection:
     pass_through: np.ndarray
     pass_low: np.ndarray
     pass_high: np.ndarray
+    velocity_coupled: bool = False
 
     @property
     def n(self) -> int:
@@ -163,8 +168,8 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
     Raises :class:`~safe_joints.UnsupportedEnvError` for an actuator of a controlled joint that
     :func:`~safe_joints.engine.actuators.check_controllable` refuses, a controlled joint with several
     actuators or moved by a pass-through actuator (a tendon, site or body transmission), what
-    makes the integrator's implicit term non-diagonal on the controlled trees
-    (:func:`~safe_joints.engine.actuators.check_diagonal`), an actuated free/ball joint in the default
+    couples the controlled trees to others through the integrator's implicit term
+    (:func:`~safe_joints.engine.implicit.has_velocity_coupling`), an actuated free/ball joint in the default
     selection, and when no controlled joint has a position range.
     """
     by_joint = _joint_actuators(model, joints is None)
@@ -190,7 +195,7 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
     trees = set(model.dof_treeid[dofs].tolist())
     tree_dofs = np.array([v for v in range(model.nv) if model.dof_treeid[v] in trees and v not in set(dofs.tolist())],
                          dtype=np.intp)
-    check_diagonal(model, np.concatenate([dofs, tree_dofs]), moments)
+    coupled = has_velocity_coupling(model, np.concatenate([dofs, tree_dofs]), moments)
     jids = np.array(chosen, dtype=np.intp)
     limited = model.jnt_limited[jids].astype(bool)
     if not limited.any():
@@ -210,6 +215,7 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
         pass_through=others,
         pass_low=np.where(pass_limited, model.actuator_ctrlrange[others, 0], -np.inf),
         pass_high=np.where(pass_limited, model.actuator_ctrlrange[others, 1], np.inf),
+        velocity_coupled=coupled,
     )
 
 

@@ -5,7 +5,7 @@ A Gymnasium ``MujocoEnv`` holds one control for ``frame_skip`` physics substeps
 environment instance with an equivalent loop that calls :class:`SubstepHook` objects inside every
 substep, so that controls and applied forces can be computed from the *current* state:
 
-* Euler and implicitfast: each substep is split as ``mj_step1`` → hooks → ``mj_step2``;
+* Euler, implicit and implicitfast: each substep is split as ``mj_step1`` → hooks → ``mj_step2``;
 * RK4: the hooks' stage work runs from MuJoCo's control callback, which fires at each of the four
   stages of a step. That callback is one process-wide C pointer: a compiled dispatcher
   (:mod:`safe_joints.engine.dispatch`) is installed there once; it first calls whatever callback the
@@ -43,7 +43,15 @@ _SUPPORTED = {
     int(mujoco.mjtIntegrator.mjINT_EULER): "Euler",
     int(mujoco.mjtIntegrator.mjINT_RK4): "RK4",
     int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
+    int(mujoco.mjtIntegrator.mjINT_IMPLICIT): "implicit",
 }
+
+
+def _integrator(model: mujoco.MjModel) -> str:
+    code = int(model.opt.integrator)
+    if code not in _SUPPORTED:  # every integrator of MuJoCo 4.2; a later one is refused until it is checked
+        raise UnsupportedEnvError(f"integrator must be Euler, implicit, implicitfast or RK4. Got: integrator {code}")
+    return _SUPPORTED[code]
 
 
 def _mujoco_env(env: Any) -> Any:
@@ -75,24 +83,20 @@ class SubstepLoop:
         timestep: physics substep ``h``, s.
         frame_skip: substeps per environment step ``K``.
         dt: control period ``K h``, s.
-        integrator: ``"Euler"``, ``"implicitfast"`` or ``"RK4"``.
-        semi_implicit: True for Euler/implicitfast (``q' = q + h dq'``), False for RK4 (exact for
-            a constant acceleration).
+        integrator: ``"Euler"``, ``"implicit"``, ``"implicitfast"`` or ``"RK4"``.
+        semi_implicit: True for Euler/implicit/implicitfast (``q' = q + h dq'``), False for RK4 (exact
+            for a constant acceleration).
         implicit_diagonal: ``(nv,)`` ``h (damping - d qfrc_actuator / d dq)`` that the integrator
-            treats implicitly (zeros under RK4): an acceleration ``a`` is realised by the
-            generalised force ``(M + diag(implicit_diagonal)) a``.
+            treats implicitly on the diagonal (zeros under RK4): an acceleration ``a`` is realised by
+            the generalised force ``(M + diag(implicit_diagonal)) a`` where that is all of the
+            integrator's implicit term (:mod:`safe_joints.engine.implicit` says where it is not).
     """
 
     def __init__(self, unwrapped: Any) -> None:
         self.env = unwrapped
         self.model: mujoco.MjModel = unwrapped.model
         self.data: mujoco.MjData = unwrapped.data
-        code = int(self.model.opt.integrator)
-        if code not in _SUPPORTED:
-            raise UnsupportedEnvError(
-                f"integrator must be Euler, implicitfast or RK4. Got: {mujoco.mjtIntegrator(code).name}"
-            )
-        self.integrator = _SUPPORTED[code]
+        self.integrator = _integrator(self.model)
         self.semi_implicit = self.integrator != "RK4"
         self.hooks: list[SubstepHook] = []
         self._original = unwrapped._step_mujoco_simulation
@@ -128,16 +132,12 @@ class SubstepLoop:
         """Follow the env after it replaced its ``MjModel``/``MjData`` or changed ``opt.integrator``: the
         hooks get the new objects from the next substep on (they must suit the new model's sizes).
 
-        Raises :class:`~safe_joints.UnsupportedEnvError` for an unsupported integrator.
+        Raises :class:`~safe_joints.UnsupportedEnvError` for an integrator MuJoCo 4.2 does not have.
         """
         model = self.env.model
-        code = int(model.opt.integrator)
-        if code not in _SUPPORTED:
-            raise UnsupportedEnvError(
-                f"integrator must be Euler, implicitfast or RK4. Got: {mujoco.mjtIntegrator(code).name}"
-            )
+        integrator = _integrator(model)
         self.model, self.data = model, self.env.data
-        self.integrator = _SUPPORTED[code]
+        self.integrator = integrator
         self.semi_implicit = self.integrator != "RK4"
         self._implicit_key = None
         self._implicit = np.zeros(model.nv)

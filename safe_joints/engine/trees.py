@@ -1,10 +1,11 @@
 """Dynamics of the controlled joints' kinematic trees for the compiled kernels (private).
 
 The controlled dofs G share their trees with uncontrolled dofs C (passive joints, fingers driven by
-pass-through actuators). With ``Mt = M + diag(implicit)`` (the matrix the integrator solves with,
-:func:`safe_joints.engine.actuators.implicit_diagonal`) and ``r = qfrc_actuator + passive - bias (+
-qfrc_constraint)`` the forces other than the controlled actuators', a substep realises
-``Mt a = r + tau`` on the trees, ``tau`` nonzero on G only. Given the commanded ``a_G``:
+pass-through actuators). With ``Mt = M + diag(implicit) + deriv`` (the matrix the integrator solves
+with: :func:`safe_joints.engine.actuators.implicit_diagonal`, and ``deriv`` the state-dependent rest
+of ``-h qDeriv`` where the model has one, :mod:`safe_joints.engine.implicit`; zero-sized otherwise)
+and ``r = qfrc_actuator + passive - bias (+ qfrc_constraint)`` the forces other than the controlled
+actuators', a substep realises ``Mt a = r + tau`` on the trees, ``tau`` nonzero on G only. Given the commanded ``a_G``:
 
 * ``Mt_CC a_C = r_C - Mt_CG a_G`` (:func:`tree_accel`), and then
 * ``tau_G = Mt_GG a_G + Mt_GC a_C - r_G`` (:func:`controlled_torque`).
@@ -30,6 +31,18 @@ def fill_mass(mp, dp, c):
     mj_fullM(mp, dp, c.mass.ctypes.data)
 
 
+@kernel(inline="always")
+def deriv_dot(c, row, a):
+    """``sum_j deriv[row, j] a[j]`` over the trees' dofs G and C: the force of the state-dependent
+    implicit term (:class:`~safe_joints.engine.arrays.VelocityTerms`) at dof ``row``; 0 without one."""
+    D = c.velocity.deriv
+    s = 0.0
+    if D.shape[0] > 0:
+        for j in c.block_dofs:
+            s += D[row, j] * a[j]
+    return s
+
+
 @kernel
 def tree_accel(c, constrained):
     """``c.work[3]``: ``a_G = c.accel[G]`` and the ``a_C`` the trees' own forces give with it (zero
@@ -52,8 +65,11 @@ def tree_accel(c, constrained):
             r[i] += c.qfrc_constraint[ci]
         for g in c.dofs:
             r[i] -= c.mass[ci, g] * w[3, g]
+        r[i] -= deriv_dot(c, ci, w[3])  # (w[3] is a_G here: zero on C)
         for j in range(nc):
             S[i, j] = c.mass[ci, c.tree[j]]
+            if c.velocity.deriv.shape[0] > 0:
+                S[i, j] += c.velocity.deriv[ci, c.tree[j]]
         S[i, i] += c.implicit[ci]
     x = solve_small(S, r)
     if x is None:
@@ -65,10 +81,10 @@ def tree_accel(c, constrained):
 
 @kernel
 def _tree_force(c):
-    """``c.force[G] = (M a)_G`` for ``a = c.work[3]`` on G and C (dense, from ``c.mass``)."""
+    """``c.force[G] = ((M + deriv) a)_G`` for ``a = c.work[3]`` on G and C (dense, from ``c.mass``)."""
     w = c.work
     for g in c.dofs:
-        s = 0.0
+        s = deriv_dot(c, g, w[3])
         for h in c.dofs:
             s += c.mass[g, h] * w[3, h]
         for h in c.tree:
@@ -86,7 +102,7 @@ def controlled_torque(mp, dp, c, constrained, tau):
         mj_mulM(mp, dp, c.force.ctypes.data, c.accel.ctypes.data)
         for i in range(c.dofs.shape[0]):
             g = c.dofs[i]
-            tau[i] = c.force[g] + c.implicit[g] * c.accel[g] + c.bias[g] - c.passive[g]
+            tau[i] = c.force[g] + c.implicit[g] * c.accel[g] + deriv_dot(c, g, c.accel) + c.bias[g] - c.passive[g]
     else:
         _tree_force(c)
         for i in range(c.dofs.shape[0]):
@@ -100,14 +116,14 @@ def controlled_torque(mp, dp, c, constrained, tau):
 @kernel
 def continuous_qacc(mp, dp, c):
     """``c.qacc`` on G and C = the continuous-time acceleration the constraint solver sees for the
-    realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 (implicit a)`` (the
+    realised ``a = c.work[3]``: ``M qacc = Mt a``, i.e. ``qacc = a + M^-1 ((Mt - M) a)`` (the
     other trees keep their ``qacc``)."""
     work = c.work
     work[0, :] = 0.0
     for g in c.dofs:
-        work[0, g] = c.implicit[g] * work[3, g]
+        work[0, g] = c.implicit[g] * work[3, g] + deriv_dot(c, g, work[3])
     for h in c.tree:
-        work[0, h] = c.implicit[h] * work[3, h]
+        work[0, h] = c.implicit[h] * work[3, h] + deriv_dot(c, h, work[3])
     mj_solveM(mp, dp, work[1].ctypes.data, work[0].ctypes.data, 1)
     for g in c.dofs:
         c.qacc[g] = work[3, g] + work[1, g]
@@ -131,7 +147,7 @@ def _tree_residual(mp, dp, c, g):
     for i in range(c.tree.shape[0]):
         ci = c.tree[i]
         r = c.qfrc_actuator[ci] + c.passive[ci] - c.bias[ci]
-        s = c.implicit[ci] * a[ci] - r - c.qfrc_constraint[ci]
+        s = c.implicit[ci] * a[ci] + deriv_dot(c, ci, a) - r - c.qfrc_constraint[ci]
         for g_dof in c.dofs:
             s += c.mass[ci, g_dof] * a[g_dof]
         for h in c.tree:
