@@ -253,6 +253,72 @@ def test_compiled_step_matches_the_python_path(tmp_path):
     assert fast.loop.compiled_steps == 200 and slow.loop.compiled_steps == 0
 
 
+# A gripper linkage like xArm7's (the published inertias of its knuckles and fingers): on each side a driver
+# joint, a follower finger on it and an inner knuckle closing the loop through a connect equality, every joint
+# with frictionloss 1 N m on inertias of 1e-5 kg m². Newton's steps on the tree dofs' equations stall at the
+# friction's kinks against the stiff equalities there (without the restart from a forward solve, the arm's
+# acceleration was off by up to 3.8 rad/s² in 4 of these 300 steps). The solver's tolerance is tight (see LINKED).
+_SIDE = """<body name="{s}_outer" pos="0 {y} 0.03">
+            <inertial pos="0 {y2} 0.015" mass="0.034" diaginertia="1.9e-05 1.8e-05 1.9e-06"/>
+            <joint name="{s}_driver" axis="{ax} 0 0" range="0 0.85" armature="0.005" damping="0.1" frictionloss="1"/>
+            <body name="{s}_finger" pos="0 {y} 0.042">
+              <inertial pos="0 {y4} 0.029" mass="0.048" diaginertia="1.9e-05 1.7e-05 3.6e-06"/>
+              <joint name="{s}_follower" axis="{axm} 0 0" range="0 0.85" frictionloss="1"/>
+            </body>
+          </body>
+          <body name="{s}_inner" pos="0 {yi} 0.045">
+            <inertial pos="0 {y2} 0.026" mass="0.023" diaginertia="8.3e-06 6.1e-06 2.8e-06"/>
+            <joint name="{s}_spring" axis="{ax} 0 0" range="0 0.85" stiffness="0.05" springref="2.62" damping="0.00125"
+              frictionloss="1"/>
+          </body>"""
+_SIDES = (_SIDE.format(s="l", y="0.035", y2="0.02", y4="-0.016", ax="1", axm="-1", yi="0.02")
+          + _SIDE.format(s="r", y="-0.035", y2="-0.02", y4="0.016", ax="-1", axm="1", yi="-0.02"))
+
+
+def linkage_xml(integrator):
+    servo = '<general name="a_{j}" joint="{j}" biastype="affine" gainprm="1000" biasprm="0 -1000 -100" ' \
+            'ctrlrange="{r}" forcerange="-50 50"/>'
+    ranges = (("yaw", "-2.5 2.5"), ("shoulder", "-1.5 1.5"), ("wrist", "-2 2"))
+    servos = "".join(servo.format(j=j, r=r) for j, r in ranges)
+    return f"""<mujoco><compiler angle="radian" autolimits="true"/>
+<option timestep="0.002" integrator="{integrator}" {LINKED["option"]}/>
+<default><joint type="hinge"/></default>
+<worldbody><body name="base" pos="0 0 0.1">
+  <joint name="yaw" axis="0 0 1" range="-2.5 2.5" damping="5" armature="0.1" frictionloss="1"/>
+  <geom type="cylinder" size="0.04 0.05" mass="2" contype="0" conaffinity="0"/>
+  <body name="upper" pos="0 0 0.05">
+    <joint name="shoulder" axis="0 1 0" range="-1.5 1.5" damping="5" armature="0.1" frictionloss="1"/>
+    <geom type="capsule" fromto="0 0 0 0.3 0 0.05" size="0.03" mass="1.5" contype="0" conaffinity="0"/>
+    <body name="hand" pos="0.3 0 0.05">
+      <joint name="wrist" axis="1 0 0" range="-2 2" damping="2" armature="0.1" frictionloss="1"/>
+      <geom type="box" size="0.03 0.03 0.02" mass="0.5" contype="0" conaffinity="0"/>
+      {_SIDES}
+    </body>
+  </body>
+</body></worldbody>
+<tendon><fixed name="split"><joint joint="l_driver" coef="0.5"/><joint joint="r_driver" coef="0.5"/></fixed></tendon>
+<equality>
+  <connect anchor="0 -0.015 0.015" body1="l_finger" body2="l_inner" solref="0.005 1"/>
+  <connect anchor="0 0.015 0.015" body1="r_finger" body2="r_inner" solref="0.005 1"/>
+</equality>
+<actuator>{servos}
+  <general name="gripper" tendon="split" biastype="affine" gainprm="0.333" biasprm="0 -100 -10" ctrlrange="0 255"
+    forcerange="-50 50"/>
+</actuator></mujoco>"""
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit"])
+def test_a_gripper_linkage_under_constraints_is_exact(tmp_path, integrator):
+    """The xArm7-like linkage under its equalities and dof friction at every substep, the gripper's control
+    random: 300 steps, the arm's realised acceleration is the commanded one to 1e-9 on every one."""
+    wrapped = SafeJointsWrapper(write_env(tmp_path, linkage_xml(integrator), frame_skip=5), dq_max=0.5,
+                                joints=["yaw", "shoulder", "wrist"])
+    assert wrapped.selection.tree_dofs.size == 6
+    errors, saturated = _rollout(wrapped, 300, seed=0)
+    assert not saturated.any()
+    assert errors.max() < ACCEL_TOL
+
+
 # ------------------------------ what is supported, what is refused
 def test_the_diagonal_stays_where_it_is_all():
     """implicitfast without the gripper: nothing beyond the diagonal, the inverse dynamics' fast path."""
