@@ -5,8 +5,8 @@ tree (``implicit`` and ``implicitfast``).
 * ``velocity_matrix`` is what ``mj_step`` applies: ``(qvel' - qvel) / h = (M + velocity_matrix)^-1 f``;
 * the wrapper realises the commanded acceleration exactly (1e-9 rad/s²) on every substep where no actuator
   limit binds, for motors and position servos, with and without the gripper (and with the gripper's fingers
-  coupled by an equality and held by dof friction, the constrained path), on the wholly compiled step and on
-  the Python path, in acceleration and native mode;
+  coupled by an equality and held by dof friction, the constrained path; and an xArm7-like finger linkage),
+  on the wholly compiled step and on the Python path, in acceleration and native mode;
 * what was refused is supported, and what still cannot be is a typed error.
 
 The realised accelerations are the controller's own per-substep state log (compiled path: written by the
