@@ -12,8 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from safe_joints import UnsupportedEnvError
-from safe_joints.engine.actuators import ActuatorModel, actuator_model, torque_limit
+from safe_joints import ActuatorModel, UnsupportedEnvError, actuator_model, torque_limit
 
 __all__ = ["MOTOR", "POSITION_SERVO", "actuator_kind", "joint_torque_limit"]
 

@@ -40,7 +40,10 @@ def arm_contacts(env: Any, joints: Any = None) -> int:
         ids = {int(m.actuator_trnid[a, 0]) for a in range(m.nu)
                if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)}
     else:
-        ids = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in names}
+        ids = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) if isinstance(name, str) else -1
+               for name in names}
+        if -1 in ids:  # mj_name2id's "no such joint"; jnt_bodyid[-1] would silently pick the last joint
+            raise ParameterError(f"joints must name joints of the model. Got: {list(names)!r}")
     trees = {int(m.body_treeid[m.jnt_bodyid[j]]) for j in ids}
     count = 0
     for i in range(d.ncon):

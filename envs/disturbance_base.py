@@ -18,8 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from safe_joints import ParameterError
-from safe_joints.core.checks import as_per_joint
+from safe_joints import ParameterError, as_per_joint
 
 __all__ = ["Disturbance", "per_joint", "position_ranges", "refuse_renamed"]
 

@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_joints import JointLimits, ParameterError, acc_bounds
-from safe_joints.core.checks import as_count, as_per_joint
+from safe_joints import JointLimits, ParameterError, acc_bounds, as_count, as_per_joint
 
 __all__ = ["DISTURBANCES", "COMMANDS", "VIOLATION_TOL", "RolloutResult", "rollout", "step_extremes"]
 

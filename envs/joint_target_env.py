@@ -28,13 +28,14 @@ from safe_joints import (
     ParameterError,
     UnsupportedEnvError,
     actuated_joint_ids,
+    as_count,
+    as_torque_limits,
     control_callback_suspended,
     held_range,
+    implicit_diagonal,
     select_joints,
     suggest_limits,
 )
-from safe_joints.core.checks import as_count, as_torque_limits
-from safe_joints.engine.actuators import implicit_diagonal
 
 from .actuators import POSITION_SERVO, actuator_kind, joint_torque_limit
 from .torque_check import DriftError, TorqueCheck, check_ddq_max, sample_torque_demand

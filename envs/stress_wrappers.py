@@ -25,8 +25,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_joints import ParameterError, SubstepHook, SubstepLoop, UnsupportedEnvError
-from safe_joints.engine.actuators import implicit_diagonal
+from safe_joints import ParameterError, SubstepHook, SubstepLoop, UnsupportedEnvError, implicit_diagonal
 
 __all__ = [
     "STRESS_WRAPPERS",

@@ -53,9 +53,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from safe_joints import ParameterError
-from safe_joints.engine.actuators import implicit_diagonal
-from safe_joints.engine.implicit import velocity_matrix
+from safe_joints import ParameterError, implicit_diagonal, velocity_matrix
 
 __all__ = ["DriftError", "KernelFactor", "TorqueCheck", "TorqueDemand", "check_ddq_max", "kernel_ddq_factor",
            "kernel_velocity_caps", "sample_torque_demand"]

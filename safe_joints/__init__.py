@@ -16,6 +16,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from .core.bounds import METHODS, AccBounds, ActiveConstraints, Constraint, acc_bounds, acc_bounds_with_active
+from .core.checks import as_count, as_per_joint, as_torque_limits
 from .core.errors import (
     ActionError,
     ConcurrentStepError,
@@ -36,11 +37,13 @@ from .core.status import StepStatus, decode_status
 from .core.viability import check_dt, is_viable, max_wbar
 
 if TYPE_CHECKING:  # the MuJoCo side, for type checkers and IDEs
+    from .engine.actuators import ActuatorModel, actuator_model, implicit_diagonal, torque_limit
     from .engine.arrays import AccelForce, StateLog
     from .engine.capacity import HeldRange, held_range
     from .engine.dynamics import estimate_ddq_max
     from .engine.hooks import CompiledWork, SubstepHook
     from .engine.impact_margin import ImpactMargin, estimate_impact_margin, impact_amplification
+    from .engine.implicit import velocity_matrix
     from .engine.mjlib import control_callback_suspended
     from .engine.selection import JointIndices, actuated_joint_ids, select_joints
     from .engine.substeps import SubstepLoop
@@ -79,6 +82,12 @@ _LAZY = {
     "StaleHook": "gym.hooked",
     "SubstepLoop": "engine.substeps",
     "control_callback_suspended": "engine.mjlib",
+    # for env authors: MuJoCo's actuator force law and integrator terms as the bounds read them
+    "ActuatorModel": "engine.actuators",
+    "actuator_model": "engine.actuators",
+    "torque_limit": "engine.actuators",
+    "implicit_diagonal": "engine.actuators",
+    "velocity_matrix": "engine.implicit",
     "SafeJointsWrapper": "gym.wrapper",
 }
 
@@ -101,6 +110,7 @@ __all__ = [
     "AccelForce",
     "ActionError",
     "ActiveConstraints",
+    "ActuatorModel",
     "CompiledWork",
     "ConcurrentStepError",
     "Constraint",
@@ -124,24 +134,29 @@ __all__ = [
     "StateError",
     "StateLog",
     "StepStatus",
-    "SuggestedLimits",
     "SubstepHook",
     "SubstepLoop",
+    "SuggestedLimits",
     "UnsupportedEnvError",
     "WbarCalibration",
     "acc_bounds",
     "acc_bounds_with_active",
     "actuated_joint_ids",
+    "actuator_model",
+    "as_count",
+    "as_per_joint",
+    "as_torque_limits",
     "calibrate_wbar",
     "check_dt",
     "clear_kernel_cache",
     "control_callback_suspended",
-    "decode_status",
     "declared_joints",
+    "decode_status",
     "estimate_ddq_max",
     "estimate_impact_margin",
     "held_range",
     "impact_amplification",
+    "implicit_diagonal",
     "is_viable",
     "kernel_cache_dir",
     "limits_of_selection",
@@ -149,4 +164,6 @@ __all__ = [
     "resolve_joint_limits",
     "select_joints",
     "suggest_limits",
+    "torque_limit",
+    "velocity_matrix",
 ]

@@ -27,6 +27,7 @@ import envs  # noqa: F401  (registers SafeJoints/JointReach-v0)
 from safe_joints import (
     HeldRange,
     LimitsError,
+    ParameterError,
     SafeJointsWrapper,
     UnsupportedEnvError,
     held_range,
@@ -232,3 +233,22 @@ def test_a_continuous_joint_with_a_target_range_is_refused():
     with pytest.raises(UnsupportedEnvError, match=esc("the actuator of the continuous joint 'shoulder' must reach "
                                                       "its torque at every position")):
         held_range(m, select_joints(m), ARM_DQ_MAX, 5.0)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(dq_max=np.nan), r"dq_max must be finite and positive \(rad/s\)\. Got: nan at joint 0"),
+    (dict(dq_max=-2.0), r"dq_max must be finite and positive \(rad/s\)\. Got: -2\.0 at joint 0"),
+    (dict(dq_max=np.inf), r"dq_max must be finite and positive \(rad/s\)\. Got: inf at joint 0"),
+    (dict(ddq_max=np.nan), r"ddq_max must be finite and positive \(rad/s\^2\)\. Got: nan at joint 0"),
+    (dict(ddq_max=-10.0), r"ddq_max must be finite and positive \(rad/s\^2\)\. Got: -10\.0 at joint 0"),
+    (dict(ddq_max=[1.0, 2.0, 3.0]), r"ddq_max must be a scalar or have shape \(2,\)\. Got: shape \(3,\)"),
+    (dict(samples=0), r"samples must be a positive integer\. Got: 0"),
+])
+def test_held_range_refuses_bad_limits(kwargs, match):
+    """Before, NaN, infinite or negative limits returned the whole range, unnarrowed (or a wrong cut)."""
+    m = mujoco.MjModel.from_xml_string(menagerie_servo_xml())
+    args = dict(dq_max=ARM_DQ_MAX, ddq_max=5.0)
+    args.update(kwargs)
+    samples = args.pop("samples", 256)
+    with pytest.raises(ParameterError, match=match):
+        held_range(m, select_joints(m), args["dq_max"], args["ddq_max"], samples=samples)

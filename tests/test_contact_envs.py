@@ -163,3 +163,11 @@ def test_unrealised_substeps_match_the_independent_recorder_and_explain_every_vi
     assert r["unrealised_substeps"] == r["outside_wbar_substeps"]
     assert r["unexplained_steps"] == 0 and r["after"]["none"] == 0
     assert all(t["since_unrealised"] is not None for t in r["traces"])
+
+
+@pytest.mark.parametrize("joints", [["no_such_joint"], [3]])
+def test_arm_contacts_refuses_joints_the_model_lacks(joints):
+    env = gym.make("SafeJoints/BoxWall-v0")
+    with pytest.raises(ParameterError, match=r"joints must name joints of the model\. Got: "):
+        envs.arm_contacts(env, joints)
+    env.close()

@@ -347,3 +347,43 @@ def test_a_velocity_dependent_tendon_to_another_tree_is_refused():
     with pytest.raises(UnsupportedEnvError, match=r"velocity-dependent forces on the controlled joints' trees must "
                        r"act within those trees .* Got: tendon 'tie' also moves dof 5"):
         select_joints(mujoco.MjModel.from_xml_string(xml), JOINTS)
+
+
+FINGERS = """<body name="palm" pos="0.25 0 0">
+  <geom type="box" size="0.02 0.04 0.02" mass="0.1" contype="0" conaffinity="0"/>
+  <body name="left" pos="0.03 0 0.02"><joint name="left" type="slide" axis="0 0 1" range="-0.04 0.04" damping="0.5"/>
+  <geom type="box" size="0.02 0.005 0.01" mass="0.05" contype="0" conaffinity="0"/></body>
+  <body name="right" pos="0.03 0 -0.02"><joint name="right" type="slide" axis="1 0 0" range="-0.04 0.04" damping="0.5"/>
+  <geom type="box" size="0.02 0.005 0.01" mass="0.05" contype="0" conaffinity="0"/></body></body>"""
+FINGER_SERVOS = ('<position name="s_left" joint="left" kp="50" kv="5" ctrlrange="-0.04 0.04" forcerange="-0.3 0.3"/>'
+                 '<position name="s_right" joint="right" kp="50" kv="5" ctrlrange="-0.04 0.04" forcerange="-0.3 0.3"/>')
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "implicit"])
+def test_clamped_finger_servos_on_the_tree_are_exact(tmp_path, integrator):
+    """Pass-through joint servos with kv whose forcerange clamps (fingers on the forearm): MuJoCo drops their
+    kv from qDeriv while clamped, so under implicitfast too the implicit term is evaluated at every substep
+    (before, it was held constant: commands missed by up to 4 rad/s², 127 violating substeps pushing to
+    the limits with no saturation counted)."""
+    from servo_models import arm_xml as servo_arm_xml
+    from wrapped_envs import SubstepRecorder
+
+    xml = servo_arm_xml(integrator=integrator, actuator="position", child=FINGERS, extra_actuators=FINGER_SERVOS)
+    env = write_env(tmp_path, xml, frame_skip=10)
+    wrapped = SafeJointsWrapper(env, dq_max=3.0, joints=["shoulder", "elbow"])
+    assert wrapped.selection.velocity_coupled
+    recorder = SubstepRecorder(env, ("shoulder", "elbow"), 3.0)
+    rng = np.random.default_rng(0)
+    wrapped.reset(seed=0)
+    worst = 0.0
+    for step in range(300):
+        recorder.clear()
+        # the first 100 steps random, then both arm joints pushed toward their upper limits
+        arm = rng.uniform(-1, 1, 2) if step < 100 else np.ones(2)
+        _, _, terminated, truncated, info = wrapped.step(np.concatenate([arm, rng.uniform(-1, 1, 2)]))
+        assert not info["saturated"] and info["unrealised_substeps"] == 0
+        worst = max(worst, float(np.abs(np.array(recorder.accel) - info["acceleration"]).max()))
+        if terminated or truncated:
+            wrapped.reset()
+    assert worst < 1e-9
+    assert recorder.violations() == 0

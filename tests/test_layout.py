@@ -62,12 +62,13 @@ def test_every_module_has_at_most_300_lines_of_code():
     assert long == {}
 
 
-def test_envs_and_train_use_no_private_safe_joints_module():
-    private = []
+def test_envs_and_train_import_only_safe_joints_public_names():
+    """docs/architecture.md: envs/ and train/ import ``safe_joints``' public names, never one of its modules."""
+    inner = []
     for folder in ("envs", "train"):
         for p in (ROOT / folder).rglob("*.py"):
             for line in p.read_text().splitlines():
                 s = line.strip()
-                if s.startswith(("from safe_joints", "import safe_joints")) and "._" in s.split(" import")[0]:
-                    private.append(f"{p.relative_to(ROOT)}: {s}")
-    assert private == []
+                if s.startswith(("from safe_joints.", "import safe_joints.")):
+                    inner.append(f"{p.relative_to(ROOT)}: {s}")
+    assert inner == []

@@ -89,7 +89,8 @@ def evaluate(run_dir: str | Path, *, episodes: int = 100, disturbance: str | Non
              wbar_fraction: float | None = None,
              disturbance_kwargs: dict[str, Any] | None = None, stress: list[Any] | None = None,
              deterministic: bool = False, seed: int | None = None, seed_each_episode: bool = False,
-             write: bool = True, verbose: bool = True, video: str | Path | None = None, video_episodes: int = 1) -> dict[str, Any]:
+             write: bool = True, verbose: bool = True, video: str | Path | None = None,
+             video_episodes: int = 1) -> dict[str, Any]:
     """Run ``episodes`` episodes of the run's policy; returns (and writes) the summary.
 
     ``stress``: ``envs.make_stress_wrapper`` specs replacing the run's own (model mismatch, sensor

@@ -76,15 +76,20 @@ def as_per_joint(name: str, value: Any, n: int, *, what: str = "a number") -> np
     return np.broadcast_to(arr, (n,)).copy()
 
 
-def as_torque_limits(value: Any, n: int) -> np.ndarray:
-    """A user's ``torque_limits`` (N m, scalar or ``(n,)``, e.g. a datasheet's) as a float64 array
-    ``(n,)``, finite and positive: the largest actuator torque of each joint, both ways."""
-    arr = as_per_joint("torque_limits", value, n, what="a positive number (N m)")
+def as_positive(name: str, value: Any, n: int, unit: str) -> np.ndarray:
+    """``value`` (scalar or ``(n,)``, in ``unit``) as a float64 array ``(n,)``, finite and positive."""
+    arr = as_per_joint(name, value, n, what=f"a positive number ({unit})")
     bad = np.flatnonzero(~(np.isfinite(arr) & (arr > 0)))
     if bad.size:
         j = int(bad[0])
-        raise ParameterError(f"torque_limits must be finite and positive (N m). Got: {arr[j]} at joint {j}")
+        raise ParameterError(f"{name} must be finite and positive ({unit}). Got: {arr[j]} at joint {j}")
     return arr
+
+
+def as_torque_limits(value: Any, n: int) -> np.ndarray:
+    """A user's ``torque_limits`` (N m, scalar or ``(n,)``, e.g. a datasheet's) as a float64 array
+    ``(n,)``, finite and positive: the largest actuator torque of each joint, both ways."""
+    return as_positive("torque_limits", value, n, "N m")
 
 
 def as_nonnegative(name: str, value: Any, n: int) -> np.ndarray:

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from ..core.checks import as_count, as_positive
 from ..core.errors import LimitsError, UnsupportedEnvError
 from .actuators import capacity_range, implicit_diagonal, torque_limit
 from .dynamics import state_terms
@@ -172,13 +173,17 @@ def held_range(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike
     :func:`~safe_joints.engine.actuators.capacity_range` covers it.
 
     Raises:
+        ParameterError: ``dq_max``/``ddq_max`` not finite and positive (scalars or ``(n,)``), ``samples``
+            not a positive integer.
         LimitsError: no position of some joint's range will do (its servo's ``ctrlrange`` is too
             narrow for these limits); the message says what to change.
         UnsupportedEnvError: a continuous joint whose actuator's torque depends on the position through
             a limited control range (a servo with a ``ctrlrange`` on a joint without a range).
     """
     am, n = sel.actuators, sel.n
-    dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
+    dq_max = as_positive("dq_max", dq_max, n, "rad/s")
+    ddq_max = as_positive("ddq_max", ddq_max, n, "rad/s^2")
+    samples = as_count("samples", samples)
     tau = torque_limit(am)
     low, high = capacity_range(am, -tau, tau, dq_max)
     need_low, need_high = -tau, tau.copy()

@@ -57,6 +57,14 @@ def _velocity_dependent(model: mujoco.MjModel, a: int) -> bool:
     return not joint and bool(model.actuator_biasprm[a, 2] != 0 or model.actuator_damping[a] != 0)
 
 
+def _clamped_joint_kv(model: mujoco.MjModel, a: int) -> bool:
+    """Whether joint actuator ``a`` has an affine bias ``kv`` that MuJoCo leaves out of ``qDeriv`` while its
+    force is clamped: a ``forcerange``, or an ``actuatorfrcrange`` on its joint."""
+    if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT) or model.actuator_biasprm[a, 2] == 0:
+        return False
+    return bool(model.actuator_forcelimited[a]) or bool(model.jnt_actfrclimited[int(model.actuator_trnid[a, 0])])
+
+
 def _tendon_jacobian(model: mujoco.MjModel) -> np.ndarray:
     """``(ntendon, nv)`` tendon Jacobians at ``qpos0``."""
     data = mujoco.MjData(model)
@@ -67,14 +75,21 @@ def _tendon_jacobian(model: mujoco.MjModel) -> np.ndarray:
     return jac
 
 
-def has_velocity_coupling(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.ndarray) -> bool:
+def has_velocity_coupling(model: mujoco.MjModel, tree_dofs: np.ndarray, moments: np.ndarray,
+                          pass_through: np.ndarray | None = None) -> bool:
     """Whether the integrator's implicit term on the dofs ``tree_dofs`` (the controlled joints' and their
     trees' other dofs) is more than :func:`~safe_joints.engine.actuators.implicit_diagonal`: always under
-    ``implicit`` (Coriolis terms); under ``implicitfast`` when fluid forces, a damped tendon or a
-    velocity-dependent actuator that is not an affine joint servo (a tendon gripper) acts on them.
+    ``implicit`` (Coriolis terms); under ``implicitfast`` when fluid forces, a damped tendon, a
+    velocity-dependent actuator that is not an affine joint servo (a tendon gripper), or a pass-through
+    joint servo whose force can clamp acts on them.
 
     ``moments``: ``(nu, nv)``, nonzero where an actuator's moment arm on a dof is nonzero at some sampled
-    state. Raises :class:`~safe_joints.UnsupportedEnvError` for a nonlinear dof damping on those dofs
+    state. ``pass_through``: ids of the actuators that drive no controlled joint (default: none). MuJoCo
+    drops a joint servo's ``kv`` from ``qDeriv`` while its force is clamped (``forcerange``, and the
+    joint's ``actuatorfrcrange``); :func:`kv_dropped` follows that for the controlled servos, and the
+    implicit term evaluated at every substep does for the pass-through ones (a finger servo).
+
+    Raises :class:`~safe_joints.UnsupportedEnvError` for a nonlinear dof damping on those dofs
     (Euler, implicit, implicitfast) and, where the term is evaluated, for a damped tendon or a
     velocity-dependent actuator that couples them to another kinematic tree.
     """
@@ -95,7 +110,8 @@ def has_velocity_coupling(model: mujoco.MjModel, tree_dofs: np.ndarray, moments:
     rows = [(f"tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r}", jac[t] != 0)
             for t in range(model.ntendon) if model.tendon_damping[t] > 0]
     rows += [(f"actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r}", moments[a] != 0)
-             for a in range(model.nu) if _velocity_dependent(model, a)]
+             for a in range(model.nu) if _velocity_dependent(model, a)
+             or (pass_through is not None and a in set(pass_through.tolist()) and _clamped_joint_kv(model, a))]
     for what, touched in rows:
         if not touched[on_tree].any():
             continue

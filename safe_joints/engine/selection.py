@@ -195,7 +195,7 @@ def select_joints(model: mujoco.MjModel, joints: Sequence[str | int] | str | int
     trees = set(model.dof_treeid[dofs].tolist())
     tree_dofs = np.array([v for v in range(model.nv) if model.dof_treeid[v] in trees and v not in set(dofs.tolist())],
                          dtype=np.intp)
-    coupled = has_velocity_coupling(model, np.concatenate([dofs, tree_dofs]), moments)
+    coupled = has_velocity_coupling(model, np.concatenate([dofs, tree_dofs]), moments, others)
     jids = np.array(chosen, dtype=np.intp)
     limited = model.jnt_limited[jids].astype(bool)
     if not limited.any():
