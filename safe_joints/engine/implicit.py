@@ -109,9 +109,9 @@ def has_velocity_coupling(model: mujoco.MjModel, tree_dofs: np.ndarray, moments:
     jac = _tendon_jacobian(model)
     rows = [(f"tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, t)!r}", jac[t] != 0)
             for t in range(model.ntendon) if model.tendon_damping[t] > 0]
+    passing = set() if pass_through is None else set(pass_through.tolist())
     rows += [(f"actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r}", moments[a] != 0)
-             for a in range(model.nu) if _velocity_dependent(model, a)
-             or (pass_through is not None and a in set(pass_through.tolist()) and _clamped_joint_kv(model, a))]
+             for a in range(model.nu) if _velocity_dependent(model, a) or (a in passing and _clamped_joint_kv(model, a))]
     for what, touched in rows:
         if not touched[on_tree].any():
             continue

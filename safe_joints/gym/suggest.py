@@ -156,7 +156,7 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
     positions = None
     if np.all(dq > 0):
         ddq = np.minimum(held.states.deliverable(dq, reserve * held.torque_limit), VELOCITY_CAP * dq / dt)
-    if np.all(dq > 0) and np.all(ddq > 0):  # (else nothing to hold: the reasons say why)
+    if np.all(ddq > 0):  # (else, zeros where dq is, nothing to hold: the reasons say why)
         positions = held_range(model, sel, dq, ddq, samples=samples, seed=seed)
         q_min, q_max = positions.q_low, positions.q_high
         wbar = max_wbar(JointLimits(q_min, q_max, dq, ddq), dt)
