@@ -250,7 +250,7 @@ def test_estimate_is_the_bound_of_its_worst_state(integrator):
     assert isinstance(result, ImpactMargin) and result.joints == ("shoulder", "elbow", "roll", "flex", "yaw")
     assert result.contact_substeps > 0 and result.substeps == 2400
     assert result.scale == pytest.approx(1.0 / result.amplification.max())
-    np.testing.assert_allclose(result.velocity_margin, (1.0 - result.scale) * LIMITS)
+    np.testing.assert_allclose(result.velocity_margin, (1.0 - result.scales) * LIMITS)
     data = mujoco.MjData(env.model)
     data.qpos[:] = result.worst_qpos
     mujoco.mj_forward(env.model, data)  # the worst state again: its own amplification gives the scale
@@ -260,6 +260,8 @@ def test_estimate_is_the_bound_of_its_worst_state(integrator):
 def test_pusher_needs_a_margin_and_reacher_none():
     pusher = estimate_impact_margin(gym.make("Pusher-v5"), 1.0, steps=3000, seed=0)
     assert pusher.contact_substeps > 0 and 0.0 < pusher.scale < 1.0
+    # per joint: the shoulder pan's momentum hardly moves the others, so it may move faster than the rest
+    assert pusher.scales[0] > pusher.scale + 0.3 and np.all(pusher.scales[1:] >= pusher.scale - 1e-12)
     reacher = estimate_impact_margin(gym.make("Reacher-v5"), 5.0, steps=500, seed=0)
     assert reacher.contact_substeps == 0 and reacher.scale == 1.0
     np.testing.assert_array_equal(reacher.velocity_margin, np.zeros(2))

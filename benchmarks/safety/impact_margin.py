@@ -6,7 +6,9 @@ computes how much an inelastic impact there can amplify the joint velocities (ov
 subsets, frictionless and sticking; ``docs/theory.md``, "How large a velocity margin an impact
 needs"). The table gives, per joint, the largest
 amplification over all seeds, and the margin ``(1 - 1 / max F) dq_max`` that keeps every joint
-within ``dq_max`` after any of the sampled impacts, and per joint the position margin that gives
+within ``dq_max`` after any of the sampled impacts with one scale for all joints, the per-joint scales
+(:attr:`safe_joints.ImpactMargin.scales`: no joint slower, each faster where no sampled impact binds) and
+their margins, and per joint the position margin that gives
 the braking room after such an impact (:meth:`safe_joints.ImpactMargin.position_margin`, with the
 wrapper's ``ddq_max`` and ``wbar = --wbar-fraction x ddq_max``; docs/theory.md, "How large a
 position margin an impact needs"). ``dq_max`` is the env's own (``env.unwrapped.joint_limits``) or
@@ -30,7 +32,7 @@ import numpy as np
 
 import envs  # noqa: F401  (registers SafeJoints/*)
 from benchmarks import harness
-from safe_joints import SafeJointsWrapper, estimate_impact_margin
+from safe_joints import ImpactMargin, SafeJointsWrapper, estimate_impact_margin
 from train.config import load_config
 
 SCRIPT = "benchmarks.safety.impact_margin"
@@ -74,28 +76,36 @@ def main(argv: list[str] | None = None) -> int:
                   f"on the controlled joints' trees, "
                   f"scale {result.scale:.3f} ({time.perf_counter() - start:.0f} s)", flush=True)
         env.close()
-        amplification = np.max([r.amplification for r in results], axis=0)
-        scale = min(1.0, 1.0 / float(amplification.max()))
-        margin = (1.0 - scale) * results[0].dq_max
-        merged = dataclasses.replace(results[0], amplification=amplification, scale=scale, velocity_margin=margin)
+        merged = ImpactMargin.merged(results)
+        amplification, scale = merged.amplification, merged.scale
+        uniform = (1.0 - scale) * merged.dq_max
         wrapped = SafeJointsWrapper(gym.make(env_id), **_wrapper_settings(env_id))
         ddq_max, dt = wrapped.joint_limits.ddq_max, wrapped.dt
-        position = merged.position_margin(ddq_max, args.wbar_fraction * ddq_max, dt)
         wrapped.close()
-        print(f"{env_id}: largest amplification per joint over {len(results)} seeds x {args.steps} steps")
-        print(f"{'joint':<26} {'dq_max':>7} {'amplification':>13} {'margin':>7} {'ddq_max':>8} {'pos. margin':>11}  "
-              f"(margin: (1 - s) dq_max, one s for all joints; pos. margin: rad, wbar = {args.wbar_fraction} ddq_max)")
-        for name, limit, factor, m, acc, pm in zip(results[0].joints, results[0].dq_max, amplification, margin,
-                                                   ddq_max, position):
-            print(f"{name:<26} {limit:>7.3g} {factor:>13.3f} {m:>7.3f} {acc:>8.3g} {pm:>11.3f}")
-        rounded = np.ceil(margin * 100) / 100  # (a margin must stay below dq_max: s > 0, so it does)
-        print(f"scale s = 1 / max F = {scale:.3f}: velocity_margin {np.array2string(rounded, separator=', ')} rad/s "
-              f"(per joint, rounded up to 0.01) keeps every joint within dq_max after the sampled impacts")
-        report.figure(env_id, {"joints": list(results[0].joints), "dq_max": results[0].dq_max,
+        wbar = args.wbar_fraction * ddq_max
+        position = merged.position_margin(ddq_max, wbar, dt)  # with the per-joint scales
+        position_uniform = dataclasses.replace(merged, scales=None, post_impact=None).position_margin(ddq_max, wbar, dt)
+        print(f"{env_id}: largest amplification per joint over {len(results)} seeds x {args.steps} steps "
+              f"({merged.rows.shape[0]} undominated impact rows)")
+        print(f"{'joint':<26} {'dq_max':>7} {'amplif.':>8} {'uniform: margin':>15} {'pos. margin':>11} "
+              f"{'per joint: s':>13} {'margin':>7} {'pos. margin':>11} {'ddq_max':>8}  "
+              f"(velocity margins rad/s, position margins rad at wbar = {args.wbar_fraction} ddq_max)")
+        for row in zip(merged.joints, merged.dq_max, amplification, uniform, position_uniform, merged.scales,
+                       merged.velocity_margin, position, ddq_max):
+            name, limit, factor, um, upm, s_j, m, pm, acc = row
+            print(f"{name:<26} {limit:>7.3g} {factor:>8.3f} {um:>15.3f} {upm:>11.3f} {s_j:>13.3f} {m:>7.3f} "
+                  f"{pm:>11.3f} {acc:>8.3g}")
+        rounded = np.ceil(merged.velocity_margin * 100) / 100  # (a margin must stay below dq_max: s > 0, so it does)
+        print(f"uniform scale s = 1 / max F = {scale:.3f}; per-joint scales {np.round(merged.scales, 3).tolist()}: "
+              f"velocity_margin {np.array2string(rounded, separator=', ')} rad/s (rounded up to 0.01) keeps every "
+              f"joint within dq_max after the sampled impacts")
+        report.figure(env_id, {"joints": list(merged.joints), "dq_max": merged.dq_max,
                                "amplification": amplification, "max_F": float(amplification.max()), "scale": scale,
-                               "velocity_margin": margin, "velocity_margin_rounded": rounded,
+                               "velocity_margin_uniform": uniform, "position_margin_uniform": position_uniform,
+                               "scales": merged.scales, "velocity_margin": merged.velocity_margin,
+                               "velocity_margin_rounded": rounded, "post_impact": merged.post_impact,
                                "ddq_max": ddq_max, "position_margin": position},
-                      "dq_max and velocity margins rad/s; position margins rad; amplification and scale dimensionless")
+                      "dq_max and velocity margins rad/s; position margins rad; amplification and scales dimensionless")
     return report.finish(args.out)
 
 

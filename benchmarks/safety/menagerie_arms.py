@@ -21,9 +21,18 @@ itself or something (a MuJoCo contact: a self-collision, which the joint limits 
 set before wrapping): UR5e's collision capsules let its forearm meet its wrist, a force outside the
 ``|w| <= wbar`` the guarantee assumes, and those rows show the guarantee with it taken away. The
 targets: 0 recorded violating substeps in every cell, 0 saturated steps at ``wbar = 0`` outside
-contacts (the exit status is 1 if one is missed)::
+contacts (the exit status is 1 if one is missed). ``--impact-margins`` names arms whose contacts-on cells
+get margins derived from their own impacts (:func:`safe_joints.estimate_impact_margin` over ``--steps``
+random-control steps: the per-joint ``velocity_margin`` and, at each cell's ``wbar``, the
+``position_margin``), the way Pusher-v5's training config does for its table. ``--scale`` multiplies the
+datasheet velocities; ``--tolerance`` sets MuJoCo's constraint solver tolerance (and 1,000 iterations)
+before wrapping: where constraints act on the arm's trees at every substep (a gripper linkage's
+equalities), the acceleration MuJoCo realises is the one the inverse dynamics asks for only up to that
+tolerance. Each cell also reports the largest excess over the nominal limits the recorder saw::
 
     python -m benchmarks.safety.menagerie_arms --xml ../shared/menagerie/{panda,fr3,ur5e,iiwa14,xarm7,gen3}.xml
+    python -m benchmarks.safety.menagerie_arms --xml ../shared/menagerie/ur5e.xml --impact-margins ur5e
+    python -m benchmarks.safety.menagerie_arms --xml ../shared/menagerie/xarm7.xml --scale 0.1 --tolerance 1e-14
 """
 
 from __future__ import annotations
@@ -41,7 +50,7 @@ import numpy as np
 import envs  # noqa: F401  (registers SafeJoints/JointReach-v0)
 from benchmarks import harness
 from benchmarks.safety.callback_recorder import Recorder, Recorders
-from safe_joints import SafeJointsError, SafeJointsWrapper, max_wbar, suggest_limits
+from safe_joints import SafeJointsError, SafeJointsWrapper, estimate_impact_margin, max_wbar, suggest_limits
 
 SCRIPT = "benchmarks.safety.menagerie_arms"
 
@@ -54,18 +63,26 @@ DATASHEET = {  # rad/s (velocity), N m (torque where the model has none)
     "gen3": dict(dq_max=[1.39] * 4 + [1.22] * 3),
 }
 HEADER = ["arm", "limits", "action", "wbar/max_wbar", "steps", "substeps", "violating substeps", "violations",
-          "saturated steps", "saturated substeps", "saturated steps in contact", "steps in contact", "s"]
+          "largest excess", "saturated steps", "saturated substeps", "saturated steps in contact", "steps in contact",
+          "s"]
 
 
 class ContactRecorder(Recorder):
-    """The callback recorder, also noting whether a contact was active at some substep of the current step."""
+    """The callback recorder, also noting whether a contact was active at some substep of the current step, and
+    keeping the largest excess over the nominal limits it saw (rad or rad/s)."""
 
     contact = False
+    worst = 0.0
 
     def __call__(self, m, d):
         if self.active and self.data.ncon:
             self.contact = True
         super().__call__(m, d)
+
+    def check_state(self):
+        q, dq = self.data.qpos[self.qadr], self.data.qvel[self.dofs]
+        self.worst = max(self.worst, float(np.concatenate([q - self.hi, self.lo - q, np.abs(dq) - self.dq_max]).max()))
+        super().check_state()
 
 
 def _short(exc: Exception) -> str:
@@ -73,13 +90,15 @@ def _short(exc: Exception) -> str:
     return text if len(text) < 400 else text[:400] + " ..."
 
 
-def build(xml: Path) -> tuple[dict, str] | None:
-    """The ``gym.make`` keyword arguments at which ``xml`` builds, and which limits they are; None if refused."""
+def build(xml: Path, scale: float = 1.0) -> tuple[dict, str] | None:
+    """The ``gym.make`` keyword arguments at which ``xml`` builds (the datasheet ``dq_max`` times ``scale``), and
+    which limits they are; None if refused."""
     name = xml.stem
     kwargs = dict(DATASHEET.get(name, {}))
     if "dq_max" not in kwargs:
         print(f"{name}: no datasheet entry, skipped")
         return None
+    kwargs["dq_max"] = [scale * v for v in kwargs["dq_max"]]
     make = dict(xml_file=str(xml.resolve()), **kwargs)
     try:
         env = gym.make("SafeJoints/JointReach-v0", **make)
@@ -109,23 +128,45 @@ def build(xml: Path) -> tuple[dict, str] | None:
     return make, which
 
 
-def _made(make: dict, contacts: bool) -> gym.Env:
+def _made(make: dict, contacts: bool, tolerance: float | None = None) -> gym.Env:
     env = gym.make("SafeJoints/JointReach-v0", **make)
+    model = env.unwrapped.model
     if not contacts:  # before wrapping: the wrapper reads the disable flags when it is built
-        env.unwrapped.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    if tolerance is not None:
+        model.opt.tolerance, model.opt.iterations = tolerance, 1000
     return env
 
 
-def cells(make: dict, frac: float, recorders: Recorders, seed: int, contacts: bool = True) -> list:
-    """The four wrapped envs of one arm with their recorders (built before the recorders' callback is set)."""
+def impact_margins(make: dict, steps: int, seed: int):
+    """The arm's :class:`safe_joints.ImpactMargin` over ``steps`` random-control steps (its own contacts)."""
+    env = gym.make("SafeJoints/JointReach-v0", **make)
+    margin = estimate_impact_margin(env, env.unwrapped.joint_limits.dq_max, joints=env.unwrapped.joint_names,
+                                    steps=steps, seed=seed)
+    print(f"  impact margins: {margin.contact_substeps} of {margin.substeps} substeps in contact, amplification "
+          f"{np.round(margin.amplification, 3).tolist()}, velocity_margin {np.round(margin.velocity_margin, 3).tolist()}")
+    return margin
+
+
+def cells(make: dict, frac: float, recorders: Recorders, seed: int, contacts: bool = True,
+          tolerance: float | None = None, impacts=None) -> list:
+    """The four wrapped envs of one arm with their recorders (built before the recorders' callback is set);
+    ``impacts``: an ImpactMargin whose margins the wrappers get (the position margin at each cell's wbar)."""
     out = []
     for action in ("acceleration", "native"):
         for f in (0.0, frac):
-            wbar = 0.0
+            wbar, margins = 0.0, {}
+            if impacts is not None:
+                margins["velocity_margin"] = impacts.velocity_margin
             if f > 0:
-                probe = SafeJointsWrapper(_made(make, contacts), action=action)
+                probe = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, **margins)
                 wbar = f * max_wbar(probe.bound_limits, probe.dt)
-            env = SafeJointsWrapper(_made(make, contacts), action=action, wbar=wbar)
+            if impacts is not None:
+                limits = _made(make, contacts, tolerance).unwrapped
+                margins["position_margin"] = impacts.position_margin(limits.joint_limits.ddq_max,
+                                                                     np.broadcast_to(wbar, impacts.dq_max.shape),
+                                                                     limits.dt)
+            env = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, wbar=wbar, **margins)
             rec = recorders.add(ContactRecorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
                                                 mode="uniform", seed=seed))
             out.append((action, f, env, rec))
@@ -155,7 +196,7 @@ def run_cell(env, rec: ContactRecorder, steps: int, seed: int) -> dict:
             rec.episode_start()
     rec.check_state()
     return dict(substeps=rec.substeps, violating_substeps=rec.violating_substeps, violations=rec.violations,
-                saturated=saturated, saturated_substeps=saturated_substeps, saturated_in_contact=saturated_in_contact,
+                worst=max(rec.worst, 0.0), saturated=saturated, saturated_substeps=saturated_substeps, saturated_in_contact=saturated_in_contact,
                 in_contact=in_contact, seconds=time.perf_counter() - start, max_w=rec.max_w)
 
 
@@ -166,13 +207,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frac", type=float, default=0.3, help="wbar of the disturbed cells, a fraction of max_wbar")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--contacts-off", default="", help="arms (comma-separated) also run with contacts disabled")
+    p.add_argument("--impact-margins", default="",
+                   help="arms (comma-separated) whose contacts-on cells get margins derived from their impacts")
+    p.add_argument("--scale", type=float, default=1.0, help="the datasheet dq_max times this (default 1)")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="MuJoCo's constraint solver tolerance to set (default: the model's own)")
     harness.add_out_argument(p)
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
     report = harness.Report(SCRIPT, argv)
     rows, refused = [], []
     for xml in args.xml:
-        built = build(xml)
+        built = build(xml, args.scale)
         if built is None:
             refused.append(xml.stem)
             continue
@@ -180,8 +226,12 @@ def main(argv: list[str] | None = None) -> int:
         for contacts in (True, False) if xml.stem in args.contacts_off.split(",") else (True,):
             arm = xml.stem if contacts else f"{xml.stem} (contacts off)"
             recorders = Recorders()
+            derived = contacts and xml.stem in args.impact_margins.split(",")
+            if derived:
+                arm = f"{xml.stem} (impact margins)"
             try:
-                arm_cells = cells(make, args.frac, recorders, args.seed, contacts)
+                impacts = impact_margins(make, args.steps, args.seed) if derived else None
+                arm_cells = cells(make, args.frac, recorders, args.seed, contacts, args.tolerance, impacts)
             except SafeJointsError as exc:
                 print(f"  wrapper refused: {type(exc).__name__}: {_short(exc)}")
                 refused.append(xml.stem)
@@ -191,20 +241,20 @@ def main(argv: list[str] | None = None) -> int:
                 for action, f, env, rec in arm_cells:
                     r = run_cell(env, rec, args.steps, args.seed)
                     rows.append([arm, which, action, f, args.steps, r["substeps"], r["violating_substeps"],
-                                 r["violations"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
+                                 r["violations"], r["worst"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
                                  r["in_contact"], r["seconds"]])
                     print(f"  {arm} {action:<12} wbar {f:.2f} max_wbar: {r['violating_substeps']} violating substeps "
-                          f"of {r['substeps']}, saturated steps {r['saturated']} ({r['saturated_in_contact']} in "
+                          f"of {r['substeps']} (largest excess {r['worst']:.2g}), saturated steps {r['saturated']} ({r['saturated_in_contact']} in "
                           f"contact), substeps {r['saturated_substeps']}; steps in contact {r['in_contact']}; max "
                           f"|w|/wbar {r['max_w']:.3f}; {r['seconds']:.0f} s", flush=True)
             finally:
                 mujoco.set_mjcb_control(None)
     print(f"# robust wrapper, random policy, violations counted by the mjcb_control recorder (nominal limits); "
           f"refused: {', '.join(refused) or 'none'}")
-    report.table("cells", HEADER, rows, ["", "", "", ".2f", "d", "d", "d", "d", "d", "d", "d", "d", ".0f"])
+    report.table("cells", HEADER, rows, ["", "", "", ".2f", "d", "d", "d", "d", ".2g", "d", "d", "d", "d", ".0f"])
     report.data["refused"] = refused
     report.target("recorded violating substeps", sum(r[6] for r in rows), "==", 0, fmt="d")
-    report.target("saturated steps at wbar = 0 outside contacts", sum(r[8] - r[10] for r in rows if r[3] == 0),
+    report.target("saturated steps at wbar = 0 outside contacts", sum(r[9] - r[11] for r in rows if r[3] == 0),
                   "==", 0, fmt="d")
     return report.finish(args.out, check=True)
 

@@ -54,6 +54,7 @@ import numpy.typing as npt
 
 from ..core.checks import as_count, as_per_joint
 from ..core.errors import ParameterError
+from ..core.impact_scales import ImpactRows, velocity_scales
 from .actuators import implicit_diagonal
 from .selection import select_joints
 
@@ -71,12 +72,19 @@ class ImpactMargin:
         joints: names of the controlled joints.
         dq_max: the nominal velocity limits, rad/s.
         amplification: the largest ``F_i`` over the sampled contact states (1: no contact met).
-        scale: ``s``, the fraction of ``dq_max`` the joints may move at.
-        velocity_margin: ``(1 - s) dq_max``, rad/s: the ``SafeJointsWrapper(velocity_margin=...)``.
+        scale: ``s``, the one fraction of ``dq_max`` all joints may move at (``1 / max_i F_i``).
+        velocity_margin: ``(1 - scales) dq_max``, rad/s: the ``SafeJointsWrapper(velocity_margin=...)``.
         substeps, contact_substeps: substeps simulated, and those with a contact on the controlled
             joints' kinematic trees.
         worst_qpos: ``(nq,)`` ``data.qpos`` of the contact state with the smallest ``s`` (None: no
             contact met).
+        scales: per joint, the fraction of ``dq_max`` it may move at (:func:`safe_joints.core.impact_scales.
+            velocity_scales`: ``scale`` raised where no sampled impact binds; None: ``scale`` for every joint).
+        post_impact: per joint, the largest ``|dq+_i| / dq_max_i`` over the sampled impacts with every joint at
+            ``scales`` (at most 1; None: ``min(F s, 1)``).
+        rows, row_joint: the sampled impacts' undominated rows ``(k, n)`` and the joint each bounds ``(k,)``
+            (:class:`safe_joints.core.impact_scales.ImpactRows`), from which :meth:`merged` recomputes the
+            scales of several rollouts; None when built by hand.
     """
 
     joints: tuple[str, ...]
@@ -87,13 +95,32 @@ class ImpactMargin:
     substeps: int
     contact_substeps: int
     worst_qpos: np.ndarray | None
+    scales: np.ndarray | None = None
+    post_impact: np.ndarray | None = None
+    rows: np.ndarray | None = None
+    row_joint: np.ndarray | None = None
+
+    @classmethod
+    def merged(cls, results: Sequence[ImpactMargin]) -> ImpactMargin:
+        """One margin over several estimates of the same joints and ``dq_max`` (e.g. seeds): the largest
+        amplification, the scales of all their rows together, their substeps summed, the first's worst state."""
+        first = results[0] if len(results) else None
+        if first is None or any(r.joints != first.joints or not np.array_equal(r.dq_max, first.dq_max)
+                                or r.rows is None for r in results):
+            raise ParameterError("results must be estimate_impact_margin results of the same joints and dq_max. "
+                                 f"Got: {len(results)} results")
+        rows = np.vstack([r.rows for r in results])
+        row_joint = np.concatenate([r.row_joint for r in results])
+        return _margin(first.joints, first.dq_max, np.max([r.amplification for r in results], axis=0), rows,
+                       row_joint, sum(r.substeps for r in results), sum(r.contact_substeps for r in results),
+                       first.worst_qpos)
 
     def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
         """Braking room (rad, ``(n,)``) for the ``SafeJointsWrapper(position_margin=...)`` after the largest
         impact found, for a joint that was moving toward its limit at the velocity the bounds allow,
-        ``v0 = s dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and leaves the impact
-        at up to ``v = min(F s, 1) dq_max``, braking with ``b = ddq_max - wbar`` (rad/s²) in control
-        periods of ``dt`` (s, the env's ``dt``, not MuJoCo's timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
+        ``v0 = scales dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and leaves the impact
+        at up to ``v = post_impact dq_max`` (``min(F s, 1) dq_max`` with one scale), braking with
+        ``b = ddq_max - wbar`` (rad/s²) in control periods of ``dt`` (s, the env's ``dt``, not MuJoCo's timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
         (docs/theory.md, "How large a position margin an impact needs").
 
         A heuristic, not a bound: ``F`` sums what the other joints' momentum adds, and a joint at rest
@@ -115,8 +142,10 @@ class ImpactMargin:
             j = int(np.argmin(brake))
             raise ParameterError(f"wbar must be below ddq_max to leave braking room. Got: wbar {wbar[j]:.4g} >= "
                                  f"ddq_max {ddq_max[j]:.4g} at joint {self.joints[j]!r}")
-        v0 = self.scale * self.dq_max
-        v = np.minimum(self.amplification * self.scale, 1.0) * self.dq_max
+        scales = np.full(n, self.scale) if self.scales is None else self.scales
+        post = np.minimum(self.amplification * self.scale, 1.0) if self.post_impact is None else self.post_impact
+        v0 = scales * self.dq_max
+        v = np.maximum(np.minimum(post, 1.0) * self.dq_max, v0)
         return np.maximum((v**2 - v0**2) / (2.0 * brake) + (v - v0) * float(dt) / 2.0, 0.0)
 
 
@@ -167,9 +196,11 @@ def _as_dq_max(dq_max: Any, n: int) -> np.ndarray:
     return arr
 
 
-def _amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray, dq_max: np.ndarray,
-                   parts: _ModelParts) -> np.ndarray | None:
-    """``F`` of :func:`impact_amplification`, or None without a contact on the bodies ``parts.moved``."""
+def _cases(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray, dq_max: np.ndarray,
+           parts: _ModelParts) -> np.ndarray | None:
+    """Per impact case at ``data``'s contacts on the bodies ``parts.moved`` (a contact subset, frictionless or
+    sticking, a metric), ``(c, n, n)``: ``|(I - P)_ij| dq_max_j / dq_max_i`` of the controlled dofs (the rows
+    of :mod:`safe_joints.core.impact_scales`); None without such a contact."""
     rows = _contact_rows(model, data, parts.moved)
     if not rows:
         return None
@@ -179,18 +210,38 @@ def _amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray,
     metrics = [np.linalg.inv(full)] + ([np.linalg.inv(full + np.diag(implicit))] if implicit.any() else [])
     sticking = any(r.shape[0] > 1 for r in rows)
     eye = np.eye(model.nv)
-    worst = np.ones(dofs.size)  # (no impulse at all: the velocities unchanged)
+    ratio = dq_max[None, :] / dq_max[:, None]
+    cases = [np.eye(dofs.size)]  # (no impulse at all: the velocities unchanged)
     for subset in _subsets(len(rows)):
         # a contact pushes only: any subset of the contacts may be the one that takes the impulse
-        cases = [np.array([rows[c][0] for c in subset])]
+        jacobians = [np.array([rows[c][0] for c in subset])]
         if sticking:
-            cases.append(np.vstack([rows[c] for c in subset]))
-        for jac in cases:
+            jacobians.append(np.vstack([rows[c] for c in subset]))
+        for jac in jacobians:
             for w_inv in metrics:
                 gram = jac @ w_inv @ jac.T
                 post = eye - w_inv @ jac.T @ np.linalg.pinv(gram, rcond=_RCOND) @ jac
-                worst = np.maximum(worst, np.abs(post[np.ix_(dofs, dofs)]) @ dq_max / dq_max)
-    return worst
+                cases.append(np.abs(post[np.ix_(dofs, dofs)]) * ratio)
+    return np.array(cases)
+
+
+def _amplification(cases: np.ndarray) -> np.ndarray:
+    """``F`` ``(n,)`` of :func:`impact_amplification` from :func:`_cases`: each joint's largest row sum."""
+    return cases.sum(axis=2).max(axis=0)
+
+
+def _margin(joints: tuple[str, ...], dq_max: np.ndarray, amplification: np.ndarray, rows: np.ndarray,
+            row_joint: np.ndarray, substeps: int, contact_substeps: int, worst_qpos: np.ndarray | None) -> ImpactMargin:
+    """The :class:`ImpactMargin` of sampled impacts' ``rows`` (the uniform scale from ``amplification``)."""
+    scale = min(1.0, float(1.0 / amplification.max()))
+    _, scales = velocity_scales(rows)
+    scales = np.maximum(scales, scale)  # (the rows' own uniform scale is at least the amplification's)
+    post = np.zeros(dq_max.size)
+    np.maximum.at(post, row_joint, rows @ scales)
+    post = np.minimum(np.maximum(post, scales), 1.0)
+    return ImpactMargin(joints=joints, dq_max=dq_max, amplification=amplification, scale=scale,
+                        velocity_margin=(1.0 - scales) * dq_max, substeps=substeps, contact_substeps=contact_substeps,
+                        worst_qpos=worst_qpos, scales=scales, post_impact=post, rows=rows, row_joint=row_joint)
 
 
 def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: npt.ArrayLike,
@@ -210,8 +261,8 @@ def impact_amplification(model: mujoco.MjModel, data: mujoco.MjData, dofs: npt.A
         raise ParameterError(f"dofs must be integer dof addresses in [0, {model.nv}). Got: {dofs!r}")
     dofs = as_array.astype(np.intp).reshape(-1)
     dq_max = _as_dq_max(dq_max, dofs.size)
-    factor = _amplification(model, data, dofs, dq_max, _model_parts(model, dofs))
-    return np.ones(dofs.size) if factor is None else factor
+    cases = _cases(model, data, dofs, dq_max, _model_parts(model, dofs))
+    return np.ones(dofs.size) if cases is None else _amplification(cases)
 
 
 def estimate_impact_margin(env: gym.Env, dq_max: npt.ArrayLike, *, joints: Sequence[str] | None = None,
@@ -245,6 +296,7 @@ def estimate_impact_margin(env: gym.Env, dq_max: npt.ArrayLike, *, joints: Seque
     low[unlimited], high[unlimited] = -1.0, 1.0  # (an unlimited control: a unit draw)
     parts = _model_parts(model, dofs)
     amplification = np.ones(dofs.size)
+    rows = ImpactRows(dofs.size)
     best_scale, worst_qpos, contacts = 1.0, None, 0
     env.reset(seed=seed)
     for k in range(steps):
@@ -257,15 +309,15 @@ def estimate_impact_margin(env: gym.Env, dq_max: npt.ArrayLike, *, joints: Seque
             # (RK4); the position stage at the new qpos makes them this state's (the next mj_step
             # computes everything again, so the trajectory is unchanged)
             mujoco.mj_fwdPosition(model, data)
-            factor = _amplification(model, data, dofs, dq_max, parts)
-            if factor is None:
+            cases = _cases(model, data, dofs, dq_max, parts)
+            if cases is None:
                 continue
             contacts += 1
+            rows.add(cases)
+            factor = _amplification(cases)
             amplification = np.maximum(amplification, factor)
             scale = 1.0 / float(factor.max())  # factor >= 1: the empty impulse is one of the cases
             if scale < best_scale:
                 best_scale, worst_qpos = scale, data.qpos.copy()
-    scale = min(1.0, float(1.0 / amplification.max()))
-    return ImpactMargin(joints=selection.names, dq_max=dq_max, amplification=amplification, scale=scale,
-                        velocity_margin=(1.0 - scale) * dq_max, substeps=steps * frame_skip,
-                        contact_substeps=contacts, worst_qpos=worst_qpos)
+    kept, row_joint = rows.all_rows()
+    return _margin(selection.names, dq_max, amplification, kept, row_joint, steps * frame_skip, contacts, worst_qpos)
