@@ -189,6 +189,30 @@ def test_capacity_range_is_mujocos_force_law(kind):
         assert np.array_equal(covered, inside), (j, grid[covered].min(), grid[covered].max(), low[j], high[j])
 
 
+VELOCITY_SERVO = """<mujoco><option timestep="0.002" integrator="implicitfast"/><worldbody><body name="link">
+<joint name="hinge" type="hinge" axis="0 0 1" range="-2 2"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"
+mass="1"/></body></worldbody><actuator><velocity name="v" joint="hinge" kv="10" ctrlrange="-{c} {c}"
+forcerange="-40 40"/></actuator></mujoco>"""
+
+
+@pytest.mark.parametrize("reach", [0.5, 1.4, 3.0, 6.0])
+def test_a_velocity_servos_target_range_bounds_its_torque_everywhere(reach):
+    """A velocity servo (kv (c - dq), no position term) with ctrlrange +-reach: the whole range where its
+    target range reaches -+3 N m at every |dq| <= 1 rad/s by MuJoCo's own force law, none where it does not."""
+    m = mujoco.MjModel.from_xml_string(VELOCITY_SERVO.format(c=reach))
+    d = mujoco.MjData(m)
+    am = select_joints(m).actuators
+    low, high = capacity_range(am, np.full(1, -3.0), np.full(1, 3.0), np.ones(1))
+    covered = [_covers(m, d, 0, q, np.linspace(-1.0, 1.0, 9), -3.0, 3.0) for q in (-1.9, 0.0, 1.9)]
+    assert all(covered) == (low[0] == -np.inf and high[0] == np.inf)
+    assert (not any(covered)) == (low[0] > high[0])
+    if low[0] > high[0]:  # the held range says what to change
+        with pytest.raises(LimitsError, match=r"the position range of joint 'hinge' must contain positions where "
+                                              r"its actuator can give the torques the bounds may ask for .* widen "
+                                              rf"the servo's ctrlrange\. Got: ctrlrange \[-{reach}, {reach}\]"):
+            held_range(m, select_joints(m), 1.0, 10.0)
+
+
 # ------------------------------ where it is reported, and its errors
 def test_the_env_reports_the_guarded_range_and_warns_nothing(tmp_path):
     """JointReach-v0 on the servo arm: joint_limits is the held range (no ServoTargetRangeWarning any

@@ -208,10 +208,12 @@ def capacity_range(am: ActuatorModel, need_low: np.ndarray, need_high: np.ndarra
 
     The clamps (``forcerange``, ``actuatorfrcrange``, a user's ``torque_limits``) bound the torque
     independently of the state: :func:`torque_limit`, counted by the estimates of ``ddq_max``, not here.
-    Where the torque does not depend on the position (``k = 0``: a motor, a velocity servo) the result
-    is ``(-inf, inf)``: the control range then limits the torque by the same amount everywhere in the
-    joint range, which :func:`torque_limit` and the torque checks count. ``q_low > q_high`` means no
-    position will do. Gravity compensation through the actuator (``actuatorgravcomp``) is not part
+    Where the torque does not depend on the position (``k = 0``) no position is better than another: a
+    motor gets ``(-inf, inf)`` (its control range limits the torque by a fixed amount, which
+    :func:`torque_limit` and the torque checks count); a velocity servo (``bias_dq != 0``: ``kv (c - dq)``)
+    gets ``(-inf, inf)`` where ``top - |gear bias_dq| dq_max >= need_high`` and ``bottom + ... <= need_low``
+    (its target range reaches the needs at the worst velocity), else ``(inf, -inf)``. ``q_low > q_high``
+    means no position will do. Gravity compensation through the actuator (``actuatorgravcomp``) is not part
     of this law: subtract it from the needs.
     """
     need_low, need_high = np.asarray(need_low, dtype=np.float64), np.asarray(need_high, dtype=np.float64)
@@ -229,7 +231,9 @@ def capacity_range(am: ActuatorModel, need_low: np.ndarray, need_high: np.ndarra
     by_low = np.where(np.isnan(by_low), np.where(k < 0, -np.inf, np.inf), by_low)
     q_low = np.where(k < 0, by_low, np.where(k > 0, by_high, -np.inf))
     q_high = np.where(k < 0, by_high, np.where(k > 0, by_low, np.inf))
-    return q_low, q_high
+    # a velocity servo's target range bounds its torque at the worst velocity, wherever the joint is
+    short = (k == 0.0) & (am.bias_dq != 0.0) & ((top - rate < need_high) | (bottom + rate > need_low))
+    return np.where(short, np.inf, q_low), np.where(short, -np.inf, q_high)
 
 
 def _integrator(model: mujoco.MjModel) -> str:

@@ -194,16 +194,16 @@ def held_range(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike
         need_low[todo] = np.maximum(demand_low[todo], -tau[todo])
         need_high[todo] = np.minimum(demand_high[todo], tau[todo])
         low, high = capacity_range(am, need_low, need_high, dq_max)
-    for j in np.flatnonzero(~sel.limited & ((low > -np.inf) | (high < np.inf))):
+    for j in np.flatnonzero(~sel.limited & (low <= high) & ((low > -np.inf) | (high < np.inf))):
         a = int(sel.actuator_ids[j])
         raise UnsupportedEnvError(
             f"the actuator of the continuous joint {sel.names[j]!r} must reach its torque at every position (no "
             "position-dependent control range; give the joint a range, or the servo no ctrlrange). Got: ctrlrange "
             f"{model.actuator_ctrlrange[a].tolist()}, which gives the torque the bounds need only in "
             f"[{low[j]:.4g}, {high[j]:.4g}]")
-    q_low = np.where(sel.limited, np.maximum(low, sel.q_low), -np.inf)
-    q_high = np.where(sel.limited, np.minimum(high, sel.q_high), np.inf)
-    for j in np.flatnonzero(sel.limited & (q_low >= q_high)):
+    q_low = np.where(sel.limited | (low > high), np.maximum(low, sel.q_low), -np.inf)
+    q_high = np.where(sel.limited | (low > high), np.minimum(high, sel.q_high), np.inf)
+    for j in np.flatnonzero((sel.limited | (low > high)) & (q_low >= q_high)):
         a = int(sel.actuator_ids[j])
         raise LimitsError(
             f"the position range of joint {sel.names[j]!r} must contain positions where its actuator can give "
