@@ -189,7 +189,7 @@ def test_capacity_range_is_mujocos_force_law(kind):
         assert np.array_equal(covered, inside), (j, grid[covered].min(), grid[covered].max(), low[j], high[j])
 
 
-VELOCITY_SERVO = """<mujoco><option timestep="0.002" integrator="implicitfast"/><worldbody><body name="link">
+VELOCITY_SERVO = """<mujoco><compiler angle="radian"/><option timestep="0.002" integrator="implicitfast"/><worldbody><body name="link">
 <joint name="hinge" type="hinge" axis="0 0 1" range="-2 2"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"
 mass="1"/></body></worldbody><actuator><velocity name="v" joint="hinge" kv="10" ctrlrange="-{c} {c}"
 forcerange="-40 40"/></actuator></mujoco>"""
@@ -211,6 +211,17 @@ def test_a_velocity_servos_target_range_bounds_its_torque_everywhere(reach):
                                               r"its actuator can give the torques the bounds may ask for .* widen "
                                               rf"the servo's ctrlrange\. Got: ctrlrange \[-{reach}, {reach}\]"):
             held_range(m, select_joints(m), 1.0, 10.0)
+
+
+def test_a_position_servo_on_a_continuous_joint_is_refused_as_unsupported():
+    """A continuous joint whose position servo reaches the torques only in part of the positions: the
+    UnsupportedEnvError that says to give the joint a range (a narrow target range is not a velocity servo's)."""
+    xml = menagerie_servo_xml().replace('range="-1.5 1.5"', "", 1).replace('ctrlrange="-1.5 1.5"',
+                                                                           'ctrlrange="-0.05 0.05"')
+    m = mujoco.MjModel.from_xml_string(xml)
+    with pytest.raises(UnsupportedEnvError, match=r"the actuator of the continuous joint 'shoulder' must reach its "
+                                                  r"torque at every position"):
+        held_range(m, select_joints(m), ARM_DQ_MAX, 5.0)
 
 
 # ------------------------------ where it is reported, and its errors

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from safe_joints import ParameterError, estimate_impact_margin
+from safe_joints import ImpactMargin, ParameterError, estimate_impact_margin
 from safe_joints.core.impact_scales import ImpactRows, velocity_scales
 from safe_joints.core.linprog import maximize
 from tests.test_impacts import _contact_jacobians, _kkt_post, _metrics
@@ -79,6 +79,14 @@ def test_undominated_rows_bound_as_much_as_all_rows():
             assert (kept.rows(i) @ s).max() == pytest.approx((every[:, i, :] @ s).max(), rel=1e-12)
     rows, joint = kept.all_rows()
     assert rows.shape[0] == joint.shape[0] == sum(kept.rows(i).shape[0] for i in range(n))
+    # many cases at once are compared in chunks: the same rows as one case at a time
+    many = rng.uniform(0.0, 1.0, (700, n, n))
+    chunked, single = ImpactRows(n), ImpactRows(n)
+    chunked.add(many)
+    for case in many:
+        single.add(case[None])
+    for i in range(n):
+        assert sorted(map(tuple, chunked.rows(i))) == sorted(map(tuple, single.rows(i)))
 
 
 def test_impact_rows_refuse_a_wrong_shape():
@@ -118,6 +126,9 @@ def test_estimated_scales_keep_every_impact_of_the_rollout_within_dq_max():
     result = estimate_impact_margin(env, dq_max, steps=steps, seed=seed)
     assert result.scales is not None and (result.scales >= result.scale - 1e-12).all()
     np.testing.assert_allclose(result.velocity_margin, 1.0 - result.scales)
+    twice = ImpactMargin.merged([result, result])  # the rows of both, pruned together: the same rows and scales
+    assert twice.rows.shape == result.rows.shape and twice.substeps == 2 * result.substeps
+    np.testing.assert_allclose(twice.scales, result.scales, rtol=1e-12)
     model, data, dofs = env.unwrapped.model, env.unwrapped.data, np.arange(7)
     arm = np.isin(model.body_treeid, model.dof_treeid[dofs])  # the bodies a contact must touch to count
     rng = np.random.default_rng(seed)

@@ -138,11 +138,12 @@ def _made(make: dict, contacts: bool, tolerance: float | None = None) -> gym.Env
     return env
 
 
-def impact_margins(make: dict, steps: int, seed: int):
+def impact_margins(make: dict, steps: int, seed: int, tolerance: float | None = None):
     """The arm's :class:`safe_joints.ImpactMargin` over ``steps`` random-control steps (its own contacts)."""
-    env = gym.make("SafeJoints/JointReach-v0", **make)
+    env = _made(make, True, tolerance)
     margin = estimate_impact_margin(env, env.unwrapped.joint_limits.dq_max, joints=env.unwrapped.joint_names,
                                     steps=steps, seed=seed)
+    env.close()
     print(f"  impact margins: {margin.contact_substeps} of {margin.substeps} substeps in contact, amplification "
           f"{np.round(margin.amplification, 3).tolist()}, velocity_margin {np.round(margin.velocity_margin, 3).tolist()}")
     return margin
@@ -162,10 +163,11 @@ def cells(make: dict, frac: float, recorders: Recorders, seed: int, contacts: bo
                 probe = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, **margins)
                 wbar = f * max_wbar(probe.bound_limits, probe.dt)
             if impacts is not None:
-                limits = _made(make, contacts, tolerance).unwrapped
+                limits = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, **margins)
                 margins["position_margin"] = impacts.position_margin(limits.joint_limits.ddq_max,
                                                                      np.broadcast_to(wbar, impacts.dq_max.shape),
                                                                      limits.dt)
+                limits.close()
             env = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, wbar=wbar, **margins)
             rec = recorders.add(ContactRecorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
                                                 mode="uniform", seed=seed))
@@ -214,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="MuJoCo's constraint solver tolerance to set (default: the model's own)")
     harness.add_out_argument(p)
     args = p.parse_args(argv)
+    if not args.scale > 0:
+        p.error(f"--scale must be positive. Got: {args.scale}")
     warnings.filterwarnings("ignore", message="Cannot cache compiled function")
     report = harness.Report(SCRIPT, argv)
     rows, refused = [], []
@@ -230,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
             if derived:
                 arm = f"{xml.stem} (impact margins)"
             try:
-                impacts = impact_margins(make, args.steps, args.seed) if derived else None
+                impacts = impact_margins(make, args.steps, args.seed, args.tolerance) if derived else None
                 arm_cells = cells(make, args.frac, recorders, args.seed, contacts, args.tolerance, impacts)
             except SafeJointsError as exc:
                 print(f"  wrapper refused: {type(exc).__name__}: {_short(exc)}")

@@ -24,6 +24,7 @@ from .linprog import maximize
 __all__ = ["ImpactRows", "velocity_scales"]
 
 _SLACK = 1e-9  # a row within this of 1 counts as satisfied (the simplex's rounding, not physics)
+_CHUNK = 256  # impact cases compared at once
 
 
 def _undominated(rows: np.ndarray) -> np.ndarray:
@@ -48,6 +49,11 @@ class ImpactRows:
         cases = np.asarray(cases, dtype=float)
         if cases.ndim != 3 or cases.shape[1:] != (self.n, self.n) or not np.isfinite(cases).all():
             raise ParameterError(f"cases must be finite, of shape (c, {self.n}, {self.n}). Got: shape {cases.shape}")
+        if cases.shape[0] > _CHUNK:  # bounded temporaries: (chunk, chunk, n) and (chunk, kept, n) booleans
+            order = np.argsort(-cases.sum(axis=(1, 2)))  # likely dominators first
+            for start in range(0, cases.shape[0], _CHUNK):
+                self.add(cases[order[start:start + _CHUNK]])
+            return
         for i in range(self.n):
             kept, new = self._rows[i], _undominated(cases[:, i, :])
             if kept.shape[0]:
@@ -83,12 +89,13 @@ def velocity_scales(rows: np.ndarray) -> tuple[float, np.ndarray]:
     active[np.argsort(room)[: 4 * n]] = True
     for _ in range(rows.shape[0]):
         extra = maximize(np.ones(n), rows[active], room[active], 1.0 - floor)
-        broken = (rows @ extra > room + _SLACK) & ~active
-        if not broken.any():
+        violation = np.where(active, 0.0, rows @ extra - room)
+        if not violation.max() > _SLACK:
             break
-        active |= broken
+        worst = np.argsort(-violation)[: 4 * n]  # the most violated few: the LP stays small
+        active[worst[violation[worst] > _SLACK]] = True
     scales = floor + extra
     excess = float((rows @ scales).max() - 1.0)
-    if excess > _SLACK:  # (cannot happen with the loop above: every row ends satisfied or active)
+    if not (excess <= _SLACK and np.isfinite(scales).all() and (scales >= uniform - 1e-12).all()):  # (cannot happen with the loop above: every row ends satisfied or active)
         raise ArithmeticError(f"the per-joint scales break a row by {excess:.3g}")
     return uniform, scales

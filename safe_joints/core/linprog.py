@@ -52,6 +52,8 @@ def maximize(c: npt.ArrayLike, A: npt.ArrayLike, b: npt.ArrayLike, upper: npt.Ar
         positive = column > _TOLERANCE
         ratios[positive] = tableau[:m, -1][positive] / column[positive]
         best = ratios.min()
+        if not np.isfinite(best):  # (no positive pivot: cannot happen with the upper-bound rows but to rounding)
+            break
         leaving = min((i for i in range(m) if ratios[i] <= best + _TOLERANCE), key=lambda i: basis[i])
         tableau[leaving] /= tableau[leaving, entering]
         for i in range(m + 1):

@@ -194,22 +194,27 @@ def held_range(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.ArrayLike
         need_low[todo] = np.maximum(demand_low[todo], -tau[todo])
         need_high[todo] = np.minimum(demand_high[todo], tau[todo])
         low, high = capacity_range(am, need_low, need_high, dq_max)
-    for j in np.flatnonzero(~sel.limited & (low <= high) & ((low > -np.inf) | (high < np.inf))):
+    # a velocity servo whose target range falls short has no position that will do (capacity_range's
+    # (inf, -inf)): a LimitsError below, on a continuous joint too
+    short = (low > high) & (am.bias_q == 0.0)
+    for j in np.flatnonzero(~sel.limited & ~short & ((low > -np.inf) | (high < np.inf))):
         a = int(sel.actuator_ids[j])
         raise UnsupportedEnvError(
             f"the actuator of the continuous joint {sel.names[j]!r} must reach its torque at every position (no "
             "position-dependent control range; give the joint a range, or the servo no ctrlrange). Got: ctrlrange "
             f"{model.actuator_ctrlrange[a].tolist()}, which gives the torque the bounds need only in "
             f"[{low[j]:.4g}, {high[j]:.4g}]")
-    q_low = np.where(sel.limited | (low > high), np.maximum(low, sel.q_low), -np.inf)
-    q_high = np.where(sel.limited | (low > high), np.minimum(high, sel.q_high), np.inf)
-    for j in np.flatnonzero((sel.limited | (low > high)) & (q_low >= q_high)):
+    q_low = np.where(sel.limited | short, np.maximum(low, sel.q_low), -np.inf)
+    q_high = np.where(sel.limited | short, np.minimum(high, sel.q_high), np.inf)
+    for j in np.flatnonzero((sel.limited | short) & (q_low >= q_high)):
         a = int(sel.actuator_ids[j])
         raise LimitsError(
             f"the position range of joint {sel.names[j]!r} must contain positions where its actuator can give "
             f"the torques the bounds may ask for ({need_low[j]:.4g} to {need_high[j]:.4g} N m at |dq| <= "
             f"{dq_max[j]:.4g} rad/s): pass a smaller ddq_max or dq_max, or widen the servo's ctrlrange. Got: "
-            f"ctrlrange {model.actuator_ctrlrange[a].tolist()}, joint range [{sel.q_low[j]:.4g}, "
-            f"{sel.q_high[j]:.4g}], torque reached only in [{low[j]:.4g}, {high[j]:.4g}]")
+            f"ctrlrange {model.actuator_ctrlrange[a].tolist()}, joint range "
+            + (f"[{sel.q_low[j]:.4g}, {sel.q_high[j]:.4g}]" if sel.limited[j] else "none (continuous)")
+            + (", torque reached at no position (its velocity servo's target range)" if short[j] else
+               f", torque reached only in [{low[j]:.4g}, {high[j]:.4g}]"))
     narrowed = sel.limited & ((q_low > sel.q_low) | (q_high < sel.q_high))
     return HeldRange(q_low, q_high, narrowed, need_low, need_high)

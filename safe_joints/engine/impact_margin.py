@@ -106,14 +106,24 @@ class ImpactMargin:
         amplification, the scales of all their rows together, their substeps summed, the first's worst state."""
         first = results[0] if len(results) else None
         if first is None or any(r.joints != first.joints or not np.array_equal(r.dq_max, first.dq_max)
-                                or r.rows is None for r in results):
+                                or r.rows is None or r.row_joint is None for r in results):
             raise ParameterError("results must be estimate_impact_margin results of the same joints and dq_max. "
                                  f"Got: {len(results)} results")
-        rows = np.vstack([r.rows for r in results])
-        row_joint = np.concatenate([r.row_joint for r in results])
-        return _margin(first.joints, first.dq_max, np.max([r.amplification for r in results], axis=0), rows,
-                       row_joint, sum(r.substeps for r in results), sum(r.contact_substeps for r in results),
-                       first.worst_qpos)
+        n = first.dq_max.size
+        kept = ImpactRows(n)
+        for r in results:  # (each joint's rows of all the results, pruned together)
+            for i in range(n):
+                own = r.rows[r.row_joint == i]
+                if own.shape[0]:
+                    cases = np.zeros((own.shape[0], n, n))
+                    cases[:, i, :] = own
+                    kept.add(cases)
+        rows, row_joint = kept.all_rows()
+        keep = rows.any(axis=1)  # (the zero rows the padding gave the other joints)
+        worst = min(results, key=lambda r: r.scale)
+        return _margin(first.joints, first.dq_max, np.max([r.amplification for r in results], axis=0), rows[keep],
+                       row_joint[keep], sum(r.substeps for r in results), sum(r.contact_substeps for r in results),
+                       worst.worst_qpos)
 
     def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
         """Braking room (rad, ``(n,)``) for the ``SafeJointsWrapper(position_margin=...)`` after the largest
@@ -142,8 +152,9 @@ class ImpactMargin:
             j = int(np.argmin(brake))
             raise ParameterError(f"wbar must be below ddq_max to leave braking room. Got: wbar {wbar[j]:.4g} >= "
                                  f"ddq_max {ddq_max[j]:.4g} at joint {self.joints[j]!r}")
-        scales = np.full(n, self.scale) if self.scales is None else self.scales
-        post = np.minimum(self.amplification * self.scale, 1.0) if self.post_impact is None else self.post_impact
+        per_joint = self.scales is not None and self.post_impact is not None  # (one without the other: one scale)
+        scales = self.scales if per_joint else np.full(n, self.scale)
+        post = self.post_impact if per_joint else np.minimum(self.amplification * self.scale, 1.0)
         v0 = scales * self.dq_max
         v = np.maximum(np.minimum(post, 1.0) * self.dq_max, v0)
         return np.maximum((v**2 - v0**2) / (2.0 * brake) + (v - v0) * float(dt) / 2.0, 0.0)
@@ -234,8 +245,7 @@ def _margin(joints: tuple[str, ...], dq_max: np.ndarray, amplification: np.ndarr
             row_joint: np.ndarray, substeps: int, contact_substeps: int, worst_qpos: np.ndarray | None) -> ImpactMargin:
     """The :class:`ImpactMargin` of sampled impacts' ``rows`` (the uniform scale from ``amplification``)."""
     scale = min(1.0, float(1.0 / amplification.max()))
-    _, scales = velocity_scales(rows)
-    scales = np.maximum(scales, scale)  # (the rows' own uniform scale is at least the amplification's)
+    _, scales = velocity_scales(rows)  # (each at least the rows' uniform scale, which is `scale`: the same sums)
     post = np.zeros(dq_max.size)
     np.maximum.at(post, row_joint, rows @ scales)
     post = np.minimum(np.maximum(post, scales), 1.0)
