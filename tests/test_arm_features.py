@@ -332,3 +332,22 @@ def test_suggest_limits_keeps_limits_that_hold_and_needs_torque_limits(tmp_path)
     with pytest.raises(LimitsError, match=esc("dq_max must be given (rad/s, scalar or per joint) when the env provides "
                                               "no joint_limits. Got: None")):
         suggest_limits(plain)
+
+
+def test_a_joint_that_cannot_hold_itself_at_rest_gets_0_and_leaves_the_others_theirs(tmp_path):
+    """j2's ±5 N·m motor needs about 4.3 N·m for gravity alone (more than 75 % of it): it can hold no
+    velocity with a quarter of its torque left, which slowing the other joints cannot change, so j1 and j3
+    keep the velocities they hold on their own (they were dragged to about 0.5 % of the given dq_max), and
+    the explanation names the reserve that would do. With a smaller reserve j2 holds a velocity too."""
+    motors = MOTORS.replace('joint="j2" ctrlrange="-40 40"', 'joint="j2" ctrlrange="-5 5"')
+    assert motors != MOTORS
+    plain = write_env(tmp_path, arm(IIWA_JOINTS, motors), name="weak.xml")
+    s = suggest_limits(plain, DQ_MAX)
+    assert s.dq_max[1] == 0.0 and s.reason[1] == "gravity"
+    assert s.dq_max[0] >= 0.5 * DQ_MAX and s.dq_max[2] >= 0.5 * DQ_MAX
+    assert 0.75 * 5.0 < s.rest_load[1] < 5.0
+    assert s.explain(1) == (f"j2 cannot hold itself even at rest with 25% of its torque left to accelerate: gravity "
+                            f"and friction need up to {s.rest_load[1]:.4g} of its ±5 N·m; pass reserve < "
+                            f"{(5.0 - s.rest_load[1]) / 5.0:.3f} (or a larger torque limit)")
+    looser = suggest_limits(plain, DQ_MAX, reserve=0.5 * (5.0 - s.rest_load[1]) / 5.0)
+    assert looser.dq_max[1] > 0.0

@@ -25,7 +25,7 @@ contacts (the exit status is 1 if one is missed). ``--impact-margins`` names arm
 get margins derived from their own impacts (:func:`safe_joints.estimate_impact_margin` over ``--steps``
 random-control steps: the per-joint ``velocity_margin`` and, at each cell's ``wbar``, the
 ``position_margin``), the way Pusher-v5's training config does for its table. ``--scale`` multiplies the
-datasheet velocities; ``--tolerance`` sets MuJoCo's constraint solver tolerance (and 1,000 iterations)
+datasheet velocities, ``--reserve`` is :func:`safe_joints.suggest_limits`' share of each torque limit left free; ``--tolerance`` sets MuJoCo's constraint solver tolerance (and 1,000 iterations)
 before wrapping: where constraints act on the arm's trees at every substep (a gripper linkage's
 equalities), the acceleration MuJoCo realises is the one the inverse dynamics asks for only up to that
 tolerance. Each cell also reports the largest excess over the nominal limits the recorder saw::
@@ -90,7 +90,7 @@ def _short(exc: Exception) -> str:
     return text if len(text) < 400 else text[:400] + " ..."
 
 
-def build(xml: Path, scale: float = 1.0) -> tuple[dict, str] | None:
+def build(xml: Path, scale: float = 1.0, reserve: float = 0.25) -> tuple[dict, str] | None:
     """The ``gym.make`` keyword arguments at which ``xml`` builds (the datasheet ``dq_max`` times ``scale``), and
     which limits they are; None if refused."""
     name = xml.stem
@@ -108,7 +108,7 @@ def build(xml: Path, scale: float = 1.0) -> tuple[dict, str] | None:
         print(f"{name}: refused at the datasheet dq_max: {type(exc).__name__}: {_short(exc)}")
         try:
             probe = gym.make("SafeJoints/JointReach-v0", **dict(make, dq_max=0.01, ddq_max=1.0))
-            suggested = suggest_limits(probe, kwargs["dq_max"])
+            suggested = suggest_limits(probe, kwargs["dq_max"], reserve=reserve)
             make["dq_max"], make["ddq_max"] = suggested.dq_max.tolist(), suggested.ddq_max.tolist()
             print(f"  suggest_limits: dq_max {suggested.dq_max.tolist()} ddq_max {suggested.ddq_max.round(3).tolist()} "
                   f"max_wbar {suggested.max_wbar.round(3).tolist()} reasons {list(suggested.reason)}")
@@ -212,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--impact-margins", default="",
                    help="arms (comma-separated) whose contacts-on cells get margins derived from their impacts")
     p.add_argument("--scale", type=float, default=1.0, help="the datasheet dq_max times this (default 1)")
+    p.add_argument("--reserve", type=float, default=0.25, help="suggest_limits' reserve (default 0.25)")
     p.add_argument("--tolerance", type=float, default=None,
                    help="MuJoCo's constraint solver tolerance to set (default: the model's own)")
     harness.add_out_argument(p)
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     report = harness.Report(SCRIPT, argv)
     rows, refused = [], []
     for xml in args.xml:
-        built = build(xml, args.scale)
+        built = build(xml, args.scale, args.reserve)
         if built is None:
             refused.append(xml.stem)
             continue

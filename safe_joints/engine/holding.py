@@ -58,6 +58,8 @@ class Holding(NamedTuple):
             (:func:`~safe_joints.engine.actuators.torque_limit`).
         states: the sampled states (``states.deliverable(dq_max, floor)``: the accelerations the
             torque limits deliver there).
+        rest_load: N m, the largest ``|load| + frictionloss`` at rest over the samples (gravity, springs):
+            above ``(1 - reserve) torque_limit`` the joint cannot hold itself at any velocity.
     """
 
     dq_max: np.ndarray
@@ -66,6 +68,7 @@ class Holding(NamedTuple):
     damping: np.ndarray
     torque_limit: np.ndarray
     states: _States
+    rest_load: np.ndarray
 
 
 class _States(SampledStates):
@@ -179,9 +182,13 @@ def _scales(states: _States, dq_max: np.ndarray, floor: np.ndarray) -> tuple[np.
             break
     scale = np.where(np.isnan(scale), 0.0, scale)
     alone = scale >= 1.0
+    # a joint that cannot hold itself at rest (gravity alone beyond its limit less the reserve) gets 0
+    # whatever the others do: slowing them cannot help it, so it does not hold them down
+    rest, _ = states.worst(np.zeros_like(dq_max), floor)
+    judged = ~((scale == 0.0) & (rest < 0.0))
     for attempt in range(_SCALES):  # together: every row at every sample
         worst, _ = states.worst(scale * dq_max, floor)
-        if np.all(worst >= 0.0):
+        if np.all(worst[judged] >= 0.0):
             break
         # first the lowered joints alone; then all (a fast joint's Coriolis forces load the others)
         scale = np.where(alone & (attempt < 10), scale, _SHRINK * scale)
@@ -205,7 +212,8 @@ def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.Arra
     the others' velocities through the Coriolis forces). Random samples miss the worst states, so each
     joint's worst samples at the limits found are then climbed (:meth:`_States.add_failing`); where
     that finds a state at which a joint does not hold, it joins the samples and the limits are found
-    again (at most three times). A joint that cannot hold itself even at rest gets 0. Raises
+    again (at most three times). A joint that cannot hold itself even at rest gets 0 and is left out of
+    the joints' check together (slowing the others cannot help it). Raises
     :class:`~safe_joints.UnsupportedEnvError` for an actuator without a torque limit.
     """
     tau = _require_torque_limits(sel, "find the velocities it can hold")
@@ -223,4 +231,5 @@ def holdable_dq_max(model: mujoco.MjModel, sel: JointSelection, dq_max: npt.Arra
     held = scale >= 1.0
     reasons = tuple("" if held[j] else "Coriolis" if alone[j] else
                     states.reason(j, int(worst_at[j]), fail_scale[j] * dq_max, damping) for j in range(n))
-    return Holding(scale * dq_max, held, reasons, damping, tau, states)
+    rest, _ = states.worst(np.zeros(n), np.zeros(n))  # the smallest spare at rest
+    return Holding(scale * dq_max, held, reasons, damping, tau, states, tau - rest)

@@ -54,6 +54,9 @@ class SuggestedLimits:
         given: rad/s, the velocity limits asked for.
         damping: N m s/rad, each joint's damping; torque_limit: N m, its actuator's torque limit.
         dt: s, the env's control period; reserve: the share of each torque limit kept free at ``dq_max``.
+        rest_load: N m, the largest torque each joint needs at rest (gravity, springs, friction) over the
+            samples: a joint whose ``dq_max`` is 0 because it exceeds ``(1 - reserve) torque_limit``
+            cannot hold itself at any velocity.
     """
 
     names: tuple[str, ...]
@@ -69,6 +72,7 @@ class SuggestedLimits:
     q_min: np.ndarray
     q_max: np.ndarray
     held: HeldRange | None
+    rest_load: np.ndarray | None = None
 
     @property
     def lowered(self) -> np.ndarray:
@@ -82,6 +86,11 @@ class SuggestedLimits:
         if self.held is not None and self.held.narrowed[j]:
             held = (f"; its servo's target range keeps it in [{self.q_min[j]:.4g}, {self.q_max[j]:.4g}] rad, where "
                     f"the target can still ask for {self.held.need_low[j]:.4g} to {self.held.need_high[j]:.4g} N·m")
+        if v == 0 and self.rest_load is not None and self.rest_load[j] > (1.0 - self.reserve) * self.torque_limit[j]:
+            tau = self.torque_limit[j]
+            return (f"{name} cannot hold itself even at rest with {self.reserve:.0%} of its torque left to accelerate: "
+                    f"gravity and friction need up to {self.rest_load[j]:.4g} of its ±{tau:.4g} N·m; pass "
+                    f"reserve < {max(0.0, (tau - self.rest_load[j]) / tau):.3f} (or a larger torque limit)")
         if j not in self.lowered:
             return (f"{name} holds dq_max = {v:.4g} rad/s (ddq_max {self.ddq_max[j]:.4g} rad/s², set by the force "
                     f"limit){held}")
@@ -162,4 +171,4 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
         wbar = max_wbar(JointLimits(q_min, q_max, dq, ddq), dt)
     reason = tuple(r if r else "force limit" for r in held.reason)
     return SuggestedLimits(sel.names, dq, ddq, wbar, reason, given, held.damping, held.torque_limit, dt,
-                           float(reserve), q_min, q_max, positions)
+                           float(reserve), q_min, q_max, positions, held.rest_load)
