@@ -189,7 +189,8 @@ def test_capacity_range_is_mujocos_force_law(kind):
         assert np.array_equal(covered, inside), (j, grid[covered].min(), grid[covered].max(), low[j], high[j])
 
 
-VELOCITY_SERVO = """<mujoco><compiler angle="radian"/><option timestep="0.002" integrator="implicitfast"/><worldbody><body name="link">
+VELOCITY_SERVO = """<mujoco><compiler angle="radian"/><option timestep="0.002" integrator="implicitfast"/>
+<worldbody><body name="link">
 <joint name="hinge" type="hinge" axis="0 0 1" range="-2 2"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"
 mass="1"/></body></worldbody><actuator><velocity name="v" joint="hinge" kv="10" ctrlrange="-{c} {c}"
 forcerange="-40 40"/></actuator></mujoco>"""

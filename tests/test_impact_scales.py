@@ -112,7 +112,8 @@ def test_per_joint_scales_hold_every_row_and_beat_the_uniform_scale():
 
 
 def test_velocity_scales_refuse_negative_rows():
-    with pytest.raises(ParameterError, match=r"rows must be a finite non-negative \(k, n\) array\. Got: shape \(1, 2\)"):
+    with pytest.raises(ParameterError,
+                       match=r"rows must be a finite non-negative \(k, n\) array\. Got: shape \(1, 2\)"):
         velocity_scales(np.array([[1.0, -1.0]]))
 
 

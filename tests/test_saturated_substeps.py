@@ -11,7 +11,6 @@ import pytest
 
 from safe_joints import SafeJointsWrapper
 
-
 # more than the motors give, within dq_max >= dt ddq_max (dt: Pusher-v5 0.05 s, Reacher-v5 0.02 s)
 DDQ_MAX = {"Pusher-v5": 19.0, "Reacher-v5": 49.0}
 

@@ -70,7 +70,7 @@ def test_sb3_subproc_dummy_and_vecnormalize_carry_every_workers_info():
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     def factory():
-        import envs  # noqa: F401, PLC0415 - (in the worker)
+        import envs  # noqa: F401, F811, PLC0415 - registers the envs in the worker
 
         return SafeJointsWrapper(gym.make(ENV_ID), method="robust")
 

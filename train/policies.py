@@ -111,7 +111,8 @@ class ImpactSeekingPolicy:
         self.direction, self._hits, self._phase, self._left = d, 0, "approach", self._search
 
     def __call__(self) -> np.ndarray:
-        """The next action, ``(size,)`` float32 in ``[-1, 1]``, after the tracker's last :meth:`~ContactTracker.update`."""
+        """The next action, ``(size,)`` float32 in ``[-1, 1]``, after the tracker's last
+        :meth:`~ContactTracker.update`."""
         if self._phase == "approach":
             if self._tracker.touching:
                 self._hits += 1

@@ -25,7 +25,8 @@ contacts (the exit status is 1 if one is missed). ``--impact-margins`` names arm
 get margins derived from their own impacts (:func:`safe_joints.estimate_impact_margin` over ``--steps``
 random-control steps: the per-joint ``velocity_margin`` and, at each cell's ``wbar``, the
 ``position_margin``), the way Pusher-v5's training config does for its table. ``--scale`` multiplies the
-datasheet velocities, ``--reserve`` is :func:`safe_joints.suggest_limits`' share of each torque limit left free; ``--tolerance`` sets MuJoCo's constraint solver tolerance (and 1,000 iterations)
+datasheet velocities, ``--reserve`` is :func:`safe_joints.suggest_limits`' share of each torque limit left
+free; ``--tolerance`` sets MuJoCo's constraint solver tolerance (and 1,000 iterations)
 before wrapping: where constraints act on the arm's trees at every substep (a gripper linkage's
 equalities), the acceleration MuJoCo realises is the one the inverse dynamics asks for only up to that
 tolerance. Each cell also reports the largest excess over the nominal limits the recorder saw::
@@ -145,7 +146,8 @@ def impact_margins(make: dict, steps: int, seed: int, tolerance: float | None = 
                                     steps=steps, seed=seed)
     env.close()
     print(f"  impact margins: {margin.contact_substeps} of {margin.substeps} substeps in contact, amplification "
-          f"{np.round(margin.amplification, 3).tolist()}, velocity_margin {np.round(margin.velocity_margin, 3).tolist()}")
+          f"{np.round(margin.amplification, 3).tolist()}, velocity_margin "
+          f"{np.round(margin.velocity_margin, 3).tolist()}")
     return margin
 
 
@@ -198,7 +200,8 @@ def run_cell(env, rec: ContactRecorder, steps: int, seed: int) -> dict:
             rec.episode_start()
     rec.check_state()
     return dict(substeps=rec.substeps, violating_substeps=rec.violating_substeps, violations=rec.violations,
-                worst=max(rec.worst, 0.0), saturated=saturated, saturated_substeps=saturated_substeps, saturated_in_contact=saturated_in_contact,
+                worst=max(rec.worst, 0.0), saturated=saturated, saturated_substeps=saturated_substeps,
+                saturated_in_contact=saturated_in_contact,
                 in_contact=in_contact, seconds=time.perf_counter() - start, max_w=rec.max_w)
 
 
@@ -246,10 +249,12 @@ def main(argv: list[str] | None = None) -> int:
                 for action, f, env, rec in arm_cells:
                     r = run_cell(env, rec, args.steps, args.seed)
                     rows.append([arm, which, action, f, args.steps, r["substeps"], r["violating_substeps"],
-                                 r["violations"], r["worst"], r["saturated"], r["saturated_substeps"], r["saturated_in_contact"],
+                                 r["violations"], r["worst"], r["saturated"], r["saturated_substeps"],
+                                 r["saturated_in_contact"],
                                  r["in_contact"], r["seconds"]])
                     print(f"  {arm} {action:<12} wbar {f:.2f} max_wbar: {r['violating_substeps']} violating substeps "
-                          f"of {r['substeps']} (largest excess {r['worst']:.2g}), saturated steps {r['saturated']} ({r['saturated_in_contact']} in "
+                          f"of {r['substeps']} (largest excess {r['worst']:.2g}), saturated steps {r['saturated']} "
+                          f"({r['saturated_in_contact']} in "
                           f"contact), substeps {r['saturated_substeps']}; steps in contact {r['in_contact']}; max "
                           f"|w|/wbar {r['max_w']:.3f}; {r['seconds']:.0f} s", flush=True)
             finally:

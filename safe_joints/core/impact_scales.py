@@ -96,6 +96,7 @@ def velocity_scales(rows: np.ndarray) -> tuple[float, np.ndarray]:
         active[worst[violation[worst] > _SLACK]] = True
     scales = floor + extra
     excess = float((rows @ scales).max() - 1.0)
-    if not (excess <= _SLACK and np.isfinite(scales).all() and (scales >= uniform - 1e-12).all()):  # (cannot happen with the loop above: every row ends satisfied or active)
+    # (cannot happen with the loop above: every row ends satisfied or active)
+    if not (excess <= _SLACK and np.isfinite(scales).all() and (scales >= uniform - 1e-12).all()):
         raise ArithmeticError(f"the per-joint scales break a row by {excess:.3g}")
     return uniform, scales

@@ -6,7 +6,8 @@ vector env's worker loads them instead of compiling for most of a minute. The ke
 MuJoCo declare its C functions and its ``mjcb_control`` pointer by symbol
 (:mod:`safe_joints.engine.mjlib`), which keeps them cacheable. Code that holds an address of this process
 (MuJoCo's callback dispatcher, :mod:`safe_joints.engine.dispatch`, reads two table addresses baked into
-it) is compiled with plain numba in every process. ``error_model="numpy"``: a division by zero gives inf/NaN as in numpy instead of
+it) is compiled with plain numba in every process. ``error_model="numpy"``: a division by zero gives inf/NaN as
+in numpy instead of
 raising (the callers check finiteness); ``nogil``: envs in threads step in parallel.
 
 numba's own ``cache=True`` keys a kernel on *its* source file only: a kernel whose callee (in
@@ -137,7 +138,7 @@ def _root() -> Path | None:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "safe_joints"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _directory(root: Path, key: str) -> Path:
     folder = root / key
     folder.mkdir(parents=True, exist_ok=True)
@@ -147,12 +148,12 @@ def _directory(root: Path, key: str) -> Path:
     return folder
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _key_parts() -> dict:
     return key_parts()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _key() -> str:
     return cache_key(_key_parts())
 

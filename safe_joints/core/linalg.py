@@ -6,7 +6,6 @@ call from numba at that size and allocates nothing inside the substep loop.
 
 from __future__ import annotations
 
-
 from .jit import kernel
 
 __all__ = ["copy_into", "principal_block", "solve_in_place", "solve_small"]

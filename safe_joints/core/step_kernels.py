@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 
-
 from .jit import kernel
 from .joint_kernel import RECOVERY, joint_bounds
 from .status import ACTION_NOT_FINITE, DQ_NOT_FINITE, Q_NOT_FINITE

@@ -130,7 +130,8 @@ class ImpactMargin:
         impact found, for a joint that was moving toward its limit at the velocity the bounds allow,
         ``v0 = scales dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and leaves the impact
         at up to ``v = post_impact dq_max`` (``min(F s, 1) dq_max`` with one scale), braking with
-        ``b = ddq_max - wbar`` (rad/s²) in control periods of ``dt`` (s, the env's ``dt``, not MuJoCo's timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
+        ``b = ddq_max - wbar`` (rad/s²) in control periods of ``dt`` (s, the env's ``dt``, not MuJoCo's
+        timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
         (docs/theory.md, "How large a position margin an impact needs").
 
         A heuristic, not a bound: ``F`` sums what the other joints' momentum adds, and a joint at rest

@@ -111,7 +111,8 @@ def has_velocity_coupling(model: mujoco.MjModel, tree_dofs: np.ndarray, moments:
             for t in range(model.ntendon) if model.tendon_damping[t] > 0]
     passing = set() if pass_through is None else set(pass_through.tolist())
     rows += [(f"actuator {_name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)!r}", moments[a] != 0)
-             for a in range(model.nu) if _velocity_dependent(model, a) or (a in passing and _clamped_joint_kv(model, a))]
+             for a in range(model.nu)
+             if _velocity_dependent(model, a) or (a in passing and _clamped_joint_kv(model, a))]
     for what, touched in rows:
         if not touched[on_tree].any():
             continue

@@ -44,7 +44,6 @@ from .trees import (
     tree_accel,
 )
 
-
 __all__ = ["OFFSETS", "forward_is_current", "island_of", "native_accel", "project_native",
            "substep_controls"]
 

@@ -15,9 +15,9 @@ import os
 import threading
 from collections.abc import Iterator
 
+import llvmlite.binding as llvm
 import mujoco
 import numpy as np
-import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic

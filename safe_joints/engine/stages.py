@@ -198,7 +198,8 @@ def run_substeps(mp, dp, n_frames, plan, ctx, entry):
     the substep (stage work inline, or under RK4 by the dispatcher from the context ``ctx``, routed
     to it for the step by writing ``dp`` at address ``entry``, the env's row of the dispatcher's
     table), then the logs. Returns ``(saturated, missed, applies, violations)``: the number of
-    substeps in which a control saturated, the number of RK4 substeps in which the dispatcher did not run ``plan.stages`` times
+    substeps in which a control saturated, the number of RK4 substeps in which the dispatcher did not run
+    ``plan.stages`` times
     (its callback was replaced during the step), how many times the controls were computed, and the
     (substep, joint) entries of the controlled joints' log outside ``plan.count`` (-1 when it has no
     joints).

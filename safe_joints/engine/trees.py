@@ -24,7 +24,6 @@ from ..core.linalg import copy_into, solve_small
 from .mjlib import mj_fullM, mj_invConstraint, mj_mulM, mj_solveM
 
 
-
 @kernel(inline="always")
 def fill_mass(mp, dp, c):
     """``c.mass`` = the dense ``(nv, nv)`` inertia of the current substep."""

@@ -14,8 +14,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..core.jit import kernel
-from ..core.jit import entry_point
+from ..core.jit import entry_point, kernel
 from ..core.status import ACTION_NOT_FINITE, MODEL_CHANGED
 from ..core.step_kernels import count_violations, project_action
 from ..engine import flat as _flat

@@ -139,7 +139,8 @@ class SafeJointsWrapper(HookedWrapper, gym.Wrapper, gym.utils.RecordConstructorA
     when what the bounds and the controller are built from changed (timestep, ``frame_skip``,
     integrator, flags, actuators, joint ranges, damping, ``joint_limits``, a replaced
     ``model``/``data``, and the dynamics ``ddq_max`` was estimated from or, when given, is checked
-    against: masses, armature, stiffness, springs, frictionloss, gravity). During an episode ``step`` raises :class:`~safe_joints.ModelChangedError`
+    against: masses, armature, stiffness, springs, frictionloss, gravity). During an episode ``step`` raises
+    :class:`~safe_joints.ModelChangedError`
     naming what changed; after ``close()`` ``step`` and ``reset`` raise
     :class:`~safe_joints.LifecycleError`. ``copy.deepcopy`` and pickling give a protected copy (a
     wrapper built anew around the copied inner env, which Gymnasium rebuilds: reset it). Details:
