@@ -82,3 +82,46 @@ def test_a_throw_from_rest_by_the_other_joints_is_not_covered():
     margin = im.position_margin(2.0, 0.0, 0.01)
     thrown = row[1] * im.scale  # joint 0 at rest, joint 1 at s dq_max
     assert margin[0] == 0.0 < thrown  # what the heuristic leaves to the wrapper's h dq_max / 2 narrowing
+
+
+def test_the_room_over_the_rows_is_the_largest_extra_braking_distance_at_any_entry_velocity():
+    """braking_room against the brute-force braking simulation on a grid of entry velocities v0 in [0, s dq_max]
+    for every row (the joint leaving at a v0 + D): never below the grid's largest extra distance (to the
+    simulation's discretisation), and reached by it; a row that slows the joint (a < 1) while the others'
+    momentum pushes it (a throw from rest) needs room where the single-scale heuristic gives none."""
+    from safe_joints.core.impact_scales import braking_room
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        n = 3
+        rows = rng.uniform(0.0, 0.8, (6, n))
+        joint = rng.integers(0, n, 6)
+        rows[np.arange(6), joint] = rng.uniform(0.3, 1.05, 6)  # the joint's own term: slowed or not
+        scales = rng.uniform(0.2, 0.6, n)
+        dq_max = rng.uniform(0.5, 2.0, n)
+        brake = rng.uniform(1.0, 10.0, n)
+        dt = float(rng.uniform(0.002, 0.05))
+        room = braking_room(rows, joint, scales, dq_max, brake, dt)
+        for i in range(n):
+            best = 0.0
+            for r in rows[joint == i]:
+                push = (r @ scales - r[i] * scales[i]) * dq_max[i]
+                for v0 in np.linspace(0.0, scales[i] * dq_max[i], 41):
+                    best = max(best, _braking_distance(r[i] * v0 + push, brake[i], dt)
+                               - _braking_distance(v0, brake[i], dt))
+            assert room[i] >= best - 2 * brake[i] * dt**2 - 1e-12, (i, room[i], best)
+            assert room[i] <= best + 2 * brake[i] * dt**2 + 0.02 * room[i] + 1e-12, (i, room[i], best)
+
+
+def test_a_throw_from_rest_is_covered_with_the_rows():
+    """The documented gap of the heuristic (below): with the row itself, joint 0 thrown from rest at 0.458 s
+    dq_max by joint 1's momentum gets the room that throw needs."""
+    from safe_joints.core.impact_scales import braking_room
+
+    jac = np.array([[1.0, 0.655]])
+    post = np.eye(2) - jac.T @ np.linalg.pinv(jac @ jac.T) @ jac
+    rows, joint = np.abs(post), np.array([0, 1])
+    scales = np.full(2, 1.0 / max(np.abs(post).sum(1).max(), 1.0))
+    room = braking_room(rows, joint, scales, np.ones(2), np.full(2, 2.0), 0.01)
+    thrown = rows[0, 1] * scales[1]  # joint 0 at rest, joint 1 at s dq_max
+    assert room[0] >= thrown**2 / 4.0 + thrown * 0.01 / 2 - 1e-12 > 0.0

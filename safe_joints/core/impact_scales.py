@@ -11,7 +11,8 @@ Every joint stays within its limit after every recorded impact iff ``r . s <= 1`
 entrywise can never bind first); :func:`velocity_scales` finds the per-joint scales: the uniform scale
 ``s_u = 1 / max_i max_r sum_j r_j`` (one scale for all joints, what the rows allow at most), raised joint by
 joint where no row binds, maximising ``sum_j s_j`` with every ``s_j`` in ``[s_u, 1]``: no joint slower than
-under the uniform scale, and a joint whose momentum hardly moves the others faster.
+under the uniform scale, and a joint whose momentum hardly moves the others faster. :func:`braking_room`
+bounds the extra braking distance each joint needs after those impacts.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from .errors import ParameterError
 from .linprog import maximize
 
-__all__ = ["ImpactRows", "velocity_scales"]
+__all__ = ["ImpactRows", "braking_room", "velocity_scales"]
 
 _SLACK = 1e-9  # a row within this of 1 counts as satisfied (the simplex's rounding, not physics)
 _CHUNK = 256  # impact cases compared at once
@@ -100,3 +101,37 @@ def velocity_scales(rows: np.ndarray) -> tuple[float, np.ndarray]:
     if not (excess <= _SLACK and np.isfinite(scales).all() and (scales >= uniform - 1e-12).all()):
         raise ArithmeticError(f"the per-joint scales break a row by {excess:.3g}")
     return uniform, scales
+
+
+def braking_room(rows: np.ndarray, row_joint: np.ndarray, scales: np.ndarray, dq_max: np.ndarray,
+                 brake: np.ndarray, dt: float) -> np.ndarray:
+    """The extra braking distance (rad, ``(n,)``) each joint needs after any of the impacts ``rows`` ``(k, n)``
+    (``row_joint`` ``(k,)``: the joint each bounds), every joint entering with ``|dq_j| <= scales_j dq_max_j``
+    and braking with ``brake`` (rad/s², ``(n,)``) in control periods of ``dt`` (s).
+
+    Joint ``i`` entering toward its limit at ``v0`` (``0 <= v0 <= V = s_i dq_max_i``: the bounds kept it able
+    to stop from ``v0``) leaves a row's impact at most at ``a v0 + D`` (``a = r_i``, ``D = dq_max_i sum_{j != i}
+    r_j s_j``: the other joints' momentum), which needs ``g(v) = v² / (2 b) + v dt / 2`` of room (the
+    discrete-time braking distance, as the bounds' kernel); the extra room is the largest
+    ``g(a v0 + D) - g(v0)`` over ``v0`` in ``[0, V]``, a quadratic: its ends and its stationary point. Over
+    the rows, so also the joint thrown from rest (``v0 = 0``) and a joint the impact slows (``a < 1``)."""
+    n = dq_max.shape[0]
+    room = np.zeros(n)
+    for i in range(n):
+        own = rows[row_joint == i]
+        if own.shape[0] == 0:
+            continue
+        a = own[:, i]
+        push = (own @ scales - a * scales[i]) * dq_max[i]
+        top = scales[i] * dq_max[i]
+
+        def extra(v0: np.ndarray, a=a, push=push, b=brake[i]) -> np.ndarray:
+            v = a * v0 + push
+            return (v * v - v0 * v0) / (2.0 * b) + (v - v0) * dt / 2.0
+
+        with np.errstate(divide="ignore", invalid="ignore"):  # a = 1: linear, no stationary point
+            stationary = (a * push + (a - 1.0) * brake[i] * dt / 2.0) / (1.0 - a * a)
+        stationary = np.clip(np.where(np.isfinite(stationary), stationary, 0.0), 0.0, top)
+        room[i] = max(0.0, float(np.max([extra(np.zeros_like(a)), extra(np.full_like(a, top)),
+                                         extra(stationary)])))
+    return room

@@ -54,7 +54,7 @@ import numpy.typing as npt
 
 from ..core.checks import as_count, as_per_joint
 from ..core.errors import ParameterError
-from ..core.impact_scales import ImpactRows, velocity_scales
+from ..core.impact_scales import ImpactRows, braking_room, velocity_scales
 from .actuators import implicit_diagonal
 from .selection import select_joints
 
@@ -126,15 +126,17 @@ class ImpactMargin:
                        worst.worst_qpos)
 
     def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
-        """Braking room (rad, ``(n,)``) for the ``SafeJointsWrapper(position_margin=...)`` after the largest
-        impact found, for a joint that was moving toward its limit at the velocity the bounds allow,
-        ``v0 = scales dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and leaves the impact
-        at up to ``v = post_impact dq_max`` (``min(F s, 1) dq_max`` with one scale), braking with
+        """Braking room (rad, ``(n,)``) for the ``SafeJointsWrapper(position_margin=...)`` after the impacts
+        found. With the sampled rows (an estimate): :func:`safe_joints.core.impact_scales.braking_room`, the
+        largest extra room over the rows and every entry velocity, a joint thrown from rest included. Without
+        them (built by hand) the heuristic: for a joint that was moving toward its limit at the velocity the
+        bounds allow, ``v0 = scales dq_max`` (the room to brake from ``v0`` the bounds keep themselves), and
+        leaves the impact at up to ``v = post_impact dq_max`` (``min(F s, 1) dq_max`` with one scale), braking with
         ``b = ddq_max - wbar`` (rad/s²) in control periods of ``dt`` (s, the env's ``dt``, not MuJoCo's
         timestep): ``(v² - v0²) / (2 b) + (v - v0) dt / 2``
         (docs/theory.md, "How large a position margin an impact needs").
 
-        A heuristic, not a bound: ``F`` sums what the other joints' momentum adds, and a joint at rest
+        The heuristic is not a bound: ``F`` sums what the other joints' momentum adds, and a joint at rest
         on its narrowed limit (or moving away) can be thrown toward it by that part alone, which needs
         up to ``v² / (2 b) + v dt / 2`` of room; 0 where ``F = 1`` does not mean no room is needed.
         ``ParameterError`` for a non-finite or non-positive ``ddq_max``, a negative ``wbar``, ``wbar >=
@@ -153,6 +155,8 @@ class ImpactMargin:
             j = int(np.argmin(brake))
             raise ParameterError(f"wbar must be below ddq_max to leave braking room. Got: wbar {wbar[j]:.4g} >= "
                                  f"ddq_max {ddq_max[j]:.4g} at joint {self.joints[j]!r}")
+        if self.rows is not None and self.row_joint is not None and self.scales is not None:
+            return braking_room(self.rows, self.row_joint, self.scales, self.dq_max, brake, float(dt))
         per_joint = self.scales is not None and self.post_impact is not None  # (one without the other: one scale)
         scales = self.scales if per_joint else np.full(n, self.scale)
         post = self.post_impact if per_joint else np.minimum(self.amplification * self.scale, 1.0)
