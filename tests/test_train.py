@@ -230,7 +230,7 @@ def test_native_action_mode_on_pusher_uses_the_yaml_velocity_limit():
     safety = env
     while not isinstance(safety, SafeJointsWrapper):
         safety = safety.env
-    np.testing.assert_array_equal(safety.position_margin, [0.39, 0.113, 0.205, 0.292, 0.203, 0.168, 0.303])  # the
+    np.testing.assert_array_equal(safety.position_margin, [0.391, 0.134, 0.212, 0.295, 0.218, 0.185, 0.303])  # the
     # YAML's braking room after the table impacts (ImpactMargin.position_margin)
     np.testing.assert_allclose(safety.bound_limits.dq_max, np.full(7, 1.0 - 0.66))  # the YAML's impact margin
     env.reset(seed=0)

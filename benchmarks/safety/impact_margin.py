@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         wrapped.close()
         wbar = args.wbar_fraction * ddq_max
         position = merged.position_margin(ddq_max, wbar, dt)  # with the per-joint scales
-        position_uniform = dataclasses.replace(merged, scales=None, post_impact=None).position_margin(ddq_max, wbar, dt)
+        one_scale = dataclasses.replace(merged, scales=np.full(merged.dq_max.size, scale), post_impact=None)
+        position_uniform = one_scale.position_margin(ddq_max, wbar, dt)  # (the bound over the rows, one scale)
         print(f"{env_id}: largest amplification per joint over {len(results)} seeds x {args.steps} steps "
               f"({merged.rows.shape[0]} undominated impact rows)")
         print(f"{'joint':<26} {'dq_max':>7} {'amplif.':>8} {'uniform: margin':>15} {'pos. margin':>11} "
