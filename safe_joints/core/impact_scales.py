@@ -85,7 +85,7 @@ def velocity_scales(rows: np.ndarray) -> tuple[float, np.ndarray]:
     uniform = min(1.0, 1.0 / max(float(rows.sum(1).max()), 1e-300))
     floor = np.full(n, uniform)
     room = np.maximum(1.0 - rows @ floor, 0.0)  # each row's slack at the uniform scales (>= 0: they satisfy it)
-    # cutting planes: the LP over the rows that bind, adding every row the candidate breaks, until none does
+    # cutting planes: the LP over the rows that bind, adding the rows the candidate breaks most, until none is broken
     active = np.zeros(rows.shape[0], bool)
     active[np.argsort(room)[: 4 * n]] = True
     for _ in range(rows.shape[0]):
