@@ -103,7 +103,8 @@ class ImpactMargin:
     @classmethod
     def merged(cls, results: Sequence[ImpactMargin]) -> ImpactMargin:
         """One margin over several estimates of the same joints and ``dq_max`` (e.g. seeds): the largest
-        amplification, the scales of all their rows together, their substeps summed, the first's worst state."""
+        amplification, the scales of all their rows together, their substeps summed, the worst state of the
+        smallest scale."""
         first = results[0] if len(results) else None
         if first is None or any(r.joints != first.joints or not np.array_equal(r.dq_max, first.dq_max)
                                 or r.rows is None or r.row_joint is None for r in results):
