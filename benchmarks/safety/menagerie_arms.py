@@ -161,15 +161,15 @@ def cells(make: dict, frac: float, recorders: Recorders, seed: int, contacts: bo
             wbar, margins = 0.0, {}
             if impacts is not None:
                 margins["velocity_margin"] = impacts.velocity_margin
-            if f > 0:
+            if f > 0 or impacts is not None:  # one probe: the wrapper's limits before the cell's wbar and margin
                 probe = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, **margins)
-                wbar = f * max_wbar(probe.bound_limits, probe.dt)
-            if impacts is not None:
-                limits = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, **margins)
-                margins["position_margin"] = impacts.position_margin(limits.joint_limits.ddq_max,
-                                                                     np.broadcast_to(wbar, impacts.dq_max.shape),
-                                                                     limits.dt)
-                limits.close()
+                if f > 0:
+                    wbar = f * max_wbar(probe.bound_limits, probe.dt)
+                if impacts is not None:
+                    margins["position_margin"] = impacts.position_margin(probe.joint_limits.ddq_max,
+                                                                         np.broadcast_to(wbar, impacts.dq_max.shape),
+                                                                         probe.dt)
+                probe.close()
             env = SafeJointsWrapper(_made(make, contacts, tolerance), action=action, wbar=wbar, **margins)
             rec = recorders.add(ContactRecorder(env.unwrapped, env.selection.names, env.joint_limits.dq_max, wbar,
                                                 mode="uniform", seed=seed))

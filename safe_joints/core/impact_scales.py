@@ -50,18 +50,25 @@ class ImpactRows:
         cases = np.asarray(cases, dtype=float)
         if cases.ndim != 3 or cases.shape[1:] != (self.n, self.n) or not np.isfinite(cases).all():
             raise ParameterError(f"cases must be finite, of shape (c, {self.n}, {self.n}). Got: shape {cases.shape}")
-        if cases.shape[0] > _CHUNK:  # bounded temporaries: (chunk, chunk, n) and (chunk, kept, n) booleans
-            order = np.argsort(-cases.sum(axis=(1, 2)))  # likely dominators first
-            for start in range(0, cases.shape[0], _CHUNK):
-                self.add(cases[order[start:start + _CHUNK]])
-            return
         for i in range(self.n):
-            kept, new = self._rows[i], _undominated(cases[:, i, :])
-            if kept.shape[0]:
-                new = new[~(kept[None, :, :] >= new[:, None, :]).all(-1).any(1)]  # dominated by a kept row
-                if new.shape[0]:
-                    kept = kept[~(new[None, :, :] >= kept[:, None, :]).all(-1).any(1)]  # kept rows a new one dominates
-            self._rows[i] = np.vstack([kept, new])
+            self.add_rows(i, cases[:, i, :])
+
+    def add_rows(self, i: int, rows: np.ndarray) -> None:
+        """Add rows ``(k, n)`` of joint ``i`` (e.g. another estimate's), keeping the undominated ones."""
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self.n or not np.isfinite(rows).all():
+            raise ParameterError(f"rows must be finite, of shape (k, {self.n}). Got: shape {rows.shape}")
+        if rows.shape[0] > _CHUNK:  # bounded temporaries: (chunk, chunk, n) and (chunk, kept, n) booleans
+            order = np.argsort(-rows.sum(axis=1))  # likely dominators first
+            for start in range(0, rows.shape[0], _CHUNK):
+                self.add_rows(i, rows[order[start:start + _CHUNK]])
+            return
+        kept, new = self._rows[i], _undominated(rows)
+        if kept.shape[0]:
+            new = new[~(kept[None, :, :] >= new[:, None, :]).all(-1).any(1)]  # dominated by a kept row
+            if new.shape[0]:
+                kept = kept[~(new[None, :, :] >= kept[:, None, :]).all(-1).any(1)]  # kept rows a new one dominates
+        self._rows[i] = np.vstack([kept, new])
 
     def rows(self, i: int) -> np.ndarray:
         """The undominated rows ``(k, n)`` of joint ``i``."""

@@ -114,16 +114,11 @@ class ImpactMargin:
         kept = ImpactRows(n)
         for r in results:  # (each joint's rows of all the results, pruned together)
             for i in range(n):
-                own = r.rows[r.row_joint == i]
-                if own.shape[0]:
-                    cases = np.zeros((own.shape[0], n, n))
-                    cases[:, i, :] = own
-                    kept.add(cases)
+                kept.add_rows(i, r.rows[r.row_joint == i])
         rows, row_joint = kept.all_rows()
-        keep = rows.any(axis=1)  # (the zero rows the padding gave the other joints)
         worst = min(results, key=lambda r: r.scale)
-        return _margin(first.joints, first.dq_max, np.max([r.amplification for r in results], axis=0), rows[keep],
-                       row_joint[keep], sum(r.substeps for r in results), sum(r.contact_substeps for r in results),
+        return _margin(first.joints, first.dq_max, np.max([r.amplification for r in results], axis=0), rows,
+                       row_joint, sum(r.substeps for r in results), sum(r.contact_substeps for r in results),
                        worst.worst_qpos)
 
     def position_margin(self, ddq_max: npt.ArrayLike, wbar: npt.ArrayLike, dt: float) -> np.ndarray:
