@@ -42,6 +42,7 @@ from .disturbances import (
 from .monitor import SubstepViolationMonitor
 from .panda_reach import PANDA_LIMITS, PandaReachEnv
 from .reach_env import JointReachEnv
+from .residual import ReachPD, ResidualAction
 from .single_joint import SingleJointEnv
 from .stress_wrappers import (
     STRESS_WRAPPERS,
@@ -86,6 +87,8 @@ __all__ = [
     "PANDA_LIMITS",
     "PandaReachEnv",
     "PeriodicDisturbance",
+    "ReachPD",
+    "ResidualAction",
     "SingleJointEnv",
     "SubstepViolationMonitor",
     "UniformDisturbance",

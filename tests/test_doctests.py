@@ -9,7 +9,7 @@ import warnings
 import pytest
 
 MODULES = ["safe_joints.core.limits", "safe_joints.gym.wrapper", "envs.disturbance_wrapper", "envs.monitor",
-           "envs.stress_wrappers"]
+           "envs.stress_wrappers", "envs.residual"]
 
 
 @pytest.mark.parametrize("name", MODULES)

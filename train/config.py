@@ -44,7 +44,8 @@ ACTIONS = ("acceleration", "native")
 PROJECTIONS = ("clip", "scale")
 WRAPPER_KEYS = ("dq_max", "ddq_max", "joints", "unviable_reset", "position_margin", "velocity_margin")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-_DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", *ALGOS)
+RESIDUAL_KEYS = ("kp", "kd")
+_DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", "residual", *ALGOS)
 
 
 @dataclass
@@ -78,6 +79,9 @@ class TrainConfig:
         stress: specs of ``envs.make_stress_wrapper`` applied on top of the safety wrapper.
         torch_threads: ``torch.set_num_threads`` of the training process.
         limits: resolved nominal limits and disturbance bounds (filled in by ``train.make``).
+        residual: the gains ``{kp: 1/s², kd: 1/s}`` (``kd`` default ``2 sqrt(kp)``) of the PD law on the
+            clipped target (``envs.ReachPD``) that the policy's action is added to (``envs.ResidualAction``,
+            just outside the safety wrapper, acceleration actions); empty: the policy's action as it is.
         wbar: absolute per-joint bound of the robust wrapper, rad/s², ``{joint name: value}``
             (``--wbar-from runs/calibrate``); replaces ``wbar_fraction * ddq_max`` for the wrapper only
             (the applied disturbance keeps ``wbar_fraction``). Formerly ``wrapper_wbar``.
@@ -109,6 +113,7 @@ class TrainConfig:
     torch_threads: int = 1
     limits: dict[str, Any] | None = None
     wbar: dict[str, float] | None = None
+    residual: dict[str, Any] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -190,7 +195,19 @@ class TrainConfig:
             raise ParameterError(f"run_name must be a plain folder name. Got: {self.run_name!r}")
         if self.wbar is not None:
             self.wbar = _check_wbar(self.wbar)
+        if self.residual:
+            _check_residual(self)
         return self
+
+
+def _check_residual(cfg: TrainConfig) -> None:
+    unknown = sorted(set(cfg.residual) - set(RESIDUAL_KEYS))
+    if unknown:
+        raise ParameterError(f"residual keys must be among {list(RESIDUAL_KEYS)} (the PD law's gains). Got: unknown "
+                             f"key {unknown[0]!r}")
+    if cfg.method == "none" or cfg.action != "acceleration":
+        raise ParameterError(f"residual needs a safety method with acceleration actions (the PD law is an "
+                             f"acceleration). Got: method {cfg.method!r}, action {cfg.action!r}")
 
 
 def _check_wbar(value: Any) -> dict[str, float]:
@@ -256,6 +273,7 @@ def run_name(cfg: TrainConfig) -> str:
     ``ArmReach-v0_sac_robust_wbarfrac0.33_uniform_s0``."""
     env = cfg.env_id.split("/")[-1]
     action = "_native" if cfg.method != "none" and cfg.action == "native" else ""
+    action += "_residual" if cfg.residual else ""
     return f"{env}_{cfg.algo}_{cfg.method}{action}_wbarfrac{cfg.wbar_fraction:g}_{cfg.disturbance}_s{cfg.seed}"
 
 

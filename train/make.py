@@ -7,6 +7,7 @@ Per worker, from the inside out::
       -> safe_joints.SafeJointsWrapper  (unless method == "none")
       -> envs stress wrappers           (cfg.stress, optional)
       -> envs.SubstepViolationMonitor   (nominal limits, every physics substep -> info["monitor"])
+      -> envs.ResidualAction            (cfg.residual: the policy's action added to a PD law's)
       -> gymnasium RescaleAction        (a native Box presented as [-1, 1]; cfg.rescale_action)
       -> stable_baselines3 Monitor      (episode returns and lengths)
 
@@ -163,6 +164,8 @@ def make_env(cfg: TrainConfig, *, disturbance: str | None = None, wbar_fraction:
     for item in cfg.stress if stress is None else stress:
         env = envs.make_stress_wrapper(env, item)
     env = envs.SubstepViolationMonitor(env, joints=joints, dq_max=np.asarray(lim["dq_max"]))
+    if cfg.residual:
+        env = envs.ResidualAction(env, envs.ReachPD(ddq_max=np.asarray(lim["ddq_max"]), **cfg.residual))
     space = env.action_space
     if cfg.rescale_action and isinstance(space, gym.spaces.Box) and not (
             np.all(space.low == -1.0) and np.all(space.high == 1.0)):

@@ -1,0 +1,114 @@
+"""Residual actions (envs.ResidualAction, envs.ReachPD): the env receives the PD law plus the policy's action."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from safe_joints import ParameterError, SafeJointsWrapper, UnsupportedEnvError
+from train.config import load_config
+from train.make import make_env, prepare
+
+ENV = "SafeJoints/ArmReach-v0"
+
+
+class _Recorder(gym.ActionWrapper):
+    """Keeps every action that reaches the safety wrapper."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.actions = []
+
+    def action(self, action):
+        self.actions.append(np.array(action, dtype=np.float64))
+        return action
+
+
+def _pd(base, kp):
+    """The PD law on the clipped target written out here, apart from envs.ReachPD."""
+    lim = base.joint_limits
+    goal = np.minimum(np.maximum(base.target, lim.q_min), lim.q_max)
+    accel = kp * (goal - base.joint_positions) - 2.0 * np.sqrt(kp) * base.joint_velocities
+    return np.minimum(np.maximum(accel / lim.ddq_max, -1.0), 1.0)
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.3, 3.0])
+def test_the_env_receives_the_pd_law_plus_the_residual_clipped(scale):
+    recorder = _Recorder(SafeJointsWrapper(gym.make(ENV)))
+    env = envs.ResidualAction(recorder, envs.ReachPD(kp=16.0))
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        expected_base = _pd(env.unwrapped, 16.0)
+        residual = (scale * rng.uniform(-1, 1, 7)).astype(np.float32)
+        env.step(residual)
+        expected = np.clip(expected_base + residual, -1.0, 1.0).astype(np.float32)
+        np.testing.assert_allclose(recorder.actions[-1], expected, rtol=0, atol=1e-6)
+    if scale == 3.0:  # large residuals reach the action space's bounds
+        assert np.abs(np.concatenate(recorder.actions)).max() == 1.0
+    env.close()
+
+
+def test_a_zero_residual_is_the_pd_controller_through_the_training_stack():
+    cfg = prepare(load_config(ENV, {"residual": {"kp": 16}, "disturbance": "none", "timesteps": 1000}))
+    env = make_env(cfg, sb3_monitor=False)
+    assert any(isinstance(w, envs.ResidualAction) for w in _wrappers(env))
+    env.reset(seed=5)
+    base = env.unwrapped
+    q_before = []
+    for _ in range(30):
+        q_before.append((base.joint_positions.copy(), base.joint_velocities.copy(), _pd(base, 16.0)))
+        _, _, _, _, info = env.step(np.zeros(7, np.float32))
+    assert info["monitor"]["violations"] == 0
+    # the same trajectory driven by the law itself, without the residual wrapper
+    reference = SafeJointsWrapper(gym.make(ENV), wbar=np.asarray(cfg.limits["wbar"]))  # the bound it trains with
+    reference.reset(seed=5)
+    for q, dq, action in q_before:
+        np.testing.assert_array_equal(reference.unwrapped.joint_positions, q)
+        np.testing.assert_array_equal(reference.unwrapped.joint_velocities, dq)
+        reference.step(action.astype(np.float32))
+    env.close()
+    reference.close()
+
+
+def _wrappers(env):
+    while isinstance(env, gym.Wrapper):
+        yield env
+        env = env.env
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"kp": -1.0}, r"kp must be a finite number > 0\. Got: -1\.0"),
+    ({"kp": float("nan")}, r"kp must be a finite number > 0\. Got: nan"),
+    ({"kp": 16.0, "kd": 0}, r"kd must be a finite number > 0\. Got: 0"),
+    ({"kp": "16"}, r"kp must be a finite number > 0\. Got: '16'"),
+])
+def test_bad_gains_raise_naming_the_gain(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(**kwargs))
+
+
+def test_bad_actions_and_bases_raise():
+    env = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(kp=16.0))
+    env.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"action must be a real array of shape \(7,\)\. Got: <U1 array"):
+        env.step(np.array(["a"] * 7))
+    with pytest.raises(ParameterError, match=r"action must be a real array of shape \(7,\)\. Got: float64 array of "
+                                             r"shape \(3,\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(ParameterError, match=r"base must be a callable base\(env\) -> action\. Got: 3"):
+        envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), 3)
+    bad = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), lambda env: np.full(7, np.nan))
+    bad.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"base must return a finite action of shape \(7,\)\. Got: array\(\[nan"):
+        bad.step(np.zeros(7, np.float32))
+
+
+def test_an_env_without_a_target_is_refused():
+    env = envs.ResidualAction(SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=1.0), envs.ReachPD(kp=16.0))
+    env.reset(seed=0)
+    with pytest.raises(UnsupportedEnvError, match=r"env must be a reaching env with target, joint_positions, "
+                                                  r"joint_velocities and joint_limits .*Got: ReacherEnv without"):
+        env.step(np.zeros(2, np.float32))
