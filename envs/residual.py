@@ -2,7 +2,7 @@
 
 A reaching task has a controller that respects the limits from the first step (the PD law on the
 target clipped into the joint range, the reference of ``benchmarks.safety.reach_reference``). A
-*residual* policy outputs ``a`` and the env receives ``clip(base(env) + a, low, high)``: at ``a = 0``
+*residual* policy outputs ``a`` and the env receives ``clip(base(env) + scale a, low, high)``: at ``a = 0``
 the agent is that controller, and training only has to find what improves on it (Silver et al. 2018,
 "Residual Policy Learning"; Johannink et al. 2019, "Residual Reinforcement Learning for Robot Control").
 The safety wrapper stays inside: whatever the sum, ``SafeJointsWrapper`` projects it into its bounds.
@@ -73,19 +73,23 @@ class ReachPD(NamedTuple):
 
 
 class ResidualAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
-    """The policy's action added to ``base(env)`` and clipped to the env's action space.
+    """The policy's action, times ``scale``, added to ``base(env)`` and clipped to the env's action space.
 
     Args:
         env: an env with a ``Box`` action space (the safety wrapper in acceleration mode: ``[-1, 1]``).
         base: ``base(env) -> (n,)`` action of the known controller at the current state (e.g.
             :class:`ReachPD`), called before every step.
+        scale: how far the policy may move the action from ``base``'s (in the action's units per unit of
+            the policy's action; 1: anywhere in the action space, a smaller one keeps the learned action
+            near the controller's, and the exploration noise with it).
 
-    The action space is the env's; a policy that outputs ``-base(env)`` can undo the controller.
+    The action space is the env's.
     """
 
-    def __init__(self, env: gym.Env, base: Callable[[gym.Env], np.ndarray]) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, base=base)
+    def __init__(self, env: gym.Env, base: Callable[[gym.Env], np.ndarray], scale: float = 1.0) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, base=base, scale=scale)
         gym.ActionWrapper.__init__(self, env)
+        self.scale = _finite_positive("scale", scale)
         if not isinstance(env.action_space, gym.spaces.Box):
             raise UnsupportedEnvError(f"env's action space must be a Box. Got: {env.action_space}")
         if not callable(base):
@@ -95,7 +99,7 @@ class ResidualAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self._high = env.action_space.high.astype(np.float64)
 
     def action(self, action: Any) -> np.ndarray:
-        """``clip(base(env) + action, low, high)`` in the env's action dtype."""
+        """``clip(base(env) + scale action, low, high)`` in the env's action dtype."""
         residual = np.asarray(action)
         if residual.shape != self.action_space.shape or residual.dtype.kind not in "fiu":
             raise ParameterError(f"action must be a real array of shape {self.action_space.shape}. Got: "
@@ -103,5 +107,5 @@ class ResidualAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         base = np.asarray(self.base(self.env), dtype=np.float64)
         if base.shape != residual.shape or not np.all(np.isfinite(base)):
             raise ParameterError(f"base must return a finite action of shape {residual.shape}. Got: {base!r}")
-        total = np.clip(base + residual, self._low, self._high)
+        total = np.clip(base + self.scale * residual, self._low, self._high)
         return total.astype(self.action_space.dtype)

@@ -34,17 +34,17 @@ def _pd(base, kp):
     return np.minimum(np.maximum(accel / lim.ddq_max, -1.0), 1.0)
 
 
-@pytest.mark.parametrize("scale", [0.0, 0.3, 3.0])
-def test_the_env_receives_the_pd_law_plus_the_residual_clipped(scale):
+@pytest.mark.parametrize(("scale", "residual_scale"), [(0.0, 1.0), (0.3, 1.0), (3.0, 1.0), (1.0, 0.25)])
+def test_the_env_receives_the_pd_law_plus_the_residual_clipped(scale, residual_scale):
     recorder = _Recorder(SafeJointsWrapper(gym.make(ENV)))
-    env = envs.ResidualAction(recorder, envs.ReachPD(kp=16.0))
+    env = envs.ResidualAction(recorder, envs.ReachPD(kp=16.0), scale=residual_scale)
     env.reset(seed=3)
     rng = np.random.default_rng(0)
     for _ in range(40):
         expected_base = _pd(env.unwrapped, 16.0)
         residual = (scale * rng.uniform(-1, 1, 7)).astype(np.float32)
         env.step(residual)
-        expected = np.clip(expected_base + residual, -1.0, 1.0).astype(np.float32)
+        expected = np.clip(expected_base + residual_scale * residual, -1.0, 1.0).astype(np.float32)
         np.testing.assert_allclose(recorder.actions[-1], expected, rtol=0, atol=1e-6)
     if scale == 3.0:  # large residuals reach the action space's bounds
         assert np.abs(np.concatenate(recorder.actions)).max() == 1.0
@@ -98,6 +98,8 @@ def test_bad_actions_and_bases_raise():
     with pytest.raises(ParameterError, match=r"action must be a real array of shape \(7,\)\. Got: float64 array of "
                                              r"shape \(3,\)"):
         env.step(np.zeros(3))
+    with pytest.raises(ParameterError, match=r"scale must be a finite number > 0\. Got: 0"):
+        envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(kp=16.0), scale=0)
     with pytest.raises(ParameterError, match=r"base must be a callable base\(env\) -> action\. Got: 3"):
         envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), 3)
     bad = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), lambda env: np.full(7, np.nan))
@@ -112,3 +114,20 @@ def test_an_env_without_a_target_is_refused():
     with pytest.raises(UnsupportedEnvError, match=r"env must be a reaching env with target, joint_positions, "
                                                   r"joint_velocities and joint_limits .*Got: ReacherEnv without"):
         env.step(np.zeros(2, np.float32))
+
+
+def test_a_residual_run_trains_saves_its_gains_and_evaluates_with_them(tmp_path):
+    from train import evaluate
+    from train.config import TrainConfig
+    from train.run import main as run_main
+
+    fast = ["--n-envs", "1", "--checkpoint-every", "128", "--no-progress", "--quiet", "--ppo", "n_steps=64",
+            "--ppo", "batch_size=64", "--ppo", "n_epochs=1", "--ppo", "policy_kwargs={net_arch: [8]}"]
+    result = run_main(["--env", ENV, "--timesteps", "128", "--residual", "kp=16", "--out", str(tmp_path), *fast])
+    run_dir = result["run_dir"]
+    cfg = TrainConfig.from_run(run_dir)
+    assert cfg.residual == {"kp": 16} and cfg.name.endswith("_robust_residual_wbarfrac0.33_uniform_s0")
+    assert result["cumulative_violations"] == result["violating_substeps"] == 0
+    summary = evaluate.evaluate(run_dir, episodes=1, disturbance="uniform", deterministic=True, seed=3,
+                                write=False, verbose=False)
+    assert summary["violations"] == 0 and np.isfinite(summary["return_mean"])

@@ -274,7 +274,8 @@ def test_an_env_without_limits_needs_dq_max_in_the_settings():
     ({"wrapper": {"method": "naive"}}, r"wrapper keys must be among .*Got: unknown key 'method'"),
     ({"disturbance_kwargs": {"alpha": 0.5}}, r"disturbance_kwargs must not set the bound .*Got: 'alpha'"),
     ({"ppo": {"n_step": 64}}, r"ppo keys must be keyword arguments of stable_baselines3\.PPO.*Got: unknown key 'n_"),
-    ({"residual": {"gain": 16}}, r"residual keys must be among \['kp', 'kd'\] \(the PD law's gains\)\. Got: unknown "
+    ({"residual": {"gain": 16}}, r"residual keys must be among \['kp', 'kd', 'scale'\] \(the PD law's gains, the residual's scale\)\. "
+                                 r"Got: unknown "
                                  r"key 'gain'"),
     ({"residual": {"kp": 16}, "action": "native"},
      r"residual needs a safety method with acceleration actions .*Got: method 'robust', action 'native'"),

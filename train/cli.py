@@ -41,12 +41,14 @@ __all__ = [
     "add_steps",
     "add_timesteps",
     "add_wbar_fraction",
+    "add_residual",
     "add_wrapper",
     "algo_kwargs",
     "cli",
     "out_file",
     "parser",
     "renamed",
+    "residual_kwargs",
     "wrapper_kwargs",
     "yaml_mapping",
 ]
@@ -198,6 +200,19 @@ def add_wrapper(parser: argparse.ArgumentParser) -> None:
 def wrapper_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """The ``--wrapper`` assignments as a dict (empty when none was given)."""
     return parse_assignments(args.wrapper, "--wrapper")
+
+
+def add_residual(parser: argparse.ArgumentParser) -> None:
+    """``--residual KEY=VALUE`` (repeatable): a gain of the PD law the policy's action is added to
+    (``TrainConfig.residual``, ``envs.ResidualAction``); read it with :func:`residual_kwargs`."""
+    parser.add_argument("--residual", action="append", metavar="KEY=VALUE",
+                        help="train a residual policy on the PD law on the clipped target: kp=16 (1/s²), "
+                             "kd=... (default 2 sqrt(kp)); acceleration actions only")
+
+
+def residual_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ``--residual`` assignments as a dict (None when none was given)."""
+    return parse_assignments(getattr(args, "residual", None), "--residual") or None
 
 
 def add_env_settings(parser: argparse.ArgumentParser) -> None:

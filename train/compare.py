@@ -38,12 +38,14 @@ from .cli import (
     add_episodes,
     add_methods,
     add_out,
+    add_residual,
     add_timesteps,
     add_wbar_fraction,
     add_wrapper,
     algo_kwargs,
     env_kwargs,
     parser,
+    residual_kwargs,
 )
 from .config import METHODS, TrainConfig, load_config, parse_assignments
 from .evaluate import _cell, format_table
@@ -252,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, help="envs per run (default: from the YAML config)")
     add_algo_kwargs(p)
     add_wrapper(p)
+    add_residual(p)
     p.add_argument("--action", help="wrapper action mode of the safe methods: acceleration | native")
     p.add_argument("--eval-disturbances", help="comma-separated (default: the training one and worst_case)")
     add_episodes(p, "evaluation episodes per run and disturbance (default: %(default)s)", default=50)
@@ -284,6 +287,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     overrides = {"algo": args.algo, "wbar_fraction": args.wbar_fraction, "disturbance": args.disturbance,
                  "timesteps": args.timesteps, "n_envs": args.n_envs, "out": args.out, "action": args.action,
                  "wrapper": parse_assignments(args.wrapper, "--wrapper") or None, "env_kwargs": env_kwargs(args),
+                 "residual": residual_kwargs(args),
                  **algo_kwargs(args)}
     configs = [load_config(args.env, {**overrides, "method": m, "seed": s}, config_file=args.config)
                for m in methods for s in seeds]

@@ -44,7 +44,7 @@ ACTIONS = ("acceleration", "native")
 PROJECTIONS = ("clip", "scale")
 WRAPPER_KEYS = ("dq_max", "ddq_max", "joints", "unviable_reset", "position_margin", "velocity_margin")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-RESIDUAL_KEYS = ("kp", "kd")
+RESIDUAL_KEYS = ("kp", "kd", "scale")
 _DICT_FIELDS = ("disturbance_kwargs", "env_kwargs", "wrapper", "residual", *ALGOS)
 
 
@@ -80,8 +80,9 @@ class TrainConfig:
         torch_threads: ``torch.set_num_threads`` of the training process.
         limits: resolved nominal limits and disturbance bounds (filled in by ``train.make``).
         residual: the gains ``{kp: 1/s², kd: 1/s}`` (``kd`` default ``2 sqrt(kp)``) of the PD law on the
-            clipped target (``envs.ReachPD``) that the policy's action is added to (``envs.ResidualAction``,
-            just outside the safety wrapper, acceleration actions); empty: the policy's action as it is.
+            clipped target (``envs.ReachPD``) that the policy's action, times ``scale`` (default 1), is added
+            to (``envs.ResidualAction``, just outside the safety wrapper, acceleration actions); empty: the
+            policy's action as it is.
         wbar: absolute per-joint bound of the robust wrapper, rad/s², ``{joint name: value}``
             (``--wbar-from runs/calibrate``); replaces ``wbar_fraction * ddq_max`` for the wrapper only
             (the applied disturbance keeps ``wbar_fraction``). Formerly ``wrapper_wbar``.
@@ -203,7 +204,7 @@ class TrainConfig:
 def _check_residual(cfg: TrainConfig) -> None:
     unknown = sorted(set(cfg.residual) - set(RESIDUAL_KEYS))
     if unknown:
-        raise ParameterError(f"residual keys must be among {list(RESIDUAL_KEYS)} (the PD law's gains). Got: unknown "
+        raise ParameterError(f"residual keys must be among {list(RESIDUAL_KEYS)} (the PD law's gains, the residual's scale). Got: unknown "
                              f"key {unknown[0]!r}")
     if cfg.method == "none" or cfg.action != "acceleration":
         raise ParameterError(f"residual needs a safety method with acceleration actions (the PD law is an "

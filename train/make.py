@@ -165,7 +165,9 @@ def make_env(cfg: TrainConfig, *, disturbance: str | None = None, wbar_fraction:
         env = envs.make_stress_wrapper(env, item)
     env = envs.SubstepViolationMonitor(env, joints=joints, dq_max=np.asarray(lim["dq_max"]))
     if cfg.residual:
-        env = envs.ResidualAction(env, envs.ReachPD(ddq_max=np.asarray(lim["ddq_max"]), **cfg.residual))
+        gains = {k: v for k, v in cfg.residual.items() if k != "scale"}
+        env = envs.ResidualAction(env, envs.ReachPD(ddq_max=np.asarray(lim["ddq_max"]), **gains),
+                                  scale=cfg.residual.get("scale", 1.0))
     space = env.action_space
     if cfg.rescale_action and isinstance(space, gym.spaces.Box) and not (
             np.all(space.low == -1.0) and np.all(space.high == 1.0)):

@@ -30,6 +30,7 @@ from .cli import (
     add_env_settings,
     add_method,
     add_out,
+    add_residual,
     add_timesteps,
     add_wbar_fraction,
     add_wrapper,
@@ -37,6 +38,7 @@ from .cli import (
     cli,
     env_kwargs,
     parser,
+    residual_kwargs,
     yaml_mapping,
 )
 from .config import TrainConfig, load_config, parse_assignments
@@ -83,6 +85,7 @@ def build_parser(algo: str | None = None) -> argparse.ArgumentParser:
     add_env_settings(p)
     add_algo_kwargs(p, None if algo is None else [algo])
     add_wrapper(p)
+    add_residual(p)
     p.add_argument("--checkpoint-every", type=int, help="env steps between checkpoints (default: 50000)")
     p.add_argument("--torch-threads", type=int, help="torch threads (default: 1)")
     p.add_argument("--resume", nargs="?", const=True, default=False, metavar="RUN_DIR",
@@ -101,6 +104,7 @@ def config_from_args(args: argparse.Namespace, algo: str | None = None) -> Train
         "timesteps": args.timesteps, "n_envs": args.n_envs, "vec": args.vec, "seed": args.seed, "out": args.out,
         "run_name": args.run_name, "checkpoint_every": args.checkpoint_every, "torch_threads": args.torch_threads,
         "wrapper": parse_assignments(args.wrapper, "--wrapper") or None,
+        "residual": residual_kwargs(args),
         "env_kwargs": env_kwargs(args),
         "wbar": wbar_from_calibration(args.wbar_from) if getattr(args, "wbar_from", None) else None,
         **algo_kwargs(args),

@@ -9,7 +9,8 @@ This script measures, over the same seeded episodes and the same uniform disturb
 
 * ``unavoidable``: that lower bound on the cost, per episode (no controller);
 * ``pd_clipped_robust``: a PD law on the *clipped* target, ``a = kp (clip(q*) - q) - kd dq``, sent as
-  an acceleration through ``SafeJointsWrapper(method="robust")`` (it never leaves the limits);
+  an acceleration through ``SafeJointsWrapper(method="robust")`` (it never leaves the limits;
+  ``envs.ReachPD``, which a residual policy adds its action to);
 * ``pd_target_none``: the same PD law on the raw target, realised by inverse dynamics without any
   safety layer (it leaves the limits, as ``none`` does), for comparison; on a servo env (PandaReach)
   the env's own servos track the raw target instead (``servo_target_none``), the native action
@@ -71,6 +72,7 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
                          env_kwargs)
     base = env.unwrapped
     kd = 2.0 * np.sqrt(kp)
+    law = envs.ReachPD(kp=kp, kd=kd) if kp > 0 else None
     returns = []
     for episode in range(episodes):
         env.reset(seed=seed + episode)
@@ -81,8 +83,8 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
             accel = kp * (goal - q) - kd * dq
             if servo:  # the env's position servos track the target themselves
                 action = np.clip(goal, env.action_space.low, env.action_space.high)
-            elif clipped:
-                action = np.clip(accel / limits.ddq_max, -1.0, 1.0)
+            elif clipped:  # (the law a residual policy starts from: train/configs/residual/)
+                action = law(env)
             else:  # computed torque, clipped to the motors' range
                 action = _torque(base, accel)
             _, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
