@@ -12,9 +12,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from safe_joints import ActuatorModel, UnsupportedEnvError, actuator_model, torque_limit
+from safe_joints import ActuatorModel, JointIndices, ParameterError, UnsupportedEnvError, actuator_model, torque_limit
 
-__all__ = ["MOTOR", "POSITION_SERVO", "actuator_kind", "joint_torque_limit"]
+__all__ = ["MOTOR", "POSITION_SERVO", "actuator_kind", "check_two_sided", "joint_actuators", "joint_torque_limit",
+           "limit_torques"]
 
 MOTOR, POSITION_SERVO = "motor", "position"
 
@@ -62,3 +63,39 @@ def joint_torque_limit(model: mujoco.MjModel, a: int) -> float:
     only through the state: :func:`safe_joints.held_range`, where the env's ``joint_limits`` keep it)."""
     am = _model_of(model, a)
     return np.inf if am is None else float(torque_limit(am)[0])
+
+
+def joint_actuators(model: mujoco.MjModel, selection: JointIndices) -> np.ndarray:
+    """The actuator of each selected joint, ``(n,)``: its one motor or position servo (joint transmission);
+    ``ParameterError`` for a joint driven by none, several, or another kind."""
+    actuators = []
+    for name, j in zip(selection.names, selection.joint_ids):
+        drivers = [a for a in range(model.nu) if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+                   and int(model.actuator_trnid[a, 0]) == int(j)]
+        kinds = [actuator_kind(model, a) for a in drivers]
+        if len(drivers) != 1 or kinds[0] is None:
+            raise ParameterError(f"joint {name!r} must be driven by exactly one motor or position servo. "
+                                 f"Got: {len(drivers)} actuators of kinds {kinds}")
+        actuators.append(drivers[0])
+    return np.asarray(actuators, dtype=np.intp)
+
+
+def check_two_sided(model: mujoco.MjModel, selection: JointIndices, actuators: np.ndarray) -> None:
+    """``ParameterError`` unless each joint's actuator (``actuators``, from :func:`joint_actuators`) has a
+    positive torque limit both ways."""
+    for name, a in zip(selection.names, actuators):
+        limit = joint_torque_limit(model, int(a))
+        if not limit > 0:
+            raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange, "
+                                 f"forcerange or actuatorfrcrange). Got: torque limit {limit}")
+
+
+def limit_torques(model: mujoco.MjModel, joint_ids: np.ndarray, limits: np.ndarray) -> None:
+    """Give the joints ``joint_ids`` the actuator torque limits ``±limits`` (N m, ``(n,)``): their
+    ``actuatorfrcrange``, narrowed to them where the model has one (the tighter binds)."""
+    for j, t in zip(joint_ids, limits):
+        lo, hi = model.jnt_actfrcrange[j] if model.jnt_actfrclimited[j] else (-np.inf, np.inf)
+        model.jnt_actfrcrange[j] = (max(lo, -t), min(hi, t))
+        # MuJoCo's compiler resolves actuatorfrclimited="auto" into this flag; mj_fwdActuation reads the
+        # flag and the range of the compiled model at every step, so the limit set here is enforced
+        model.jnt_actfrclimited[j] = 1

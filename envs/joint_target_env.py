@@ -26,19 +26,22 @@ from safe_joints import (
     JointIndices,
     JointLimits,
     ParameterError,
-    UnsupportedEnvError,
     actuated_joint_ids,
     as_count,
     as_torque_limits,
     control_callback_suspended,
-    held_range,
-    implicit_diagonal,
-    select_joints,
-    suggest_limits,
 )
 
-from .actuators import POSITION_SERVO, actuator_kind, joint_torque_limit
-from .torque_check import DriftError, TorqueCheck, check_ddq_max, sample_torque_demand
+from .actuators import (
+    POSITION_SERVO,
+    actuator_kind,
+    check_two_sided,
+    joint_actuators,
+    joint_torque_limit,
+    limit_torques,
+)
+from .reach_limits import env_joint_limits, env_torque_check, required_torque_bound
+from .torque_check import TorqueCheck
 
 __all__ = ["ASSETS", "JointTargetEnv"]
 
@@ -51,17 +54,6 @@ def asset_path(xml_file: str) -> str:
     if xml_file.startswith(("/", ".", "~")):
         return path.expanduser(xml_file)
     return path.join(ASSETS, xml_file)
-
-
-def _limit_torques(model: mujoco.MjModel, joint_ids: np.ndarray, limits: np.ndarray) -> None:
-    """Give the joints ``joint_ids`` the actuator torque limits ``±limits`` (N m, ``(n,)``): their
-    ``actuatorfrcrange``, narrowed to them where the model has one (the tighter binds)."""
-    for j, t in zip(joint_ids, limits):
-        lo, hi = model.jnt_actfrcrange[j] if model.jnt_actfrclimited[j] else (-np.inf, np.inf)
-        model.jnt_actfrcrange[j] = (max(lo, -t), min(hi, t))
-        # MuJoCo's compiler resolves actuatorfrclimited="auto" into this flag; mj_fwdActuation reads the
-        # flag and the range of the compiled model at every step, so the limit set here is enforced
-        model.jnt_actfrclimited[j] = 1
 
 
 class JointTargetEnv(MujocoEnv):
@@ -179,25 +171,13 @@ class JointTargetEnv(MujocoEnv):
         selection = JointIndices.from_model(m, joints)
         if selection.n != n:
             raise ParameterError(f"{want}. Got: {got}")
-        actuators = []
-        for name, j in zip(selection.names, selection.joint_ids):
-            drivers = [a for a in range(m.nu) if int(m.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
-                       and int(m.actuator_trnid[a, 0]) == int(j)]
-            kinds = [actuator_kind(m, a) for a in drivers]
-            if len(drivers) != 1 or kinds[0] is None:
-                raise ParameterError(f"joint {name!r} must be driven by exactly one motor or position servo. "
-                                     f"Got: {len(drivers)} actuators of kinds {kinds}")
-            actuators.append(drivers[0])
+        actuators = joint_actuators(m, selection)
         if torque_limits is not None:
-            _limit_torques(m, selection.joint_ids, as_torque_limits(torque_limits, n))
-        for name, a in zip(selection.names, actuators):
-            limit = joint_torque_limit(m, a)
-            if not limit > 0:
-                raise ParameterError(f"the actuator of joint {name!r} must push both ways (a two-sided ctrlrange, "
-                                     f"forcerange or actuatorfrcrange). Got: torque limit {limit}")
+            limit_torques(m, selection.joint_ids, as_torque_limits(torque_limits, n))
+        check_two_sided(m, selection, actuators)
         self._actuator_ids = np.asarray(actuators, dtype=np.intp)
         self._gear_at = self._actuator_ids * m.actuator_gear.shape[1]  # flat index of actuator_gear[a, 0]
-        self.actuator_kinds = tuple(actuator_kind(m, a) for a in actuators)
+        self.actuator_kinds = tuple(actuator_kind(m, int(a)) for a in actuators)
         return selection
 
     def _bound_unlimited_controls(self) -> None:
@@ -217,66 +197,15 @@ class JointTargetEnv(MujocoEnv):
         self.action_space = Box(low=low, high=high, dtype=self.action_space.dtype)
 
     def _make_limits(self, dq_max: Any, ddq_max: Any) -> JointLimits | None:
-        # a continuous joint's limits have no position range (JointLimits' -inf, +inf)
-        q_min = np.where(self._limited, self._q_range[:, 0], -np.inf)
-        q_max = np.where(self._limited, self._q_range[:, 1], np.inf)
-        if dq_max is None:
-            if ddq_max is not None:
-                raise ParameterError(f"dq_max must be given with ddq_max. Got: dq_max None, ddq_max {ddq_max!r}")
-            return None
-        if ddq_max is None:
-            JointLimits(q_min, q_max, dq_max, 1.0)  # validates dq_max first
-            unlimited = np.flatnonzero(self._torque_limits == np.inf)
-            if unlimited.size:  # the torque check needs them (with ddq_max given, nothing does)
-                raise ParameterError(
-                    f"the actuator of joint {self.joint_names[int(unlimited[0])]!r} must have a torque limit: it has "
-                    "none in the model (actuator forcerange or joint actuatorfrcrange); pass torque_limits=[...] (N m "
-                    f"per joint, e.g. the datasheet's) or ddq_max. Got: torque_limits {self._given_torque_limits!r}")
-            # What the torques deliver, capped so that the velocity limit admits the largest robust
-            # disturbance (max_wbar's alpha_3 >= 1/3 needs dq_max >= dt (ddq_max + ddq_max / 3)).
-            velocity_cap = 0.75 * np.asarray(dq_max, dtype=np.float64) / self.dt
-            try:
-                check = self.torque_check(dq_max)
-            except DriftError as exc:  # say which dq_max the actuators can hold
-                raise ParameterError(suggest_limits(self, dq_max).refusal()) from exc
-            ddq_max = np.minimum(check.ddq_max, velocity_cap)
-        limits = JointLimits(q_min, q_max, dq_max, ddq_max)
-        # a servo's target is clipped to its ctrlrange: near the end of it the servo cannot push further,
-        # so the guarded range is where it still gives every torque these limits may ask for
-        try:
-            held = held_range(self.model, select_joints(self.model, self.joint_names), limits.dq_max,
-                              limits.ddq_max)
-        except UnsupportedEnvError:  # joints the wrapper cannot control (it says why when built): no cut
-            return limits
-        self.held_range = held
-        return limits.replace(q_min=np.where(self._limited, held.q_low, q_min),
-                              q_max=np.where(self._limited, held.q_high, q_max))
+        return env_joint_limits(self, dq_max, ddq_max)
 
     def torque_check(self, dq_max: Any, ddq_max: Any = None, *, samples: int = 2000, reserve: float = 0.05,
                      seed: int = 0, refine_starts: int = 8, refine_steps: int = 300) -> TorqueCheck:
-        """Which accelerations the actuators can always deliver at ``|dq| <= dq_max`` (rad/s, ``(n,)``).
-
-        :func:`envs.torque_check.check_ddq_max` of ``ddq_max`` (rad/s², ``(n,)``; default
-        ``torque_limit / max M_jj``, each joint alone) keeping ``reserve`` of each torque limit free,
-        in two passes of :func:`envs.torque_check.sample_torque_demand`: ``samples`` random states
-        give a first reduced ``ddq_max``; the worst states of every joint at that acceleration box
-        (what decides the final factor) are then refined by local search and added.
-        """
-        n = len(self._dof_ids)
-        dq_max = np.broadcast_to(np.asarray(dq_max, dtype=np.float64), (n,))
-        args = (self.model, self._qpos_ids, self._dof_ids, self._q_range, dq_max)
-        demand = sample_torque_demand(*args, samples=samples, seed=seed)
-        if ddq_max is None:
-            if not np.all(np.isfinite(self._torque_limits)):
-                raise ParameterError("ddq_max must be given for actuators without a torque limit. Got: torque limits "
-                                     f"{self._torque_limits} N m")
-            ddq_max = self._torque_limits / demand.abs_matrix[:, np.arange(n), np.arange(n)].max(axis=0)
-        ddq_max = np.broadcast_to(np.asarray(ddq_max, dtype=np.float64), (n,))
-        first = check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
-        demand = sample_torque_demand(*args, samples=samples, seed=seed,
-                                      refine_ddq_max=first.ddq_max, refine_starts=refine_starts,
-                                      refine_steps=refine_steps)
-        return check_ddq_max(demand, ddq_max, self._torque_limits, reserve=reserve)
+        """Which accelerations the actuators can always deliver at ``|dq| <= dq_max`` (rad/s, ``(n,)``):
+        :func:`envs.reach_limits.env_torque_check` (``ddq_max`` rad/s², ``(n,)``, default
+        ``torque_limit / max M_jj``; ``reserve`` of each torque limit kept free)."""
+        return env_torque_check(self, dq_max, ddq_max, samples=samples, reserve=reserve, seed=seed,
+                                refine_starts=refine_starts, refine_steps=refine_steps)
 
     # ------------------------------------------------------------------ gymnasium API
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -371,20 +300,6 @@ class JointTargetEnv(MujocoEnv):
         return self._torque_limits.copy()
 
     def required_torque_bound(self) -> np.ndarray:
-        """Upper bound of the torque needed, at the current state, for any ``|a| <= ddq_max``, ``(n,)``.
-
-        ``|(M + diag(c)) a + bias - passive| + frictionloss`` is maximised over the box of ``a`` by
-        ``|M + diag(c)| @ ddq_max + |bias - passive| + frictionloss``, with ``c`` what the
-        integrator treats implicitly (:func:`safe_joints.engine.actuators.implicit_diagonal`: ``h D`` under
-        Euler, plus ``h kv`` of the servos under implicitfast, nothing under RK4). Call after
-        ``mj_forward``.
-        """
-        if self.joint_limits is None:
-            raise ParameterError("required_torque_bound needs joint_limits (pass dq_max). Got: joint_limits None")
-        m, d = self.model, self.data
-        M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M)
-        idx = self._dof_ids
-        A = M[np.ix_(idx, idx)] + np.diag(implicit_diagonal(m)[idx])
-        drift = np.abs((d.qfrc_bias - d.qfrc_passive)[idx]) + m.dof_frictionloss[idx]
-        return np.abs(A) @ self.joint_limits.ddq_max + drift
+        """Upper bound of the torque needed, at the current state, for any ``|a| <= ddq_max``, N m, ``(n,)``
+        (:func:`envs.reach_limits.required_torque_bound`; call after ``mj_forward``)."""
+        return required_torque_bound(self)
