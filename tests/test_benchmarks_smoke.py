@@ -144,9 +144,12 @@ def test_reach_reference_tells_servo_envs_apart(monkeypatch):
 @pytest.mark.slow  # a fresh process compiles the wrapper's kernels (~40-60 s); CI keeps bench_wrapper's
 def test_reach_reference_quick(tmp_path):
     """Two episodes, one gain: the limit-respecting PD controller never violates, the unconstrained one does."""
-    _, report = _run("benchmarks.safety.reach_reference", tmp_path, "--episodes", "2", "--gains", "100")
+    _, report = _run("benchmarks.safety.reach_reference", tmp_path, "--episodes", "2", "--gains", "100",
+                     "--brake-fractions", "0.5")
     rows = {r["controller"]: r for r in report["tables"]["controllers"]}
-    assert set(rows) == {"pd_clipped_robust", "pd_target_none"} and all(r["kp"] == 100 for r in rows.values())
+    assert set(rows) == {"pd_clipped_robust", "brake_clipped_robust", "pd_target_none"}
+    assert rows["pd_clipped_robust"]["kp"] == rows["pd_target_none"]["kp"] == 100
+    assert rows["brake_clipped_robust"]["kp"] == 0.5 and rows["brake_clipped_robust"]["violations"] == 0
     assert rows["pd_clipped_robust"]["violations"] == 0 and isinstance(rows["pd_clipped_robust"]["violations"], int)
     assert rows["pd_target_none"]["violations"] > 0
     assert _positive(report["figures"]["unavoidable_cost"]["value"])

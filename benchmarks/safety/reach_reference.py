@@ -16,7 +16,11 @@ This script measures, over the same seeded episodes and the same uniform disturb
   the env's own servos track the raw target instead (``servo_target_none``), the native action
   ``none`` trains with;
 * on a servo env also ``servo_clipped_robust``: the clipped target as the native action, through
-  ``SafeJointsWrapper(action="native")``.
+  ``SafeJointsWrapper(action="native")``;
+* ``brake_clipped_robust``: close to the fastest motion the limits allow, for comparison with the PD
+  law: the velocity ``v* = sign(e) min(dq_max, sqrt(2 f ddq_max |e|))`` toward the clipped target
+  (``e = clip(q*) - q``: braking at ``f ddq_max`` from there stops at it), tracked as
+  ``a = (v* - dq) / 0.1 s`` through the robust wrapper; ``--brake-fractions`` is its grid of ``f``.
 
 Each PD row is the best of a small gain grid (``kp`` in ``--gains``, ``kd = 2 sqrt(kp)``, critically
 damped). Violations are recounted per substep by ``envs.SubstepViolationMonitor``.
@@ -43,6 +47,7 @@ from safe_joints import SafeJointsWrapper
 from train.config import load_config
 
 SCRIPT = "benchmarks.safety.reach_reference"
+_BRAKE_TRACKING_S = 0.1  # brake_clipped_robust's velocity tracking time constant (0.05-0.2 s change its return < 1 %)
 ENV_ID = "SafeJoints/ArmReach-v0"
 
 
@@ -68,6 +73,7 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
     """Mean return and violations of controller ``name`` over ``episodes`` seeded episodes."""
     clipped = name.endswith("_robust")
     servo = name.startswith("servo_")
+    brake = name.startswith("brake_")
     env, limits = _stack(env_id, alpha, ("native" if servo else "acceleration") if clipped else None, seed,
                          env_kwargs)
     base = env.unwrapped
@@ -81,7 +87,10 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
             q, dq = base.joint_positions, base.joint_velocities
             goal = np.clip(base.target, limits.q_min, limits.q_max) if clipped else base.target
             accel = kp * (goal - q) - kd * dq
-            if servo:  # the env's position servos track the target themselves
+            if brake:  # (kp is the braking fraction f here)
+                v = np.sign(goal - q) * np.minimum(limits.dq_max, np.sqrt(2 * kp * limits.ddq_max * np.abs(goal - q)))
+                action = np.clip((v - dq) / (_BRAKE_TRACKING_S * limits.ddq_max), -1.0, 1.0)
+            elif servo:  # the env's position servos track the target themselves
                 action = np.clip(goal, env.action_space.low, env.action_space.high)
             elif clipped:  # (the law a residual policy starts from: train/configs/residual/)
                 action = law(env)
@@ -128,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--alpha", type=float, default=0.33, help="disturbance bound, fraction of ddq_max")
     parser.add_argument("--gains", default="25,100,400", help="comma-separated kp values (1/s²)")
+    parser.add_argument("--brake-fractions", default="0.3,0.5,0.7",
+                        help="comma-separated fractions f of ddq_max that brake_clipped_robust brakes at")
     parser.add_argument("--seed", type=int, default=1000, help="first episode seed")
     parser.add_argument("--config", metavar="YAML", help="a training settings file whose env_kwargs make the env "
                         "(e.g. train/configs/arms/ur5e.yaml for SafeJoints/JointReach-v0)")
@@ -141,17 +152,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"unavoidable cost of any limit-respecting policy: {cost:.1f} per episode")
     report.figure("unavoidable_cost", cost, "per episode (sum over its steps of ||q* - clip(q*)||, rad)")
     table = []
-    print(f"{'controller':<20} {'kp':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
-    names = ["pd_clipped_robust"]
+    print(f"{'controller':<20} {'kp / f':>6} {'mean return':>12} {'std':>6} {'violations (joint x substep)':>29}")
+    names = ["pd_clipped_robust", "brake_clipped_robust"]
     names += ["servo_clipped_robust", "servo_target_none"] if is_servo_env(args.env, kwargs) else ["pd_target_none"]
     for name in names:
         grid = [0.0] if name.startswith("servo_") else gains  # the servos' own gains, no grid
+        if name.startswith("brake_"):
+            grid = [float(f) for f in args.brake_fractions.split(",")]
         rows = [(kp, run_controller(args.env, name, kp, args.episodes, args.alpha, args.seed, kwargs)) for kp in grid]
         for kp, r in rows:
             print(f"{name:<20} {kp:>6g} {r['return']:>12.1f} {r['return_std']:>6.1f} {r['violations']:>29}", flush=True)
             table.append([name, kp, r["return"], r["return_std"], r["violations"]])
         kp, best = max(rows, key=lambda row: row[1]["return"])
-        print(f"  best {name}: kp = {kp:g}, return {best['return']:.1f}")
+        print(f"  best {name}: {'f' if name.startswith('brake_') else 'kp'} = {kp:g}, return {best['return']:.1f}")
         report.figure(f"best_{name}", {"kp": kp, **best},
                       "kp 1/s², mean return per episode, joint x substep violations")
     report.table("controllers", ["controller", "kp", "mean return", "std", "violations"], table, printed=False)
