@@ -26,13 +26,18 @@ import numpy as np
 
 from safe_joints import ParameterError, UnsupportedEnvError
 
-__all__ = ["ReachPD", "ResidualAction"]
+__all__ = ["ReachPD", "ResidualAction", "check_scale"]
 
 
 def _finite_positive(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise ParameterError(f"{name} must be a finite number > 0. Got: {value!r}")
     return float(value)
+
+
+def check_scale(scale: Any) -> float:
+    """``scale`` of :class:`ResidualAction` as a float; ``ParameterError`` unless finite and > 0."""
+    return _finite_positive("scale", scale)
 
 
 class ReachPD(NamedTuple):
@@ -42,7 +47,9 @@ class ReachPD(NamedTuple):
     ``kp`` (1/s²) and ``kd`` (1/s; None: ``2 sqrt(kp)``, critically damped). The env (any wrapper of it)
     must expose ``target``, ``joint_positions``, ``joint_velocities`` (``(n,)``, rad, rad/s) and
     ``joint_limits`` on its unwrapped env, as ``envs``' reaching envs do; ``ddq_max`` (rad/s², ``(n,)``)
-    defaults to ``joint_limits.ddq_max`` (pass the wrapper's own when it was given another).
+    defaults to ``joint_limits.ddq_max`` (pass the wrapper's own when it was given another). The call
+    does not validate the gains (it runs at every step): :meth:`checked` does, and
+    :class:`ResidualAction` calls it.
     """
 
     kp: float
@@ -67,6 +74,9 @@ class ReachPD(NamedTuple):
         limits = base.joint_limits
         kd = 2.0 * math.sqrt(self.kp) if self.kd is None else self.kd
         ddq_max = limits.ddq_max if self.ddq_max is None else np.asarray(self.ddq_max, dtype=float)
+        if ddq_max.shape != limits.ddq_max.shape:
+            raise ParameterError(f"ddq_max must have one entry per joint of the env's joint_limits "
+                                 f"{limits.ddq_max.shape}. Got: shape {ddq_max.shape}")
         goal = np.clip(base.target, limits.q_min, limits.q_max)
         accel = self.kp * (goal - base.joint_positions) - kd * base.joint_velocities
         return np.clip(accel / ddq_max, -1.0, 1.0)
@@ -89,7 +99,7 @@ class ResidualAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def __init__(self, env: gym.Env, base: Callable[[gym.Env], np.ndarray], scale: float = 1.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, base=base, scale=scale)
         gym.ActionWrapper.__init__(self, env)
-        self.scale = _finite_positive("scale", scale)
+        self.scale = check_scale(scale)
         if not isinstance(env.action_space, gym.spaces.Box):
             raise UnsupportedEnvError(f"env's action space must be a Box. Got: {env.action_space}")
         if not callable(base):
@@ -98,14 +108,29 @@ class ResidualAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self._low = env.action_space.low.astype(np.float64)
         self._high = env.action_space.high.astype(np.float64)
 
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset the env, then check ``base`` once at the new state (its shape, finiteness), so a base that
+        does not fit the env fails here rather than at the first step."""
+        observation, info = self.env.reset(seed=seed, options=options)
+        self._base_action()
+        return observation, info
+
+    def _base_action(self) -> np.ndarray:
+        base = np.asarray(self.base(self.env), dtype=np.float64)
+        if base.shape != self.action_space.shape or not np.all(np.isfinite(base)):
+            raise ParameterError(f"base must return a finite action of shape {self.action_space.shape}. Got: "
+                                 f"{base!r}")
+        return base
+
     def action(self, action: Any) -> np.ndarray:
         """``clip(base(env) + scale action, low, high)`` in the env's action dtype."""
         residual = np.asarray(action)
         if residual.shape != self.action_space.shape or residual.dtype.kind not in "fiu":
-            raise ParameterError(f"action must be a real array of shape {self.action_space.shape}. Got: "
+            raise ParameterError(f"action must be a finite real array of shape {self.action_space.shape}. Got: "
                                  f"{residual.dtype} array of shape {residual.shape}")
-        base = np.asarray(self.base(self.env), dtype=np.float64)
-        if base.shape != residual.shape or not np.all(np.isfinite(base)):
-            raise ParameterError(f"base must return a finite action of shape {residual.shape}. Got: {base!r}")
+        if not np.all(np.isfinite(residual)):
+            raise ParameterError(f"action must be a finite real array of shape {self.action_space.shape}. Got: "
+                                 f"{residual!r}")
+        base = self._base_action()
         total = np.clip(base + self.scale * residual, self._low, self._high)
         return total.astype(self.action_space.dtype)

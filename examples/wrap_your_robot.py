@@ -5,10 +5,10 @@ beyond the limits, so an agent presses against them); ``SafeJointsWrapper`` guar
 Without ``--xml`` the script writes a small 3-link arm of its own. The limits the wrapper
 enforces: the MJCF joint ranges (cut, for a position servo whose ``ctrlrange`` is about its joint
 range, to where its clipped target can still push: ``held_range``), the ``dq_max`` you give, and a
-``ddq_max`` the actuators' torque limits can always deliver (estimated from the model unless you give it). A model whose actuators
-have no torque limit (no ``forcerange``, no joint ``actuatorfrcrange``) needs ``--torque-limits``
-(N m per joint, the datasheet's); where the actuators cannot hold ``--dq-max``, the env says which
-limits they hold (``safe_joints.suggest_limits``).
+``ddq_max`` the actuators' torque limits can always deliver (estimated from the model unless you give
+it). A model whose actuators have no torque limit (no ``forcerange``, no joint ``actuatorfrcrange``)
+needs ``--torque-limits`` (N m per joint, the datasheet's); where the actuators cannot hold
+``--dq-max``, the env says which limits they hold (``safe_joints.suggest_limits``).
 
     python examples/wrap_your_robot.py --xml path/to/robot.xml --dq-max 2.0 --steps 2000
     python examples/wrap_your_robot.py --xml iiwa14.xml --dq-max 1.48 1.48 1.75 1.31 2.27 2.36 2.36 \

@@ -93,27 +93,33 @@ def test_bad_gains_raise_naming_the_gain(kwargs, message):
 def test_bad_actions_and_bases_raise():
     env = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(kp=16.0))
     env.reset(seed=0)
-    with pytest.raises(ParameterError, match=r"action must be a real array of shape \(7,\)\. Got: <U1 array"):
+    with pytest.raises(ParameterError, match=r"action must be a finite real array of shape \(7,\)\. Got: <U1 array"):
         env.step(np.array(["a"] * 7))
-    with pytest.raises(ParameterError, match=r"action must be a real array of shape \(7,\)\. Got: float64 array of "
-                                             r"shape \(3,\)"):
+    with pytest.raises(ParameterError, match=r"action must be a finite real array of shape \(7,\)\. Got: float64 "
+                                             r"array of shape \(3,\)"):
         env.step(np.zeros(3))
+    for bad_value in (np.inf, np.nan):  # (clipping would turn +inf into 1: refused instead)
+        with pytest.raises(ParameterError, match=r"action must be a finite real array of shape \(7,\)\. Got: "
+                                                 r"array\(\["):
+            env.step(np.full(7, bad_value, np.float32))
     with pytest.raises(ParameterError, match=r"scale must be a finite number > 0\. Got: 0"):
         envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(kp=16.0), scale=0)
     with pytest.raises(ParameterError, match=r"base must be a callable base\(env\) -> action\. Got: 3"):
         envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), 3)
     bad = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), lambda env: np.full(7, np.nan))
-    bad.reset(seed=0)
     with pytest.raises(ParameterError, match=r"base must return a finite action of shape \(7,\)\. Got: array\(\[nan"):
-        bad.step(np.zeros(7, np.float32))
+        bad.reset(seed=0)  # checked at reset, before any step
+    short = envs.ResidualAction(SafeJointsWrapper(gym.make(ENV)), envs.ReachPD(kp=16.0, ddq_max=np.ones(2)))
+    with pytest.raises(ParameterError, match=r"ddq_max must have one entry per joint of the env's joint_limits "
+                                             r"\(7,\)\. Got: shape \(2,\)"):
+        short.reset(seed=0)
 
 
 def test_an_env_without_a_target_is_refused():
     env = envs.ResidualAction(SafeJointsWrapper(gym.make("Reacher-v5"), dq_max=1.0), envs.ReachPD(kp=16.0))
-    env.reset(seed=0)
     with pytest.raises(UnsupportedEnvError, match=r"env must be a reaching env with target, joint_positions, "
                                                   r"joint_velocities and joint_limits .*Got: ReacherEnv without"):
-        env.step(np.zeros(2, np.float32))
+        env.reset(seed=0)
 
 
 def test_a_residual_run_trains_saves_its_gains_and_evaluates_with_them(tmp_path):
@@ -126,8 +132,25 @@ def test_a_residual_run_trains_saves_its_gains_and_evaluates_with_them(tmp_path)
     result = run_main(["--env", ENV, "--timesteps", "128", "--residual", "kp=16", "--out", str(tmp_path), *fast])
     run_dir = result["run_dir"]
     cfg = TrainConfig.from_run(run_dir)
-    assert cfg.residual == {"kp": 16} and cfg.name.endswith("_robust_residual_wbarfrac0.33_uniform_s0")
+    assert cfg.residual == {"kp": 16} and cfg.name.endswith("_robust_residual-kp16_wbarfrac0.33_uniform_s0")
     assert result["cumulative_violations"] == result["violating_substeps"] == 0
+    rebuilt = [w for w in _wrappers(make_env(cfg, sb3_monitor=False)) if isinstance(w, envs.ResidualAction)]
+    assert len(rebuilt) == 1 and rebuilt[0].base.kp == 16 and rebuilt[0].scale == 1.0
     summary = evaluate.evaluate(run_dir, episodes=1, disturbance="uniform", deterministic=True, seed=3,
                                 write=False, verbose=False)
     assert summary["violations"] == 0 and np.isfinite(summary["return_mean"])
+
+
+def test_residual_settings_name_their_runs_and_old_run_configs_load_without_them(tmp_path):
+    from train.config import TrainConfig
+
+    shipped = load_config("SafeJoints/PandaReach-v0", config_file="train/configs/residual/PandaReach-v0.yaml")
+    assert shipped.residual == {"kp": 16, "scale": 0.25}
+    assert shipped.name == "PandaReach-v0_ppo_robust_residual-kp16-scale0.25_wbarfrac0.33_uniform_s0"
+    other = load_config("SafeJoints/PandaReach-v0", {"residual": {"kp": 4, "kd": 3, "scale": 1}})
+    assert other.name == "PandaReach-v0_ppo_robust_residual-kp4-kd3-scale1_wbarfrac0.33_uniform_s0"
+    old = load_config(ENV).to_dict()
+    del old["residual"]  # a config.json written before the setting existed
+    (tmp_path / "config.json").write_text(__import__("json").dumps(old))
+    loaded = TrainConfig.from_run(tmp_path)
+    assert loaded.residual == {} and loaded.name == "ArmReach-v0_ppo_robust_wbarfrac0.33_uniform_s0"

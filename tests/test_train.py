@@ -274,12 +274,17 @@ def test_an_env_without_limits_needs_dq_max_in_the_settings():
     ({"wrapper": {"method": "naive"}}, r"wrapper keys must be among .*Got: unknown key 'method'"),
     ({"disturbance_kwargs": {"alpha": 0.5}}, r"disturbance_kwargs must not set the bound .*Got: 'alpha'"),
     ({"ppo": {"n_step": 64}}, r"ppo keys must be keyword arguments of stable_baselines3\.PPO.*Got: unknown key 'n_"),
-    ({"residual": {"gain": 16}}, r"residual keys must be among \['kp', 'kd', 'scale'\] \(the PD law's gains, the residual's scale\)\. "
-                                 r"Got: unknown "
-                                 r"key 'gain'"),
+    ({"residual": {"gain": 16}}, r"residual keys must be among \['kp', 'kd', 'scale'\] \(the PD law's gains, "
+                                 r"the residual's scale\)\. Got: unknown key 'gain'"),
     ({"residual": {"kp": 16}, "action": "native"},
      r"residual needs a safety method with acceleration actions .*Got: method 'robust', action 'native'"),
-    ({"residual": {"kp": 16}, "method": "none"}, r"residual needs a safety method .*Got: method 'none'"),
+    ({"residual": {"kp": 16}, "method": "none"}, r"residual needs a safety method .*--methods robust\)\. Got: "
+                                                 r"method 'none'"),
+    ({"residual": {"scale": 0.25}}, r"residual must give kp \(the PD law's gain, 1/s²\)\. Got: keys \['scale'\]"),
+    ({"residual": {"kp": -4}}, r"kp must be a finite number > 0\. Got: -4"),
+    ({"residual": {"kp": 16, "scale": "big"}}, r"scale must be a finite number > 0\. Got: 'big'"),
+    ({"residual": {"kp": 16}, "wrapper": {"joints": ["s0"]}},
+     r"residual needs the wrapper to guard the env's own joints .*Got: wrapper\.joints \['s0'\]"),
     ({"residual": 16}, r"residual must be a mapping of keyword arguments\. Got: 16"),
 ])
 def test_bad_options_raise_parameter_error(overrides, message):

@@ -38,10 +38,10 @@ __all__ = [
     "add_method",
     "add_methods",
     "add_out",
+    "add_residual",
     "add_steps",
     "add_timesteps",
     "add_wbar_fraction",
-    "add_residual",
     "add_wrapper",
     "algo_kwargs",
     "cli",
@@ -206,8 +206,9 @@ def add_residual(parser: argparse.ArgumentParser) -> None:
     """``--residual KEY=VALUE`` (repeatable): a gain of the PD law the policy's action is added to
     (``TrainConfig.residual``, ``envs.ResidualAction``); read it with :func:`residual_kwargs`."""
     parser.add_argument("--residual", action="append", metavar="KEY=VALUE",
-                        help="train a residual policy on the PD law on the clipped target: kp=16 (1/s²), "
-                             "kd=... (default 2 sqrt(kp)); acceleration actions only")
+                        help="train a residual policy on the PD law on the clipped target: kp=16 (1/s², "
+                             "required), kd=... (default 2 sqrt(kp)), scale=0.25 (how far the policy may move "
+                             "the action, default 1); acceleration actions only (repeatable)")
 
 
 def residual_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:

@@ -202,13 +202,23 @@ class TrainConfig:
 
 
 def _check_residual(cfg: TrainConfig) -> None:
+    from envs.residual import ReachPD, check_scale  # (envs imports gymnasium: only when a residual is set)
+
     unknown = sorted(set(cfg.residual) - set(RESIDUAL_KEYS))
     if unknown:
-        raise ParameterError(f"residual keys must be among {list(RESIDUAL_KEYS)} (the PD law's gains, the residual's scale). Got: unknown "
-                             f"key {unknown[0]!r}")
+        raise ParameterError(f"residual keys must be among {list(RESIDUAL_KEYS)} (the PD law's gains, the "
+                             f"residual's scale). Got: unknown key {unknown[0]!r}")
+    if "kp" not in cfg.residual:
+        raise ParameterError(f"residual must give kp (the PD law's gain, 1/s²). Got: keys {sorted(cfg.residual)}")
+    ReachPD(kp=cfg.residual["kp"], kd=cfg.residual.get("kd")).checked()
+    check_scale(cfg.residual.get("scale", 1.0))
     if cfg.method == "none" or cfg.action != "acceleration":
         raise ParameterError(f"residual needs a safety method with acceleration actions (the PD law is an "
-                             f"acceleration). Got: method {cfg.method!r}, action {cfg.action!r}")
+                             f"acceleration; train.compare: --methods robust). Got: method {cfg.method!r}, "
+                             f"action {cfg.action!r}")
+    if cfg.wrapper.get("joints") is not None:
+        raise ParameterError(f"residual needs the wrapper to guard the env's own joints (the PD law acts on the "
+                             f"joints of its joint_limits). Got: wrapper.joints {cfg.wrapper['joints']!r}")
 
 
 def _check_wbar(value: Any) -> dict[str, float]:
@@ -271,10 +281,12 @@ def _check_keys(data: Any, source: str) -> None:
 
 def run_name(cfg: TrainConfig) -> str:
     """``<env>_<algo>_<method>_wbarfrac<wbar_fraction>_<disturbance>_s<seed>``, e.g.
-    ``ArmReach-v0_sac_robust_wbarfrac0.33_uniform_s0``."""
+    ``ArmReach-v0_sac_robust_wbarfrac0.33_uniform_s0``; after the method ``_native`` for native actions and
+    ``_residual-kp16-scale0.25`` for a residual policy (its settings)."""
     env = cfg.env_id.split("/")[-1]
     action = "_native" if cfg.method != "none" and cfg.action == "native" else ""
-    action += "_residual" if cfg.residual else ""
+    if cfg.residual:  # its settings in the name: runs with other gains or scales get other folders
+        action += "_residual" + "".join(f"-{k}{cfg.residual[k]:g}" for k in RESIDUAL_KEYS if k in cfg.residual)
     return f"{env}_{cfg.algo}_{cfg.method}{action}_wbarfrac{cfg.wbar_fraction:g}_{cfg.disturbance}_s{cfg.seed}"
 
 

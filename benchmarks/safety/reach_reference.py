@@ -78,7 +78,7 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
                          env_kwargs)
     base = env.unwrapped
     kd = 2.0 * np.sqrt(kp)
-    law = envs.ReachPD(kp=kp, kd=kd) if kp > 0 else None
+    law = envs.ReachPD(kp=kp, kd=kd)
     returns = []
     for episode in range(episodes):
         env.reset(seed=seed + episode)
@@ -166,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         kp, best = max(rows, key=lambda row: row[1]["return"])
         print(f"  best {name}: {'f' if name.startswith('brake_') else 'kp'} = {kp:g}, return {best['return']:.1f}")
         report.figure(f"best_{name}", {"kp": kp, **best},
-                      "kp 1/s², mean return per episode, joint x substep violations")
+                      "kp 1/s² (brake_clipped_robust: its braking fraction f), mean return per episode, "
+                      "joint x substep violations")
     report.table("controllers", ["controller", "kp", "mean return", "std", "violations"], table, printed=False)
     return report.finish(args.out)
 
