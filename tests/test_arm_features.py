@@ -303,6 +303,43 @@ def test_suggest_limits_says_which_velocity_the_actuators_hold(tmp_path):
     assert "with damping 200 N·m·s/rad and torque limit ±150 N·m, j1 can hold at most dq_max = " in s.explain(0)
 
 
+def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
+    """The reserve is what the velocity limit leaves to accelerate with, not torque kept unused: where the
+    torque limits (not the velocity cap) set ddq_max, the worst of 400 fresh states (an independent recount,
+    |M + diag(c)| ddq_max + |bias - passive| + frictionloss) needs at least 85 % of a joint's torque limit
+    (with the reserve kept unused, as before, at most 75 %) and never more than all of it; a random policy at
+    those limits saturates nothing."""
+    import mujoco
+
+    from safe_joints import implicit_diagonal
+
+    # dt = 8 ms: short enough that the torque limits, not the velocity cap 0.75 dq_max / dt, bound ddq_max
+    probe = reach(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), dq_max=DQ_MAX, ddq_max=1.0, torque_limits=IIWA_TORQUES,
+                  frame_skip=4)
+    s = suggest_limits(probe)
+    assert s.reserve == 0.25 and s.reason == ("force limit",) * 3
+    assert np.all(s.ddq_max < 0.75 * s.dq_max / s.dt)
+    env = reach(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), dq_max=s.dq_max, ddq_max=s.ddq_max,
+                torque_limits=IIWA_TORQUES, frame_skip=4)
+    model = env.unwrapped.model
+    data = mujoco.MjData(model)
+    c = implicit_diagonal(model)[:3]
+    rng = np.random.default_rng(5)
+    worst = np.zeros(3)
+    for _ in range(400):
+        data.qpos[:3] = rng.uniform(model.jnt_range[:3, 0], model.jnt_range[:3, 1])
+        data.qvel[:3] = s.dq_max * rng.choice([-1.0, 1.0], 3)
+        mujoco.mj_forward(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
+        need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
+        worst = np.maximum(worst, need / s.torque_limit)
+    assert worst.max() >= 0.85 and np.all(worst <= 1.0)
+    rec = SubstepRecorder(env, list(IIWA_JOINTS), s.dq_max)
+    assert rollout(SafeJointsWrapper(env), rec, 200) == (0, 0)
+
+
 def test_an_env_at_limits_its_actuators_cannot_hold_says_what_to_pass(tmp_path):
     """The refusal that said "tau_max[1] must exceed the drift ..." now names each joint's largest
     dq_max and why; at those limits the env builds and the wrapper holds them."""

@@ -29,6 +29,9 @@ from .env_limits import declared_joints
 __all__ = ["SuggestedLimits", "suggest_limits"]
 
 VELOCITY_CAP = 0.75  # ddq_max <= 0.75 dq_max / dt, so that max_wbar's alpha_3 admits wbar up to ddq_max / 3
+# Of the reserve (what the velocity limit leaves to accelerate with), the share of each torque limit the
+# ddq_max leaves unused for the states the search misses: the envs' torque check keeps the same 5 %.
+SEARCH_RESERVE = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,10 +42,12 @@ class SuggestedLimits:
         names: the joints.
         dq_max: rad/s, the given velocity limits where the actuators hold them, else the largest
             they hold (rounded down to two significant digits).
-        ddq_max: rad/s², what the torque limits deliver with ``|dq| <= dq_max`` and the reserve kept,
-            all joints accelerating at once (as in the torque check of ``envs``), at the sampled states
-            and the worst ones a local search finds from them, at most ``0.75 dq_max / dt``; 0 where a
-            joint cannot hold any velocity.
+        ddq_max: rad/s², what the torque limits deliver with ``|dq| <= dq_max``, 5 % of each (or the
+            reserve, if smaller) kept free for states the search misses (:data:`SEARCH_RESERVE`, as
+            the torque check of ``envs``; a joint whose velocity the reserve binds accelerates with about
+            the rest of its reserve), all joints accelerating at once (as in that check), at the sampled
+            states and the worst ones a local search finds from them, at most ``0.75 dq_max / dt``; 0
+            where a joint cannot hold any velocity.
         q_min, q_max: rad, the positions the bounds keep each joint in: its range, narrowed where its
             servo's target range (``ctrlrange``) cannot give the torques these limits may ask for
             near the end of it (``held.narrowed``); ``-inf``/``inf`` for a continuous joint.
@@ -164,7 +169,8 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
     q_min, q_max = np.where(sel.limited, sel.q_low, -np.inf), np.where(sel.limited, sel.q_high, np.inf)
     positions = None
     if np.all(dq > 0):
-        ddq = np.minimum(held.states.deliverable(dq, reserve * held.torque_limit), VELOCITY_CAP * dq / dt)
+        kept = min(float(reserve), SEARCH_RESERVE) * held.torque_limit  # (the rest of the reserve accelerates)
+        ddq = np.minimum(held.states.deliverable(dq, kept), VELOCITY_CAP * dq / dt)
     if np.all(ddq > 0):  # (else, zeros where dq is, nothing to hold: the reasons say why)
         positions = held_range(model, sel, dq, ddq, samples=samples, seed=seed)
         q_min, q_max = positions.q_low, positions.q_high
