@@ -271,11 +271,24 @@ def _ur5e_like() -> str:
     return arm(UR5E_JOINTS, UR5E_SERVOS).replace('integrator="implicitfast"', 'integrator="Euler"')
 
 
+def _random_states(model, dq_max: np.ndarray, seed: int, count: int = 400):
+    """``count`` fresh MjData states of the 3-joint arm after ``mj_forward``: positions uniform over the
+    joint ranges, velocities a random vertex of the ``dq_max`` box (where damping and Coriolis peak)."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        data.qpos[:3] = rng.uniform(model.jnt_range[:3, 0], model.jnt_range[:3, 1])
+        data.qvel[:3] = dq_max * rng.choice([-1.0, 1.0], 3)
+        mujoco.mj_forward(model, data)
+        yield data
+
+
 def test_suggest_limits_says_which_velocity_the_actuators_hold(tmp_path):
     """Each lowered dq_max leaves a quarter of the torque limit at every one of 400 fresh random states
     (an independent recount of |bias - passive| + frictionloss); j1 turns about the vertical, so only
     damping (and a little Coriolis) loads it: (0.75 * 150) / 200 = 0.5625 rad/s at most."""
-    import mujoco
 
     from safe_joints import max_wbar
 
@@ -290,13 +303,8 @@ def test_suggest_limits_says_which_velocity_the_actuators_hold(tmp_path):
     limits = env.unwrapped.joint_limits.replace(dq_max=s.dq_max, ddq_max=s.ddq_max)
     np.testing.assert_allclose(s.max_wbar, max_wbar(limits, s.dt), rtol=1e-12)
     model = env.unwrapped.model
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(11)
     worst = np.zeros(3)
-    for _ in range(400):
-        data.qpos[:3] = rng.uniform(model.jnt_range[:3, 0], model.jnt_range[:3, 1])
-        data.qvel[:3] = s.dq_max * rng.choice([-1.0, 1.0], 3)
-        mujoco.mj_forward(model, data)
+    for data in _random_states(model, s.dq_max, seed=11):
         drift = np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
         worst = np.maximum(worst, drift / s.torque_limit)
     assert np.all(worst <= 0.75 * 1.02)
@@ -322,14 +330,9 @@ def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
     env = reach(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), dq_max=s.dq_max, ddq_max=s.ddq_max,
                 torque_limits=IIWA_TORQUES, frame_skip=4)
     model = env.unwrapped.model
-    data = mujoco.MjData(model)
     c = implicit_diagonal(model)[:3]
-    rng = np.random.default_rng(5)
     worst = np.zeros(3)
-    for _ in range(400):
-        data.qpos[:3] = rng.uniform(model.jnt_range[:3, 0], model.jnt_range[:3, 1])
-        data.qvel[:3] = s.dq_max * rng.choice([-1.0, 1.0], 3)
-        mujoco.mj_forward(model, data)
+    for data in _random_states(model, s.dq_max, seed=5):
         full = np.zeros((model.nv, model.nv))
         mujoco.mj_fullM(model, data, full)
         need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
