@@ -272,8 +272,9 @@ def _ur5e_like() -> str:
 
 
 def _random_states(model, dq_max: np.ndarray, seed: int, count: int = 400):
-    """``count`` fresh MjData states of the 3-joint arm after ``mj_forward``: positions uniform over the
-    joint ranges, velocities a random vertex of the ``dq_max`` box (where damping and Coriolis peak)."""
+    """``count`` random states of the 3-joint arm, each in the same (reused) MjData after ``mj_forward``:
+    positions uniform over the joint ranges, velocities a random vertex of the ``dq_max`` box (where damping
+    and Coriolis peak). Read each before taking the next."""
     import mujoco
 
     data = mujoco.MjData(model)
@@ -338,9 +339,25 @@ def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
         need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
         need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
         worst = np.maximum(worst, need / s.torque_limit)
-    assert worst.max() >= 0.85 and np.all(worst <= 1.0)
+    # 10 % of the torque limit kept unused (SEARCH_RESERVE): on this arm the search finds the worst state
+    assert 0.85 <= worst.max() <= 0.905 and np.all(worst <= 1.0)
     rec = SubstepRecorder(env, list(IIWA_JOINTS), s.dq_max)
     assert rollout(SafeJointsWrapper(env), rec, 200) == (0, 0)
+    # a joint whose velocity the reserve (damping) binds accelerates with the rest of its reserve: at dt = 2 ms
+    # the torque limits, not the velocity cap, bound the UR5e-like arm's ddq_max
+    s = suggest_limits(reach(tmp_path, _ur5e_like(), dq_max=0.01, ddq_max=0.1, frame_skip=1), 3.14)
+    assert s.reason == ("damping",) * 3 and np.all(s.ddq_max < 0.75 * s.dq_max / s.dt)
+    env = reach(tmp_path, _ur5e_like(), dq_max=s.dq_max, ddq_max=s.ddq_max, frame_skip=1)
+    model = env.unwrapped.model
+    c = implicit_diagonal(model)[:3]
+    worst = np.zeros(3)
+    for data in _random_states(model, s.dq_max, seed=6):
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
+        need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
+        worst = np.maximum(worst, need / s.torque_limit)
+    assert worst.max() >= 0.85 and np.all(worst <= 1.0)  # (with the whole reserve unused: about 0.75)
 
 
 def test_an_env_at_limits_its_actuators_cannot_hold_says_what_to_pass(tmp_path):

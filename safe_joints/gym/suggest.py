@@ -30,8 +30,10 @@ __all__ = ["SuggestedLimits", "suggest_limits"]
 
 VELOCITY_CAP = 0.75  # ddq_max <= 0.75 dq_max / dt, so that max_wbar's alpha_3 admits wbar up to ddq_max / 3
 # Of the reserve (what the velocity limit leaves to accelerate with), the share of each torque limit the
-# ddq_max leaves unused for the states the search misses: the envs' torque check keeps the same 5 %.
-SEARCH_RESERVE = 0.05
+# ddq_max leaves unused for the states the search misses. 10 %: this search (256 samples, 2 x 40 moves per
+# row) is lighter than the envs' torque check (2,000 samples, 8 x 300), which finds states of Menagerie's
+# FR3 needing 0.6 % more than a 5 % share would leave, i.e. 100.6 % of a torque limit.
+SEARCH_RESERVE = 0.10
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,12 +44,12 @@ class SuggestedLimits:
         names: the joints.
         dq_max: rad/s, the given velocity limits where the actuators hold them, else the largest
             they hold (rounded down to two significant digits).
-        ddq_max: rad/s², what the torque limits deliver with ``|dq| <= dq_max``, 5 % of each (or the
-            reserve, if smaller) kept free for states the search misses (:data:`SEARCH_RESERVE`, as
-            the torque check of ``envs``; a joint whose velocity the reserve binds accelerates with about
-            the rest of its reserve), all joints accelerating at once (as in that check), at the sampled
-            states and the worst ones a local search finds from them, at most ``0.75 dq_max / dt``; 0
-            where a joint cannot hold any velocity.
+        ddq_max: rad/s², what the torque limits deliver with ``|dq| <= dq_max``, 10 % of each (or the
+            reserve, if smaller) kept free for states the search misses (:data:`SEARCH_RESERVE`; a joint
+            whose velocity the reserve binds accelerates with about the rest of its reserve), all joints
+            accelerating at once (as in the torque check of ``envs``), at the sampled states and the
+            worst ones a local search finds from them, at most ``0.75 dq_max / dt``; 0 where a joint
+            cannot hold any velocity.
         q_min, q_max: rad, the positions the bounds keep each joint in: its range, narrowed where its
             servo's target range (``ctrlrange``) cannot give the torques these limits may ask for
             near the end of it (``held.narrowed``); ``-inf``/``inf`` for a continuous joint.
@@ -134,9 +136,10 @@ def suggest_limits(env: gym.Env, dq_max: npt.ArrayLike | None = None, *, joints:
             as for :class:`~safe_joints.SafeJointsWrapper`.
         torque_limits: N m, the actuators' torque limits where the model has none (see the wrapper).
         reserve: the fraction of each torque limit left free at the velocity limit: what is left to
-            accelerate and brake with (the default, a quarter, gives a ``ddq_max`` of a quarter of what
-            the torque limits give at rest, at most; a velocity limit at which a joint keeps nothing
-            would leave it none).
+            accelerate and brake with (of it, ``min(reserve, 0.1)`` of the torque limit stays unused for
+            states the search misses: with the default, a quarter, a joint whose velocity the reserve
+            binds accelerates with about 15 % of its torque limit; a velocity limit at which a joint
+            keeps nothing would leave it none).
         samples, seed: the sampled states (:func:`~safe_joints.engine.holding.holdable_dq_max`).
 
     Returns:
