@@ -312,16 +312,31 @@ def test_suggest_limits_says_which_velocity_the_actuators_hold(tmp_path):
     assert "with damping 200 N·m·s/rad and torque limit ±150 N·m, j1 can hold at most dq_max = " in s.explain(0)
 
 
+def _worst_need(model, s, seed: int) -> np.ndarray:
+    """``(3,)``: over :func:`_random_states` at ``s.dq_max``, the largest torque the limits ``s`` (a
+    SuggestedLimits) may ask for, ``|M + diag(c)| ddq_max + |bias - passive| + frictionloss``, as a
+    fraction of each torque limit."""
+    import mujoco
+
+    from safe_joints import implicit_diagonal
+
+    c = implicit_diagonal(model)[:3]
+    worst = np.zeros(3)
+    for data in _random_states(model, s.dq_max, seed=seed):
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
+        need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
+        worst = np.maximum(worst, need / s.torque_limit)
+    return worst
+
+
 def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
     """The reserve is what the velocity limit leaves to accelerate with, not torque kept unused: where the
     torque limits (not the velocity cap) set ddq_max, the worst of 400 fresh states (an independent recount,
     |M + diag(c)| ddq_max + |bias - passive| + frictionloss) needs at least 85 % of a joint's torque limit
     (with the reserve kept unused, as before, at most 75 %) and never more than all of it; a random policy at
     those limits saturates nothing."""
-    import mujoco
-
-    from safe_joints import implicit_diagonal
-
     # dt = 8 ms: short enough that the torque limits, not the velocity cap 0.75 dq_max / dt, bound ddq_max
     probe = reach(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), dq_max=DQ_MAX, ddq_max=1.0, torque_limits=IIWA_TORQUES,
                   frame_skip=4)
@@ -330,15 +345,7 @@ def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
     assert np.all(s.ddq_max < 0.75 * s.dq_max / s.dt)
     env = reach(tmp_path, arm(IIWA_JOINTS, IIWA_SERVOS), dq_max=s.dq_max, ddq_max=s.ddq_max,
                 torque_limits=IIWA_TORQUES, frame_skip=4)
-    model = env.unwrapped.model
-    c = implicit_diagonal(model)[:3]
-    worst = np.zeros(3)
-    for data in _random_states(model, s.dq_max, seed=5):
-        full = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, data, full)
-        need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
-        need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
-        worst = np.maximum(worst, need / s.torque_limit)
+    worst = _worst_need(env.unwrapped.model, s, seed=5)
     # 10 % of the torque limit kept unused (SEARCH_RESERVE): on this arm the search finds the worst state
     assert 0.85 <= worst.max() <= 0.905 and np.all(worst <= 1.0)
     rec = SubstepRecorder(env, list(IIWA_JOINTS), s.dq_max)
@@ -348,15 +355,7 @@ def test_suggested_accelerations_use_the_reserve_and_are_delivered(tmp_path):
     s = suggest_limits(reach(tmp_path, _ur5e_like(), dq_max=0.01, ddq_max=0.1, frame_skip=1), 3.14)
     assert s.reason == ("damping",) * 3 and np.all(s.ddq_max < 0.75 * s.dq_max / s.dt)
     env = reach(tmp_path, _ur5e_like(), dq_max=s.dq_max, ddq_max=s.ddq_max, frame_skip=1)
-    model = env.unwrapped.model
-    c = implicit_diagonal(model)[:3]
-    worst = np.zeros(3)
-    for data in _random_states(model, s.dq_max, seed=6):
-        full = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, data, full)
-        need = np.abs(full[:3, :3] + np.diag(c)) @ s.ddq_max
-        need += np.abs(data.qfrc_bias[:3] - data.qfrc_passive[:3]) + model.dof_frictionloss[:3]
-        worst = np.maximum(worst, need / s.torque_limit)
+    worst = _worst_need(env.unwrapped.model, s, seed=6)
     assert worst.max() >= 0.85 and np.all(worst <= 1.0)  # (with the whole reserve unused: about 0.75)
 
 
