@@ -86,7 +86,6 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
         while not done:
             q, dq = base.joint_positions, base.joint_velocities
             goal = np.clip(base.target, limits.q_min, limits.q_max) if clipped else base.target
-            accel = kp * (goal - q) - kd * dq
             if brake:  # (kp is the braking fraction f here)
                 v = np.sign(goal - q) * np.minimum(limits.dq_max, np.sqrt(2 * kp * limits.ddq_max * np.abs(goal - q)))
                 action = np.clip((v - dq) / (_BRAKE_TRACKING_S * limits.ddq_max), -1.0, 1.0)
@@ -94,8 +93,8 @@ def run_controller(env_id: str, name: str, kp: float, episodes: int, alpha: floa
                 action = np.clip(goal, env.action_space.low, env.action_space.high)
             elif clipped:  # (the law a residual policy starts from: train/configs/residual/)
                 action = law(env)
-            else:  # computed torque, clipped to the motors' range
-                action = _torque(base, accel)
+            else:  # the PD law on the raw target by computed torque, clipped to the motors' range
+                action = _torque(base, kp * (goal - q) - kd * dq)
             _, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
             total += reward
             done = terminated or truncated
